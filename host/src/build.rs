@@ -1,0 +1,610 @@
+//! Scene -> KernelGlobals: triangles and their BVH (obvhs CWBVH), materials,
+//! textures, light selection and environment importance tables, the Sobol
+//! table. The one place import-side data becomes kernel data, in dependency
+//! order: geometry, BVH (which fixes the triangle order), lights (which refer
+//! to triangles in that order), environment, camera and integrator.
+
+use crate::scene::{Camera, Environment, MaterialKind, Scene, TextureData};
+use crate::sobol_table;
+use glam::{Vec3, Vec3A};
+use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
+use phitrace_shared::kernel::camera::camera_frame;
+use phitrace_shared::layout::*;
+use phitrace_shared::sampling::build_cdf;
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+/// Settings that go into the arena along with the scene.
+#[derive(Clone, Copy, Debug)]
+pub struct KernelSettings {
+    pub width: u32,
+    pub height: u32,
+    pub max_bounces: u32,
+    pub seed: u32,
+    /// Bounce from which Russian roulette may end a path.
+    pub rr_start_bounce: u32,
+}
+
+impl Default for KernelSettings {
+    fn default() -> Self {
+        KernelSettings {
+            width: 512,
+            height: 512,
+            max_bounces: 8,
+            seed: 0,
+            rr_start_bounce: 3,
+        }
+    }
+}
+
+#[derive(Debug, Error)]
+pub enum BuildError {
+    #[error("mesh '{mesh}': triangle {triangle} uses vertex {index}, but the mesh has {vertices} vertices")]
+    VertexIndex {
+        mesh: String,
+        triangle: usize,
+        index: u32,
+        vertices: usize,
+    },
+    #[error("mesh '{mesh}': {what} has {found} entries for {vertices} vertices")]
+    AttributeCount {
+        mesh: String,
+        what: &'static str,
+        found: usize,
+        vertices: usize,
+    },
+    #[error("mesh '{mesh}': vertex {vertex} has a non-finite position")]
+    NonFinite { mesh: String, vertex: usize },
+    #[error("mesh '{mesh}' uses material {material}, but the scene has {count} materials")]
+    MaterialIndex {
+        mesh: String,
+        material: u32,
+        count: usize,
+    },
+    #[error("material '{material}' uses texture {texture}, but the scene has {count} textures")]
+    TextureIndex {
+        material: String,
+        texture: u32,
+        count: usize,
+    },
+    #[error("texture '{name}': {width}x{height} texels expected, {found} given")]
+    TextureSize {
+        name: String,
+        width: u32,
+        height: u32,
+        found: usize,
+    },
+    #[error("the scene has {0} triangles; at most {max} are supported", max = u32::MAX - 1)]
+    TooManyTriangles(usize),
+    #[error("camera: {0}")]
+    Camera(&'static str),
+    #[error("environment: {0}")]
+    Environment(String),
+    #[error("BVH: {0}")]
+    Bvh(String),
+    #[error(transparent)]
+    Sobol(#[from] sobol_table::SobolTableError),
+}
+
+/// What building took, for the render summary and `info`.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct BuildStats {
+    pub triangles: usize,
+    pub emissive_triangles: usize,
+    pub bvh_nodes: usize,
+    pub bvh_seconds: f64,
+    pub total_seconds: f64,
+}
+
+fn luminance(c: Vec3) -> f32 {
+    0.2126 * c.x + 0.7152 * c.y + 0.0722 * c.z
+}
+
+/// Build the KernelGlobals of `scene` rendered with `settings`.
+pub fn build(
+    scene: &Scene,
+    settings: &KernelSettings,
+) -> Result<(KernelData, BuildStats), BuildError> {
+    let start = Instant::now();
+    let mut kd = KernelData::default();
+    let mut stats = BuildStats::default();
+
+    // Materials and textures first: geometry refers to materials.
+    let texture_average = build_textures(scene, &mut kd)?;
+    for m in &scene.materials {
+        for t in [m.base_color_texture, m.emission_texture]
+            .into_iter()
+            .flatten()
+        {
+            if t as usize >= scene.textures.len() {
+                return Err(BuildError::TextureIndex {
+                    material: m.name.clone(),
+                    texture: t,
+                    count: scene.textures.len(),
+                });
+            }
+        }
+        let kind = match m.kind {
+            MaterialKind::Diffuse => material_kind::DIFFUSE,
+            MaterialKind::Conductor => material_kind::CONDUCTOR,
+            MaterialKind::Dielectric => material_kind::DIELECTRIC,
+        };
+        let roughness = if m.roughness.is_finite() {
+            m.roughness.clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
+        let sanitize = |c: Vec3| {
+            if c.is_finite() {
+                c.max(Vec3::ZERO)
+            } else {
+                Vec3::ZERO
+            }
+        };
+        kd.materials.push(KMaterial {
+            base_color: sanitize(m.base_color).extend(1.0).to_array(),
+            emission: sanitize(m.emission).extend(0.0).to_array(),
+            kind,
+            base_color_texture: m.base_color_texture.unwrap_or(NONE),
+            emission_texture: m.emission_texture.unwrap_or(NONE),
+            flags: if m.emission_two_sided {
+                material_flags::EMISSION_TWO_SIDED
+            } else {
+                0
+            },
+            alpha: roughness * roughness,
+            ior: if m.ior.is_finite() && m.ior > 0.0 {
+                m.ior
+            } else {
+                1.5
+            },
+            pad: [0; 2],
+        });
+    }
+
+    // Geometry, in scene order.
+    let mut tris: Vec<KTriangle> = Vec::with_capacity(scene.triangle_count());
+    let mut verts: Vec<KTriVerts> = Vec::with_capacity(scene.triangle_count());
+    let mut bvh_tris: Vec<Triangle> = Vec::with_capacity(scene.triangle_count());
+    for mesh in &scene.meshes {
+        add_mesh(scene, mesh, &mut kd, &mut tris, &mut verts, &mut bvh_tris)?;
+    }
+    if tris.len() >= u32::MAX as usize {
+        return Err(BuildError::TooManyTriangles(tris.len()));
+    }
+    stats.triangles = tris.len();
+
+    // The BVH fixes the triangle order: every per-triangle array follows it.
+    if !bvh_tris.is_empty() {
+        let bvh_start = Instant::now();
+        let mut core = Duration::ZERO;
+        let cw = build_cwbvh_from_tris(&bvh_tris, BvhBuildParams::medium_build(), &mut core);
+        stats.bvh_seconds = bvh_start.elapsed().as_secs_f64();
+        if cw.primitive_indices.len() != tris.len() {
+            return Err(BuildError::Bvh(format!(
+                "{} leaf references for {} triangles",
+                cw.primitive_indices.len(),
+                tris.len()
+            )));
+        }
+        kd.triangles = cw
+            .primitive_indices
+            .iter()
+            .map(|&i| tris[i as usize])
+            .collect();
+        kd.tri_verts = cw
+            .primitive_indices
+            .iter()
+            .map(|&i| verts[i as usize])
+            .collect();
+        kd.prim_order = cw.primitive_indices;
+        kd.bvh_nodes = cw.nodes;
+        stats.bvh_nodes = kd.bvh_nodes.len();
+    }
+    drop((tris, verts, bvh_tris));
+
+    // Lights: emissive triangles and the environment, picked by power.
+    let mut weights = Vec::new();
+    kd.tri_lights = Vec::new();
+    for (i, (t, tv)) in kd.triangles.iter().zip(&kd.tri_verts).enumerate() {
+        let m = &kd.materials[tv.material as usize];
+        let mut e = luminance(Vec3::from_slice(&m.emission[..3]));
+        if m.emission_texture != NONE {
+            e *= texture_average[m.emission_texture as usize];
+        }
+        let area = 0.5
+            * Vec3::from_slice(&t.e1[..3])
+                .cross(Vec3::from_slice(&t.e2[..3]))
+                .length();
+        let sides = if m.flags & material_flags::EMISSION_TWO_SIDED != 0 {
+            2.0
+        } else {
+            1.0
+        };
+        let power = std::f32::consts::PI * area * e * sides;
+        if power > 0.0 && power.is_finite() {
+            if kd.tri_lights.is_empty() {
+                kd.tri_lights = vec![NONE; kd.triangles.len()];
+            }
+            kd.tri_lights[i] = kd.lights.len() as u32;
+            kd.lights.push(KLight {
+                kind: light_kind::TRIANGLE,
+                index: i as u32,
+                pmf: 0.0,
+                pad: 0,
+            });
+            weights.push(power);
+        }
+    }
+    stats.emissive_triangles = kd.lights.len();
+    let radius = scene_radius(&kd);
+    let env_power = build_environment(scene, &mut kd, &texture_average, radius)?;
+    if env_power > 0.0 {
+        kd.environment[0].light = kd.lights.len() as u32;
+        kd.lights.push(KLight {
+            kind: light_kind::ENVIRONMENT,
+            index: 0,
+            pmf: 0.0,
+            pad: 0,
+        });
+        weights.push(env_power);
+    }
+    let total_power: f32 = weights.iter().sum();
+    if !weights.is_empty() {
+        let (cdf, _) = build_cdf(&weights);
+        for (i, l) in kd.lights.iter_mut().enumerate() {
+            l.pmf = cdf[i + 1] - cdf[i];
+        }
+        kd.light_cdf = cdf;
+    }
+
+    kd.camera = vec![build_camera(&scene.camera, settings)?];
+    let directions = sobol_table::directions_for_bounces(settings.max_bounces)?;
+    kd.integrator = vec![KIntegrator {
+        max_bounces: settings.max_bounces,
+        rr_start_bounce: settings.rr_start_bounce,
+        seed: settings.seed,
+        sobol_dimensions: (directions.len() / phitrace_shared::sobol::SOBOL_BITS) as u32,
+        total_light_power: total_power,
+        pad: [0; 3],
+    }];
+    kd.sobol_directions = directions;
+    stats.total_seconds = start.elapsed().as_secs_f64();
+    Ok((kd, stats))
+}
+
+/// Append one mesh's triangles and per-vertex data.
+fn add_mesh(
+    scene: &Scene,
+    mesh: &crate::scene::Mesh,
+    kd: &mut KernelData,
+    tris: &mut Vec<KTriangle>,
+    verts: &mut Vec<KTriVerts>,
+    bvh_tris: &mut Vec<Triangle>,
+) -> Result<(), BuildError> {
+    let nv = mesh.positions.len();
+    if mesh.material as usize >= scene.materials.len() {
+        return Err(BuildError::MaterialIndex {
+            mesh: mesh.name.clone(),
+            material: mesh.material,
+            count: scene.materials.len(),
+        });
+    }
+    if let Some(v) = mesh.positions.iter().position(|p| !p.is_finite()) {
+        return Err(BuildError::NonFinite {
+            mesh: mesh.name.clone(),
+            vertex: v,
+        });
+    }
+    if let Some(n) = &mesh.normals {
+        if n.len() != nv {
+            return Err(BuildError::AttributeCount {
+                mesh: mesh.name.clone(),
+                what: "normals",
+                found: n.len(),
+                vertices: nv,
+            });
+        }
+    }
+    if let Some(uv) = &mesh.uvs {
+        if uv.len() != nv {
+            return Err(BuildError::AttributeCount {
+                mesh: mesh.name.clone(),
+                what: "uvs",
+                found: uv.len(),
+                vertices: nv,
+            });
+        }
+    }
+    for (t, idx) in mesh.indices.iter().enumerate() {
+        if let Some(&bad) = idx.iter().find(|&&i| i as usize >= nv) {
+            return Err(BuildError::VertexIndex {
+                mesh: mesh.name.clone(),
+                triangle: t,
+                index: bad,
+                vertices: nv,
+            });
+        }
+    }
+    // Without shading normals each triangle gets its own three vertices
+    // carrying the face normal (flat shading).
+    let flat = mesh.normals.is_none();
+    let base = kd.normals.len() as u32;
+    if !flat {
+        let normals = mesh.normals.as_ref().unwrap();
+        kd.normals
+            .extend(normals.iter().map(|n| n.normalize_or_zero().to_array()));
+        match &mesh.uvs {
+            Some(uv) => kd.uvs.extend(uv.iter().map(|t| t.to_array())),
+            None => kd.uvs.extend(std::iter::repeat_n([0.0; 2], nv)),
+        }
+    }
+    for idx in &mesh.indices {
+        let [a, b, c] = idx.map(|i| mesh.positions[i as usize]);
+        let (e1, e2) = (b - a, c - a);
+        let v = if flat {
+            let n = e1.cross(e2).normalize_or_zero();
+            let first = kd.normals.len() as u32;
+            for &i in idx {
+                kd.normals.push(n.to_array());
+                kd.uvs.push(
+                    mesh.uvs
+                        .as_ref()
+                        .map_or([0.0; 2], |uv| uv[i as usize].to_array()),
+                );
+            }
+            [first, first + 1, first + 2]
+        } else {
+            idx.map(|i| base + i)
+        };
+        tris.push(KTriangle {
+            v0: a.extend(0.0).to_array(),
+            e1: e1.extend(0.0).to_array(),
+            e2: e2.extend(0.0).to_array(),
+        });
+        verts.push(KTriVerts {
+            v,
+            material: mesh.material,
+        });
+        bvh_tris.push(Triangle {
+            v0: Vec3A::from(a),
+            v1: Vec3A::from(b),
+            v2: Vec3A::from(c),
+        });
+    }
+    Ok(())
+}
+
+/// Copy textures into the texel sections; returns each texture's mean luminance.
+fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildError> {
+    let mut averages = Vec::with_capacity(scene.textures.len());
+    for t in &scene.textures {
+        let n = t.width as usize * t.height as usize;
+        let found = match &t.data {
+            TextureData::Rgba8 { texels, .. } => texels.len(),
+            TextureData::RgbaF32(texels) => texels.len(),
+        };
+        if found != n || n == 0 {
+            return Err(BuildError::TextureSize {
+                name: t.name.clone(),
+                width: t.width,
+                height: t.height,
+                found,
+            });
+        }
+        let (offset, format, avg) = match &t.data {
+            TextureData::Rgba8 { texels, srgb } => {
+                let offset = kd.byte_texels.len() as u64;
+                kd.byte_texels.extend_from_slice(texels);
+                let decode = |c: u8| {
+                    if *srgb {
+                        phitrace_shared::kernel::texture::srgb_to_linear(c)
+                    } else {
+                        c as f32 / 255.0
+                    }
+                };
+                let sum: f64 = texels
+                    .iter()
+                    .map(|p| luminance(Vec3::new(decode(p[0]), decode(p[1]), decode(p[2]))) as f64)
+                    .sum();
+                let format = if *srgb {
+                    texture_format::RGBA8_SRGB
+                } else {
+                    texture_format::RGBA8_LINEAR
+                };
+                (offset, format, (sum / n as f64) as f32)
+            }
+            TextureData::RgbaF32(texels) => {
+                let offset = kd.float_texels.len() as u64;
+                kd.float_texels.extend(
+                    texels
+                        .iter()
+                        .map(|p| p.map(|c| if c.is_finite() { c.max(0.0) } else { 0.0 })),
+                );
+                let sum: f64 = kd.float_texels[offset as usize..]
+                    .iter()
+                    .map(|p| luminance(Vec3::new(p[0], p[1], p[2])) as f64)
+                    .sum();
+                (offset, texture_format::RGBA32F, (sum / n as f64) as f32)
+            }
+        };
+        kd.textures.push(KTexture {
+            offset,
+            width: t.width,
+            height: t.height,
+            format,
+            pad: [0; 3],
+        });
+        averages.push(avg);
+    }
+    Ok(averages)
+}
+
+/// Radius of a sphere around the geometry, for the environment's power.
+fn scene_radius(kd: &KernelData) -> f32 {
+    let mut lo = Vec3::splat(f32::INFINITY);
+    let mut hi = Vec3::splat(f32::NEG_INFINITY);
+    for t in &kd.triangles {
+        let v0 = Vec3::from_slice(&t.v0[..3]);
+        for p in [
+            v0,
+            v0 + Vec3::from_slice(&t.e1[..3]),
+            v0 + Vec3::from_slice(&t.e2[..3]),
+        ] {
+            lo = lo.min(p);
+            hi = hi.max(p);
+        }
+    }
+    if lo.x > hi.x {
+        1.0
+    } else {
+        (0.5 * (hi - lo).length()).max(1e-3)
+    }
+}
+
+/// Fill the environment section and its importance table; returns its power
+/// estimate for light selection (0 for a black world).
+fn build_environment(
+    scene: &Scene,
+    kd: &mut KernelData,
+    averages: &[f32],
+    radius: f32,
+) -> Result<f32, BuildError> {
+    let mut env = KEnvironment {
+        texture: NONE,
+        light: NONE,
+        rotation_cos: 1.0,
+        ..Default::default()
+    };
+    // Power of a distant emitter of mean luminance L seen by a sphere of radius r.
+    let power = |l: f32| std::f32::consts::PI * l * 4.0 * std::f32::consts::PI * radius * radius;
+    let p = match &scene.environment {
+        Environment::Color(c) => {
+            if !c.is_finite() || c.min_element() < 0.0 {
+                return Err(BuildError::Environment(format!(
+                    "colour {c} must be finite and non-negative"
+                )));
+            }
+            env.color = c.extend(0.0).to_array();
+            power(luminance(*c))
+        }
+        &Environment::Map {
+            texture,
+            strength,
+            rotation_deg,
+        } => {
+            let Some(t) = scene.textures.get(texture as usize) else {
+                return Err(BuildError::Environment(format!(
+                    "map uses texture {texture}, but the scene has {}",
+                    scene.textures.len()
+                )));
+            };
+            if !(strength.is_finite() && strength >= 0.0) || !rotation_deg.is_finite() {
+                return Err(BuildError::Environment(format!(
+                    "strength {strength} and rotation {rotation_deg} must be finite, strength >= 0"
+                )));
+            }
+            let (s, c) = rotation_deg.to_radians().sin_cos();
+            env.color = [strength, strength, strength, 0.0];
+            env.texture = texture;
+            env.rotation_cos = c;
+            env.rotation_sin = s;
+            env.table_width = t.width;
+            env.table_height = t.height;
+            build_env_table(kd, texture as usize, t.width as usize, t.height as usize);
+            power(strength * averages[texture as usize])
+        }
+    };
+    kd.environment = vec![env];
+    Ok(if p.is_finite() { p } else { 0.0 })
+}
+
+/// Piecewise-constant importance table of an equirectangular map: texel
+/// luminance times sin(theta) (the solid angle of its row).
+fn build_env_table(kd: &mut KernelData, texture: usize, w: usize, h: usize) {
+    let tex = kd.textures[texture];
+    let texel = |x: usize, y: usize| -> f32 {
+        let i = tex.offset as usize + y * w + x;
+        match tex.format {
+            texture_format::RGBA32F => luminance(Vec3::from_slice(&kd.float_texels[i][..3])),
+            f => {
+                let p = kd.byte_texels[i];
+                let d = |c: u8| {
+                    if f == texture_format::RGBA8_SRGB {
+                        phitrace_shared::kernel::texture::srgb_to_linear(c)
+                    } else {
+                        c as f32 / 255.0
+                    }
+                };
+                luminance(Vec3::new(d(p[0]), d(p[1]), d(p[2])))
+            }
+        }
+    };
+    let mut row_weights = Vec::with_capacity(h);
+    let mut conditional = Vec::with_capacity(h * (w + 1));
+    let mut row = vec![0.0f32; w];
+    for y in 0..h {
+        let sin_theta = (std::f32::consts::PI * (y as f32 + 0.5) / h as f32).sin();
+        for (x, r) in row.iter_mut().enumerate() {
+            *r = texel(x, y) * sin_theta;
+        }
+        let (cdf, total) = build_cdf(&row);
+        conditional.extend_from_slice(&cdf);
+        row_weights.push(total);
+    }
+    kd.env_marginal_cdf = build_cdf(&row_weights).0;
+    kd.env_conditional_cdf = conditional;
+}
+
+fn build_camera(cam: &Camera, s: &KernelSettings) -> Result<KCamera, BuildError> {
+    if s.width == 0 || s.height == 0 {
+        return Err(BuildError::Camera(
+            "image width and height must be non-zero",
+        ));
+    }
+    if !(cam.position.is_finite() && cam.look_at.is_finite() && cam.up.is_finite()) {
+        return Err(BuildError::Camera("position, target and up must be finite"));
+    }
+    let view = cam.look_at - cam.position;
+    if view.length_squared() == 0.0 {
+        return Err(BuildError::Camera("the camera looks at its own position"));
+    }
+    if view
+        .normalize()
+        .cross(cam.up.normalize_or_zero())
+        .length_squared()
+        < 1e-12
+    {
+        return Err(BuildError::Camera(
+            "the up vector is parallel to the view direction",
+        ));
+    }
+    if !(cam.vfov_deg > 0.0 && cam.vfov_deg < 180.0) {
+        return Err(BuildError::Camera(
+            "the vertical field of view must be in (0, 180) degrees",
+        ));
+    }
+    if !(cam.aperture_radius >= 0.0 && cam.aperture_radius.is_finite()) {
+        return Err(BuildError::Camera(
+            "the aperture radius must be finite and >= 0",
+        ));
+    }
+    let focus = if cam.focus_distance.is_finite() && cam.focus_distance > 0.0 {
+        cam.focus_distance
+    } else {
+        view.length()
+    };
+    let (forward, right, up) = camera_frame(cam.position, cam.look_at, cam.up);
+    Ok(KCamera {
+        position: cam.position.extend(0.0).to_array(),
+        forward: forward.extend(0.0).to_array(),
+        right: right.extend(0.0).to_array(),
+        up: up.extend(0.0).to_array(),
+        tan_half_fov_y: (cam.vfov_deg.to_radians() * 0.5).tan(),
+        lens_radius: cam.aperture_radius,
+        focus_distance: focus,
+        width: s.width,
+        height: s.height,
+        pad: [0; 3],
+    })
+}

@@ -1,0 +1,6 @@
+//! stub
+use crate::scene::Scene;
+
+pub fn bones(_detail: f32) -> Scene {
+    Scene::default()
+}

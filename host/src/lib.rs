@@ -1,0 +1,10 @@
+//! Phitrace host: scene import and built-in scenes, KernelGlobals building,
+//! host devices and the film, image output.
+
+pub mod build;
+pub mod builtin;
+pub mod device;
+pub mod output;
+pub mod render;
+pub mod scene;
+pub mod sobol_table;

@@ -1,0 +1,384 @@
+//! `phitrace`: render built-in scenes with the host devices of the paper.
+
+use clap::{Args, Parser, Subcommand};
+use phitrace::build::{build, BuildStats, KernelSettings};
+use phitrace::builtin;
+use phitrace::device::DeviceSpec;
+use phitrace::output::{check_writable, write_image, write_text};
+use phitrace::render::{render, Progress, RenderOptions, RenderStats};
+use phitrace::scene::Scene;
+use phitrace_shared::arena::{decode, encode, section_table};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(
+    name = "phitrace",
+    version,
+    about = "Hybrid host + coprocessor path tracer"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene to a linear EXR (or an sRGB PNG preview).
+    Render(RenderArgs),
+    /// List what a scene holds: triangles, lights, textures, arena bytes per section.
+    Info(InfoArgs),
+}
+
+#[derive(Args)]
+struct SceneArgs {
+    /// The scene: builtin:cornell, builtin:tatra, builtin:bones, builtin:furnace, builtin:plane.
+    scene: String,
+    /// Scale of the procedural meshes (1.0 = the paper's triangle counts).
+    #[arg(long, default_value_t = 1.0)]
+    detail: f32,
+    /// Maximum number of bounces (scattering events after the camera ray).
+    #[arg(long, default_value_t = 8)]
+    bounces: u32,
+    /// Image size, WIDTHxHEIGHT.
+    #[arg(long, default_value = "512x512", value_parser = parse_size)]
+    res: (u32, u32),
+    /// Seed of the per-pixel sample rotation.
+    #[arg(long, default_value_t = 0)]
+    seed: u32,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    #[command(flatten)]
+    scene: SceneArgs,
+    /// Samples per pixel.
+    #[arg(long, default_value_t = 64)]
+    samples: u32,
+    /// Device: cpu:N, omp:N, omp:NxM (or CPU16, OMP16, OMP8CPU2). Default: omp with every core.
+    #[arg(long)]
+    device: Option<String>,
+    /// Tile size, N or WxH.
+    #[arg(long, default_value = "64", value_parser = parse_size)]
+    tile: (u32, u32),
+    /// Sub-tile size of omp devices, N or WxH.
+    #[arg(long, default_value = "32", value_parser = parse_size)]
+    subtile: (u32, u32),
+    /// Render the samples in this many passes over the frame.
+    #[arg(long, default_value_t = 1)]
+    passes: u32,
+    /// Do not pin render threads to cores.
+    #[arg(long)]
+    no_pin: bool,
+    /// Output image: .exr (linear RGBA f32) or .png (8-bit sRGB).
+    #[arg(short, long, default_value = "phitrace.exr")]
+    output: PathBuf,
+    /// Write timings and per-device figures as JSON.
+    #[arg(long)]
+    stats: Option<PathBuf>,
+    /// No progress bar and no summary.
+    #[arg(short, long)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct InfoArgs {
+    #[command(flatten)]
+    scene: SceneArgs,
+}
+
+/// `N` or `WxH`, each at least 1.
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let parse = |v: &str| -> Result<u32, String> {
+        match v.trim().parse::<u32>() {
+            Ok(0) => Err(format!("'{s}': sizes must be at least 1")),
+            Ok(n) => Ok(n),
+            Err(_) => Err(format!("'{s}' is not a size (use N or WIDTHxHEIGHT)")),
+        }
+    };
+    match s.split_once(['x', 'X']) {
+        Some((w, h)) => Ok((parse(w)?, parse(h)?)),
+        None => parse(s).map(|n| (n, n)),
+    }
+}
+
+/// Largest frame accepted: 2^28 pixels (about 12 GiB of film and output).
+const MAX_PIXELS: u64 = 1 << 28;
+
+fn load_scene(args: &SceneArgs) -> Result<Scene, String> {
+    let Some(name) = args.scene.strip_prefix("builtin:") else {
+        return Err(format!("scene '{}': only built-in scenes are supported so far; use builtin:NAME with NAME one of {}", args.scene, builtin::NAMES.join(", ")));
+    };
+    if !(args.detail.is_finite() && args.detail > 0.0 && args.detail <= 4.0) {
+        return Err(format!("--detail {} must be in (0, 4]", args.detail));
+    }
+    builtin::builtin(name, args.detail).ok_or_else(|| {
+        format!(
+            "unknown built-in scene '{name}'; the built-in scenes are {}",
+            builtin::NAMES.join(", ")
+        )
+    })
+}
+
+fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
+    let (w, h) = args.res;
+    let pixels = w as u64 * h as u64;
+    if pixels > MAX_PIXELS {
+        let gib = pixels as f64 * 48.0 / (1u64 << 30) as f64;
+        return Err(format!("resolution {w}x{h} is too large: its film and image need {gib:.0} GiB (at most {MAX_PIXELS} pixels)"));
+    }
+    Ok(KernelSettings {
+        width: w,
+        height: h,
+        max_bounces: args.bounces,
+        seed: args.seed,
+        ..Default::default()
+    })
+}
+
+fn run_render(args: RenderArgs) -> Result<(), String> {
+    if args.samples == 0 {
+        return Err("--samples must be at least 1".into());
+    }
+    if args.samples > 1 << 20 {
+        return Err(format!(
+            "--samples {} is more than the {} a pixel can accumulate",
+            args.samples,
+            1 << 20
+        ));
+    }
+    let cores = core_affinity::get_core_ids().map_or(1, |c| c.len().max(1)) as u32;
+    let device: DeviceSpec = match &args.device {
+        Some(s) => s.parse().map_err(|e| format!("{e}"))?,
+        None => DeviceSpec::Omp {
+            threads: cores,
+            controllers: 1,
+        },
+    };
+    let settings = kernel_settings(&args.scene)?;
+    check_writable(&args.output).map_err(|e| e.to_string())?;
+    if let Some(stats) = &args.stats {
+        check_writable_text(stats)?;
+    }
+    let scene = load_scene(&args.scene)?;
+    let (kd, build_stats) =
+        build(&scene, &settings).map_err(|e| format!("scene '{}': {e}", scene.name))?;
+    let encode_start = Instant::now();
+    let arena = encode(&kd.view());
+    drop(kd);
+    let kg = decode(arena.as_bytes())
+        .map_err(|e| format!("internal error: the arena just built does not decode: {e}"))?;
+    let encode_seconds = encode_start.elapsed().as_secs_f64();
+
+    let opts = RenderOptions {
+        device,
+        samples: args.samples,
+        tile: args.tile,
+        subtile: args.subtile,
+        passes: args.passes,
+        pin: !args.no_pin,
+    };
+    let progress = Progress::default();
+    let total = settings.width as u64 * settings.height as u64 * args.samples as u64;
+    let bar = (!args.quiet).then(|| {
+        let bar = indicatif::ProgressBar::new(total);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {percent:>3}% {msg} eta {eta}",
+            )
+            .unwrap()
+            .progress_chars("=> "),
+        );
+        bar.set_message(device.to_string());
+        bar
+    });
+    let done = std::sync::atomic::AtomicBool::new(false);
+    let (film, stats) = std::thread::scope(|s| {
+        if let Some(bar) = &bar {
+            let (progress, done) = (&progress, &done);
+            s.spawn(move || {
+                while !done.load(Ordering::Relaxed) {
+                    bar.set_position(progress.samples_done.load(Ordering::Relaxed));
+                    std::thread::sleep(Duration::from_millis(100));
+                }
+            });
+        }
+        let result = render(&kg, &opts, &progress);
+        done.store(true, Ordering::Relaxed);
+        result
+    });
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    write_image(&args.output, film.width, film.height, &film.to_rgba())
+        .map_err(|e| e.to_string())?;
+    let summary = Summary {
+        scene: &scene,
+        args: &args,
+        device,
+        build: build_stats,
+        arena_bytes: arena.len(),
+        encode_seconds,
+        render: &stats,
+    };
+    if !args.quiet {
+        eprint!("{}", summary.text());
+    }
+    if let Some(path) = &args.stats {
+        write_text(path, &summary.json()).map_err(|e| e.to_string())?;
+    }
+    Ok(())
+}
+
+fn check_writable_text(path: &std::path::Path) -> Result<(), String> {
+    let probe = path.with_file_name(format!(
+        ".{}.probe-{}",
+        path.file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default(),
+        std::process::id()
+    ));
+    std::fs::File::create(&probe).map_err(|e| format!("cannot write '{}': {e}", path.display()))?;
+    let _ = std::fs::remove_file(probe);
+    Ok(())
+}
+
+struct Summary<'a> {
+    scene: &'a Scene,
+    args: &'a RenderArgs,
+    device: DeviceSpec,
+    build: BuildStats,
+    arena_bytes: usize,
+    encode_seconds: f64,
+    render: &'a RenderStats,
+}
+
+impl Summary<'_> {
+    fn text(&self) -> String {
+        let r = self.render;
+        let mut s = format!(
+            "{}: {} triangles, BVH {:.3} s, arena {:.1} MiB (encoded in {:.3} s)\n{} ({}{}): {}x{}, {} spp, {} bounces in {:.3} s, {:.3} Msamples/s -> {}\n",
+            self.scene.name,
+            self.build.triangles,
+            self.build.bvh_seconds,
+            self.arena_bytes as f64 / (1 << 20) as f64,
+            self.encode_seconds,
+            self.device,
+            self.device.paper_name(),
+            if r.pinned { ", pinned" } else { "" },
+            self.args.scene.res.0,
+            self.args.scene.res.1,
+            self.args.samples,
+            self.args.scene.bounces,
+            r.seconds,
+            r.msamples_per_second(),
+            self.args.output.display()
+        );
+        for d in &r.devices {
+            s += &format!(
+                "  {:<6} {:>3} threads {:>6} tiles {:>10} pixels busy {:.3} s\n",
+                d.name, d.threads, d.tiles, d.pixels, d.busy_seconds
+            );
+        }
+        s
+    }
+
+    fn json(&self) -> String {
+        let r = self.render;
+        let devices: Vec<String> = r
+            .devices
+            .iter()
+            .map(|d| {
+                format!(
+                    "    {{\"name\": \"{}\", \"threads\": {}, \"tiles\": {}, \"pixels\": {}, \"samples\": {}, \"busy_seconds\": {:.6}, \"idle_seconds\": {:.6}, \"msamples_per_second\": {:.6}, \"share\": {:.6}}}",
+                    d.name,
+                    d.threads,
+                    d.tiles,
+                    d.pixels,
+                    d.samples,
+                    d.busy_seconds,
+                    (r.seconds - d.busy_seconds).max(0.0),
+                    d.samples as f64 / d.busy_seconds.max(1e-9) / 1e6,
+                    d.samples as f64 / r.samples.max(1) as f64
+                )
+            })
+            .collect();
+        format!(
+            "{{\n  \"scene\": \"{}\",\n  \"triangles\": {},\n  \"width\": {},\n  \"height\": {},\n  \"samples_per_pixel\": {},\n  \"bounces\": {},\n  \"device\": \"{}\",\n  \"paper_name\": \"{}\",\n  \"tile\": [{}, {}],\n  \"subtile\": [{}, {}],\n  \"bvh_seconds\": {:.6},\n  \"build_seconds\": {:.6},\n  \"arena_bytes\": {},\n  \"encode_seconds\": {:.6},\n  \"render_seconds\": {:.6},\n  \"samples\": {},\n  \"msamples_per_second\": {:.6},\n  \"devices\": [\n{}\n  ]\n}}\n",
+            self.scene.name,
+            self.build.triangles,
+            self.args.scene.res.0,
+            self.args.scene.res.1,
+            self.args.samples,
+            self.args.scene.bounces,
+            self.device,
+            self.device.paper_name(),
+            self.args.tile.0,
+            self.args.tile.1,
+            self.args.subtile.0,
+            self.args.subtile.1,
+            self.build.bvh_seconds,
+            self.build.total_seconds,
+            self.arena_bytes,
+            self.encode_seconds,
+            r.seconds,
+            r.samples,
+            r.msamples_per_second(),
+            devices.join(",\n")
+        )
+    }
+}
+
+fn run_info(args: InfoArgs) -> Result<(), String> {
+    let scene = load_scene(&args.scene)?;
+    let settings = kernel_settings(&args.scene)?;
+    let (kd, stats) =
+        build(&scene, &settings).map_err(|e| format!("scene '{}': {e}", scene.name))?;
+    let arena = encode(&kd.view());
+    println!("scene      {}", scene.name);
+    println!("meshes     {}", scene.meshes.len());
+    println!("triangles  {}", stats.triangles);
+    println!("materials  {}", scene.materials.len());
+    println!("textures   {}", scene.textures.len());
+    println!(
+        "lights     {} ({} emissive triangles{})",
+        kd.lights.len(),
+        stats.emissive_triangles,
+        if kd.environment[0].light != u32::MAX {
+            ", environment"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "BVH        {} nodes, built in {:.3} s",
+        stats.bvh_nodes, stats.bvh_seconds
+    );
+    println!("arena      {} bytes", arena.len());
+    for s in section_table(arena.as_bytes()).map_err(|e| e.to_string())? {
+        println!(
+            "  {:<20} {:>10} elements {:>12} bytes",
+            s.id.name(),
+            s.count,
+            s.len
+        );
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Render(args) => run_render(args),
+        Command::Info(args) => run_info(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("phitrace: error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,150 @@
+//! The import-side scene: owned, pointer-rich, easy to build and edit.
+//!
+//! Everything here is turned into KernelGlobals by [`crate::build`]; the kernel
+//! never sees these types. Units: metres for geometry, linear Rec.709 RGB for
+//! colours and radiance (W sr^-1 m^-2 up to an arbitrary scale), degrees for
+//! angles. The world is y-up, right-handed (glTF's convention).
+
+use glam::{Vec2, Vec3};
+
+/// A whole scene ready to be built into KernelGlobals.
+#[derive(Clone, Debug, Default)]
+pub struct Scene {
+    pub name: String,
+    pub meshes: Vec<Mesh>,
+    pub materials: Vec<Material>,
+    pub textures: Vec<Texture>,
+    pub camera: Camera,
+    pub environment: Environment,
+}
+
+/// A world-space triangle mesh with one material.
+#[derive(Clone, Debug, Default)]
+pub struct Mesh {
+    pub name: String,
+    pub positions: Vec<Vec3>,
+    /// Per-vertex shading normals; `None` means flat shading from the face normal.
+    pub normals: Option<Vec<Vec3>>,
+    /// Per-vertex texture coordinates, (0, 0) = the first texel of the first row.
+    pub uvs: Option<Vec<Vec2>>,
+    /// Counter-clockwise triangles (the front side is where the winding is CCW).
+    pub indices: Vec<[u32; 3]>,
+    /// Index into [`Scene::materials`].
+    pub material: u32,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum MaterialKind {
+    /// Lambertian reflection.
+    #[default]
+    Diffuse,
+    /// GGX rough metal; `base_color` is the normal-incidence reflectance.
+    Conductor,
+    /// Smooth glass with index of refraction `ior`; `base_color` tints transmission.
+    Dielectric,
+}
+
+#[derive(Clone, Debug)]
+pub struct Material {
+    pub name: String,
+    pub kind: MaterialKind,
+    pub base_color: Vec3,
+    /// Index into [`Scene::textures`]; multiplies `base_color`.
+    pub base_color_texture: Option<u32>,
+    /// Perceptual roughness in [0, 1]; the GGX alpha is its square.
+    pub roughness: f32,
+    pub ior: f32,
+    /// Emitted radiance; zero for surfaces that do not emit.
+    pub emission: Vec3,
+    /// Index into [`Scene::textures`]; multiplies `emission`.
+    pub emission_texture: Option<u32>,
+    /// Emit from both sides; otherwise only from the front (CCW) side.
+    pub emission_two_sided: bool,
+}
+
+impl Default for Material {
+    fn default() -> Self {
+        Material {
+            name: String::new(),
+            kind: MaterialKind::Diffuse,
+            base_color: Vec3::splat(0.8),
+            base_color_texture: None,
+            roughness: 0.5,
+            ior: 1.5,
+            emission: Vec3::ZERO,
+            emission_texture: None,
+            emission_two_sided: false,
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct Texture {
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    pub data: TextureData,
+}
+
+/// Texels in rows from the top row down (row 0 is v = 0 in texture space).
+#[derive(Clone, Debug)]
+pub enum TextureData {
+    /// 8-bit RGBA; `srgb` says whether the colour channels are sRGB-encoded.
+    Rgba8 { texels: Vec<[u8; 4]>, srgb: bool },
+    /// Linear float RGBA (HDR images).
+    RgbaF32(Vec<[f32; 4]>),
+}
+
+/// A thin-lens perspective camera.
+#[derive(Clone, Copy, Debug)]
+pub struct Camera {
+    pub position: Vec3,
+    pub look_at: Vec3,
+    pub up: Vec3,
+    /// Vertical field of view, degrees.
+    pub vfov_deg: f32,
+    /// Lens radius in scene units; 0 is a pinhole.
+    pub aperture_radius: f32,
+    /// Distance to the plane in focus; ignored for a pinhole.
+    pub focus_distance: f32,
+}
+
+impl Default for Camera {
+    fn default() -> Self {
+        Camera {
+            position: Vec3::new(0.0, 0.0, 5.0),
+            look_at: Vec3::ZERO,
+            up: Vec3::Y,
+            vfov_deg: 40.0,
+            aperture_radius: 0.0,
+            focus_distance: 5.0,
+        }
+    }
+}
+
+/// What a ray that leaves the scene sees.
+#[derive(Clone, Debug)]
+pub enum Environment {
+    /// Constant radiance from every direction.
+    Color(Vec3),
+    /// An equirectangular map (Blender's orientation: for a unit direction
+    /// (x, y, z), u = 0.5 + atan2(z, x) / 2pi, v = 1 - acos(y) / pi, where v = 1
+    /// is the top row), scaled by `strength` and rotated about +y.
+    Map {
+        texture: u32,
+        strength: f32,
+        rotation_deg: f32,
+    },
+}
+
+impl Default for Environment {
+    fn default() -> Self {
+        Environment::Color(Vec3::ZERO)
+    }
+}
+
+impl Scene {
+    pub fn triangle_count(&self) -> usize {
+        self.meshes.iter().map(|m| m.indices.len()).sum()
+    }
+}

@@ -1,0 +1,214 @@
+//! The path loop: unidirectional path tracing with next-event estimation,
+//! multiple importance sampling (power heuristic) and Russian roulette, all
+//! random numbers from the Cranley-Patterson rotated Sobol sequence.
+
+use super::bvh::{intersect_closest, occluded};
+use super::camera::camera_ray;
+use super::geometry::{offset_ray_origin, surface_point};
+use super::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
+use super::texture::{eval_texture, WrapV};
+use crate::bsdf::Bsdf;
+use crate::film::PixelAccum;
+use crate::layout::{material_kind, KernelGlobals, NONE};
+use crate::sampling::{power_heuristic, Frame};
+use crate::sobol;
+use glam::{Vec2, Vec3, Vec3A};
+
+/// Random numbers of one pixel sample: dimension `d` of Sobol point `index`,
+/// rotated by the pixel's hash.
+struct SampleDims<'a> {
+    directions: &'a [u32],
+    pixel_hash: u32,
+    index: u32,
+}
+
+impl SampleDims<'_> {
+    #[inline]
+    fn get(&self, dim: u32) -> f32 {
+        sobol::sample(self.directions, self.pixel_hash, self.index, dim)
+    }
+    #[inline]
+    fn get2(&self, dim: u32) -> Vec2 {
+        Vec2::new(self.get(dim), self.get(dim + 1))
+    }
+}
+
+/// Accumulate samples `start..end` of pixel (x, y) into `acc`. The result
+/// depends only on the KernelGlobals, the pixel and the sample indices.
+pub fn path_trace(
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    start: u32,
+    end: u32,
+    acc: &mut PixelAccum,
+) {
+    let pixel_hash = sobol::pixel_hash(x, y, kg.integrator[0].seed);
+    for s in start..end {
+        acc.add_sample(sample_radiance(kg, x, y, s, pixel_hash).to_array());
+    }
+}
+
+#[inline]
+fn max_component(v: Vec3) -> f32 {
+    v.x.max(v.y).max(v.z)
+}
+
+/// Radiance of sample `index` of pixel (x, y).
+pub fn sample_radiance(
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    index: u32,
+    pixel_hash: u32,
+) -> Vec3 {
+    let integ = &kg.integrator[0];
+    let dims = SampleDims {
+        directions: kg.sobol_directions,
+        pixel_hash,
+        index,
+    };
+    let (mut o, mut d) = camera_ray(
+        &kg.camera[0],
+        x,
+        y,
+        dims.get2(sobol::FILTER_U),
+        dims.get2(sobol::LENS_U),
+    );
+    let mut radiance = Vec3::ZERO;
+    let mut throughput = Vec3::ONE;
+    // Density of the direction that led here, for MIS; delta scattering
+    // (and the camera) gives full weight to what is hit.
+    let mut prev_pdf = 0.0f32;
+    let mut prev_delta = true;
+    let mut bounce = 0u32;
+    loop {
+        // Trace the ray and find the closest surface; the environment otherwise.
+        let Some(hit) = intersect_closest(kg, o, d, f32::INFINITY) else {
+            let le = env_radiance(kg, d);
+            if le != Vec3::ZERO {
+                let w = if prev_delta {
+                    1.0
+                } else {
+                    power_heuristic(1.0, prev_pdf, 1.0, env_pdf(kg, d))
+                };
+                radiance += throughput * le * w;
+            }
+            break;
+        };
+        let sp = surface_point(kg, &hit, d);
+
+        // Emission seen by this ray, weighted against light sampling.
+        let le = emission(kg, sp.material, sp.uv, sp.front);
+        if le != Vec3::ZERO {
+            let w = if prev_delta {
+                1.0
+            } else {
+                let cos_light = sp.ng.dot(d);
+                power_heuristic(
+                    1.0,
+                    prev_pdf,
+                    1.0,
+                    triangle_light_pdf(kg, hit.prim, sp.area, hit.t, cos_light),
+                )
+            };
+            radiance += throughput * le * w;
+        }
+        if bounce >= integ.max_bounces {
+            break;
+        }
+        let base = sobol::DIMS_BASE + sobol::DIMS_PER_BOUNCE * bounce;
+
+        // Build the BSDF in a shading frame on the side the ray came from
+        // (glass keeps the outside frame and sees which side from wo).
+        let mat = &kg.materials[sp.material as usize];
+        let mut color = Vec3::from_slice(&mat.base_color[..3]);
+        if mat.base_color_texture != NONE {
+            color *= eval_texture(kg, mat.base_color_texture, sp.uv, WrapV::Repeat).truncate();
+        }
+        let wo = -d;
+        let (bsdf, ng) = match mat.kind {
+            material_kind::DIELECTRIC => (
+                Bsdf::Dielectric {
+                    eta: mat.ior,
+                    tint: color,
+                },
+                sp.ng,
+            ),
+            material_kind::CONDUCTOR => (
+                Bsdf::Conductor {
+                    f0: color,
+                    alpha: mat.alpha,
+                },
+                if sp.front { sp.ng } else { -sp.ng },
+            ),
+            _ => (
+                Bsdf::Diffuse { albedo: color },
+                if sp.front { sp.ng } else { -sp.ng },
+            ),
+        };
+        let ns = if ng.dot(sp.ns) < 0.0 { -sp.ns } else { sp.ns };
+        // A shading normal bent away from the viewer gives no usable frame.
+        let n = if ns.dot(wo).signum() == ng.dot(wo).signum() {
+            ns
+        } else {
+            ng
+        };
+        let frame = Frame::from_normal(n.into());
+        let wo_local = frame.to_local(wo.into());
+
+        // Sample direct light (next-event estimation), weighted against BSDF sampling.
+        if !bsdf.is_delta() {
+            let u_pick = dims.get(base + sobol::LIGHT_PICK);
+            if let Some(ls) = sample_light(kg, sp.p, u_pick, dims.get2(base + sobol::LIGHT_U)) {
+                let same_side = ls.wi.dot(ng) > 0.0;
+                let (f, bsdf_pdf) = bsdf.eval(wo_local, frame.to_local(ls.wi.into()));
+                if same_side && f != Vec3::ZERO {
+                    let origin = offset_ray_origin(sp.p, ng);
+                    let tmax = if ls.dist.is_finite() {
+                        ls.dist * (1.0 - 1e-4)
+                    } else {
+                        f32::INFINITY
+                    };
+                    if !occluded(kg, origin, ls.wi, tmax) {
+                        let w = power_heuristic(1.0, ls.pdf, 1.0, bsdf_pdf);
+                        radiance += throughput * f * ls.radiance * (w / ls.pdf);
+                    }
+                }
+            }
+        }
+
+        // Sample the BSDF for the next direction.
+        let Some(bs) = bsdf.sample(
+            wo_local,
+            dims.get2(base + sobol::BSDF_U),
+            dims.get(base + sobol::BSDF_LOBE),
+        ) else {
+            break;
+        };
+        let wi = Vec3A::from(frame.to_world(bs.wi));
+        // Reflection must leave on the viewer's side of the true surface,
+        // transmission on the other: anything else leaks light.
+        let leaves_front = wi.dot(ng) > 0.0;
+        let reflects = bs.wi.z * wo_local.z > 0.0;
+        if leaves_front != (reflects == (wo.dot(ng) > 0.0)) || bs.weight == Vec3::ZERO {
+            break;
+        }
+        throughput *= bs.weight;
+        prev_pdf = bs.pdf;
+        prev_delta = bs.delta;
+        bounce += 1;
+
+        // Possibly end the path with Russian roulette.
+        if bounce > integ.rr_start_bounce {
+            let q = max_component(throughput).min(1.0);
+            if !(q > 0.0) || dims.get(base + sobol::TERMINATE) >= q {
+                break;
+            }
+            throughput /= q;
+        }
+        o = offset_ray_origin(sp.p, if leaves_front { ng } else { -ng });
+        d = wi;
+    }
+    radiance
+}

@@ -1,0 +1,203 @@
+//! Lights for next-event estimation: emissive triangles and the environment
+//! (a constant colour, or an equirectangular map importance-sampled from a
+//! piecewise-constant 2D table), picked by a power-proportional CDF.
+
+use super::texture::{eval_texture, WrapV};
+use crate::layout::{light_kind, material_flags, KernelGlobals, NONE};
+use crate::sampling::{
+    sample_cdf, sample_uniform_sphere, sample_uniform_triangle, uniform_sphere_pdf,
+};
+use glam::{Vec2, Vec3, Vec3A};
+use std::f32::consts::PI;
+
+/// A sampled direction towards a light.
+#[derive(Clone, Copy, Debug)]
+pub struct LightSample {
+    pub wi: Vec3A,
+    /// Distance to the sampled point; infinite for the environment.
+    pub dist: f32,
+    pub radiance: Vec3,
+    /// Solid-angle density, including the probability of picking the light.
+    pub pdf: f32,
+}
+
+/// Radiance emitted by material `m` at texture coordinate `uv`, seen from the
+/// front side or not.
+#[inline]
+pub fn emission(kg: &KernelGlobals<'_>, m: u32, uv: Vec2, front: bool) -> Vec3 {
+    let mat = &kg.materials[m as usize];
+    let e = Vec3::from_slice(&mat.emission[..3]);
+    if e == Vec3::ZERO || (!front && mat.flags & material_flags::EMISSION_TWO_SIDED == 0) {
+        return Vec3::ZERO;
+    }
+    if mat.emission_texture == NONE {
+        e
+    } else {
+        e * eval_texture(kg, mat.emission_texture, uv, WrapV::Repeat).truncate()
+    }
+}
+
+/// World direction to map direction (undo the rotation about +y).
+#[inline]
+fn to_map(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3A {
+    let env = &kg.environment[0];
+    let (c, s) = (env.rotation_cos, env.rotation_sin);
+    Vec3A::new(c * d.x - s * d.z, d.y, s * d.x + c * d.z)
+}
+
+#[inline]
+fn from_map(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3A {
+    let env = &kg.environment[0];
+    let (c, s) = (env.rotation_cos, env.rotation_sin);
+    Vec3A::new(c * d.x + s * d.z, d.y, -s * d.x + c * d.z)
+}
+
+/// Texture coordinates (u right, t down the rows) of a unit map direction,
+/// Blender's equirectangular convention: u = 0.5 + atan2(z, x) / 2pi,
+/// t = acos(y) / pi (row 0 looks straight up).
+#[inline]
+fn equirect_uv(d: Vec3A) -> Vec2 {
+    Vec2::new(
+        0.5 + d.z.atan2(d.x) * (0.5 / PI),
+        d.y.clamp(-1.0, 1.0).acos() * (1.0 / PI),
+    )
+}
+
+/// Radiance arriving from the environment along unit direction `d`.
+#[inline]
+pub fn env_radiance(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3 {
+    let env = &kg.environment[0];
+    let color = Vec3::from_slice(&env.color[..3]);
+    if env.texture == NONE {
+        return color;
+    }
+    let uv = equirect_uv(to_map(kg, d));
+    color * eval_texture(kg, env.texture, uv, WrapV::Clamp).truncate()
+}
+
+/// Solid-angle density of sampling the environment towards `d`, excluding
+/// the light selection probability.
+#[inline]
+fn env_direction_pdf(kg: &KernelGlobals<'_>, d: Vec3A) -> f32 {
+    let env = &kg.environment[0];
+    if env.texture == NONE {
+        return uniform_sphere_pdf();
+    }
+    let (w, h) = (env.table_width as usize, env.table_height as usize);
+    let md = to_map(kg, d);
+    let uv = equirect_uv(md);
+    let sin_theta = (1.0 - md.y * md.y).max(0.0).sqrt();
+    if sin_theta <= 0.0 {
+        return 0.0;
+    }
+    let col = ((uv.x - uv.x.floor()) * w as f32).min(w as f32 - 1.0) as usize;
+    let row = (uv.y * h as f32).min(h as f32 - 1.0) as usize;
+    let marginal = kg.env_marginal_cdf[row + 1] - kg.env_marginal_cdf[row];
+    let cond = &kg.env_conditional_cdf[row * (w + 1)..];
+    let conditional = cond[col + 1] - cond[col];
+    marginal * h as f32 * conditional * w as f32 / (2.0 * PI * PI * sin_theta)
+}
+
+/// Density with which [`sample_light`] picks direction `d` on the environment.
+#[inline]
+pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A) -> f32 {
+    let env = &kg.environment[0];
+    match kg.lights.get(env.light as usize) {
+        Some(l) => l.pmf * env_direction_pdf(kg, d),
+        None => 0.0,
+    }
+}
+
+/// Density with which [`sample_light`] picks the point at distance `dist`
+/// along a ray that hit emissive triangle `prim` with cosine `cos_light`.
+#[inline]
+pub fn triangle_light_pdf(
+    kg: &KernelGlobals<'_>,
+    prim: u32,
+    area: f32,
+    dist: f32,
+    cos_light: f32,
+) -> f32 {
+    let Some(&light) = kg.tri_lights.get(prim as usize) else {
+        return 0.0;
+    };
+    match kg.lights.get(light as usize) {
+        Some(l) if area > 0.0 && cos_light != 0.0 => l.pmf * dist * dist / (area * cos_light.abs()),
+        _ => 0.0,
+    }
+}
+
+/// Pick a light with `u_pick` and a point or direction on it with `u`, as
+/// seen from `p`. `None` when nothing can be sampled or the sample carries no
+/// light (back side of a one-sided emitter, degenerate geometry).
+#[inline]
+pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> Option<LightSample> {
+    if kg.lights.is_empty() {
+        return None;
+    }
+    let (index, pmf, _) = sample_cdf(kg.light_cdf, u_pick);
+    let light = kg.lights.get(index)?;
+    match light.kind {
+        light_kind::TRIANGLE => {
+            let prim = light.index as usize;
+            let tri = &kg.triangles[prim];
+            let v0 = Vec3A::from_slice(&tri.v0[..3]);
+            let e1 = Vec3A::from_slice(&tri.e1[..3]);
+            let e2 = Vec3A::from_slice(&tri.e2[..3]);
+            let (b1, b2) = sample_uniform_triangle(u);
+            let q = v0 + b1 * e1 + b2 * e2;
+            let cross = e1.cross(e2);
+            let area = 0.5 * cross.length();
+            let to_light = q - p;
+            let dist2 = to_light.length_squared();
+            if area <= 0.0 || dist2 <= 0.0 {
+                return None;
+            }
+            let dist = dist2.sqrt();
+            let wi = to_light / dist;
+            let cos_light = -cross.normalize().dot(wi);
+            let tv = &kg.tri_verts[prim];
+            let uv_at = |i: usize| Vec2::from_array(kg.uvs[tv.v[i] as usize]);
+            let uv = (1.0 - b1 - b2) * uv_at(0) + b1 * uv_at(1) + b2 * uv_at(2);
+            let radiance = emission(kg, tv.material, uv, cos_light > 0.0);
+            if radiance == Vec3::ZERO || cos_light == 0.0 {
+                return None;
+            }
+            let pdf = pmf * dist2 / (area * cos_light.abs());
+            Some(LightSample {
+                wi,
+                dist,
+                radiance,
+                pdf,
+            })
+        }
+        _ => {
+            let env = &kg.environment[0];
+            let (wi, pdf) = if env.texture == NONE {
+                (Vec3A::from(sample_uniform_sphere(u)), uniform_sphere_pdf())
+            } else {
+                let (w, h) = (env.table_width as usize, env.table_height as usize);
+                let (row, _, v_in) = sample_cdf(kg.env_marginal_cdf, u.y);
+                let (col, _, u_in) = sample_cdf(
+                    &kg.env_conditional_cdf[row * (w + 1)..(row + 1) * (w + 1)],
+                    u.x,
+                );
+                let tu = (col as f32 + u_in) / w as f32;
+                let tv = (row as f32 + v_in) / h as f32;
+                let (sin_t, cos_t) = (PI * tv).sin_cos();
+                let (sin_p, cos_p) = (2.0 * PI * (tu - 0.5)).sin_cos();
+                let wi = from_map(kg, Vec3A::new(sin_t * cos_p, cos_t, sin_t * sin_p));
+                (wi, env_direction_pdf(kg, wi))
+            };
+            if !(pdf > 0.0) {
+                return None;
+            }
+            Some(LightSample {
+                wi,
+                dist: f32::INFINITY,
+                radiance: env_radiance(kg, wi),
+                pdf: pmf * pdf,
+            })
+        }
+    }
+}

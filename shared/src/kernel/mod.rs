@@ -1,0 +1,17 @@
+//! The path-tracing kernel: one pixel, a range of samples, everything read
+//! from a [`KernelGlobals`] view. The host's devices and the coprocessor call
+//! the same [`path_trace`], so both sides have every feature.
+//!
+//! Submodules follow Cycles' kernel layout: `camera` (primary rays), `bvh`
+//! (CWBVH traversal over arena nodes), `geometry` (hit points and shading
+//! frames), `texture` (byte and float images), `light` (next-event sampling
+//! of triangles and the environment), `integrator` (the path loop).
+
+pub mod bvh;
+pub mod camera;
+pub mod geometry;
+pub mod integrator;
+pub mod light;
+pub mod texture;
+
+pub use integrator::{path_trace, sample_radiance};

@@ -1,0 +1,320 @@
+//! KernelGlobals: every array the kernel reads, as plain `#[repr(C)]` data.
+//!
+//! The section list below is the single source of truth (like Cycles'
+//! `kernel/data_arrays.h`): the [`sections!`] macro turns it into the
+//! [`SectionId`] enum, the borrowed [`KernelGlobals`] view the kernel reads,
+//! and the owned [`KernelData`] the host builds. Every element type is `Pod`,
+//! has no pointers (only `u32`/`u64` indices into other sections), and its
+//! size is asserted at compile time, so both sides of the offload boundary
+//! agree on the bytes.
+//!
+//! Conventions shared by all sections:
+//! - every per-triangle array is in BVH primitive order: the CWBVH leaf
+//!   primitive id is the triangle index (`prim_order` maps it back to the
+//!   triangle's index in the imported scene);
+//! - `NONE` (`u32::MAX`) marks an absent optional index;
+//! - vectors are `[f32; 4]` with an unused `w` where alignment matters, as in
+//!   Cycles' `float4`.
+
+use bytemuck::{Pod, Zeroable};
+pub use obvhs::cwbvh::node::CwBvhNode;
+
+/// An absent optional index (texture, light).
+pub const NONE: u32 = u32::MAX;
+
+/// Thin-lens perspective camera and the image it covers.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct KCamera {
+    pub position: [f32; 4],
+    /// Unit vectors of the camera frame: `forward` looks into the scene,
+    /// `right` is +x on the image, `up` is +y (the top row).
+    pub forward: [f32; 4],
+    pub right: [f32; 4],
+    pub up: [f32; 4],
+    /// tan(vertical field of view / 2).
+    pub tan_half_fov_y: f32,
+    /// Lens radius in scene units, 0 for a pinhole.
+    pub lens_radius: f32,
+    /// Distance from the lens to the plane in focus.
+    pub focus_distance: f32,
+    /// Image size in pixels (the full frame, not a tile).
+    pub width: u32,
+    pub height: u32,
+    pub pad: [u32; 3],
+}
+
+/// Integrator settings.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct KIntegrator {
+    /// Scattering events after the camera ray; 0 shows only what is seen directly.
+    pub max_bounces: u32,
+    /// First bounce at which Russian roulette may end a path.
+    pub rr_start_bounce: u32,
+    /// Seed of the per-pixel Cranley-Patterson rotation.
+    pub seed: u32,
+    /// Number of Sobol dimensions in `sobol_directions` (32 words each).
+    pub sobol_dimensions: u32,
+    /// Sum of the emitted power of all lights (selection normaliser), informative.
+    pub total_light_power: f32,
+    pub pad: [u32; 3],
+}
+
+/// Triangle geometry for intersection: first vertex and two edges.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct KTriangle {
+    pub v0: [f32; 4],
+    pub e1: [f32; 4],
+    pub e2: [f32; 4],
+}
+
+/// Triangle shading data: vertex indices (into `normals` and `uvs`) and material.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct KTriVerts {
+    pub v: [u32; 3],
+    pub material: u32,
+}
+
+/// Material kinds (`KMaterial::kind`).
+pub mod material_kind {
+    pub const DIFFUSE: u32 = 0;
+    pub const CONDUCTOR: u32 = 1;
+    pub const DIELECTRIC: u32 = 2;
+    pub const COUNT: u32 = 3;
+}
+
+/// Material flags (`KMaterial::flags`).
+pub mod material_flags {
+    /// Emission leaves both sides of the surface, not only the front.
+    pub const EMISSION_TWO_SIDED: u32 = 1;
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct KMaterial {
+    /// Linear RGB base colour (albedo, conductor F0, or glass tint).
+    pub base_color: [f32; 4],
+    /// Emitted radiance, linear RGB.
+    pub emission: [f32; 4],
+    pub kind: u32,
+    /// Index into `textures` or `NONE`.
+    pub base_color_texture: u32,
+    /// Index into `textures` or `NONE`.
+    pub emission_texture: u32,
+    pub flags: u32,
+    /// GGX alpha (perceptual roughness squared).
+    pub alpha: f32,
+    /// Index of refraction (inside / outside).
+    pub ior: f32,
+    pub pad: [u32; 2],
+}
+
+/// Texture formats (`KTexture::format`).
+pub mod texture_format {
+    /// 8-bit RGBA in `byte_texels`, colour channels sRGB-encoded.
+    pub const RGBA8_SRGB: u32 = 0;
+    /// 8-bit RGBA in `byte_texels`, linear.
+    pub const RGBA8_LINEAR: u32 = 1;
+    /// f32 RGBA in `float_texels`, linear.
+    pub const RGBA32F: u32 = 2;
+    pub const COUNT: u32 = 3;
+}
+
+/// One texture: a `width x height` block of texels starting at `offset` in
+/// `byte_texels` or `float_texels` (rows from the top, v = 0 is row 0).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct KTexture {
+    pub offset: u64,
+    pub width: u32,
+    pub height: u32,
+    pub format: u32,
+    pub pad: [u32; 3],
+}
+
+/// Light kinds (`KLight::kind`).
+pub mod light_kind {
+    /// An emissive triangle, `index` into `triangles`.
+    pub const TRIANGLE: u32 = 0;
+    /// The environment (the `environment` section).
+    pub const ENVIRONMENT: u32 = 1;
+    pub const COUNT: u32 = 2;
+}
+
+/// One light for next-event estimation; lights are picked by `light_cdf`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct KLight {
+    pub kind: u32,
+    pub index: u32,
+    /// Probability of picking this light (the width of its `light_cdf` bin).
+    pub pmf: f32,
+    pub pad: u32,
+}
+
+/// The world seen by rays leaving the scene.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct KEnvironment {
+    /// Constant radiance when `texture` is `NONE`, else the map's multiplier.
+    pub color: [f32; 4],
+    /// Equirectangular map, index into `textures`, or `NONE`.
+    pub texture: u32,
+    /// Index into `lights`, or `NONE` when the environment is black.
+    pub light: u32,
+    /// Rotation about +y applied to the map: cos and sin of the angle.
+    pub rotation_cos: f32,
+    pub rotation_sin: f32,
+    /// Size of the importance table (`env_marginal_cdf` has `height + 1`
+    /// entries, `env_conditional_cdf` `height * (width + 1)`); 0 when constant.
+    pub table_width: u32,
+    pub table_height: u32,
+    pub pad: [u32; 2],
+}
+
+const _: () = {
+    assert!(core::mem::size_of::<KCamera>() == 96);
+    assert!(core::mem::size_of::<KIntegrator>() == 32);
+    assert!(core::mem::size_of::<KTriangle>() == 48);
+    assert!(core::mem::size_of::<KTriVerts>() == 16);
+    assert!(core::mem::size_of::<KMaterial>() == 64);
+    assert!(core::mem::size_of::<KTexture>() == 32);
+    assert!(core::mem::size_of::<KLight>() == 16);
+    assert!(core::mem::size_of::<KEnvironment>() == 48);
+    assert!(core::mem::size_of::<CwBvhNode>() == 80);
+};
+
+/// Declares the sections once and derives everything that lists them.
+macro_rules! sections {
+    ($( $(#[$doc:meta])* $id:ident = $num:literal, $field:ident: $ty:ty; )*) => {
+        /// The sections of an arena, in the order they are stored.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+        #[repr(u32)]
+        pub enum SectionId { $( $(#[$doc])* $id = $num, )* }
+
+        impl SectionId {
+            pub const ALL: &'static [SectionId] = &[$(SectionId::$id),*];
+            pub const COUNT: usize = Self::ALL.len();
+
+            /// The section's field name in KernelGlobals, e.g. `"camera"`.
+            pub fn name(self) -> &'static str {
+                match self { $(SectionId::$id => stringify!($field),)* }
+            }
+
+            /// Size in bytes of one element.
+            pub fn element_size(self) -> usize {
+                match self { $(SectionId::$id => core::mem::size_of::<$ty>(),)* }
+            }
+
+            /// Required alignment in bytes of the section's start.
+            pub fn align(self) -> usize {
+                match self { $(SectionId::$id => core::mem::align_of::<$ty>(),)* }
+            }
+
+            pub fn from_u32(v: u32) -> Option<SectionId> {
+                match v { $($num => Some(SectionId::$id),)* _ => None }
+            }
+
+            /// Parse a section name as printed by [`SectionId::name`].
+            pub fn from_name(name: &str) -> Option<SectionId> {
+                Self::ALL.iter().copied().find(|s| s.name() == name)
+            }
+        }
+
+        impl core::fmt::Display for SectionId {
+            fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+
+        /// The kernel's read-only view of a scene: borrowed slices, usually
+        /// straight out of an arena (see [`crate::arena::decode`]).
+        #[derive(Clone, Copy, Debug)]
+        pub struct KernelGlobals<'a> { $( $(#[$doc])* pub $field: &'a [$ty], )* }
+
+        /// The owned form of [`KernelGlobals`], built by the host.
+        #[derive(Clone, Debug, Default)]
+        pub struct KernelData { $( $(#[$doc])* pub $field: Vec<$ty>, )* }
+
+        impl KernelData {
+            pub fn view(&self) -> KernelGlobals<'_> {
+                KernelGlobals { $( $field: &self.$field, )* }
+            }
+        }
+
+        impl<'a> KernelGlobals<'a> {
+            /// The raw bytes and element count of one section.
+            pub fn section_bytes(&self, id: SectionId) -> (&'a [u8], usize) {
+                match id { $(SectionId::$id => (bytemuck::cast_slice(self.$field), self.$field.len()),)* }
+            }
+
+            /// Build a view from one byte slice per section (in [`SectionId::ALL`]
+            /// order). Fails with the section whose bytes are misaligned or
+            /// not a whole number of elements.
+            pub(crate) fn from_section_bytes(parts: &[&'a [u8]; SectionId::COUNT]) -> Result<Self, SectionId> {
+                let mut i = 0usize;
+                $(
+                    let $field: &'a [$ty] = bytemuck::try_cast_slice(parts[i]).map_err(|_| SectionId::$id)?;
+                    i += 1;
+                )*
+                let _ = i;
+                Ok(KernelGlobals { $($field,)* })
+            }
+        }
+    };
+}
+
+sections! {
+    /// Exactly one camera.
+    Camera = 0, camera: KCamera;
+    /// Exactly one set of integrator settings.
+    Integrator = 1, integrator: KIntegrator;
+    /// obvhs compressed wide BVH (CWBVH) nodes, root first.
+    BvhNodes = 2, bvh_nodes: CwBvhNode;
+    /// For each triangle slot (BVH order), the triangle's index in the imported scene.
+    PrimOrder = 3, prim_order: u32;
+    /// Intersection geometry per triangle.
+    Triangles = 4, triangles: KTriangle;
+    /// Shading indices and material per triangle.
+    TriVerts = 5, tri_verts: KTriVerts;
+    /// Per-vertex unit shading normals.
+    Normals = 6, normals: [f32; 3];
+    /// Per-vertex texture coordinates.
+    Uvs = 7, uvs: [f32; 2];
+    Materials = 8, materials: KMaterial;
+    Textures = 9, textures: KTexture;
+    /// RGBA8 texels of all byte textures.
+    ByteTexels = 10, byte_texels: [u8; 4];
+    /// RGBA f32 texels of all float textures.
+    FloatTexels = 11, float_texels: [f32; 4];
+    Lights = 12, lights: KLight;
+    /// Light selection CDF: `lights.len() + 1` entries from 0 to 1 (empty without lights).
+    LightCdf = 13, light_cdf: f32;
+    /// For each triangle, its index in `lights` or `NONE` (empty without emissive triangles).
+    TriLights = 14, tri_lights: u32;
+    /// Exactly one environment.
+    Environment = 15, environment: KEnvironment;
+    /// Row CDF of the environment importance table.
+    EnvMarginalCdf = 16, env_marginal_cdf: f32;
+    /// Per-row column CDFs of the environment importance table.
+    EnvConditionalCdf = 17, env_conditional_cdf: f32;
+    /// Sobol direction numbers, 32 per dimension.
+    SobolDirections = 18, sobol_directions: u32;
+}
+
+/// A hash of the layout (section list, element sizes and alignments), stored
+/// in the arena header so that two builds that disagree on the bytes refuse
+/// each other's arenas.
+pub fn layout_hash() -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    for &s in SectionId::ALL {
+        h.update(s.name().as_bytes());
+        h.update(&(s as u32).to_le_bytes());
+        h.update(&(s.element_size() as u32).to_le_bytes());
+        h.update(&(s.align() as u32).to_le_bytes());
+    }
+    h.finalize()
+}

@@ -1,0 +1,17 @@
+//! Phitrace kernel crate: everything both the host and the coprocessor link.
+//!
+//! KernelGlobals layout and the flat arena ([`layout`], [`arena`]), the Sobol
+//! quasi-Monte Carlo sampler ([`sobol`]), BSDFs and sampling helpers
+//! ([`bsdf`], [`sampling`]), and the path-tracing kernel ([`kernel`]).
+//! No threads, no processes, no files, no clocks: only data and math.
+
+pub mod arena;
+pub mod bsdf;
+pub mod layout;
+pub mod sampling;
+pub mod sobol;
+
+pub use arena::{decode, encode, ArenaBuf, ArenaError};
+pub use layout::{KernelData, KernelGlobals, SectionId};
+pub mod film;
+pub mod kernel;

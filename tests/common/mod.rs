@@ -1,0 +1,45 @@
+//! Shared helpers of the integration tests.
+#![allow(dead_code)]
+
+use phitrace::build::{build, KernelSettings};
+use phitrace::device::DeviceSpec;
+use phitrace::render::{render, Film, Progress, RenderOptions};
+use phitrace::scene::Scene;
+use phitrace_shared::arena::{decode, encode};
+
+pub fn settings(width: u32, height: u32, max_bounces: u32) -> KernelSettings {
+    KernelSettings {
+        width,
+        height,
+        max_bounces,
+        ..Default::default()
+    }
+}
+
+pub fn options(device: &str, samples: u32, tile: u32) -> RenderOptions {
+    RenderOptions {
+        device: device.parse::<DeviceSpec>().unwrap(),
+        samples,
+        tile: (tile, tile),
+        subtile: (8, 8),
+        passes: 1,
+        pin: false,
+    }
+}
+
+/// Build, encode, decode and render, as the CLI does.
+pub fn render_scene(scene: &Scene, settings: &KernelSettings, opts: &RenderOptions) -> Film {
+    let (kd, _) = build(scene, settings).expect("scene builds");
+    let arena = encode(&kd.view());
+    let kg = decode(arena.as_bytes()).expect("arena decodes");
+    render(&kg, opts, &Progress::default()).0
+}
+
+/// Mean and standard error of the mean of one channel over all pixels.
+pub fn mean_and_error(film: &Film, channel: usize) -> (f64, f64) {
+    let v: Vec<f64> = film.to_rgba().iter().map(|p| p[channel] as f64).collect();
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, (var / n).sqrt())
+}
