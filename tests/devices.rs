@@ -73,3 +73,36 @@ fn seed_changes_the_noise_but_not_the_mean() {
     let (mb, eb) = mean_and_error(&b, 1);
     assert!((ma - mb).abs() < 5.0 * (ea * ea + eb * eb).sqrt() + 1e-3);
 }
+
+/// The coprocessor's dynamic pixel loop gives the host's pixels, for any
+/// thread count (its threads oversubscribe the 2 cores here on purpose).
+#[test]
+fn coprocessor_tile_loop_matches_the_host() {
+    use phitrace::build::build;
+    use phitrace_coprocessor::{path_trace_tile, TileRect};
+    let (kd, _) = build(&builtin::cornell(), &settings(24, 20, 4)).unwrap();
+    let arena = phitrace_shared::encode(&kd.view());
+    let kg = phitrace_shared::decode(arena.as_bytes()).unwrap();
+    let tile = phitrace::render::Tile {
+        x: 3,
+        y: 2,
+        w: 17,
+        h: 13,
+    };
+    let host = phitrace::render::render_tile(&kg, &tile, 0, 6);
+    for threads in [1, 3, 16] {
+        let cop = path_trace_tile(
+            &kg,
+            TileRect {
+                x: 3,
+                y: 2,
+                w: 17,
+                h: 13,
+            },
+            0,
+            6,
+            threads,
+        );
+        assert_eq!(cop, host, "{threads} coprocessor threads");
+    }
+}

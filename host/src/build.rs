@@ -499,7 +499,7 @@ fn build_environment(
                     scene.textures.len()
                 )));
             };
-            if !(strength.is_finite() && strength >= 0.0) || !rotation_deg.is_finite() {
+            if !(strength.is_finite() && strength >= 0.0 && rotation_deg.is_finite()) {
                 return Err(BuildError::Environment(format!(
                     "strength {strength} and rotation {rotation_deg} must be finite, strength >= 0"
                 )));

@@ -127,9 +127,10 @@ impl Default for Camera {
 pub enum Environment {
     /// Constant radiance from every direction.
     Color(Vec3),
-    /// An equirectangular map (Blender's orientation: for a unit direction
-    /// (x, y, z), u = 0.5 + atan2(z, x) / 2pi, v = 1 - acos(y) / pi, where v = 1
-    /// is the top row), scaled by `strength` and rotated about +y.
+    /// An equirectangular map in Blender's orientation: for a unit direction
+    /// (x, y, z), u = 0.5 + atan2(z, x) / 2pi and v = 1 - acos(y) / pi, with
+    /// u = 0 the left column and v = 1 the top row (row 0 of the texels, which
+    /// looks straight up). Scaled by `strength`, rotated about +y.
     Map {
         texture: u32,
         strength: f32,

@@ -42,15 +42,49 @@ pub enum SobolTableError {
     },
 }
 
-/// The full table of all dimensions the embedded file provides, built once.
-fn full_table() -> Result<&'static [u32], SobolTableError> {
-    static TABLE: OnceLock<Result<Vec<u32>, SobolTableError>> = OnceLock::new();
-    TABLE
+/// The Joe-Kuo parameter files the `sobol` crate embeds: 100, 1000 and 21201
+/// dimensions. The shorter files are prefixes of the longest (a test checks
+/// it), so the table a render uses never depends on which one was read; the
+/// smallest that covers the request is decompressed, since reading the
+/// 21201-dimension file costs tens of milliseconds.
+#[derive(Clone, Copy)]
+enum Params {
+    Minimal,
+    Standard,
+    Extended,
+}
+
+impl Params {
+    fn dimensions(self) -> u32 {
+        match self {
+            Params::Minimal => 100,
+            Params::Standard => 1000,
+            Params::Extended => MAX_DIMENSIONS,
+        }
+    }
+
+    fn covering(dims: u32) -> Params {
+        [Params::Minimal, Params::Standard]
+            .into_iter()
+            .find(|p| dims <= p.dimensions())
+            .unwrap_or(Params::Extended)
+    }
+}
+
+/// The direction numbers of every dimension of one parameter file, computed once.
+fn table(params: Params) -> Result<&'static [u32], SobolTableError> {
+    static TABLES: [OnceLock<Result<Vec<u32>, SobolTableError>>; 3] =
+        [OnceLock::new(), OnceLock::new(), OnceLock::new()];
+    TABLES[params as usize]
         .get_or_init(|| {
-            let params = sobol::params::JoeKuoD6::extended();
-            let mut table = Vec::with_capacity(MAX_DIMENSIONS as usize * SOBOL_BITS);
+            let rows = match params {
+                Params::Minimal => sobol::params::JoeKuoD6::minimal(),
+                Params::Standard => sobol::params::JoeKuoD6::standard(),
+                Params::Extended => sobol::params::JoeKuoD6::extended(),
+            };
+            let mut table = Vec::with_capacity(params.dimensions() as usize * SOBOL_BITS);
             table.extend(van_der_corput_directions());
-            for (dim, row) in (1..).zip(&params.dim_params) {
+            for (dim, row) in (1..).zip(&rows.dim_params) {
                 let v = direction_numbers(row.m.len() as u32, row.a, &row.m)
                     .map_err(|source| SobolTableError::Row { dim, source })?;
                 table.extend(v);
@@ -61,14 +95,12 @@ fn full_table() -> Result<&'static [u32], SobolTableError> {
         .map_err(Clone::clone)
 }
 
-/// Flat direction table (`32 * dims` entries) of dimensions `0..dims`,
-/// `1 <= dims <= MAX_DIMENSIONS`.
 pub fn sobol_directions(dims: u32) -> Result<Vec<u32>, SobolTableError> {
     let too_many = SobolTableError::Dimensions { dims };
     if dims == 0 || dims > MAX_DIMENSIONS {
         return Err(too_many);
     }
-    full_table()?
+    table(Params::covering(dims))?
         .get(..dims as usize * SOBOL_BITS)
         .map(<[u32]>::to_vec)
         .ok_or(too_many)
@@ -102,6 +134,16 @@ mod tests {
             0x8800_0000,
         ];
         assert_eq!(t[32..37], published);
+    }
+
+    #[test]
+    fn shorter_parameter_files_are_prefixes_of_the_longest() {
+        let full = table(Params::Extended).unwrap();
+        for p in [Params::Minimal, Params::Standard] {
+            let t = table(p).unwrap();
+            assert_eq!(t.len(), p.dimensions() as usize * SOBOL_BITS);
+            assert_eq!(t, &full[..t.len()]);
+        }
     }
 
     #[test]

@@ -682,7 +682,7 @@ fn validate_cdf(section: SectionId, cdf: &[f32]) -> Result<(), ArenaError> {
         return Err(invalid(section, 0, "CDF must start at 0 and end at 1"));
     }
     for (i, pair) in cdf.windows(2).enumerate() {
-        if !(pair[1] >= pair[0]) || !pair[1].is_finite() {
+        if !pair[1].is_finite() || pair[1] < pair[0] {
             return Err(invalid(section, i + 1, "CDF is decreasing or not finite"));
         }
     }

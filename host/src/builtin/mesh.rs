@@ -3,9 +3,9 @@
 //! Every builder returns a [`Mesh`] in metres, centred on the origin in a
 //! canonical orientation (axes of revolution along +y) and with counter-clockwise
 //! winding seen from outside; place it with [`transform`]. Closed shapes are
-//! watertight in position; the `*_grid` and [`tube`] builders are also welded
-//! (one vertex per surface point, no uvs), which suits displacement and
-//! area-weighted normals.
+//! watertight in position; [`sphere_grid`], [`torus_grid`], [`tube`] and
+//! [`icosphere`] are also welded (one vertex per surface point, no uvs), which
+//! suits displacement and area-weighted normals.
 //!
 //! Parametric convention shared by the builders: for a surface `P(u, v)` the
 //! quad `(u, v) .. (u + du, v + dv)` is split into triangles whose normal is
@@ -388,7 +388,7 @@ pub fn sphere_grid(segments: u32, rings: u32, material: u32, f: impl Fn(f32, f32
 
 /// Vertex count of a [`sphere_grid`].
 pub fn sphere_grid_vertices(segments: u32, rings: u32) -> usize {
-    (segments * (rings - 1) + 2) as usize
+    (segments.max(3) * (rings.max(2) - 1) + 2) as usize
 }
 
 /// Triangle count of a [`sphere_grid`] (and of a [`tube`]).
@@ -465,7 +465,7 @@ pub fn tube(
     path: impl Fn(f32) -> Vec3,
     radius: impl Fn(f32) -> f32,
 ) -> Mesh {
-    let (segments, rings) = (segments.max(3), rings.max(4));
+    let (segments, rings) = (segments.max(3), rings.max(2));
     // Sample the centre line finely to measure it and to carry the frame.
     const SAMPLES: usize = 64;
     let pts: Vec<Vec3> = (0..=SAMPLES)
@@ -795,6 +795,63 @@ pub fn fbm(p: Vec3, octaves: u32, seed: u32, period: i32) -> f32 {
     sum / norm
 }
 
+/// 2D value noise in [-1, 1] (cheaper than [`value_noise`] for textures);
+/// `period` > 0 wraps the lattice in both axes.
+pub fn value_noise2(p: Vec2, seed: u32, period: i32) -> f32 {
+    let f = p.floor();
+    let t = p - f;
+    let w = t * t * t * (t * (t * 6.0 - 15.0) + 10.0);
+    let (ix, iy) = (f.x as i32, f.y as i32);
+    let wrap = |i: i32| if period > 0 { i.rem_euclid(period) } else { i };
+    let (x0, x1, y0, y1) = (wrap(ix), wrap(ix + 1), wrap(iy), wrap(iy + 1));
+    let h = |x, y| hash3(x, y, 0, seed);
+    let a = h(x0, y0) + (h(x1, y0) - h(x0, y0)) * w.x;
+    let b = h(x0, y1) + (h(x1, y1) - h(x0, y1)) * w.x;
+    2.0 * (a + (b - a) * w.y) - 1.0
+}
+
+/// Fractal sum of [`value_noise2`] octaves (see [`fbm`]).
+pub fn fbm2(p: Vec2, octaves: u32, seed: u32, period: i32) -> f32 {
+    let (mut sum, mut amp, mut norm, mut q, mut per) = (0.0, 1.0, 0.0, p, period);
+    for o in 0..octaves {
+        sum += amp * value_noise2(q, seed.wrapping_add(o * 1013), per);
+        norm += amp;
+        amp *= 0.5;
+        q *= 2.0;
+        per *= 2;
+    }
+    sum / norm
+}
+
+/// `f(i)` for `i` in `0..n`, computed on all available cores (thread `k` of
+/// `T` takes `i = k, k + T, ...`, which balances uneven items); the result
+/// does not depend on the number of threads.
+pub fn par_map<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |t| t.get())
+        .clamp(1, 16)
+        .min(n);
+    if threads <= 1 {
+        return (0..n).map(f).collect();
+    }
+    let f = &f;
+    let mut out: Vec<Option<T>> = (0..n).map(|_| None).collect();
+    std::thread::scope(|s| {
+        let workers: Vec<_> = (0..threads)
+            .map(|k| s.spawn(move || (k..n).step_by(threads).map(f).collect::<Vec<T>>()))
+            .collect();
+        for (k, w) in workers.into_iter().enumerate() {
+            let results = w.join().expect("par_map worker panicked");
+            for (j, r) in results.into_iter().enumerate() {
+                out[k + j * threads] = Some(r);
+            }
+        }
+    });
+    out.into_iter()
+        .map(|r| r.expect("every item computed"))
+        .collect()
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
@@ -827,6 +884,76 @@ pub(crate) mod tests {
             assert_eq!(uvs.len(), n, "{}: uvs length", m.name);
             assert!(uvs.iter().all(|t| t.is_finite()), "{}: NaN uv", m.name);
         }
+    }
+
+    /// Whole-scene checks: every mesh valid, material and texture indices in
+    /// range, texel counts matching the sizes, a sane camera.
+    pub(crate) fn check_scene(scene: &crate::scene::Scene) {
+        use crate::scene::{Environment, TextureData};
+        assert!(!scene.meshes.is_empty());
+        for m in &scene.meshes {
+            check_mesh(m);
+            assert!(
+                (m.material as usize) < scene.materials.len(),
+                "{}: material {}",
+                m.name,
+                m.material
+            );
+        }
+        let ntex = scene.textures.len() as u32;
+        for mat in &scene.materials {
+            assert!(
+                mat.base_color_texture.is_none_or(|t| t < ntex),
+                "{}: texture",
+                mat.name
+            );
+            assert!(
+                mat.emission_texture.is_none_or(|t| t < ntex),
+                "{}: texture",
+                mat.name
+            );
+            assert!(
+                mat.base_color.is_finite()
+                    && mat.emission.is_finite()
+                    && mat.emission.min_element() >= 0.0
+            );
+            assert!((0.0..=1.0).contains(&mat.roughness) && mat.ior >= 1.0);
+        }
+        for t in &scene.textures {
+            let n = (t.width * t.height) as usize;
+            assert!(t.width > 0 && t.height > 0);
+            match &t.data {
+                TextureData::Rgba8 { texels, .. } => {
+                    assert_eq!(texels.len(), n, "{}: texel count", t.name)
+                }
+                TextureData::RgbaF32(texels) => {
+                    assert_eq!(texels.len(), n, "{}: texel count", t.name);
+                    assert!(
+                        texels.iter().flatten().all(|c| c.is_finite() && *c >= 0.0),
+                        "{}: bad texel",
+                        t.name
+                    );
+                }
+            }
+        }
+        if let Environment::Map { texture, .. } = scene.environment {
+            assert!(texture < ntex);
+        }
+        let c = scene.camera;
+        assert!(c.position.distance(c.look_at) > 1e-3 && c.vfov_deg > 1.0 && c.vfov_deg < 120.0);
+    }
+
+    /// Where `p` lands in the camera's image as normalised device coordinates
+    /// in [-1, 1]^2 (x right, y up) for an image `aspect` wide, or `None` if
+    /// it is behind the camera.
+    pub(crate) fn project(camera: &crate::scene::Camera, p: Vec3, aspect: f32) -> Option<Vec2> {
+        let f = (camera.look_at - camera.position).normalize();
+        let r = f.cross(camera.up).normalize();
+        let u = r.cross(f);
+        let d = p - camera.position;
+        let z = d.dot(f);
+        let t = (0.5 * camera.vfov_deg.to_radians()).tan();
+        (z > 0.0).then(|| Vec2::new(d.dot(r) / (z * t * aspect), d.dot(u) / (z * t)))
     }
 
     /// A closed convex mesh around `centre`: volume close to `expected`, and
@@ -1132,143 +1259,5 @@ pub(crate) mod tests {
             lo >= -1.0 && hi <= 1.0 && hi - lo > 0.8,
             "range [{lo}, {hi}]"
         );
-    }
-}
-
-#[cfg(test)]
-pub(crate) mod preview {
-    //! TEMPORARY: a z-buffer rasteriser for eyeballing scenes.
-    use crate::scene::{MaterialKind, Scene, TextureData};
-    use glam::{Vec2, Vec3};
-
-    pub(crate) fn render(
-        scene: &Scene,
-        light: Vec3,
-        path: &str,
-        w: usize,
-        h: usize,
-        bg: &dyn Fn(Vec3) -> Vec3,
-    ) {
-        let cam = scene.camera;
-        let f = (cam.look_at - cam.position).normalize();
-        let r = f.cross(cam.up).normalize();
-        let u = r.cross(f);
-        let th = (cam.vfov_deg.to_radians() * 0.5).tan();
-        let aspect = w as f32 / h as f32;
-        let mut depth = vec![f32::INFINITY; w * h];
-        let mut color = vec![Vec3::ZERO; w * h];
-        for y in 0..h {
-            for x in 0..w {
-                let sx = ((x as f32 + 0.5) / w as f32 * 2.0 - 1.0) * th * aspect;
-                let sy = (1.0 - (y as f32 + 0.5) / h as f32 * 2.0) * th;
-                color[y * w + x] = bg((f + r * sx + u * sy).normalize());
-            }
-        }
-        let proj = |p: Vec3| {
-            let d = p - cam.position;
-            let z = d.dot(f);
-            let sx = (d.dot(r) / (z * th * aspect) * 0.5 + 0.5) * w as f32;
-            let sy = (0.5 - d.dot(u) / (z * th) * 0.5) * h as f32;
-            Vec3::new(sx, sy, z)
-        };
-        for m in &scene.meshes {
-            let mat = &scene.materials[m.material as usize];
-            let tex = mat.base_color_texture.map(|t| &scene.textures[t as usize]);
-            let pr: Vec<Vec3> = m.positions.iter().map(|&p| proj(p)).collect();
-            for &[a, b, c] in &m.indices {
-                let (pa, pb, pc) = (pr[a as usize], pr[b as usize], pr[c as usize]);
-                if pa.z < 0.05 || pb.z < 0.05 || pc.z < 0.05 {
-                    continue;
-                }
-                let area = (pb.x - pa.x) * (pc.y - pa.y) - (pb.y - pa.y) * (pc.x - pa.x);
-                if area.abs() < 1e-12 {
-                    continue;
-                }
-                let x0 = pa.x.min(pb.x).min(pc.x).floor().max(0.0) as i64;
-                let x1 = pa.x.max(pb.x).max(pc.x).ceil().min(w as f32 - 1.0) as i64;
-                let y0 = pa.y.min(pb.y).min(pc.y).floor().max(0.0) as i64;
-                let y1 = pa.y.max(pb.y).max(pc.y).ceil().min(h as f32 - 1.0) as i64;
-                let wp = [
-                    m.positions[a as usize],
-                    m.positions[b as usize],
-                    m.positions[c as usize],
-                ];
-                let face = (wp[1] - wp[0]).cross(wp[2] - wp[0]).normalize_or_zero();
-                for y in y0..=y1 {
-                    for x in x0..=x1 {
-                        let (px, py) = (x as f32 + 0.5, y as f32 + 0.5);
-                        let e0 = ((pb.x - px) * (pc.y - py) - (pb.y - py) * (pc.x - px)) / area;
-                        let e1 = ((pc.x - px) * (pa.y - py) - (pc.y - py) * (pa.x - px)) / area;
-                        let e2 = 1.0 - e0 - e1;
-                        if e0 < 0.0 || e1 < 0.0 || e2 < 0.0 {
-                            continue;
-                        }
-                        let iz = e0 / pa.z + e1 / pb.z + e2 / pc.z;
-                        let z = 1.0 / iz;
-                        let i = y as usize * w + x as usize;
-                        if z >= depth[i] {
-                            continue;
-                        }
-                        depth[i] = z;
-                        let bw = [e0 / pa.z * z, e1 / pb.z * z, e2 / pc.z * z];
-                        let mut n = match &m.normals {
-                            Some(ns) => (ns[a as usize] * bw[0]
-                                + ns[b as usize] * bw[1]
-                                + ns[c as usize] * bw[2])
-                                .normalize_or_zero(),
-                            None => face,
-                        };
-                        let view = (wp[0] - cam.position).normalize();
-                        let backface = face.dot(view) > 0.0;
-                        if n.dot(view) > 0.0 {
-                            n = -n;
-                        }
-                        let mut base = mat.base_color;
-                        if let (Some(t), Some(uvs)) = (tex, &m.uvs) {
-                            let uv: Vec2 = uvs[a as usize] * bw[0]
-                                + uvs[b as usize] * bw[1]
-                                + uvs[c as usize] * bw[2];
-                            let tx = ((uv.x.rem_euclid(1.0)) * t.width as f32) as usize
-                                % t.width as usize;
-                            let ty = ((uv.y.rem_euclid(1.0)) * t.height as f32) as usize
-                                % t.height as usize;
-                            if let TextureData::Rgba8 { texels, .. } = &t.data {
-                                let q = texels[ty * t.width as usize + tx];
-                                let dec = |c: u8| (c as f32 / 255.0).powf(2.2);
-                                base *= Vec3::new(dec(q[0]), dec(q[1]), dec(q[2]));
-                            }
-                        }
-                        let diff = n.dot(light).max(0.0);
-                        let refl = view - 2.0 * view.dot(n) * n;
-                        let c = match mat.kind {
-                            MaterialKind::Diffuse => base * (0.25 + 0.9 * diff) + mat.emission,
-                            MaterialKind::Conductor => {
-                                base * (0.15 + 0.5 * diff)
-                                    + base * 0.5 * bg(refl)
-                                    + Vec3::splat(refl.dot(light).max(0.0).powf(60.0) * 2.0)
-                            }
-                            MaterialKind::Dielectric => Vec3::new(0.15, 0.2, 0.25) + 0.3 * bg(refl),
-                        };
-                        color[i] = if backface && mat.emission == Vec3::ZERO {
-                            Vec3::new(1.0, 0.0, 1.0)
-                        } else {
-                            c
-                        };
-                    }
-                }
-            }
-        }
-        let file = std::fs::File::create(path).unwrap();
-        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
-        enc.set_color(png::ColorType::Rgb);
-        let mut wr = enc.write_header().unwrap();
-        let data: Vec<u8> = color
-            .iter()
-            .flat_map(|c| {
-                let t = *c / (Vec3::ONE + *c);
-                [t.x, t.y, t.z].map(|v| (v.powf(1.0 / 2.2) * 255.0) as u8)
-            })
-            .collect();
-        wr.write_image_data(&data).unwrap();
     }
 }

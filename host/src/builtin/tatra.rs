@@ -10,7 +10,7 @@ use std::f32::consts::{PI, TAU};
 
 use glam::{Affine3A, Quat, Vec2, Vec3};
 
-use super::mesh::{self, fbm, spow, value_noise};
+use super::mesh::{self, fbm, fbm2, spow, value_noise2};
 use crate::scene::{
     Camera, Environment, Material, MaterialKind, Mesh, Scene, Texture, TextureData,
 };
@@ -22,6 +22,10 @@ const INTERIOR: u32 = 3;
 const TYRE: u32 = 4;
 const GROUND: u32 = 5;
 
+const GROUND_TEXTURE: u32 = 0;
+const TYRE_TEXTURE: u32 = 1;
+const SKY_TEXTURE: u32 = 2;
+
 /// Half the body length, metres (the T87 is 4.74 m long).
 const HALF_LENGTH: f32 = 2.37;
 /// Axle positions (x), half tracks (z) and tyre outer radius, metres.
@@ -29,10 +33,12 @@ const AXLES: [f32; 2] = [1.45, -1.6];
 const TRACK: [f32; 2] = [0.66, 0.6];
 const WHEEL_RADIUS: f32 = 0.34;
 
-/// Sun elevation and azimuth (atan2(z, x)), degrees. Chosen on a texel centre
-/// of the 256 x 128 sky so the disk is centred there at every sky resolution.
-pub const SUN_ELEVATION_DEG: f32 = 34.453_125; // 90 - 180 * 39.5 / 128
-pub const SUN_AZIMUTH_DEG: f32 = 130.078_125; // 360 * 220.5 / 256 - 180
+/// Sun elevation and azimuth (atan2(z, x)), degrees: the centre of texel
+/// (220, 39) of the 256 x 128 sky (about 34.5 and 130 degrees), so that the
+/// brightest texel is centred on the disk at the low resolution too. Seen from
+/// the camera the sun is to the left, so the car's shadow falls to the right.
+pub const SUN_ELEVATION_DEG: f32 = 90.0 - 180.0 * 39.5 / 128.0;
+pub const SUN_AZIMUTH_DEG: f32 = 360.0 * 220.5 / 256.0 - 180.0;
 /// Sun angular radius, degrees.
 pub const SUN_RADIUS_DEG: f32 = 0.75;
 
@@ -55,10 +61,11 @@ pub fn tatra(detail: f32) -> Scene {
 
     let mut meshes = Vec::with_capacity(24);
     car(&mut meshes, &res);
-    meshes.push(ground(res(480.0, 24)));
+    meshes.push(ground(res(440.0, 24)));
 
     let ground_size = ((1024.0 * s).round() as u32).clamp(64, 2048);
     let sky_width = if detail >= 0.5 { 1024 } else { 256 };
+    // In the order of the *_TEXTURE indices.
     let textures = vec![
         ground_texture(ground_size),
         tyre_texture(((64.0 * s).round() as u32).clamp(16, 128)),
@@ -96,13 +103,13 @@ pub fn tatra(detail: f32) -> Scene {
         Material {
             name: "tyre".into(),
             base_color: Vec3::ONE,
-            base_color_texture: Some(1),
+            base_color_texture: Some(TYRE_TEXTURE),
             ..Default::default()
         },
         Material {
             name: "ground".into(),
             base_color: Vec3::ONE,
-            base_color_texture: Some(0),
+            base_color_texture: Some(GROUND_TEXTURE),
             ..Default::default()
         },
     ];
@@ -124,7 +131,7 @@ pub fn tatra(detail: f32) -> Scene {
         textures,
         camera,
         environment: Environment::Map {
-            texture: 2,
+            texture: SKY_TEXTURE,
             strength: 1.0,
             rotation_deg: 0.0,
         },
@@ -287,17 +294,16 @@ fn is_louvre(p: Vec3) -> bool {
 /// body (pillars are the gaps between the panes).
 fn is_window(p: Vec3) -> bool {
     let (x, y, z) = (p.x, p.y, p.z.abs());
-    let t = top(x);
-    if y < 1.0 || y > t - 0.06 {
+    if y < 1.0 {
         return false;
     }
-    // Windscreen: the forward slope of the cabin, three panes.
-    if (0.28..0.98).contains(&x) && z < 0.5 {
-        return !(0.165..0.2).contains(&z);
+    // Windscreen: the forward slope of the cabin below the roof header.
+    if (0.36..0.98).contains(&x) && z < 0.49 {
+        return !(0.16..0.2).contains(&z);
     }
     // Side windows between the A pillar and the fin's root, split by the B pillar.
-    let side = z > 0.52 && y > 1.02;
-    side && (-1.0..0.62).contains(&x) && !(-0.12..-0.04).contains(&x) && y < t - 0.1
+    let side = z > 0.55 && y > 1.02 && y < top(x) - 0.1;
+    side && (-1.0..0.62).contains(&x) && !(-0.12..-0.04).contains(&x)
 }
 
 /// Appends the car's meshes: body, windows, fin, wheels, bumpers, lights.
@@ -326,7 +332,7 @@ fn car(meshes: &mut Vec<Mesh>, res: &impl Fn(f32, u32) -> u32) {
     for k in 0..8 {
         let x = -1.1 - 0.085 * k as f32;
         let v = (-x / HALF_LENGTH).acos() / PI;
-        for side in [0.0f32, 1.0] {
+        for mirror in [false, true] {
             // From near the fin (u ~ 0) outward along the section (u ~ 1/4 is +z).
             let slat = mesh::tube(
                 res(12.0, 4),
@@ -341,7 +347,7 @@ fn car(meshes: &mut Vec<Mesh>, res: &impl Fn(f32, u32) -> u32) {
                         u *= want / p.z.abs().max(1e-3);
                         p = body_point(u, v);
                     }
-                    let u = if side > 0.0 { 1.0 - u } else { u };
+                    let u = if mirror { 1.0 - u } else { u };
                     body_point(u, v) + body_normal(u, v) * 0.004
                 },
                 |_| 0.011,
@@ -417,7 +423,7 @@ fn car(meshes: &mut Vec<Mesh>, res: &impl Fn(f32, u32) -> u32) {
         let path = outline(height, v_start, 0.025);
         let b = mesh::tube(
             res(48.0, 6),
-            res(384.0, 12),
+            res(256.0, 12),
             CHROME,
             |t| path.at(t),
             |_| 0.028,
@@ -559,46 +565,41 @@ fn ground(n: u32) -> Mesh {
 
 /// Tileable meadow: grass of varied tone, bare earth and pebbles (sRGB).
 fn ground_texture(size: u32) -> Texture {
-    let mut texels = Vec::with_capacity((size * size) as usize);
     let period = 8;
     let grass_dark = Vec3::new(0.035, 0.07, 0.015);
     let grass_light = Vec3::new(0.12, 0.17, 0.04);
     let dry = Vec3::new(0.2, 0.19, 0.08);
     let earth = Vec3::new(0.13, 0.09, 0.055);
     let pebble = Vec3::new(0.3, 0.28, 0.25);
-    for j in 0..size {
-        for i in 0..size {
-            let q = Vec2::new(i as f32, j as f32) / size as f32 * period as f32;
-            let at = |scale: f32, z: f32| Vec3::new(q.x * scale, q.y * scale, z);
-            let per = |scale: f32| (period as f32 * scale) as i32;
-            // Grass: patchy tone, tufts and single blades (streaked along v).
-            let tone = 0.5 + 0.5 * fbm(at(2.0, 0.0), 5, 1, per(2.0));
-            let tuft = 0.5 + 0.5 * fbm(at(24.0, 1.0), 3, 2, per(24.0));
-            let blade = 0.5
-                + 0.5
-                    * value_noise(
-                        Vec3::new(q.x * 160.0, q.y * 40.0, 2.0),
-                        3,
-                        per(160.0).min(per(40.0) * 4),
-                    );
-            let mut c = grass_dark
-                .lerp(grass_light, tone * (0.5 + 0.7 * tuft))
-                .lerp(dry, 0.4 * blade * tone);
-            c *= 0.55 + 0.6 * blade * tuft + 0.25 * tuft;
-            // Bare earth with grit and pebbles, soft-edged, with tufts left in it.
-            let bare = fbm(at(1.0, 3.0), 5, 3, period);
-            let bare = ((bare - 0.28 + 0.1 * tuft) / 0.08).clamp(0.0, 1.0);
-            let grit = 0.5 + 0.5 * fbm(at(64.0, 4.0), 2, 4, per(64.0));
+    let texel = |k: usize| {
+        let (i, j) = (k as u32 % size, k as u32 / size);
+        let q = Vec2::new(i as f32, j as f32) / size as f32 * period as f32;
+        let per = |scale: f32| (period as f32 * scale) as i32;
+        // Grass: patchy tone, tufts and single blades (streaked along v).
+        let tone = 0.5 + 0.5 * fbm2(q * 2.0, 5, 1, per(2.0));
+        let tuft = 0.5 + 0.5 * fbm2(q * 24.0, 3, 2, per(24.0));
+        let streak = Vec2::new(q.x * 160.0, q.y * 40.0);
+        let blade = 0.5 + 0.5 * value_noise2(streak, 3, per(40.0));
+        let mut c = grass_dark
+            .lerp(grass_light, tone * (0.5 + 0.7 * tuft))
+            .lerp(dry, 0.4 * blade * tone);
+        c *= 0.55 + 0.6 * blade * tuft + 0.25 * tuft;
+        // Bare earth with grit and pebbles, soft-edged, with tufts left in it.
+        let bare = fbm2(q + Vec2::splat(0.37), 5, 3, period);
+        let bare = ((bare - 0.28 + 0.1 * tuft) / 0.08).clamp(0.0, 1.0);
+        if bare > 0.0 {
+            let grit = 0.5 + 0.5 * fbm2(q * 64.0, 2, 4, per(64.0));
             let mut e = earth * (0.6 + 0.8 * grit);
-            let stone = value_noise(at(20.0, 5.0), 5, per(20.0));
+            let stone = value_noise2(q * 20.0, 5, per(20.0));
             if stone > 0.5 {
-                let lit = 0.75 + 0.5 * value_noise(at(80.0, 6.0), 6, per(80.0));
+                let lit = 0.75 + 0.5 * value_noise2(q * 80.0, 6, per(80.0));
                 e = e.lerp(pebble * lit, ((stone - 0.5) * 10.0).min(1.0));
             }
             c = c.lerp(e, bare);
-            texels.push(rgba8(c));
         }
-    }
+        rgba8(c)
+    };
+    let texels = mesh::par_map((size * size) as usize, texel);
     Texture {
         name: "meadow".into(),
         width: size,
@@ -616,7 +617,7 @@ fn tyre_texture(size: u32) -> Texture {
         let around = (v - 0.5).abs() * 2.0; // 1 on the tread, 0 at the rim
         for i in 0..size {
             let u = (i as f32 + 0.5) / size as f32;
-            let grain = 0.9 + 0.2 * value_noise(Vec3::new(u * 16.0, v * 16.0, 0.0), 9, 16);
+            let grain = 0.9 + 0.2 * value_noise2(Vec2::new(u, v) * 16.0, 9, 16);
             let mut c = Vec3::splat(0.035 * grain);
             if around > 0.8 {
                 // Tread: blocks separated by grooves across and along.
@@ -717,84 +718,244 @@ fn sky(width: u32, height: u32) -> Texture {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::builtin::mesh::tests::check_mesh;
+    use crate::builtin::mesh::tests::{assert_watertight, check_scene, project};
+
+    /// The car's meshes (everything but the ground).
+    fn car_meshes(s: &Scene) -> Vec<&Mesh> {
+        s.meshes.iter().filter(|m| m.material != GROUND).collect()
+    }
 
     #[test]
-    fn low_detail_is_small_and_valid() {
-        let s = tatra(0.01);
+    fn full_detail_matches_the_benchmark_size() {
+        let s = tatra(1.0);
         let n = s.triangle_count();
-        assert!(n >= 3000 && n < 40_000, "{n} triangles");
+        assert!(
+            (1_200_000..=1_400_000).contains(&n),
+            "{n} triangles at detail 1"
+        );
         assert_eq!(s.name, "tatra");
-        for m in &s.meshes {
-            check_mesh(m);
+        check_scene(&s);
+        // Textures: a 1024^2 sRGB ground, a tyre texture, a 2:1 HDR sky.
+        assert_eq!((s.textures[0].width, s.textures[0].height), (1024, 1024));
+        assert!(matches!(
+            s.textures[0].data,
+            TextureData::Rgba8 { srgb: true, .. }
+        ));
+        assert_eq!((s.textures[2].width, s.textures[2].height), (1024, 512));
+        assert!(matches!(s.textures[2].data, TextureData::RgbaF32(_)));
+        // Lit by the sky map only: nothing emits.
+        assert!(s.materials.iter().all(|m| m.emission == Vec3::ZERO));
+        let Environment::Map {
+            texture,
+            strength,
+            rotation_deg,
+        } = s.environment
+        else {
+            panic!("expected an environment map");
+        };
+        assert_eq!((texture, strength, rotation_deg), (SKY_TEXTURE, 1.0, 0.0));
+        let kinds = |k| s.materials.iter().filter(|m| m.kind == k).count();
+        assert!(kinds(MaterialKind::Dielectric) >= 1 && kinds(MaterialKind::Conductor) >= 2);
+        assert!(s
+            .materials
+            .iter()
+            .all(|m| m.kind != MaterialKind::Dielectric || m.ior == 1.5));
+    }
+
+    #[test]
+    fn triangle_count_scales_with_detail() {
+        // Extrapolated linearly, lower details land on the full-size count.
+        for d in [0.1f32, 0.25, 2.0] {
+            let per_unit = tatra(d).triangle_count() as f64 / d as f64;
+            assert!(
+                (1.2e6..1.45e6).contains(&per_unit),
+                "detail {d}: {per_unit} triangles per unit detail"
+            );
+        }
+        let tiny = tatra(0.01);
+        check_scene(&tiny);
+        let n = tiny.triangle_count();
+        assert!((3_000..40_000).contains(&n), "{n} triangles at detail 0.01");
+        assert!(tiny.textures[0].width >= 64 && tiny.textures[2].width == 256);
+        // Out-of-range detail is clamped, not trusted.
+        assert_eq!(tatra(-5.0).triangle_count(), tatra(1e-4).triangle_count());
+        assert!(tatra(1e-4).triangle_count() > 1000);
+    }
+
+    #[test]
+    fn generation_is_deterministic() {
+        let (a, b) = (tatra(0.02), tatra(0.02));
+        assert_eq!(a.meshes.len(), b.meshes.len());
+        for (x, y) in a.meshes.iter().zip(&b.meshes) {
+            assert_eq!(x.positions, y.positions);
+            assert_eq!(x.indices, y.indices);
+        }
+        let texels = |s: &Scene| match &s.textures[0].data {
+            TextureData::Rgba8 { texels, .. } => texels.clone(),
+            TextureData::RgbaF32(_) => unreachable!(),
+        };
+        assert_eq!(texels(&a), texels(&b));
+    }
+
+    #[test]
+    fn body_and_glass_are_closed_and_outward() {
+        let body = mesh::sphere_grid(160, 128, PAINT, body_point);
+        assert_watertight(&body);
+        let v = mesh::signed_volume(&body);
+        // A 4.7 x 1.7 x 1.3 m streamliner: a bit over half its bounding box.
+        assert!((4.0..7.5).contains(&v), "body volume {v} m^3");
+        let (lo, hi) = mesh::bounds([&body]);
+        assert!((hi.x - lo.x - 2.0 * HALF_LENGTH).abs() < 0.01);
+        assert!(
+            (1.5..1.8).contains(&(hi.z - lo.z)) && (1.45..1.6).contains(&hi.y),
+            "{lo} {hi}"
+        );
+        let (windows, _) = mesh::partition(&body, |c| is_window((c[0] + c[1] + c[2]) / 3.0));
+        let glass = mesh::shell(&windows, 0.002, 0.008, GLASS);
+        assert_watertight(&glass);
+        assert!(mesh::signed_volume(&glass) > 0.0);
+    }
+
+    #[test]
+    fn camera_frames_the_car_on_the_ground() {
+        let s = tatra(0.05);
+        let (lo, hi) = mesh::bounds(car_meshes(&s));
+        let centre = 0.5 * (lo + hi);
+        let ndc = project(&s.camera, centre, 16.0 / 9.0).expect("car behind the camera");
+        assert!(ndc.abs().max_element() < 0.3, "car centre at {ndc}");
+        // The whole car is in a 3:2 frame, and fills a good part of it.
+        let mut extent = Vec2::ZERO;
+        for k in 0..8 {
+            let corner = Vec3::select(glam::BVec3::new(k & 1 != 0, k & 2 != 0, k & 4 != 0), hi, lo);
+            let p = project(&s.camera, corner, 1.5).expect("corner behind the camera");
+            assert!(p.abs().max_element() < 1.0, "corner {corner} at {p}");
+            extent = extent.max(p.abs());
+        }
+        assert!(extent.x > 0.4, "car too small in frame: {extent}");
+        // Eye height, pinhole, and the car stands on the ground.
+        assert!((1.2..2.0).contains(&s.camera.position.y) && s.camera.aperture_radius == 0.0);
+        assert!((35.0..=40.0).contains(&s.camera.vfov_deg));
+        assert!(
+            lo.y.abs() < 0.01 && ground_height(0.0, 0.0) == 0.0,
+            "car bottom at {}",
+            lo.y
+        );
+        // The whole scene: 300 m of ground, gentle hills.
+        let (glo, ghi) = mesh::bounds(&s.meshes);
+        assert!((ghi.x - glo.x - 300.0).abs() < 0.5 && (ghi.z - glo.z - 300.0).abs() < 0.5);
+        assert!(
+            glo.y > -15.0 && ghi.y < 20.0,
+            "ground heights {glo} .. {ghi}"
+        );
+    }
+
+    /// Solid angle of the env-map texel in `row` of a `width x height` map.
+    fn texel_solid_angle(row: u32, width: u32, height: u32) -> f64 {
+        let theta = std::f64::consts::PI * (row as f64 + 0.5) / height as f64;
+        (std::f64::consts::TAU / width as f64)
+            * (std::f64::consts::PI / height as f64)
+            * theta.sin()
+    }
+
+    #[test]
+    fn brightest_sky_texel_is_the_sun() {
+        for width in [256u32, 1024] {
+            let sky = sky(width, width / 2);
+            let TextureData::RgbaF32(texels) = &sky.data else {
+                panic!("sky is not HDR")
+            };
+            let lum = |c: &[f32; 4]| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
+            let (k, _) = texels
+                .iter()
+                .enumerate()
+                .max_by(|a, b| lum(a.1).total_cmp(&lum(b.1)))
+                .unwrap();
+            let d = texel_direction(k as u32 % width, k as u32 / width, width, width / 2);
+            // Back through the documented mapping: u = 0.5 + atan2(z, x) / 2pi,
+            // v = 1 - acos(y) / pi, row 0 = v = 1 (the top).
+            let u = 0.5 + d.z.atan2(d.x) / TAU;
+            let v = 1.0 - d.y.acos() / PI;
+            assert!((u * width as f32 - 0.5 - (k as u32 % width) as f32).abs() < 1e-2);
+            assert!(
+                ((1.0 - v) * (width / 2) as f32 - 0.5 - (k as u32 / width) as f32).abs() < 1e-2
+            );
+            let angle = d.dot(sun_direction()).clamp(-1.0, 1.0).acos().to_degrees();
+            assert!(
+                angle < 1.0,
+                "{width}: brightest texel {angle} degrees from the sun"
+            );
+            let e = d.y.asin().to_degrees();
+            assert!((30.0..40.0).contains(&e), "sun elevation {e}");
         }
     }
-}
 
-#[cfg(test)]
-mod preview_tmp {
-    use super::*;
     #[test]
-    #[ignore]
-    fn preview_tatra() {
-        let d: f32 = std::env::var("DETAIL")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(0.2);
+    fn sun_dominates_and_sky_is_blue() {
+        let (w, h) = (1024u32, 512u32);
+        let map = sky(w, h);
+        let TextureData::RgbaF32(texels) = &map.data else {
+            panic!("sky is not HDR")
+        };
+        let sun = sun_direction();
+        let cos_r = (SUN_RADIUS_DEG.to_radians() * 2.0).cos();
+        // Irradiance on a horizontal plane from the sun texels and from the rest.
+        let (mut e_sun, mut e_sky, mut sky_mean, mut sky_omega) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for (k, c) in texels.iter().enumerate() {
+            let (col, row) = (k as u32 % w, k as u32 / w);
+            let d = texel_direction(col, row, w, h);
+            let omega = texel_solid_angle(row, w, h);
+            let l = (0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2]) as f64;
+            let e = l * omega * d.y.max(0.0) as f64;
+            if d.dot(sun) > cos_r {
+                e_sun += e;
+            } else if d.y > 0.0 {
+                e_sky += e;
+                sky_mean += l * omega;
+                sky_omega += omega;
+            }
+        }
+        let ratio = e_sun / e_sky;
+        assert!((2.0..10.0).contains(&ratio), "sun / sky irradiance {ratio}");
+        let sky_mean = sky_mean / sky_omega;
+        let sun_l = 0.2126 * SUN_RADIANCE.x + 0.7152 * SUN_RADIANCE.y + 0.0722 * SUN_RADIANCE.z;
+        let contrast = sun_l as f64 / sky_mean;
+        assert!(
+            (2e4..5e4).contains(&contrast),
+            "sun / sky radiance {contrast}"
+        );
+        // The sun's energy survives the rasterisation: integral over the disk.
+        let disk = PI * SUN_RADIUS_DEG.to_radians().powi(2);
+        let expected = sun_l as f64 * disk as f64 * sun.y as f64;
+        assert!(
+            (e_sun / expected - 1.0).abs() < 0.1,
+            "sun irradiance {e_sun} vs {expected}"
+        );
+        // Blue zenith, bright horizon, dim ground.
+        let zenith = sky_radiance(Vec3::Y);
+        let horizon = sky_radiance(Vec3::new(-1.0, 0.02, 0.0).normalize());
+        let ground = sky_radiance(Vec3::new(-1.0, -0.3, 0.0).normalize());
+        assert!(zenith.z > 2.0 * zenith.x && horizon.x > 2.0 * zenith.x);
+        assert!(ground.max_element() < 0.25 * horizon.min_element());
+    }
+
+    #[test]
+    #[ignore = "timing report; run with --ignored --nocapture"]
+    fn report_full_detail_timing() {
         let t = std::time::Instant::now();
-        let mut s = tatra(d);
-        eprintln!("built {} tris in {:?}", s.triangle_count(), t.elapsed());
+        let s = tatra(1.0);
+        let dt = t.elapsed();
+        eprintln!(
+            "tatra(1.0): {} triangles, {} meshes, {dt:?}",
+            s.triangle_count(),
+            s.meshes.len()
+        );
         for m in &s.meshes {
             eprintln!(
-                "  {:>16} {:>8} tris {:>8} verts",
+                "  {:<16} {:>8} triangles {:>8} vertices",
                 m.name,
                 m.indices.len(),
                 m.positions.len()
             );
-        }
-        let bg = |d: Vec3| sky_radiance(d) * 0.5;
-        crate::builtin::mesh::preview::render(&s, sun_direction(), "/tmp/tatra.png", 960, 540, &bg);
-        s.camera.position = Vec3::new(0.5, 2.0, 8.0);
-        s.camera.look_at = Vec3::new(0.0, 0.8, 0.0);
-        crate::builtin::mesh::preview::render(
-            &s,
-            sun_direction(),
-            "/tmp/tatra_side.png",
-            960,
-            540,
-            &bg,
-        );
-        s.camera.position = Vec3::new(-6.0, 2.5, -4.0);
-        crate::builtin::mesh::preview::render(
-            &s,
-            sun_direction(),
-            "/tmp/tatra_back.png",
-            960,
-            540,
-            &bg,
-        );
-        let sky = &s.textures[2];
-        if let TextureData::RgbaF32(t) = &sky.data {
-            let file = std::fs::File::create("/tmp/sky.png").unwrap();
-            let mut enc = png::Encoder::new(std::io::BufWriter::new(file), sky.width, sky.height);
-            enc.set_color(png::ColorType::Rgb);
-            let mut wr = enc.write_header().unwrap();
-            let data: Vec<u8> = t
-                .iter()
-                .flat_map(|c| {
-                    [c[0], c[1], c[2]].map(|v| ((v / (1.0 + v)).powf(1.0 / 2.2) * 255.0) as u8)
-                })
-                .collect();
-            wr.write_image_data(&data).unwrap();
-        }
-        let g = &s.textures[0];
-        if let TextureData::Rgba8 { texels, .. } = &g.data {
-            let file = std::fs::File::create("/tmp/ground.png").unwrap();
-            let mut enc = png::Encoder::new(std::io::BufWriter::new(file), g.width, g.height);
-            enc.set_color(png::ColorType::Rgba);
-            let mut wr = enc.write_header().unwrap();
-            wr.write_image_data(&texels.iter().flatten().copied().collect::<Vec<u8>>())
-                .unwrap();
         }
     }
 }

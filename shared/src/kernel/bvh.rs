@@ -5,7 +5,7 @@
 //! so a leaf's primitive id is the triangle index.
 
 use crate::layout::{KTriangle, KernelGlobals};
-use glam::{UVec2, Vec3A};
+use glam::{UVec2, Vec3A, Vec4};
 use obvhs::cwbvh::{node::CwBvhNode, Traversal};
 use obvhs::ray::Ray;
 use obvhs::traverse;
@@ -26,9 +26,9 @@ struct Nodes<'a> {
 /// Möller-Trumbore, two-sided; hits with t in (0, tmax).
 #[inline(always)]
 fn intersect_triangle(tri: &KTriangle, o: Vec3A, d: Vec3A, tmax: f32) -> Option<(f32, f32, f32)> {
-    let v0 = Vec3A::from_slice(&tri.v0[..3]);
-    let e1 = Vec3A::from_slice(&tri.e1[..3]);
-    let e2 = Vec3A::from_slice(&tri.e2[..3]);
+    let v0 = Vec3A::from_vec4(Vec4::from_array(tri.v0));
+    let e1 = Vec3A::from_vec4(Vec4::from_array(tri.e1));
+    let e2 = Vec3A::from_vec4(Vec4::from_array(tri.e2));
     let p = d.cross(e2);
     let det = e1.dot(p);
     if det.abs() < 1e-20 {

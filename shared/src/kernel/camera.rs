@@ -2,7 +2,7 @@
 
 use crate::layout::KCamera;
 use crate::sampling::sample_concentric_disk;
-use glam::{Vec2, Vec3, Vec3A};
+use glam::{Vec2, Vec3, Vec3A, Vec4};
 
 /// The camera ray through pixel (x, y) at subpixel offset `filter` in [0,1)^2
 /// and lens sample `lens` in [0,1)^2. Pixel (0, 0) is the top-left one.
@@ -14,10 +14,10 @@ pub fn camera_ray(cam: &KCamera, x: u32, y: u32, filter: Vec2, lens: Vec2) -> (V
     let tan_y = cam.tan_half_fov_y;
     let sx = (2.0 * px - 1.0) * tan_y * (w / h);
     let sy = (1.0 - 2.0 * py) * tan_y;
-    let forward = Vec3A::from_slice(&cam.forward[..3]);
-    let right = Vec3A::from_slice(&cam.right[..3]);
-    let up = Vec3A::from_slice(&cam.up[..3]);
-    let origin = Vec3A::from_slice(&cam.position[..3]);
+    let forward = Vec3A::from_vec4(Vec4::from_array(cam.forward));
+    let right = Vec3A::from_vec4(Vec4::from_array(cam.right));
+    let up = Vec3A::from_vec4(Vec4::from_array(cam.up));
+    let origin = Vec3A::from_vec4(Vec4::from_array(cam.position));
     let dir = (forward + sx * right + sy * up).normalize();
     if cam.lens_radius <= 0.0 {
         return (origin, dir);

@@ -2,7 +2,7 @@
 
 use super::bvh::Hit;
 use crate::layout::KernelGlobals;
-use glam::{Vec2, Vec3A};
+use glam::{Vec2, Vec3A, Vec4};
 
 /// What the integrator needs to know about a surface hit.
 #[derive(Clone, Copy, Debug)]
@@ -27,9 +27,9 @@ pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoin
     let prim = hit.prim as usize;
     let tri = &kg.triangles[prim];
     let tv = &kg.tri_verts[prim];
-    let v0 = Vec3A::from_slice(&tri.v0[..3]);
-    let e1 = Vec3A::from_slice(&tri.e1[..3]);
-    let e2 = Vec3A::from_slice(&tri.e2[..3]);
+    let v0 = Vec3A::from_vec4(Vec4::from_array(tri.v0));
+    let e1 = Vec3A::from_vec4(Vec4::from_array(tri.e1));
+    let e2 = Vec3A::from_vec4(Vec4::from_array(tri.e2));
     let (u, v) = (hit.u, hit.v);
     let w = 1.0 - u - v;
     let p = v0 + u * e1 + v * e2;

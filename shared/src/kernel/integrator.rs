@@ -202,7 +202,7 @@ pub fn sample_radiance(
         // Possibly end the path with Russian roulette.
         if bounce > integ.rr_start_bounce {
             let q = max_component(throughput).min(1.0);
-            if !(q > 0.0) || dims.get(base + sobol::TERMINATE) >= q {
+            if q.is_nan() || q <= 0.0 || dims.get(base + sobol::TERMINATE) >= q {
                 break;
             }
             throughput /= q;

@@ -7,7 +7,7 @@ use crate::layout::{light_kind, material_flags, KernelGlobals, NONE};
 use crate::sampling::{
     sample_cdf, sample_uniform_sphere, sample_uniform_triangle, uniform_sphere_pdf,
 };
-use glam::{Vec2, Vec3, Vec3A};
+use glam::{Vec2, Vec3, Vec3A, Vec4};
 use std::f32::consts::PI;
 
 /// A sampled direction towards a light.
@@ -141,9 +141,9 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
         light_kind::TRIANGLE => {
             let prim = light.index as usize;
             let tri = &kg.triangles[prim];
-            let v0 = Vec3A::from_slice(&tri.v0[..3]);
-            let e1 = Vec3A::from_slice(&tri.e1[..3]);
-            let e2 = Vec3A::from_slice(&tri.e2[..3]);
+            let v0 = Vec3A::from_vec4(Vec4::from_array(tri.v0));
+            let e1 = Vec3A::from_vec4(Vec4::from_array(tri.e1));
+            let e2 = Vec3A::from_vec4(Vec4::from_array(tri.e2));
             let (b1, b2) = sample_uniform_triangle(u);
             let q = v0 + b1 * e1 + b2 * e2;
             let cross = e1.cross(e2);
@@ -189,7 +189,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
                 let wi = from_map(kg, Vec3A::new(sin_t * cos_p, cos_t, sin_t * sin_p));
                 (wi, env_direction_pdf(kg, wi))
             };
-            if !(pdf > 0.0) {
+            if pdf.is_nan() || pdf <= 0.0 {
                 return None;
             }
             Some(LightSample {
