@@ -107,3 +107,67 @@ fn cornell_box_has_red_left_and_green_right() {
         "right wall should be green: {right:?}"
     );
 }
+
+/// Importance sampling of an environment map is unbiased: a Lambertian plane
+/// under a map with a bright sun and a graded sky renders albedo * E / pi,
+/// with E the irradiance from the kernel's own map lookup integrated by
+/// quadrature (independent of the sampling tables). Also with the map rotated.
+#[test]
+fn environment_map_lighting_matches_quadrature() {
+    use glam::{Vec3, Vec3A};
+    use phitrace::scene::{Environment, Texture, TextureData};
+    use std::f32::consts::PI;
+    let (w, h) = (64u32, 32u32);
+    let mut texels = Vec::new();
+    for y in 0..h {
+        for x in 0..w {
+            let up = 1.0 - (y as f32 + 0.5) / h as f32;
+            let sun = (x == 40 || x == 41) && (y == 8 || y == 9);
+            let v = if sun { 200.0 } else { 0.2 + up };
+            texels.push([v, 0.8 * v, 0.6 * v, 1.0]);
+        }
+    }
+    for rotation_deg in [0.0f32, 70.0] {
+        let mut scene = builtin::plane();
+        scene.textures.push(Texture { name: "sky".into(), width: w, height: h, data: TextureData::RgbaF32(texels.clone()) });
+        scene.environment = Environment::Map { texture: 0, strength: 1.5, rotation_deg };
+        let s = settings(24, 24, 1);
+        let (kd, _) = phitrace::build::build(&scene, &s).unwrap();
+        let arena = phitrace_shared::encode(&kd.view());
+        let kg = phitrace_shared::decode(arena.as_bytes()).unwrap();
+        // Irradiance on the upward plane, by midpoint quadrature over the sphere.
+        let (nu, nv) = (1024, 512);
+        let mut e = Vec3::ZERO;
+        for j in 0..nv / 2 {
+            let theta = PI * (j as f32 + 0.5) / nv as f32;
+            for i in 0..nu {
+                let phi = 2.0 * PI * (i as f32 + 0.5) / nu as f32;
+                let d = Vec3A::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
+                let l = phitrace_shared::kernel::light::env_radiance(&kg, d);
+                e += l * theta.cos() * theta.sin() * (PI / nv as f32) * (2.0 * PI / nu as f32);
+            }
+        }
+        let expected = 0.5 * e / PI;
+        let film = render_scene(&scene, &s, &options("cpu:2", 64, 24));
+        for c in 0..3 {
+            let (mean, err) = mean_and_error(&film, c);
+            eprintln!("rotation {rotation_deg}: channel {c}: {mean} +- {err}, expected {}", expected[c]);
+            assert!((mean - expected[c] as f64).abs() < 5.0 * err + 2e-3 * expected[c] as f64, "channel {c}");
+        }
+    }
+}
+
+/// A clear glass sphere under a uniform white sky is invisible too: smooth
+/// refraction and reflection lose no energy, so every pixel's expectation is
+/// 1 (up to paths longer than the bounce limit, which 64 bounces make
+/// negligible here).
+#[test]
+fn glass_furnace_renders_one() {
+    let mut scene = builtin::furnace();
+    scene.materials[0].kind = phitrace::scene::MaterialKind::Dielectric;
+    scene.materials[0].ior = 1.5;
+    let film = render_scene(&scene, &settings(24, 24, 64), &options("cpu:2", 32, 24));
+    let (mean, err) = mean_and_error(&film, 0);
+    eprintln!("glass furnace: {mean} +- {err}");
+    assert!((mean - 1.0).abs() < 5.0 * err + 2e-3, "mean {mean} +- {err}");
+}

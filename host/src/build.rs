@@ -9,6 +9,7 @@ use crate::sobol_table;
 use glam::{Vec3, Vec3A};
 use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
 use phitrace_shared::kernel::camera::camera_frame;
+use phitrace_shared::kernel::texture::srgb_to_linear;
 use phitrace_shared::layout::*;
 use phitrace_shared::sampling::build_cdf;
 use std::time::{Duration, Instant};
@@ -398,7 +399,7 @@ fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildE
                 kd.byte_texels.extend_from_slice(texels);
                 let decode = |c: u8| {
                     if *srgb {
-                        phitrace_shared::kernel::texture::srgb_to_linear(c)
+                        srgb_to_linear(c)
                     } else {
                         c as f32 / 255.0
                     }
@@ -519,34 +520,36 @@ fn build_environment(
     Ok(if p.is_finite() { p } else { 0.0 })
 }
 
-/// Piecewise-constant importance table of an equirectangular map: texel
-/// luminance times sin(theta) (the solid angle of its row).
+/// Piecewise-constant importance table of an equirectangular map: per texel,
+/// the largest luminance in its 3x3 neighbourhood (the kernel filters the map
+/// bilinearly, so a bright texel lights its neighbours' cells too; without
+/// this, a small sun leaks into cells sampled as dim sky and gives fireflies)
+/// times sin(theta), the solid angle of its row.
 fn build_env_table(kd: &mut KernelData, texture: usize, w: usize, h: usize) {
     let tex = kd.textures[texture];
-    let texel = |x: usize, y: usize| -> f32 {
-        let i = tex.offset as usize + y * w + x;
+    let texel = |i: usize| -> f32 {
+        let i = tex.offset as usize + i;
         match tex.format {
             texture_format::RGBA32F => luminance(Vec3::from_slice(&kd.float_texels[i][..3])),
             f => {
                 let p = kd.byte_texels[i];
-                let d = |c: u8| {
-                    if f == texture_format::RGBA8_SRGB {
-                        phitrace_shared::kernel::texture::srgb_to_linear(c)
-                    } else {
-                        c as f32 / 255.0
-                    }
-                };
+                let d = |c: u8| if f == texture_format::RGBA8_SRGB { srgb_to_linear(c) } else { c as f32 / 255.0 };
                 luminance(Vec3::new(d(p[0]), d(p[1]), d(p[2])))
             }
         }
     };
+    let lum: Vec<f32> = (0..w * h).map(texel).collect();
+    let lum = &lum;
     let mut row_weights = Vec::with_capacity(h);
     let mut conditional = Vec::with_capacity(h * (w + 1));
     let mut row = vec![0.0f32; w];
     for y in 0..h {
         let sin_theta = (std::f32::consts::PI * (y as f32 + 0.5) / h as f32).sin();
+        let rows = [y.saturating_sub(1), y, (y + 1).min(h - 1)];
         for (x, r) in row.iter_mut().enumerate() {
-            *r = texel(x, y) * sin_theta;
+            let cols = [(x + w - 1) % w, x, (x + 1) % w];
+            let peak = rows.iter().flat_map(|&yy| cols.iter().map(move |&xx| lum[yy * w + xx])).fold(0.0f32, f32::max);
+            *r = peak * sin_theta;
         }
         let (cdf, total) = build_cdf(&row);
         conditional.extend_from_slice(&cdf);
