@@ -41,12 +41,7 @@ fn main() {
 
     for (name, detail) in [("cornell", 1.0), ("tatra", 1.0)] {
         let scene = builtin::builtin(name, detail).unwrap();
-        let settings = KernelSettings {
-            width: res,
-            height: res,
-            max_bounces: 8,
-            ..Default::default()
-        };
+        let settings = KernelSettings { width: res, height: res, max_bounces: 8, ..Default::default() };
         let t0 = Instant::now();
         let (kd, stats) = build(&scene, &settings).unwrap();
         let build_s = t0.elapsed().as_secs_f64();
@@ -59,20 +54,10 @@ fn main() {
             arena.len() as f64 / 1048576.0
         );
         for device in ["omp:2", "cpu:2"] {
-            let opts = RenderOptions {
-                device: device.parse().unwrap(),
-                samples: spp,
-                tile: (32, 32),
-                subtile: (16, 16),
-                passes: 1,
-                pin: true,
-            };
+            let opts =
+                RenderOptions { tile: (32, 32), subtile: (16, 16), ..RenderOptions::new(device.parse().unwrap(), spp) };
             let rates: Vec<f64> = (0..runs)
-                .map(|_| {
-                    render(&kg, &opts, &Progress::default())
-                        .1
-                        .msamples_per_second()
-                })
+                .map(|_| render(arena.as_bytes(), &opts, &Progress::default()).unwrap().1.msamples_per_second())
                 .collect();
             println!(
                 "  {device}: {:.3} Msamples/s (median of {runs}, min {:.3}, max {:.3})",
@@ -91,10 +76,7 @@ fn main() {
         let mut rng = Rng(0x9e3779b97f4a7c15);
         let coherent: Vec<(Vec3A, Vec3A)> = (0..n)
             .map(|i| {
-                let (x, y) = (
-                    (i % 1000) as u32 * cam.width / 1000,
-                    (i / 1000 % 1000) as u32 * cam.height / 1000,
-                );
+                let (x, y) = ((i % 1000) as u32 * cam.width / 1000, (i / 1000 % 1000) as u32 * cam.height / 1000);
                 camera_ray(cam, x, y, Vec2::splat(0.5), Vec2::ZERO)
             })
             .collect();
@@ -102,8 +84,7 @@ fn main() {
         let incoherent: Vec<(Vec3A, Vec3A)> = (0..n)
             .map(|_| {
                 let o = lo + (hi - lo) * Vec3A::new(rng.next(), rng.next(), rng.next());
-                let d = Vec3A::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5)
-                    .normalize_or(Vec3A::Y);
+                let d = Vec3A::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5).normalize_or(Vec3A::Y);
                 (o, d)
             })
             .collect();
@@ -111,10 +92,8 @@ fn main() {
             let closest: Vec<f64> = (0..runs)
                 .map(|_| {
                     let t = Instant::now();
-                    let hits = rays
-                        .iter()
-                        .filter(|(o, d)| intersect_closest(&kg, *o, *d, f32::INFINITY).is_some())
-                        .count();
+                    let hits =
+                        rays.iter().filter(|(o, d)| intersect_closest(&kg, *o, *d, f32::INFINITY).is_some()).count();
                     std::hint::black_box(hits);
                     n as f64 / t.elapsed().as_secs_f64() / 1e6
                 })
@@ -123,10 +102,7 @@ fn main() {
             let shadow: Vec<f64> = (0..runs)
                 .map(|_| {
                     let t = Instant::now();
-                    let blocked = rays
-                        .iter()
-                        .filter(|(o, d)| occluded(&kg, *o, *d, shadow_len))
-                        .count();
+                    let blocked = rays.iter().filter(|(o, d)| occluded(&kg, *o, *d, shadow_len)).count();
                     std::hint::black_box(blocked);
                     n as f64 / t.elapsed().as_secs_f64() / 1e6
                 })

@@ -6,10 +6,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn phitrace(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_phitrace"))
-        .args(args)
-        .output()
-        .expect("phitrace runs")
+    Command::new(env!("CARGO_BIN_EXE_phitrace")).args(args).output().expect("phitrace runs")
 }
 
 fn stderr(o: &Output) -> String {
@@ -17,10 +14,7 @@ fn stderr(o: &Output) -> String {
 }
 
 fn entries(dir: &Path) -> Vec<String> {
-    std::fs::read_dir(dir)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .collect()
+    std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect()
 }
 
 #[test]
@@ -45,16 +39,10 @@ fn render_writes_a_linear_exr_a_png_and_stats() {
         stats.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("Msamples/s"),
-        "summary missing: {}",
-        stderr(&o)
-    );
+    assert!(stderr(&o).contains("Msamples/s"), "summary missing: {}", stderr(&o));
     let (w, h, px) = read_exr(&exr).unwrap();
     assert_eq!((w, h, px.len()), (48, 32, 48 * 32));
-    assert!(px
-        .iter()
-        .all(|p| p.iter().all(|c| c.is_finite()) && p[3] == 1.0));
+    assert!(px.iter().all(|p| p.iter().all(|c| c.is_finite()) && p[3] == 1.0));
     assert!(px.iter().any(|p| p[0] > 0.0));
     let json = std::fs::read_to_string(&stats).unwrap();
     for key in [
@@ -82,18 +70,12 @@ fn render_writes_a_linear_exr_a_png_and_stats() {
         png_path.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let decoder = png::Decoder::new(std::io::BufReader::new(
-        std::fs::File::open(&png_path).unwrap(),
-    ));
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png_path).unwrap()));
     let reader = decoder.read_info().unwrap();
     assert_eq!((reader.info().width, reader.info().height), (48, 32));
     let mut names = entries(dir.path());
     names.sort();
-    assert_eq!(
-        names,
-        ["cornell.exr", "cornell.png", "stats.json"],
-        "no temporary files remain"
-    );
+    assert_eq!(names, ["cornell.exr", "cornell.png", "stats.json"], "no temporary files remain");
 }
 
 #[test]
@@ -117,24 +99,17 @@ fn exr_matches_the_library_render_bit_for_bit() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let (_, _, px) = read_exr(&exr).unwrap();
-    let s = phitrace::build::KernelSettings {
-        width: 16,
-        height: 16,
-        max_bounces: 2,
-        ..Default::default()
-    };
+    let s = phitrace::build::KernelSettings { width: 16, height: 16, max_bounces: 2, ..Default::default() };
     let (kd, _) = phitrace::build::build(&phitrace::builtin::furnace(), &s).unwrap();
     let arena = phitrace_shared::encode(&kd.view());
-    let kg = phitrace_shared::decode(arena.as_bytes()).unwrap();
     let opts = phitrace::render::RenderOptions {
-        device: "omp:1".parse().unwrap(),
-        samples: 3,
         tile: (5, 5),
         subtile: (2, 2),
         passes: 3,
         pin: false,
+        ..phitrace::render::RenderOptions::new("omp:1".parse().unwrap(), 3)
     };
-    let (film, _) = phitrace::render::render(&kg, &opts, &Default::default());
+    let (film, _) = phitrace::render::render(arena.as_bytes(), &opts, &Default::default()).unwrap();
     assert_eq!(film.to_rgba(), px);
 }
 
@@ -143,13 +118,7 @@ fn info_lists_sections() {
     let o = phitrace(&["info", "builtin:cornell"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8_lossy(&o.stdout);
-    for s in [
-        "triangles  32",
-        "lights     2 (2 emissive triangles)",
-        "bvh_nodes",
-        "sobol_directions",
-        "materials",
-    ] {
+    for s in ["triangles  32", "lights     2 (2 emissive triangles)", "bvh_nodes", "sobol_directions", "materials"] {
         assert!(out.contains(s), "'{s}' missing from:\n{out}");
     }
 }
@@ -161,72 +130,25 @@ fn bad_input_gives_a_clear_error_and_leaves_no_file() {
     let o = out.to_str().unwrap();
     let tiff = dir.path().join("x.tiff");
     let cases: &[(&[&str], &str)] = &[
-        (
-            &["render", "builtin:nope", "-o", o],
-            "unknown built-in scene 'nope'",
-        ),
+        (&["render", "builtin:nope", "-o", o], "unknown built-in scene 'nope'"),
         (&["render", "scene.glb", "-o", o], "only built-in scenes"),
-        (
-            &["render", "builtin:cornell", "--res", "0x10", "-o", o],
-            "sizes must be at least 1",
-        ),
-        (
-            &[
-                "render",
-                "builtin:cornell",
-                "--res",
-                "100000x100000",
-                "-o",
-                o,
-            ],
-            "resolution 100000x100000 is too large",
-        ),
-        (
-            &["render", "builtin:cornell", "--res", "axb", "-o", o],
-            "is not a size",
-        ),
-        (
-            &["render", "builtin:cornell", "--samples", "0", "-o", o],
-            "--samples must be at least 1",
-        ),
-        (
-            &["render", "builtin:cornell", "--bounces", "2650", "-o", o],
-            "exceeds the Sobol table's limit of 2649",
-        ),
-        (
-            &["render", "builtin:cornell", "--device", "gpu:3", "-o", o],
-            "device spec 'gpu:3' is not understood",
-        ),
-        (
-            &["render", "builtin:cornell", "--device", "omp:0", "-o", o],
-            "must be at least 1",
-        ),
-        (
-            &["render", "builtin:cornell", "--detail=-1", "-o", o],
-            "--detail -1 must be in (0, 4]",
-        ),
-        (
-            &["render", "builtin:cornell", "-o", "/nonexistent-dir/x.exr"],
-            "cannot write '/nonexistent-dir/x.exr'",
-        ),
-        (
-            &["render", "builtin:cornell", "-o", tiff.to_str().unwrap()],
-            "unknown image format",
-        ),
+        (&["render", "builtin:cornell", "--res", "0x10", "-o", o], "sizes must be at least 1"),
+        (&["render", "builtin:cornell", "--res", "100000x100000", "-o", o], "resolution 100000x100000 is too large"),
+        (&["render", "builtin:cornell", "--res", "axb", "-o", o], "is not a size"),
+        (&["render", "builtin:cornell", "--samples", "0", "-o", o], "--samples must be at least 1"),
+        (&["render", "builtin:cornell", "--bounces", "2650", "-o", o], "exceeds the Sobol table's limit of 2649"),
+        (&["render", "builtin:cornell", "--device", "gpu:3", "-o", o], "device spec 'gpu:3' is not understood"),
+        (&["render", "builtin:cornell", "--device", "omp:0", "-o", o], "must be at least 1"),
+        (&["render", "builtin:cornell", "--detail=-1", "-o", o], "--detail -1 must be in (0, 4]"),
+        (&["render", "builtin:cornell", "-o", "/nonexistent-dir/x.exr"], "cannot write '/nonexistent-dir/x.exr'"),
+        (&["render", "builtin:cornell", "-o", tiff.to_str().unwrap()], "unknown image format"),
     ];
     for (args, message) in cases {
         let r = phitrace(args);
         assert!(!r.status.success(), "{args:?} succeeded");
         let err = stderr(&r);
-        assert!(
-            err.contains(message),
-            "{args:?}: expected '{message}' in: {err}"
-        );
+        assert!(err.contains(message), "{args:?}: expected '{message}' in: {err}");
         assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
-        assert!(
-            entries(dir.path()).is_empty(),
-            "{args:?} left {:?}",
-            entries(dir.path())
-        );
+        assert!(entries(dir.path()).is_empty(), "{args:?} left {:?}", entries(dir.path()));
     }
 }

@@ -9,16 +9,8 @@ use phitrace::render::Film;
 
 fn assert_same(reference: &Film, other: &Film, what: &str) {
     assert_eq!(reference.pixels.len(), other.pixels.len());
-    let differing = reference
-        .pixels
-        .iter()
-        .zip(&other.pixels)
-        .filter(|(a, b)| a != b)
-        .count();
-    assert_eq!(
-        differing, 0,
-        "{what}: {differing} pixels differ from the reference"
-    );
+    let differing = reference.pixels.iter().zip(&other.pixels).filter(|(a, b)| a != b).count();
+    assert_eq!(differing, 0, "{what}: {differing} pixels differ from the reference");
 }
 
 fn check_all_splits(scene: &phitrace::scene::Scene, w: u32, h: u32, samples: u32, bounces: u32) {
@@ -28,10 +20,7 @@ fn check_all_splits(scene: &phitrace::scene::Scene, w: u32, h: u32, samples: u32
         reference.pixels.iter().all(|p| p.samples == samples as u64),
         "every pixel rendered exactly once per sample"
     );
-    assert!(
-        reference.pixels.iter().any(|p| p.rgb != [0; 3]),
-        "the reference is not black"
-    );
+    assert!(reference.pixels.iter().any(|p| p.rgb != [0; 3]), "the reference is not black");
     for device in ["cpu:1", "cpu:2", "omp:2", "omp:1x2", "omp:3x2"] {
         for tile in [16, 64, w.max(h)] {
             let film = render_scene(scene, &s, &options(device, samples, tile));
@@ -41,11 +30,7 @@ fn check_all_splits(scene: &phitrace::scene::Scene, w: u32, h: u32, samples: u32
     for passes in [2, 4] {
         let mut opts = options("omp:2", samples, 16);
         opts.passes = passes;
-        assert_same(
-            &reference,
-            &render_scene(scene, &s, &opts),
-            &format!("{passes} passes"),
-        );
+        assert_same(&reference, &render_scene(scene, &s, &opts), &format!("{passes} passes"));
     }
 }
 
@@ -83,26 +68,10 @@ fn coprocessor_tile_loop_matches_the_host() {
     let (kd, _) = build(&builtin::cornell(), &settings(24, 20, 4)).unwrap();
     let arena = phitrace_shared::encode(&kd.view());
     let kg = phitrace_shared::decode(arena.as_bytes()).unwrap();
-    let tile = phitrace::render::Tile {
-        x: 3,
-        y: 2,
-        w: 17,
-        h: 13,
-    };
+    let tile = phitrace::render::Tile { x: 3, y: 2, w: 17, h: 13 };
     let host = phitrace::render::render_tile(&kg, &tile, 0, 6);
     for threads in [1, 3, 16] {
-        let cop = path_trace_tile(
-            &kg,
-            TileRect {
-                x: 3,
-                y: 2,
-                w: 17,
-                h: 13,
-            },
-            0,
-            6,
-            threads,
-        );
+        let cop = path_trace_tile(&kg, TileRect { x: 3, y: 2, w: 17, h: 13 }, 0, 6, threads);
         assert_eq!(cop, host, "{threads} coprocessor threads");
     }
 }

@@ -10,24 +10,13 @@ use phitrace::builtin;
 /// rounding, far smaller) of 1, and no pixel may be far off.
 #[test]
 fn white_furnace_renders_one() {
-    let film = render_scene(
-        &builtin::furnace(),
-        &settings(32, 32, 8),
-        &options("cpu:2", 16, 16),
-    );
+    let film = render_scene(&builtin::furnace(), &settings(32, 32, 8), &options("cpu:2", 16, 16));
     for c in 0..3 {
         let (mean, err) = mean_and_error(&film, c);
         eprintln!("furnace channel {c}: {mean} +- {err}");
-        assert!(
-            (mean - 1.0).abs() < 5.0 * err + 1e-3,
-            "channel {c}: mean {mean} +- {err}"
-        );
+        assert!((mean - 1.0).abs() < 5.0 * err + 1e-3, "channel {c}: mean {mean} +- {err}");
     }
-    let worst = film
-        .to_rgba()
-        .iter()
-        .map(|p| (p[1] - 1.0).abs())
-        .fold(0.0f32, f32::max);
+    let worst = film.to_rgba().iter().map(|p| (p[1] - 1.0).abs()).fold(0.0f32, f32::max);
     assert!(worst < 0.5, "a pixel is {worst} away from 1");
 }
 
@@ -36,17 +25,10 @@ fn white_furnace_renders_one() {
 #[test]
 fn lambertian_plane_matches_analytic_radiance() {
     for bounces in [1, 4] {
-        let film = render_scene(
-            &builtin::plane(),
-            &settings(24, 24, bounces),
-            &options("omp:2", 16, 24),
-        );
+        let film = render_scene(&builtin::plane(), &settings(24, 24, bounces), &options("omp:2", 16, 24));
         let (mean, err) = mean_and_error(&film, 0);
         eprintln!("plane {bounces}: {mean} +- {err}");
-        assert!(
-            (mean - 0.5).abs() < 5.0 * err + 1e-3,
-            "{bounces} bounces: mean {mean} +- {err}"
-        );
+        assert!((mean - 0.5).abs() < 5.0 * err + 1e-3, "{bounces} bounces: mean {mean} +- {err}");
     }
 }
 
@@ -55,11 +37,7 @@ fn lambertian_plane_matches_analytic_radiance() {
 /// that on its edges, and black elsewhere.
 #[test]
 fn directly_seen_emission_is_exact() {
-    let film = render_scene(
-        &builtin::cornell(),
-        &settings(64, 64, 0),
-        &options("cpu:1", 4, 64),
-    );
+    let film = render_scene(&builtin::cornell(), &settings(64, 64, 0), &options("cpu:1", 4, 64));
     let mut full = 0;
     for p in film.to_rgba() {
         let c = p[0] / 17.0;
@@ -80,15 +58,9 @@ fn directly_seen_emission_is_exact() {
 /// green walls on the correct sides.
 #[test]
 fn cornell_box_has_red_left_and_green_right() {
-    let film = render_scene(
-        &builtin::cornell(),
-        &settings(32, 32, 4),
-        &options("omp:2", 16, 32),
-    );
+    let film = render_scene(&builtin::cornell(), &settings(32, 32, 4), &options("omp:2", 16, 32));
     let px = film.to_rgba();
-    assert!(px
-        .iter()
-        .all(|p| p.iter().all(|c| c.is_finite() && *c >= 0.0)));
+    assert!(px.iter().all(|p| p.iter().all(|c| c.is_finite() && *c >= 0.0)));
     let avg = |x0: usize, x1: usize| {
         let mut s = [0.0f32; 3];
         for y in 8..24 {
@@ -102,10 +74,7 @@ fn cornell_box_has_red_left_and_green_right() {
     };
     let (left, right) = (avg(0, 3), avg(29, 32));
     assert!(left[0] > 2.0 * left[1], "left wall should be red: {left:?}");
-    assert!(
-        right[1] > 2.0 * right[0],
-        "right wall should be green: {right:?}"
-    );
+    assert!(right[1] > 2.0 * right[0], "right wall should be green: {right:?}");
 }
 
 /// Importance sampling of an environment map is unbiased: a Lambertian plane
@@ -129,7 +98,12 @@ fn environment_map_lighting_matches_quadrature() {
     }
     for rotation_deg in [0.0f32, 70.0] {
         let mut scene = builtin::plane();
-        scene.textures.push(Texture { name: "sky".into(), width: w, height: h, data: TextureData::RgbaF32(texels.clone()) });
+        scene.textures.push(Texture {
+            name: "sky".into(),
+            width: w,
+            height: h,
+            data: TextureData::RgbaF32(texels.clone()),
+        });
         scene.environment = Environment::Map { texture: 0, strength: 1.5, rotation_deg };
         let s = settings(24, 24, 1);
         let (kd, _) = phitrace::build::build(&scene, &s).unwrap();

@@ -7,6 +7,11 @@
 //! the shared arena and speaks the offload protocol builds on this; it
 //! depends on `phitrace-shared` only and never on host code.
 
+pub mod channel;
+pub mod server;
+
+pub use server::{serve, ServerConfig};
+
 use phitrace_shared::film::PixelAccum;
 use phitrace_shared::kernel::path_trace;
 use phitrace_shared::KernelGlobals;
@@ -50,11 +55,7 @@ pub fn path_trace_tile(
     std::thread::scope(|s| {
         let workers: Vec<_> = (1..threads.max(1)).map(|_| s.spawn(work)).collect();
         let mine = work();
-        for (i, acc) in workers
-            .into_iter()
-            .flat_map(|w| w.join().expect("coprocessor thread panicked"))
-            .chain(mine)
-        {
+        for (i, acc) in workers.into_iter().flat_map(|w| w.join().expect("coprocessor thread panicked")).chain(mine) {
             out[i] = acc;
         }
     });

@@ -28,53 +28,24 @@ pub struct KernelSettings {
 
 impl Default for KernelSettings {
     fn default() -> Self {
-        KernelSettings {
-            width: 512,
-            height: 512,
-            max_bounces: 8,
-            seed: 0,
-            rr_start_bounce: 3,
-        }
+        KernelSettings { width: 512, height: 512, max_bounces: 8, seed: 0, rr_start_bounce: 3 }
     }
 }
 
 #[derive(Debug, Error)]
 pub enum BuildError {
     #[error("mesh '{mesh}': triangle {triangle} uses vertex {index}, but the mesh has {vertices} vertices")]
-    VertexIndex {
-        mesh: String,
-        triangle: usize,
-        index: u32,
-        vertices: usize,
-    },
+    VertexIndex { mesh: String, triangle: usize, index: u32, vertices: usize },
     #[error("mesh '{mesh}': {what} has {found} entries for {vertices} vertices")]
-    AttributeCount {
-        mesh: String,
-        what: &'static str,
-        found: usize,
-        vertices: usize,
-    },
+    AttributeCount { mesh: String, what: &'static str, found: usize, vertices: usize },
     #[error("mesh '{mesh}': vertex {vertex} has a non-finite position")]
     NonFinite { mesh: String, vertex: usize },
     #[error("mesh '{mesh}' uses material {material}, but the scene has {count} materials")]
-    MaterialIndex {
-        mesh: String,
-        material: u32,
-        count: usize,
-    },
+    MaterialIndex { mesh: String, material: u32, count: usize },
     #[error("material '{material}' uses texture {texture}, but the scene has {count} textures")]
-    TextureIndex {
-        material: String,
-        texture: u32,
-        count: usize,
-    },
+    TextureIndex { material: String, texture: u32, count: usize },
     #[error("texture '{name}': {width}x{height} texels expected, {found} given")]
-    TextureSize {
-        name: String,
-        width: u32,
-        height: u32,
-        found: usize,
-    },
+    TextureSize { name: String, width: u32, height: u32, found: usize },
     #[error("the scene has {0} triangles; at most {max} are supported", max = u32::MAX - 1)]
     TooManyTriangles(usize),
     #[error("camera: {0}")]
@@ -102,10 +73,7 @@ fn luminance(c: Vec3) -> f32 {
 }
 
 /// Build the KernelGlobals of `scene` rendered with `settings`.
-pub fn build(
-    scene: &Scene,
-    settings: &KernelSettings,
-) -> Result<(KernelData, BuildStats), BuildError> {
+pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, BuildStats), BuildError> {
     let start = Instant::now();
     let mut kd = KernelData::default();
     let mut stats = BuildStats::default();
@@ -113,10 +81,7 @@ pub fn build(
     // Materials and textures first: geometry refers to materials.
     let texture_average = build_textures(scene, &mut kd)?;
     for m in &scene.materials {
-        for t in [m.base_color_texture, m.emission_texture]
-            .into_iter()
-            .flatten()
-        {
+        for t in [m.base_color_texture, m.emission_texture].into_iter().flatten() {
             if t as usize >= scene.textures.len() {
                 return Err(BuildError::TextureIndex {
                     material: m.name.clone(),
@@ -130,11 +95,7 @@ pub fn build(
             MaterialKind::Conductor => material_kind::CONDUCTOR,
             MaterialKind::Dielectric => material_kind::DIELECTRIC,
         };
-        let roughness = if m.roughness.is_finite() {
-            m.roughness.clamp(0.0, 1.0)
-        } else {
-            0.5
-        };
+        let roughness = if m.roughness.is_finite() { m.roughness.clamp(0.0, 1.0) } else { 0.5 };
         let sanitize = |c: Vec3| {
             if c.is_finite() {
                 c.max(Vec3::ZERO)
@@ -148,17 +109,9 @@ pub fn build(
             kind,
             base_color_texture: m.base_color_texture.unwrap_or(NONE),
             emission_texture: m.emission_texture.unwrap_or(NONE),
-            flags: if m.emission_two_sided {
-                material_flags::EMISSION_TWO_SIDED
-            } else {
-                0
-            },
+            flags: if m.emission_two_sided { material_flags::EMISSION_TWO_SIDED } else { 0 },
             alpha: roughness * roughness,
-            ior: if m.ior.is_finite() && m.ior > 0.0 {
-                m.ior
-            } else {
-                1.5
-            },
+            ior: if m.ior.is_finite() && m.ior > 0.0 { m.ior } else { 1.5 },
             pad: [0; 2],
         });
     }
@@ -188,16 +141,8 @@ pub fn build(
                 tris.len()
             )));
         }
-        kd.triangles = cw
-            .primitive_indices
-            .iter()
-            .map(|&i| tris[i as usize])
-            .collect();
-        kd.tri_verts = cw
-            .primitive_indices
-            .iter()
-            .map(|&i| verts[i as usize])
-            .collect();
+        kd.triangles = cw.primitive_indices.iter().map(|&i| tris[i as usize]).collect();
+        kd.tri_verts = cw.primitive_indices.iter().map(|&i| verts[i as usize]).collect();
         kd.prim_order = cw.primitive_indices;
         kd.bvh_nodes = cw.nodes;
         stats.bvh_nodes = kd.bvh_nodes.len();
@@ -213,27 +158,15 @@ pub fn build(
         if m.emission_texture != NONE {
             e *= texture_average[m.emission_texture as usize];
         }
-        let area = 0.5
-            * Vec3::from_slice(&t.e1[..3])
-                .cross(Vec3::from_slice(&t.e2[..3]))
-                .length();
-        let sides = if m.flags & material_flags::EMISSION_TWO_SIDED != 0 {
-            2.0
-        } else {
-            1.0
-        };
+        let area = 0.5 * Vec3::from_slice(&t.e1[..3]).cross(Vec3::from_slice(&t.e2[..3])).length();
+        let sides = if m.flags & material_flags::EMISSION_TWO_SIDED != 0 { 2.0 } else { 1.0 };
         let power = std::f32::consts::PI * area * e * sides;
         if power > 0.0 && power.is_finite() {
             if kd.tri_lights.is_empty() {
                 kd.tri_lights = vec![NONE; kd.triangles.len()];
             }
             kd.tri_lights[i] = kd.lights.len() as u32;
-            kd.lights.push(KLight {
-                kind: light_kind::TRIANGLE,
-                index: i as u32,
-                pmf: 0.0,
-                pad: 0,
-            });
+            kd.lights.push(KLight { kind: light_kind::TRIANGLE, index: i as u32, pmf: 0.0, pad: 0 });
             weights.push(power);
         }
     }
@@ -242,12 +175,7 @@ pub fn build(
     let env_power = build_environment(scene, &mut kd, &texture_average, radius)?;
     if env_power > 0.0 {
         kd.environment[0].light = kd.lights.len() as u32;
-        kd.lights.push(KLight {
-            kind: light_kind::ENVIRONMENT,
-            index: 0,
-            pmf: 0.0,
-            pad: 0,
-        });
+        kd.lights.push(KLight { kind: light_kind::ENVIRONMENT, index: 0, pmf: 0.0, pad: 0 });
         weights.push(env_power);
     }
     let total_power: f32 = weights.iter().sum();
@@ -292,10 +220,7 @@ fn add_mesh(
         });
     }
     if let Some(v) = mesh.positions.iter().position(|p| !p.is_finite()) {
-        return Err(BuildError::NonFinite {
-            mesh: mesh.name.clone(),
-            vertex: v,
-        });
+        return Err(BuildError::NonFinite { mesh: mesh.name.clone(), vertex: v });
     }
     if let Some(n) = &mesh.normals {
         if n.len() != nv {
@@ -319,12 +244,7 @@ fn add_mesh(
     }
     for (t, idx) in mesh.indices.iter().enumerate() {
         if let Some(&bad) = idx.iter().find(|&&i| i as usize >= nv) {
-            return Err(BuildError::VertexIndex {
-                mesh: mesh.name.clone(),
-                triangle: t,
-                index: bad,
-                vertices: nv,
-            });
+            return Err(BuildError::VertexIndex { mesh: mesh.name.clone(), triangle: t, index: bad, vertices: nv });
         }
     }
     // Without shading normals each triangle gets its own three vertices
@@ -333,8 +253,7 @@ fn add_mesh(
     let base = kd.normals.len() as u32;
     if !flat {
         let normals = mesh.normals.as_ref().unwrap();
-        kd.normals
-            .extend(normals.iter().map(|n| n.normalize_or_zero().to_array()));
+        kd.normals.extend(normals.iter().map(|n| n.normalize_or_zero().to_array()));
         match &mesh.uvs {
             Some(uv) => kd.uvs.extend(uv.iter().map(|t| t.to_array())),
             None => kd.uvs.extend(std::iter::repeat_n([0.0; 2], nv)),
@@ -348,11 +267,7 @@ fn add_mesh(
             let first = kd.normals.len() as u32;
             for &i in idx {
                 kd.normals.push(n.to_array());
-                kd.uvs.push(
-                    mesh.uvs
-                        .as_ref()
-                        .map_or([0.0; 2], |uv| uv[i as usize].to_array()),
-                );
+                kd.uvs.push(mesh.uvs.as_ref().map_or([0.0; 2], |uv| uv[i as usize].to_array()));
             }
             [first, first + 1, first + 2]
         } else {
@@ -363,15 +278,8 @@ fn add_mesh(
             e1: e1.extend(0.0).to_array(),
             e2: e2.extend(0.0).to_array(),
         });
-        verts.push(KTriVerts {
-            v,
-            material: mesh.material,
-        });
-        bvh_tris.push(Triangle {
-            v0: Vec3A::from(a),
-            v1: Vec3A::from(b),
-            v2: Vec3A::from(c),
-        });
+        verts.push(KTriVerts { v, material: mesh.material });
+        bvh_tris.push(Triangle { v0: Vec3A::from(a), v1: Vec3A::from(b), v2: Vec3A::from(c) });
     }
     Ok(())
 }
@@ -386,12 +294,7 @@ fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildE
             TextureData::RgbaF32(texels) => texels.len(),
         };
         if found != n || n == 0 {
-            return Err(BuildError::TextureSize {
-                name: t.name.clone(),
-                width: t.width,
-                height: t.height,
-                found,
-            });
+            return Err(BuildError::TextureSize { name: t.name.clone(), width: t.width, height: t.height, found });
         }
         let (offset, format, avg) = match &t.data {
             TextureData::Rgba8 { texels, srgb } => {
@@ -404,24 +307,14 @@ fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildE
                         c as f32 / 255.0
                     }
                 };
-                let sum: f64 = texels
-                    .iter()
-                    .map(|p| luminance(Vec3::new(decode(p[0]), decode(p[1]), decode(p[2]))) as f64)
-                    .sum();
-                let format = if *srgb {
-                    texture_format::RGBA8_SRGB
-                } else {
-                    texture_format::RGBA8_LINEAR
-                };
+                let sum: f64 =
+                    texels.iter().map(|p| luminance(Vec3::new(decode(p[0]), decode(p[1]), decode(p[2]))) as f64).sum();
+                let format = if *srgb { texture_format::RGBA8_SRGB } else { texture_format::RGBA8_LINEAR };
                 (offset, format, (sum / n as f64) as f32)
             }
             TextureData::RgbaF32(texels) => {
                 let offset = kd.float_texels.len() as u64;
-                kd.float_texels.extend(
-                    texels
-                        .iter()
-                        .map(|p| p.map(|c| if c.is_finite() { c.max(0.0) } else { 0.0 })),
-                );
+                kd.float_texels.extend(texels.iter().map(|p| p.map(|c| if c.is_finite() { c.max(0.0) } else { 0.0 })));
                 let sum: f64 = kd.float_texels[offset as usize..]
                     .iter()
                     .map(|p| luminance(Vec3::new(p[0], p[1], p[2])) as f64)
@@ -429,13 +322,7 @@ fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildE
                 (offset, texture_format::RGBA32F, (sum / n as f64) as f32)
             }
         };
-        kd.textures.push(KTexture {
-            offset,
-            width: t.width,
-            height: t.height,
-            format,
-            pad: [0; 3],
-        });
+        kd.textures.push(KTexture { offset, width: t.width, height: t.height, format, pad: [0; 3] });
         averages.push(avg);
     }
     Ok(averages)
@@ -447,11 +334,7 @@ fn scene_radius(kd: &KernelData) -> f32 {
     let mut hi = Vec3::splat(f32::NEG_INFINITY);
     for t in &kd.triangles {
         let v0 = Vec3::from_slice(&t.v0[..3]);
-        for p in [
-            v0,
-            v0 + Vec3::from_slice(&t.e1[..3]),
-            v0 + Vec3::from_slice(&t.e2[..3]),
-        ] {
+        for p in [v0, v0 + Vec3::from_slice(&t.e1[..3]), v0 + Vec3::from_slice(&t.e2[..3])] {
             lo = lo.min(p);
             hi = hi.max(p);
         }
@@ -465,35 +348,19 @@ fn scene_radius(kd: &KernelData) -> f32 {
 
 /// Fill the environment section and its importance table; returns its power
 /// estimate for light selection (0 for a black world).
-fn build_environment(
-    scene: &Scene,
-    kd: &mut KernelData,
-    averages: &[f32],
-    radius: f32,
-) -> Result<f32, BuildError> {
-    let mut env = KEnvironment {
-        texture: NONE,
-        light: NONE,
-        rotation_cos: 1.0,
-        ..Default::default()
-    };
+fn build_environment(scene: &Scene, kd: &mut KernelData, averages: &[f32], radius: f32) -> Result<f32, BuildError> {
+    let mut env = KEnvironment { texture: NONE, light: NONE, rotation_cos: 1.0, ..Default::default() };
     // Power of a distant emitter of mean luminance L seen by a sphere of radius r.
     let power = |l: f32| std::f32::consts::PI * l * 4.0 * std::f32::consts::PI * radius * radius;
     let p = match &scene.environment {
         Environment::Color(c) => {
             if !c.is_finite() || c.min_element() < 0.0 {
-                return Err(BuildError::Environment(format!(
-                    "colour {c} must be finite and non-negative"
-                )));
+                return Err(BuildError::Environment(format!("colour {c} must be finite and non-negative")));
             }
             env.color = c.extend(0.0).to_array();
             power(luminance(*c))
         }
-        &Environment::Map {
-            texture,
-            strength,
-            rotation_deg,
-        } => {
+        &Environment::Map { texture, strength, rotation_deg } => {
             let Some(t) = scene.textures.get(texture as usize) else {
                 return Err(BuildError::Environment(format!(
                     "map uses texture {texture}, but the scene has {}",
@@ -561,9 +428,7 @@ fn build_env_table(kd: &mut KernelData, texture: usize, w: usize, h: usize) {
 
 fn build_camera(cam: &Camera, s: &KernelSettings) -> Result<KCamera, BuildError> {
     if s.width == 0 || s.height == 0 {
-        return Err(BuildError::Camera(
-            "image width and height must be non-zero",
-        ));
+        return Err(BuildError::Camera("image width and height must be non-zero"));
     }
     if !(cam.position.is_finite() && cam.look_at.is_finite() && cam.up.is_finite()) {
         return Err(BuildError::Camera("position, target and up must be finite"));
@@ -572,31 +437,17 @@ fn build_camera(cam: &Camera, s: &KernelSettings) -> Result<KCamera, BuildError>
     if view.length_squared() == 0.0 {
         return Err(BuildError::Camera("the camera looks at its own position"));
     }
-    if view
-        .normalize()
-        .cross(cam.up.normalize_or_zero())
-        .length_squared()
-        < 1e-12
-    {
-        return Err(BuildError::Camera(
-            "the up vector is parallel to the view direction",
-        ));
+    if view.normalize().cross(cam.up.normalize_or_zero()).length_squared() < 1e-12 {
+        return Err(BuildError::Camera("the up vector is parallel to the view direction"));
     }
     if !(cam.vfov_deg > 0.0 && cam.vfov_deg < 180.0) {
-        return Err(BuildError::Camera(
-            "the vertical field of view must be in (0, 180) degrees",
-        ));
+        return Err(BuildError::Camera("the vertical field of view must be in (0, 180) degrees"));
     }
     if !(cam.aperture_radius >= 0.0 && cam.aperture_radius.is_finite()) {
-        return Err(BuildError::Camera(
-            "the aperture radius must be finite and >= 0",
-        ));
+        return Err(BuildError::Camera("the aperture radius must be finite and >= 0"));
     }
-    let focus = if cam.focus_distance.is_finite() && cam.focus_distance > 0.0 {
-        cam.focus_distance
-    } else {
-        view.length()
-    };
+    let focus =
+        if cam.focus_distance.is_finite() && cam.focus_distance > 0.0 { cam.focus_distance } else { view.length() };
     let (forward, right, up) = camera_frame(cam.position, cam.look_at, cam.up);
     Ok(KCamera {
         position: cam.position.extend(0.0).to_array(),

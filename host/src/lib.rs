@@ -4,6 +4,8 @@
 pub mod build;
 pub mod builtin;
 pub mod device;
+pub mod import;
+pub mod offload;
 pub mod output;
 pub mod render;
 pub mod scene;

@@ -5,7 +5,7 @@ use phitrace::build::{build, BuildStats, KernelSettings};
 use phitrace::builtin;
 use phitrace::device::DeviceSpec;
 use phitrace::output::{check_writable, write_image, write_text};
-use phitrace::render::{render, Progress, RenderOptions, RenderStats};
+use phitrace::render::{render, CoprocessorOptions, Progress, RenderOptions, RenderStats};
 use phitrace::scene::Scene;
 use phitrace_shared::arena::{decode, encode, section_table};
 use std::path::PathBuf;
@@ -14,11 +14,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 #[derive(Parser)]
-#[command(
-    name = "phitrace",
-    version,
-    about = "Hybrid host + coprocessor path tracer"
-)]
+#[command(name = "phitrace", version, about = "Hybrid host + coprocessor path tracer")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -30,6 +26,9 @@ enum Command {
     Render(RenderArgs),
     /// List what a scene holds: triangles, lights, textures, arena bytes per section.
     Info(InfoArgs),
+    /// The coprocessor side of the offload runtime (started by the host).
+    #[command(hide = true)]
+    Coprocessor(CoprocessorArgs),
 }
 
 #[derive(Args)]
@@ -72,6 +71,12 @@ struct RenderArgs {
     /// Do not pin render threads to cores.
     #[arg(long)]
     no_pin: bool,
+    /// Cores given to each coprocessor of a mic device (default: the machine's cores shared out).
+    #[arg(long)]
+    coprocessor_cores: Option<usize>,
+    /// Threads of each coprocessor (default: 4 per core, as on the Xeon Phi).
+    #[arg(long)]
+    coprocessor_threads: Option<usize>,
     /// Output image: .exr (linear RGBA f32) or .png (8-bit sRGB).
     #[arg(short, long, default_value = "phitrace.exr")]
     output: PathBuf,
@@ -81,6 +86,29 @@ struct RenderArgs {
     /// No progress bar and no summary.
     #[arg(short, long)]
     quiet: bool,
+}
+
+#[derive(Args)]
+struct CoprocessorArgs {
+    /// Render threads.
+    #[arg(long, default_value_t = 4)]
+    threads: usize,
+    /// Logical CPUs to pin to, comma separated.
+    #[arg(long, value_delimiter = ',')]
+    cores: Vec<usize>,
+}
+
+/// The coprocessor process: its control socket is standard input.
+fn run_coprocessor(args: CoprocessorArgs) -> Result<(), String> {
+    use std::os::fd::AsFd;
+    let fd =
+        std::io::stdin().as_fd().try_clone_to_owned().map_err(|e| format!("coprocessor: no control socket: {e}"))?;
+    let channel = phitrace_coprocessor::channel::Channel::from_fd(fd);
+    phitrace_coprocessor::serve(
+        channel,
+        phitrace_coprocessor::ServerConfig { cores: args.cores, threads: args.threads },
+    )
+    .map_err(|e| format!("coprocessor: {e}"))
 }
 
 #[derive(Args)]
@@ -109,16 +137,17 @@ const MAX_PIXELS: u64 = 1 << 28;
 
 fn load_scene(args: &SceneArgs) -> Result<Scene, String> {
     let Some(name) = args.scene.strip_prefix("builtin:") else {
-        return Err(format!("scene '{}': only built-in scenes are supported so far; use builtin:NAME with NAME one of {}", args.scene, builtin::NAMES.join(", ")));
+        return Err(format!(
+            "scene '{}': only built-in scenes are supported so far; use builtin:NAME with NAME one of {}",
+            args.scene,
+            builtin::NAMES.join(", ")
+        ));
     };
     if !(args.detail.is_finite() && args.detail > 0.0 && args.detail <= 4.0) {
         return Err(format!("--detail {} must be in (0, 4]", args.detail));
     }
     builtin::builtin(name, args.detail).ok_or_else(|| {
-        format!(
-            "unknown built-in scene '{name}'; the built-in scenes are {}",
-            builtin::NAMES.join(", ")
-        )
+        format!("unknown built-in scene '{name}'; the built-in scenes are {}", builtin::NAMES.join(", "))
     })
 }
 
@@ -127,15 +156,11 @@ fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
     let pixels = w as u64 * h as u64;
     if pixels > MAX_PIXELS {
         let gib = pixels as f64 * 48.0 / (1u64 << 30) as f64;
-        return Err(format!("resolution {w}x{h} is too large: its film and image need {gib:.0} GiB (at most {MAX_PIXELS} pixels)"));
+        return Err(format!(
+            "resolution {w}x{h} is too large: its film and image need {gib:.0} GiB (at most {MAX_PIXELS} pixels)"
+        ));
     }
-    Ok(KernelSettings {
-        width: w,
-        height: h,
-        max_bounces: args.bounces,
-        seed: args.seed,
-        ..Default::default()
-    })
+    Ok(KernelSettings { width: w, height: h, max_bounces: args.bounces, seed: args.seed, ..Default::default() })
 }
 
 fn run_render(args: RenderArgs) -> Result<(), String> {
@@ -143,19 +168,12 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
         return Err("--samples must be at least 1".into());
     }
     if args.samples > 1 << 20 {
-        return Err(format!(
-            "--samples {} is more than the {} a pixel can accumulate",
-            args.samples,
-            1 << 20
-        ));
+        return Err(format!("--samples {} is more than the {} a pixel can accumulate", args.samples, 1 << 20));
     }
     let cores = core_affinity::get_core_ids().map_or(1, |c| c.len().max(1)) as u32;
     let device: DeviceSpec = match &args.device {
         Some(s) => s.parse().map_err(|e| format!("{e}"))?,
-        None => DeviceSpec::Omp {
-            threads: cores,
-            controllers: 1,
-        },
+        None => DeviceSpec::Omp { threads: cores, controllers: 1 },
     };
     let settings = kernel_settings(&args.scene)?;
     check_writable(&args.output).map_err(|e| e.to_string())?;
@@ -163,13 +181,11 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
         check_writable_text(stats)?;
     }
     let scene = load_scene(&args.scene)?;
-    let (kd, build_stats) =
-        build(&scene, &settings).map_err(|e| format!("scene '{}': {e}", scene.name))?;
+    let (kd, build_stats) = build(&scene, &settings).map_err(|e| format!("scene '{}': {e}", scene.name))?;
     let encode_start = Instant::now();
     let arena = encode(&kd.view());
     drop(kd);
-    let kg = decode(arena.as_bytes())
-        .map_err(|e| format!("internal error: the arena just built does not decode: {e}"))?;
+    decode(arena.as_bytes()).map_err(|e| format!("internal error: the arena just built does not decode: {e}"))?;
     let encode_seconds = encode_start.elapsed().as_secs_f64();
 
     let opts = RenderOptions {
@@ -179,23 +195,26 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
         subtile: args.subtile,
         passes: args.passes,
         pin: !args.no_pin,
+        coprocessor: CoprocessorOptions {
+            program: None,
+            cores: args.coprocessor_cores,
+            threads: args.coprocessor_threads,
+        },
     };
     let progress = Progress::default();
     let total = settings.width as u64 * settings.height as u64 * args.samples as u64;
     let bar = (!args.quiet).then(|| {
         let bar = indicatif::ProgressBar::new(total);
         bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {percent:>3}% {msg} eta {eta}",
-            )
-            .unwrap()
-            .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent:>3}% {msg} eta {eta}")
+                .unwrap()
+                .progress_chars("=> "),
         );
         bar.set_message(device.to_string());
         bar
     });
     let done = std::sync::atomic::AtomicBool::new(false);
-    let (film, stats) = std::thread::scope(|s| {
+    let result = std::thread::scope(|s| {
         if let Some(bar) = &bar {
             let (progress, done) = (&progress, &done);
             s.spawn(move || {
@@ -205,15 +224,15 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
                 }
             });
         }
-        let result = render(&kg, &opts, &progress);
+        let result = render(arena.as_bytes(), &opts, &progress);
         done.store(true, Ordering::Relaxed);
         result
     });
     if let Some(bar) = &bar {
         bar.finish_and_clear();
     }
-    write_image(&args.output, film.width, film.height, &film.to_rgba())
-        .map_err(|e| e.to_string())?;
+    let (film, stats) = result.map_err(|e| e.to_string())?;
+    write_image(&args.output, film.width, film.height, &film.to_rgba()).map_err(|e| e.to_string())?;
     let summary = Summary {
         scene: &scene,
         args: &args,
@@ -235,9 +254,7 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
 fn check_writable_text(path: &std::path::Path) -> Result<(), String> {
     let probe = path.with_file_name(format!(
         ".{}.probe-{}",
-        path.file_name()
-            .map(|n| n.to_string_lossy())
-            .unwrap_or_default(),
+        path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(),
         std::process::id()
     ));
     std::fs::File::create(&probe).map_err(|e| format!("cannot write '{}': {e}", path.display()))?;
@@ -278,9 +295,18 @@ impl Summary<'_> {
         );
         for d in &r.devices {
             s += &format!(
-                "  {:<6} {:>3} threads {:>6} tiles {:>10} pixels busy {:.3} s\n",
-                d.name, d.threads, d.tiles, d.pixels, d.busy_seconds
+                "  {:<6} {:>3} threads {:>6} tiles {:>10} pixels busy {:.3} s cores {:?}\n",
+                d.name, d.threads, d.tiles, d.pixels, d.busy_seconds, d.cores
             );
+            if let Some(o) = &d.offload {
+                s += &format!(
+                    "         offload: {:.1} MiB copied by alloc_kg, {} bytes by update, {} tiles with no copy, transfer {:.3} s\n",
+                    o.alloc_bytes as f64 / (1 << 20) as f64,
+                    o.update_bytes,
+                    o.tiles_no_copy,
+                    o.transfer_seconds
+                );
+            }
         }
         s
     }
@@ -334,8 +360,7 @@ impl Summary<'_> {
 fn run_info(args: InfoArgs) -> Result<(), String> {
     let scene = load_scene(&args.scene)?;
     let settings = kernel_settings(&args.scene)?;
-    let (kd, stats) =
-        build(&scene, &settings).map_err(|e| format!("scene '{}': {e}", scene.name))?;
+    let (kd, stats) = build(&scene, &settings).map_err(|e| format!("scene '{}': {e}", scene.name))?;
     let arena = encode(&kd.view());
     println!("scene      {}", scene.name);
     println!("meshes     {}", scene.meshes.len());
@@ -346,24 +371,12 @@ fn run_info(args: InfoArgs) -> Result<(), String> {
         "lights     {} ({} emissive triangles{})",
         kd.lights.len(),
         stats.emissive_triangles,
-        if kd.environment[0].light != u32::MAX {
-            ", environment"
-        } else {
-            ""
-        }
+        if kd.environment[0].light != u32::MAX { ", environment" } else { "" }
     );
-    println!(
-        "BVH        {} nodes, built in {:.3} s",
-        stats.bvh_nodes, stats.bvh_seconds
-    );
+    println!("BVH        {} nodes, built in {:.3} s", stats.bvh_nodes, stats.bvh_seconds);
     println!("arena      {} bytes", arena.len());
     for s in section_table(arena.as_bytes()).map_err(|e| e.to_string())? {
-        println!(
-            "  {:<20} {:>10} elements {:>12} bytes",
-            s.id.name(),
-            s.count,
-            s.len
-        );
+        println!("  {:<20} {:>10} elements {:>12} bytes", s.id.name(), s.count, s.len);
     }
     Ok(())
 }
@@ -373,6 +386,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(args) => run_render(args),
         Command::Info(args) => run_info(args),
+        Command::Coprocessor(args) => run_coprocessor(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

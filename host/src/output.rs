@@ -13,10 +13,7 @@ pub enum OutputError {
     #[error("output '{0}': unknown image format (use .exr for linear float or .png for an sRGB preview)")]
     UnknownFormat(PathBuf),
     #[error("cannot write '{path}': {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     #[error("cannot encode '{path}': {message}")]
     Encode { path: PathBuf, message: String },
 }
@@ -29,12 +26,7 @@ pub enum ImageFormat {
 
 impl ImageFormat {
     pub fn from_path(path: &Path) -> Result<ImageFormat, OutputError> {
-        match path
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(|e| e.to_ascii_lowercase())
-            .as_deref()
-        {
+        match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
             Some("exr") => Ok(ImageFormat::Exr),
             Some("png") => Ok(ImageFormat::Png),
             _ => Err(OutputError::UnknownFormat(path.to_path_buf())),
@@ -48,29 +40,18 @@ impl ImageFormat {
 pub fn check_writable(path: &Path) -> Result<ImageFormat, OutputError> {
     let format = ImageFormat::from_path(path)?;
     let tmp = temp_path(path);
-    File::create(&tmp).map_err(|source| OutputError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    File::create(&tmp).map_err(|source| OutputError::Io { path: path.to_path_buf(), source })?;
     let _ = std::fs::remove_file(&tmp);
     Ok(format)
 }
 
 fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
 }
 
 /// Write `pixels` (linear RGBA, rows from the top) to `path` as EXR or PNG.
-pub fn write_image(
-    path: &Path,
-    width: u32,
-    height: u32,
-    pixels: &[[f32; 4]],
-) -> Result<(), OutputError> {
+pub fn write_image(path: &Path, width: u32, height: u32, pixels: &[[f32; 4]]) -> Result<(), OutputError> {
     let format = ImageFormat::from_path(path)?;
     let tmp = temp_path(path);
     let result = match format {
@@ -78,22 +59,11 @@ pub fn write_image(
         ImageFormat::Png => write_png(&tmp, width, height, pixels),
     }
     .map_err(|e| match e {
-        OutputError::Io { source, .. } => OutputError::Io {
-            path: path.to_path_buf(),
-            source,
-        },
-        OutputError::Encode { message, .. } => OutputError::Encode {
-            path: path.to_path_buf(),
-            message,
-        },
+        OutputError::Io { source, .. } => OutputError::Io { path: path.to_path_buf(), source },
+        OutputError::Encode { message, .. } => OutputError::Encode { path: path.to_path_buf(), message },
         other => other,
     })
-    .and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|source| OutputError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
-    });
+    .and_then(|()| std::fs::rename(&tmp, path).map_err(|source| OutputError::Io { path: path.to_path_buf(), source }));
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -112,46 +82,22 @@ fn write_exr(path: &Path, width: u32, height: u32, pixels: &[[f32; 4]]) -> Resul
             (p[0], p[1], p[2], p[3])
         }),
     );
-    Image::from_layer(layer)
-        .write()
-        .non_parallel()
-        .to_file(path)
-        .map_err(|e| match e {
-            exr::error::Error::Io(source) => OutputError::Io {
-                path: path.to_path_buf(),
-                source,
-            },
-            other => OutputError::Encode {
-                path: path.to_path_buf(),
-                message: other.to_string(),
-            },
-        })
+    Image::from_layer(layer).write().non_parallel().to_file(path).map_err(|e| match e {
+        exr::error::Error::Io(source) => OutputError::Io { path: path.to_path_buf(), source },
+        other => OutputError::Encode { path: path.to_path_buf(), message: other.to_string() },
+    })
 }
 
 /// Linear to 8-bit sRGB, clamped.
 pub fn linear_to_srgb8(v: f32) -> u8 {
-    let v = if v.is_finite() {
-        v.clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let s = if v <= 0.003_130_8 {
-        12.92 * v
-    } else {
-        1.055 * v.powf(1.0 / 2.4) - 0.055
-    };
+    let v = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
+    let s = if v <= 0.003_130_8 { 12.92 * v } else { 1.055 * v.powf(1.0 / 2.4) - 0.055 };
     (s * 255.0 + 0.5) as u8
 }
 
 fn write_png(path: &Path, width: u32, height: u32, pixels: &[[f32; 4]]) -> Result<(), OutputError> {
-    let io = |source| OutputError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let enc = |e: png::EncodingError| OutputError::Encode {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    };
+    let io = |source| OutputError::Io { path: path.to_path_buf(), source };
+    let enc = |e: png::EncodingError| OutputError::Encode { path: path.to_path_buf(), message: e.to_string() };
     let file = File::create(path).map_err(io)?;
     let mut encoder = png::Encoder::new(BufWriter::new(file), width, height);
     encoder.set_color(png::ColorType::Rgba);
@@ -184,10 +130,7 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<[f32; 4]>), OutputError> {
             px[pos.y() * *w + pos.x()] = [r, g, b, a]
         },
     )
-    .map_err(|e| OutputError::Encode {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
+    .map_err(|e| OutputError::Encode { path: path.to_path_buf(), message: e.to_string() })?;
     let size = image.layer_data.size;
     let (_, pixels) = image.layer_data.channel_data.pixels;
     Ok((size.width() as u32, size.height() as u32, pixels))
@@ -196,10 +139,7 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<[f32; 4]>), OutputError> {
 /// Write a small JSON document (already formatted) atomically.
 pub fn write_text(path: &Path, text: &str) -> Result<(), OutputError> {
     let tmp = temp_path(path);
-    let io = |source| OutputError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
+    let io = |source| OutputError::Io { path: path.to_path_buf(), source };
     let result = File::create(&tmp)
         .and_then(|mut f| f.write_all(text.as_bytes()))
         .and_then(|()| std::fs::rename(&tmp, path))

@@ -9,12 +9,17 @@
 //! bits for every device, thread count, tile size and pass split.
 
 use crate::device::DeviceSpec;
+use crate::offload::{Coprocessor, CoprocessorConfig, Counters, OffloadError, Ticket};
+use phitrace_shared::arena::decode;
 use phitrace_shared::film::PixelAccum;
 use phitrace_shared::kernel::path_trace;
-use phitrace_shared::KernelGlobals;
+use phitrace_shared::{ArenaError, KernelGlobals};
+use std::collections::VecDeque;
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Barrier, Mutex};
 use std::time::Instant;
+use thiserror::Error;
 
 /// A rectangle of pixels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -36,12 +41,7 @@ impl Tile {
         let mut out = Vec::with_capacity((self.w.div_ceil(tw) * self.h.div_ceil(th)) as usize);
         for y in (self.y..self.y + self.h).step_by(th as usize) {
             for x in (self.x..self.x + self.w).step_by(tw as usize) {
-                out.push(Tile {
-                    x,
-                    y,
-                    w: tw.min(self.x + self.w - x),
-                    h: th.min(self.y + self.h - y),
-                });
+                out.push(Tile { x, y, w: tw.min(self.x + self.w - x), h: th.min(self.y + self.h - y) });
             }
         }
         out
@@ -58,21 +58,14 @@ pub struct Film {
 
 impl Film {
     pub fn new(width: u32, height: u32) -> Film {
-        Film {
-            width,
-            height,
-            pixels: vec![PixelAccum::default(); width as usize * height as usize],
-        }
+        Film { width, height, pixels: vec![PixelAccum::default(); width as usize * height as usize] }
     }
 
     /// Add a rendered tile (its pixels in scanline order).
     pub fn merge_tile(&mut self, tile: &Tile, pixels: &[PixelAccum]) {
         for (row, src) in pixels.chunks_exact(tile.w as usize).enumerate() {
             let start = (tile.y as usize + row) * self.width as usize + tile.x as usize;
-            for (dst, s) in self.pixels[start..start + tile.w as usize]
-                .iter_mut()
-                .zip(src)
-            {
+            for (dst, s) in self.pixels[start..start + tile.w as usize].iter_mut().zip(src) {
                 dst.merge(s);
             }
         }
@@ -84,8 +77,31 @@ impl Film {
     }
 }
 
+/// How coprocessors are started for `mic` devices.
+#[derive(Clone, Debug, Default)]
+pub struct CoprocessorOptions {
+    /// The `phitrace` executable to start; default: this executable.
+    pub program: Option<PathBuf>,
+    /// Cores given to each coprocessor; default: the machine's cores shared out.
+    pub cores: Option<usize>,
+    /// Threads of each coprocessor; default: 4 per core, as on the Xeon Phi.
+    pub threads: Option<usize>,
+}
+
+/// Tiles each coprocessor controller keeps in flight, so the coprocessor
+/// never waits for the host between tiles.
+pub const MIC_QUEUE_DEPTH: usize = 3;
+
+#[derive(Debug, Error)]
+pub enum RenderError {
+    #[error("the arena does not decode: {0}")]
+    Arena(#[from] ArenaError),
+    #[error(transparent)]
+    Offload(#[from] OffloadError),
+}
+
 /// How a frame is cut up and scheduled.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 pub struct RenderOptions {
     pub device: DeviceSpec,
     pub samples: u32,
@@ -97,12 +113,32 @@ pub struct RenderOptions {
     pub passes: u32,
     /// Pin threads to cores when there are enough cores.
     pub pin: bool,
+    pub coprocessor: CoprocessorOptions,
+}
+
+impl RenderOptions {
+    /// Defaults for everything but the device and the sample count.
+    pub fn new(device: DeviceSpec, samples: u32) -> RenderOptions {
+        RenderOptions {
+            device,
+            samples,
+            tile: (64, 64),
+            subtile: (32, 32),
+            passes: 1,
+            pin: true,
+            coprocessor: CoprocessorOptions::default(),
+        }
+    }
 }
 
 /// What one controller (a `cpu` thread or an `omp` group) did.
 #[derive(Clone, Debug, Default)]
 pub struct DeviceStats {
     pub name: String,
+    /// Logical CPUs the device's threads were pinned to (empty: not pinned).
+    pub cores: Vec<usize>,
+    /// What a coprocessor's runtime copied and ran.
+    pub offload: Option<Counters>,
     pub threads: u32,
     pub tiles: u64,
     pub pixels: u64,
@@ -143,24 +179,141 @@ pub fn render_tile(kg: &KernelGlobals<'_>, tile: &Tile, start: u32, end: u32) ->
 /// Sample ranges of `passes` passes over `samples` samples.
 pub fn pass_ranges(samples: u32, passes: u32) -> Vec<(u32, u32)> {
     let passes = passes.clamp(1, samples.max(1));
-    (0..passes)
-        .map(|p| (samples * p / passes, samples * (p + 1) / passes))
-        .collect()
+    (0..passes).map(|p| (samples * p / passes, samples * (p + 1) / passes)).collect()
 }
 
-/// Render the whole frame with the host device in `opts`.
-pub fn render(
+/// Render the whole frame of `arena` with the device in `opts`. The host
+/// renders from a decoded view of the arena; a `mic` device copies the
+/// arena to its coprocessors once and renders every tile there.
+pub fn render(arena: &[u8], opts: &RenderOptions, progress: &Progress) -> Result<(Film, RenderStats), RenderError> {
+    let kg = decode(arena)?;
+    if let DeviceSpec::Mic { count } = opts.device {
+        return render_mic(arena, &kg, count, opts, progress);
+    }
+    Ok(render_host(&kg, opts, progress))
+}
+
+/// Share `cores` out among `count` coprocessors, `per` each (default: all
+/// of them evenly, at least one each).
+pub fn coprocessor_cores(cores: &[usize], count: usize, per: Option<usize>) -> Vec<Vec<usize>> {
+    if cores.is_empty() {
+        return vec![Vec::new(); count];
+    }
+    let per = per.unwrap_or((cores.len() / count.max(1)).max(1)).max(1);
+    (0..count).map(|k| (0..per).map(|i| cores[(k * per + i) % cores.len()]).collect()).collect()
+}
+
+fn render_mic(
+    arena: &[u8],
     kg: &KernelGlobals<'_>,
+    count: u32,
     opts: &RenderOptions,
     progress: &Progress,
-) -> (Film, RenderStats) {
+) -> Result<(Film, RenderStats), RenderError> {
     let cam = &kg.camera[0];
-    let frame = Tile {
-        x: 0,
-        y: 0,
-        w: cam.width,
-        h: cam.height,
+    let frame = Tile { x: 0, y: 0, w: cam.width, h: cam.height };
+    let tiles = frame.split(opts.tile.0, opts.tile.1);
+    let items: Vec<(Tile, u32, u32)> = pass_ranges(opts.samples, opts.passes)
+        .into_iter()
+        .flat_map(|(s0, s1)| tiles.iter().map(move |t| (*t, s0, s1)))
+        .collect();
+    let all_cores: Vec<usize> = if opts.pin {
+        core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect()
+    } else {
+        Vec::new()
     };
+    let assignment = coprocessor_cores(&all_cores, count as usize, opts.coprocessor.cores);
+    let film = Mutex::new(Film::new(cam.width, cam.height));
+    let next = AtomicUsize::new(0);
+    let start = Instant::now();
+    let results: Vec<Result<DeviceStats, OffloadError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = assignment
+            .iter()
+            .enumerate()
+            .map(|(k, cores)| {
+                let ncores = cores.len().max(opts.coprocessor.cores.unwrap_or(1));
+                let config = CoprocessorConfig {
+                    program: opts.coprocessor.program.clone().unwrap_or_else(|| CoprocessorConfig::default().program),
+                    cores: cores.clone(),
+                    threads: opts.coprocessor.threads.unwrap_or(4 * ncores),
+                    name: format!("mic{k}"),
+                };
+                let (items, next, film) = (&items, &next, &film);
+                scope.spawn(move || mic_controller(&config, arena, items, next, film, progress))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().expect("coprocessor controller panicked")).collect()
+    });
+    let mut devices = Vec::new();
+    for r in results {
+        devices.push(r?);
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let film = film.into_inner().unwrap();
+    let samples = film.pixels.len() as u64 * opts.samples as u64;
+    Ok((film, RenderStats { seconds, samples, devices, pinned: !all_cores.is_empty() }))
+}
+
+/// One coprocessor's controller: start it, copy the arena once, then keep
+/// [`MIC_QUEUE_DEPTH`] tiles in flight until the work runs out.
+fn mic_controller(
+    config: &CoprocessorConfig,
+    arena: &[u8],
+    items: &[(Tile, u32, u32)],
+    next: &AtomicUsize,
+    film: &Mutex<Film>,
+    progress: &Progress,
+) -> Result<DeviceStats, OffloadError> {
+    let mut cop = Coprocessor::spawn(config)?;
+    cop.alloc_kg(arena)?;
+    let mut st = DeviceStats {
+        name: config.name.clone(),
+        threads: cop.threads() as u32,
+        cores: config.cores.clone(),
+        ..Default::default()
+    };
+    let mut in_flight: VecDeque<(Ticket, usize)> = VecDeque::new();
+    let collect =
+        |cop: &mut Coprocessor, st: &mut DeviceStats, (ticket, i): (Ticket, usize)| -> Result<(), OffloadError> {
+            let (tile, s0, s1) = items[i];
+            let px = cop.wait(ticket)?;
+            film.lock().unwrap().merge_tile(&tile, &px);
+            let samples = tile.pixels() * (s1 - s0) as u64;
+            st.tiles += 1;
+            st.pixels += tile.pixels();
+            st.samples += samples;
+            progress.samples_done.fetch_add(samples, Ordering::Relaxed);
+            Ok(())
+        };
+    loop {
+        while in_flight.len() < MIC_QUEUE_DEPTH {
+            let i = next.fetch_add(1, Ordering::Relaxed);
+            let Some(&(tile, s0, s1)) = items.get(i) else { break };
+            // The same tile of a later pass waits for the earlier one.
+            while in_flight.iter().any(|&(_, j)| tiles_overlap(&items[j].0, &tile)) {
+                let oldest = in_flight.pop_front().unwrap();
+                collect(&mut cop, &mut st, oldest)?;
+            }
+            in_flight.push_back((cop.path_trace(tile, s0, s1)?, i));
+        }
+        let Some(oldest) = in_flight.pop_front() else { break };
+        collect(&mut cop, &mut st, oldest)?;
+    }
+    cop.free_kg()?;
+    let counters = cop.counters();
+    st.busy_seconds = counters.busy_seconds;
+    st.offload = Some(counters);
+    Ok(st)
+}
+
+fn tiles_overlap(a: &Tile, b: &Tile) -> bool {
+    a.x < b.x + b.w && b.x < a.x + a.w && a.y < b.y + b.h && b.y < a.y + a.h
+}
+
+/// Render with the host's own threads (`cpu` and `omp` devices).
+fn render_host(kg: &KernelGlobals<'_>, opts: &RenderOptions, progress: &Progress) -> (Film, RenderStats) {
+    let cam = &kg.camera[0];
+    let frame = Tile { x: 0, y: 0, w: cam.width, h: cam.height };
     let tiles = frame.split(opts.tile.0, opts.tile.1);
     let cores = core_affinity::get_core_ids().unwrap_or_default();
     let pinned = opts.pin && cores.len() >= opts.device.threads() as usize;
@@ -181,6 +334,7 @@ pub fn render(
                             let mut st = DeviceStats {
                                 name: format!("cpu{t}"),
                                 threads: 1,
+                                cores: if pinned { vec![cores[t as usize].id] } else { Vec::new() },
                                 ..Default::default()
                             };
                             loop {
@@ -193,23 +347,16 @@ pub fn render(
                                 st.tiles += 1;
                                 st.pixels += tile.pixels();
                                 st.samples += tile.pixels() * (s1 - s0) as u64;
-                                progress
-                                    .samples_done
-                                    .fetch_add(tile.pixels() * (s1 - s0) as u64, Ordering::Relaxed);
+                                progress.samples_done.fetch_add(tile.pixels() * (s1 - s0) as u64, Ordering::Relaxed);
                             }
                             st
                         })
                     })
                     .collect();
-                workers
-                    .into_iter()
-                    .map(|w| w.join().expect("render thread panicked"))
-                    .collect()
+                workers.into_iter().map(|w| w.join().expect("render thread panicked")).collect()
             }),
-            DeviceSpec::Omp {
-                threads,
-                controllers,
-            } => std::thread::scope(|scope| {
+            DeviceSpec::Mic { .. } => unreachable!("mic devices are rendered by render_mic"),
+            DeviceSpec::Omp { threads, controllers } => std::thread::scope(|scope| {
                 let groups: Vec<_> = (0..controllers)
                     .map(|g| {
                         let ctx = OmpGroup::new(threads);
@@ -221,31 +368,24 @@ pub fn render(
                                     .map(|t| {
                                         inner.spawn(move || {
                                             if pinned {
-                                                core_affinity::set_for_current(
-                                                    cores[(g * threads + t) as usize],
-                                                );
+                                                core_affinity::set_for_current(cores[(g * threads + t) as usize]);
                                             }
-                                            ctx.run(
-                                                t,
-                                                kg,
-                                                tiles,
-                                                next,
-                                                film,
-                                                opts,
-                                                (s0, s1),
-                                                progress,
-                                            )
+                                            ctx.run(t, kg, tiles, next, film, opts.subtile, (s0, s1), progress)
                                         })
                                     })
                                     .collect();
-                                let busy: Vec<f64> = members
-                                    .into_iter()
-                                    .map(|m| m.join().expect("render thread panicked"))
-                                    .collect();
+                                let busy: Vec<f64> =
+                                    members.into_iter().map(|m| m.join().expect("render thread panicked")).collect();
                                 let (tiles_done, pixels) = *ctx.done.lock().unwrap();
                                 DeviceStats {
                                     name: format!("omp{g}"),
                                     threads,
+                                    cores: if pinned {
+                                        (0..threads).map(|t| cores[(g * threads + t) as usize].id).collect()
+                                    } else {
+                                        Vec::new()
+                                    },
+                                    offload: None,
                                     tiles: tiles_done,
                                     pixels,
                                     samples: pixels * (s1 - s0) as u64,
@@ -255,10 +395,7 @@ pub fn render(
                         })
                     })
                     .collect();
-                groups
-                    .into_iter()
-                    .map(|g| g.join().expect("render controller panicked"))
-                    .collect()
+                groups.into_iter().map(|g| g.join().expect("render controller panicked")).collect()
             }),
         };
         if devices.is_empty() {
@@ -275,15 +412,7 @@ pub fn render(
     let seconds = start.elapsed().as_secs_f64();
     let film = film.into_inner().unwrap();
     let samples = film.pixels.len() as u64 * opts.samples as u64;
-    (
-        film,
-        RenderStats {
-            seconds,
-            samples,
-            devices,
-            pinned,
-        },
-    )
+    (film, RenderStats { seconds, samples, devices, pinned })
 }
 
 /// One `omp` controller: its threads render one tile at a time, taking the
@@ -316,7 +445,7 @@ impl OmpGroup {
         tiles: &[Tile],
         next: &AtomicUsize,
         film: &Mutex<Film>,
-        opts: &RenderOptions,
+        subtile: (u32, u32),
         (s0, s1): (u32, u32),
         progress: &Progress,
     ) -> f64 {
@@ -325,14 +454,13 @@ impl OmpGroup {
             // Member 0 is the controller: it takes the next tile for the group.
             if t == 0 {
                 self.subtile.store(0, Ordering::Relaxed);
-                self.tile
-                    .store(next.fetch_add(1, Ordering::Relaxed), Ordering::Relaxed);
+                self.tile.store(next.fetch_add(1, Ordering::Relaxed), Ordering::Relaxed);
             }
             self.barrier.wait();
             let Some(tile) = tiles.get(self.tile.load(Ordering::Relaxed)) else {
                 break;
             };
-            let subtiles = tile.split(opts.subtile.0, opts.subtile.1);
+            let subtiles = tile.split(subtile.0, subtile.1);
             loop {
                 let i = self.subtile.fetch_add(1, Ordering::Relaxed);
                 let Some(sub) = subtiles.get(i) else { break };
@@ -340,9 +468,7 @@ impl OmpGroup {
                 let px = render_tile(kg, sub, s0, s1);
                 film.lock().unwrap().merge_tile(sub, &px);
                 busy += t0.elapsed().as_secs_f64();
-                progress
-                    .samples_done
-                    .fetch_add(sub.pixels() * (s1 - s0) as u64, Ordering::Relaxed);
+                progress.samples_done.fetch_add(sub.pixels() * (s1 - s0) as u64, Ordering::Relaxed);
             }
             if t == 0 {
                 let mut d = self.done.lock().unwrap();
@@ -362,12 +488,7 @@ mod tests {
 
     #[test]
     fn split_covers_every_pixel_once() {
-        let frame = Tile {
-            x: 0,
-            y: 0,
-            w: 37,
-            h: 23,
-        };
+        let frame = Tile { x: 0, y: 0, w: 37, h: 23 };
         for (tw, th) in [(1, 1), (8, 8), (16, 5), (37, 23), (64, 64)] {
             let mut count = vec![0u8; 37 * 23];
             for t in frame.split(tw, th) {

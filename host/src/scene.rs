@@ -131,11 +131,7 @@ pub enum Environment {
     /// (x, y, z), u = 0.5 + atan2(z, x) / 2pi and v = 1 - acos(y) / pi, with
     /// u = 0 the left column and v = 1 the top row (row 0 of the texels, which
     /// looks straight up). Scaled by `strength`, rotated about +y.
-    Map {
-        texture: u32,
-        strength: f32,
-        rotation_deg: f32,
-    },
+    Map { texture: u32, strength: f32, rotation_deg: f32 },
 }
 
 impl Default for Environment {

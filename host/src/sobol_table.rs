@@ -10,8 +10,8 @@
 use std::sync::OnceLock;
 
 use phitrace_shared::sobol::{
-    dimensions_for_bounces, direction_numbers, van_der_corput_directions, SobolError, MAX_BOUNCES,
-    MAX_DIMENSIONS, SOBOL_BITS,
+    dimensions_for_bounces, direction_numbers, van_der_corput_directions, SobolError, MAX_BOUNCES, MAX_DIMENSIONS,
+    SOBOL_BITS,
 };
 
 /// Why a direction table cannot be built.
@@ -64,10 +64,7 @@ impl Params {
     }
 
     fn covering(dims: u32) -> Params {
-        [Params::Minimal, Params::Standard]
-            .into_iter()
-            .find(|p| dims <= p.dimensions())
-            .unwrap_or(Params::Extended)
+        [Params::Minimal, Params::Standard].into_iter().find(|p| dims <= p.dimensions()).unwrap_or(Params::Extended)
     }
 }
 
@@ -100,10 +97,7 @@ pub fn sobol_directions(dims: u32) -> Result<Vec<u32>, SobolTableError> {
     if dims == 0 || dims > MAX_DIMENSIONS {
         return Err(too_many);
     }
-    table(Params::covering(dims))?
-        .get(..dims as usize * SOBOL_BITS)
-        .map(<[u32]>::to_vec)
-        .ok_or(too_many)
+    table(Params::covering(dims))?.get(..dims as usize * SOBOL_BITS).map(<[u32]>::to_vec).ok_or(too_many)
 }
 
 /// Direction table for paths of up to `max_bounces` bounces
@@ -126,13 +120,7 @@ mod tests {
         assert_eq!(t, sobol_directions(68).unwrap());
         assert_eq!(t[..32], van_der_corput_directions());
         assert_eq!(t[32..64], direction_numbers(1, 0, &[1]).unwrap());
-        let published = [
-            0x8000_0000,
-            0xc000_0000,
-            0xa000_0000,
-            0xf000_0000,
-            0x8800_0000,
-        ];
+        let published = [0x8000_0000, 0xc000_0000, 0xa000_0000, 0xf000_0000, 0x8800_0000];
         assert_eq!(t[32..37], published);
     }
 
@@ -153,10 +141,7 @@ mod tests {
         let last = &t[21200 * SOBOL_BITS..];
         assert_eq!(last[0], 0x8000_0000);
         // Row 21201 of new-joe-kuo-6.21201.
-        let m = [
-            1, 1, 7, 11, 15, 7, 37, 239, 337, 245, 1557, 3681, 7357, 9639, 27367, 26869, 114603,
-            86317,
-        ];
+        let m = [1, 1, 7, 11, 15, 7, 37, 239, 337, 245, 1557, 3681, 7357, 9639, 27367, 26869, 114603, 86317];
         assert_eq!(last, direction_numbers(18, 131059, &m).unwrap());
         assert!(directions_for_bounces(MAX_BOUNCES).is_ok());
     }
@@ -171,10 +156,7 @@ mod tests {
              (21201 dimensions = 4 + 8 per bounce)"
         );
         for dims in [0, MAX_DIMENSIONS + 1] {
-            assert_eq!(
-                sobol_directions(dims),
-                Err(SobolTableError::Dimensions { dims })
-            );
+            assert_eq!(sobol_directions(dims), Err(SobolTableError::Dimensions { dims }));
         }
         assert_eq!(
             sobol_directions(21202).unwrap_err().to_string(),

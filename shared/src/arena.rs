@@ -32,10 +32,7 @@ pub const SECTION_ALIGN: usize = 64;
 pub const PREAMBLE_LEN: usize = 32;
 pub const TABLE_ENTRY_LEN: usize = 32;
 /// Bytes before the first section.
-pub const HEADER_LEN: usize = align_up(
-    PREAMBLE_LEN + TABLE_ENTRY_LEN * SectionId::COUNT,
-    SECTION_ALIGN,
-);
+pub const HEADER_LEN: usize = align_up(PREAMBLE_LEN + TABLE_ENTRY_LEN * SectionId::COUNT, SECTION_ALIGN);
 /// The CWBVH traversal stack of obvhs holds 32 entries.
 pub const MAX_BVH_DEPTH: u32 = 32;
 
@@ -54,84 +51,35 @@ pub enum ArenaError {
     UnsupportedVersion { found: u32, expected: u32 },
     #[error("arena layout hash {found:#010x} differs from this build's {expected:#010x}: host and coprocessor were built from different sources")]
     LayoutMismatch { found: u32, expected: u32 },
-    #[error(
-        "arena header says {header} bytes but {actual} bytes were given (truncated or padded copy)"
-    )]
+    #[error("arena header says {header} bytes but {actual} bytes were given (truncated or padded copy)")]
     LengthMismatch { header: u64, actual: usize },
     #[error("arena checksum mismatch: header says {stored:#010x}, bytes give {computed:#010x}")]
     ChecksumMismatch { stored: u32, computed: u32 },
     #[error("arena has {found} sections, expected {expected}")]
     SectionCount { found: u32, expected: u32 },
     #[error("section table entry {index} holds id {found}, expected {expected}")]
-    SectionOrder {
-        index: usize,
-        found: u32,
-        expected: SectionId,
-    },
+    SectionOrder { index: usize, found: u32, expected: SectionId },
     #[error("section {section}: element size {found} bytes, expected {expected}")]
-    ElementSize {
-        section: SectionId,
-        found: u32,
-        expected: usize,
-    },
+    ElementSize { section: SectionId, found: u32, expected: usize },
     #[error("section {section}: offset {offset} is not aligned to {align} bytes")]
-    Misaligned {
-        section: SectionId,
-        offset: u64,
-        align: usize,
-    },
+    Misaligned { section: SectionId, offset: u64, align: usize },
     #[error("section {section}: bytes [{offset}, {offset}+{len}) exceed the arena's {total} bytes or overlap the previous section")]
-    OutOfBounds {
-        section: SectionId,
-        offset: u64,
-        len: u64,
-        total: u64,
-    },
+    OutOfBounds { section: SectionId, offset: u64, len: u64, total: u64 },
     #[error("section {section}: {found} elements, expected {expected}")]
-    WrongCount {
-        section: SectionId,
-        found: usize,
-        expected: usize,
-    },
+    WrongCount { section: SectionId, found: usize, expected: usize },
     #[error("section {section}[{element}].{field} = {value} is out of range (must be < {limit})")]
-    IndexOutOfRange {
-        section: SectionId,
-        element: usize,
-        field: &'static str,
-        value: u64,
-        limit: u64,
-    },
+    IndexOutOfRange { section: SectionId, element: usize, field: &'static str, value: u64, limit: u64 },
     #[error("section {section}[{element}]: {what}")]
-    Invalid {
-        section: SectionId,
-        element: usize,
-        what: &'static str,
-    },
+    Invalid { section: SectionId, element: usize, what: &'static str },
 }
 
 /// Shorthand for the common "index out of range" error.
-fn oob(
-    section: SectionId,
-    element: usize,
-    field: &'static str,
-    value: u64,
-    limit: usize,
-) -> ArenaError {
-    ArenaError::IndexOutOfRange {
-        section,
-        element,
-        field,
-        value,
-        limit: limit as u64,
-    }
+fn oob(section: SectionId, element: usize, field: &'static str, value: u64, limit: usize) -> ArenaError {
+    ArenaError::IndexOutOfRange { section, element, field, value, limit: limit as u64 }
 }
 
 fn invalid(section: SectionId, element: usize, what: &'static str) -> ArenaError {
-    ArenaError::Invalid {
-        section,
-        element,
-        what,
-    }
+    ArenaError::Invalid { section, element, what }
 }
 
 /// A byte buffer whose start is aligned to [`SECTION_ALIGN`], so that the
@@ -148,10 +96,7 @@ struct Block([u8; SECTION_ALIGN]);
 
 impl ArenaBuf {
     pub fn zeroed(len: usize) -> ArenaBuf {
-        ArenaBuf {
-            blocks: vec![Block([0; SECTION_ALIGN]); len.div_ceil(SECTION_ALIGN)],
-            len,
-        }
+        ArenaBuf { blocks: vec![Block([0; SECTION_ALIGN]); len.div_ceil(SECTION_ALIGN)], len }
     }
     pub fn as_bytes(&self) -> &[u8] {
         &bytemuck::cast_slice(&self.blocks)[..self.len]
@@ -188,12 +133,7 @@ fn plan(kg: &KernelGlobals<'_>) -> (Vec<SectionInfo>, usize) {
     let mut infos = Vec::with_capacity(SectionId::COUNT);
     for &id in SectionId::ALL {
         let (bytes, count) = kg.section_bytes(id);
-        infos.push(SectionInfo {
-            id,
-            offset,
-            len: bytes.len(),
-            count,
-        });
+        infos.push(SectionInfo { id, offset, len: bytes.len(), count });
         offset = align_up(offset + bytes.len(), SECTION_ALIGN);
     }
     (infos, offset)
@@ -258,31 +198,19 @@ pub fn section_table(arena: &[u8]) -> Result<Vec<SectionInfo>, ArenaError> {
     }
     let version = u32_at(arena, 8);
     if version != FORMAT_VERSION {
-        return Err(ArenaError::UnsupportedVersion {
-            found: version,
-            expected: FORMAT_VERSION,
-        });
+        return Err(ArenaError::UnsupportedVersion { found: version, expected: FORMAT_VERSION });
     }
     let layout = u32_at(arena, 12);
     if layout != layout_hash() {
-        return Err(ArenaError::LayoutMismatch {
-            found: layout,
-            expected: layout_hash(),
-        });
+        return Err(ArenaError::LayoutMismatch { found: layout, expected: layout_hash() });
     }
     let total = u64_at(arena, 16);
     if total != arena.len() as u64 {
-        return Err(ArenaError::LengthMismatch {
-            header: total,
-            actual: arena.len(),
-        });
+        return Err(ArenaError::LengthMismatch { header: total, actual: arena.len() });
     }
     let count = u32_at(arena, 28);
     if count as usize != SectionId::COUNT {
-        return Err(ArenaError::SectionCount {
-            found: count,
-            expected: SectionId::COUNT as u32,
-        });
+        return Err(ArenaError::SectionCount { found: count, expected: SectionId::COUNT as u32 });
     }
     let base = arena.as_ptr() as usize;
     let mut end_of_previous = HEADER_LEN as u64;
@@ -291,49 +219,25 @@ pub fn section_table(arena: &[u8]) -> Result<Vec<SectionInfo>, ArenaError> {
         let e = &arena[PREAMBLE_LEN + index * TABLE_ENTRY_LEN..][..TABLE_ENTRY_LEN];
         let found = u32_at(e, 0);
         if found != id as u32 {
-            return Err(ArenaError::SectionOrder {
-                index,
-                found,
-                expected: id,
-            });
+            return Err(ArenaError::SectionOrder { index, found, expected: id });
         }
         let elem = u32_at(e, 4);
         if elem as usize != id.element_size() {
-            return Err(ArenaError::ElementSize {
-                section: id,
-                found: elem,
-                expected: id.element_size(),
-            });
+            return Err(ArenaError::ElementSize { section: id, found: elem, expected: id.element_size() });
         }
         let offset = u64_at(e, 16);
         let elements = u64_at(e, 24);
         let len = elements.checked_mul(elem as u64);
-        let fits = len
-            .and_then(|l| offset.checked_add(l))
-            .is_some_and(|end| end <= total);
+        let fits = len.and_then(|l| offset.checked_add(l)).is_some_and(|end| end <= total);
         if !fits || offset < end_of_previous {
-            return Err(ArenaError::OutOfBounds {
-                section: id,
-                offset,
-                len: len.unwrap_or(u64::MAX),
-                total,
-            });
+            return Err(ArenaError::OutOfBounds { section: id, offset, len: len.unwrap_or(u64::MAX), total });
         }
         let len = len.unwrap();
         if (base as u64).wrapping_add(offset) % id.align() as u64 != 0 {
-            return Err(ArenaError::Misaligned {
-                section: id,
-                offset,
-                align: id.align(),
-            });
+            return Err(ArenaError::Misaligned { section: id, offset, align: id.align() });
         }
         end_of_previous = offset + len;
-        infos.push(SectionInfo {
-            id,
-            offset: offset as usize,
-            len: len as usize,
-            count: elements as usize,
-        });
+        infos.push(SectionInfo { id, offset: offset as usize, len: len as usize, count: elements as usize });
     }
     Ok(infos)
 }
@@ -347,16 +251,30 @@ pub fn decode(arena: &[u8]) -> Result<KernelGlobals<'_>, ArenaError> {
     if stored != computed {
         return Err(ArenaError::ChecksumMismatch { stored, computed });
     }
-    let parts: [&[u8]; SectionId::COUNT] =
-        std::array::from_fn(|i| &arena[infos[i].offset..][..infos[i].len]);
-    let kg =
-        KernelGlobals::from_section_bytes(&parts).map_err(|section| ArenaError::Misaligned {
-            section,
-            offset: infos[section as usize].offset as u64,
-            align: section.align(),
-        })?;
+    let parts: [&[u8]; SectionId::COUNT] = std::array::from_fn(|i| &arena[infos[i].offset..][..infos[i].len]);
+    let kg = KernelGlobals::from_section_bytes(&parts).map_err(|section| ArenaError::Misaligned {
+        section,
+        offset: infos[section as usize].offset as u64,
+        align: section.align(),
+    })?;
     validate(&kg)?;
     Ok(kg)
+}
+
+/// The view of an arena that [`decode`] has already accepted and whose bytes
+/// have not changed since: the header and section bounds are checked again
+/// (cheap), the checksum and cross-references are not. Memory-safe on any
+/// bytes (the kernel indexes with bounds checks), but only meaningful on
+/// validated ones; the coprocessor uses it for every tile after validating
+/// the resident arena once.
+pub fn view_validated(arena: &[u8]) -> Result<KernelGlobals<'_>, ArenaError> {
+    let infos = section_table(arena)?;
+    let parts: [&[u8]; SectionId::COUNT] = std::array::from_fn(|i| &arena[infos[i].offset..][..infos[i].len]);
+    KernelGlobals::from_section_bytes(&parts).map_err(|section| ArenaError::Misaligned {
+        section,
+        offset: infos[section as usize].offset as u64,
+        align: section.align(),
+    })
 }
 
 /// Check every cross-reference of a KernelGlobals.
@@ -366,11 +284,7 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
         if n == 1 {
             Ok(())
         } else {
-            Err(ArenaError::WrongCount {
-                section: id,
-                found: n,
-                expected: 1,
-            })
+            Err(ArenaError::WrongCount { section: id, found: n, expected: 1 })
         }
     };
     exactly_one(S::Camera, kg.camera.len())?;
@@ -378,43 +292,26 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
     exactly_one(S::Environment, kg.environment.len())?;
     let cam = &kg.camera[0];
     if cam.width == 0 || cam.height == 0 {
-        return Err(invalid(
-            S::Camera,
-            0,
-            "image width and height must be non-zero",
-        ));
+        return Err(invalid(S::Camera, 0, "image width and height must be non-zero"));
     }
     if !finite(&cam.position) || !finite(&cam.forward) || !finite(&cam.right) || !finite(&cam.up) {
-        return Err(invalid(
-            S::Camera,
-            0,
-            "camera position or frame is not finite",
-        ));
+        return Err(invalid(S::Camera, 0, "camera position or frame is not finite"));
     }
     if !(cam.tan_half_fov_y.is_finite() && cam.tan_half_fov_y > 0.0) {
-        return Err(invalid(
-            S::Camera,
-            0,
-            "field of view must be in (0, 180) degrees",
-        ));
+        return Err(invalid(S::Camera, 0, "field of view must be in (0, 180) degrees"));
     }
     if !(cam.lens_radius.is_finite()
         && cam.lens_radius >= 0.0
         && cam.focus_distance.is_finite()
         && cam.focus_distance > 0.0)
     {
-        return Err(invalid(
-            S::Camera,
-            0,
-            "lens radius must be >= 0 and focus distance > 0",
-        ));
+        return Err(invalid(S::Camera, 0, "lens radius must be >= 0 and focus distance > 0"));
     }
 
     // Sobol table: whole dimensions, enough of them for the bounce count.
     let integ = &kg.integrator[0];
     let dims = kg.sobol_directions.len() / sobol::SOBOL_BITS;
-    if kg.sobol_directions.len() % sobol::SOBOL_BITS != 0 || dims != integ.sobol_dimensions as usize
-    {
+    if kg.sobol_directions.len() % sobol::SOBOL_BITS != 0 || dims != integ.sobol_dimensions as usize {
         return Err(ArenaError::WrongCount {
             section: S::SobolDirections,
             found: kg.sobol_directions.len(),
@@ -434,24 +331,13 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
 
     // Triangles and their per-vertex data.
     let tris = kg.triangles.len();
-    for (id, n) in [
-        (S::TriVerts, kg.tri_verts.len()),
-        (S::PrimOrder, kg.prim_order.len()),
-    ] {
+    for (id, n) in [(S::TriVerts, kg.tri_verts.len()), (S::PrimOrder, kg.prim_order.len())] {
         if n != tris {
-            return Err(ArenaError::WrongCount {
-                section: id,
-                found: n,
-                expected: tris,
-            });
+            return Err(ArenaError::WrongCount { section: id, found: n, expected: tris });
         }
     }
     if kg.uvs.len() != kg.normals.len() {
-        return Err(ArenaError::WrongCount {
-            section: S::Uvs,
-            found: kg.uvs.len(),
-            expected: kg.normals.len(),
-        });
+        return Err(ArenaError::WrongCount { section: S::Uvs, found: kg.uvs.len(), expected: kg.normals.len() });
     }
     let verts = kg.normals.len();
     let materials = kg.materials.len();
@@ -462,26 +348,14 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
             }
         }
         if t.material as usize >= materials {
-            return Err(oob(
-                S::TriVerts,
-                i,
-                "material",
-                t.material as u64,
-                materials,
-            ));
+            return Err(oob(S::TriVerts, i, "material", t.material as u64, materials));
         }
     }
     let mut seen = vec![false; tris];
     for (i, &p) in kg.prim_order.iter().enumerate() {
         match seen.get_mut(p as usize) {
             Some(s) if !*s => *s = true,
-            Some(_) => {
-                return Err(invalid(
-                    S::PrimOrder,
-                    i,
-                    "primitive listed twice (not a permutation)",
-                ))
-            }
+            Some(_) => return Err(invalid(S::PrimOrder, i, "primitive listed twice (not a permutation)")),
             None => return Err(oob(S::PrimOrder, i, "triangle", p as u64, tris)),
         }
     }
@@ -491,18 +365,9 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
     let textures = kg.textures.len();
     for (i, m) in kg.materials.iter().enumerate() {
         if m.kind >= material_kind::COUNT {
-            return Err(oob(
-                S::Materials,
-                i,
-                "kind",
-                m.kind as u64,
-                material_kind::COUNT as usize,
-            ));
+            return Err(oob(S::Materials, i, "kind", m.kind as u64, material_kind::COUNT as usize));
         }
-        for (field, t) in [
-            ("base_color_texture", m.base_color_texture),
-            ("emission_texture", m.emission_texture),
-        ] {
+        for (field, t) in [("base_color_texture", m.base_color_texture), ("emission_texture", m.emission_texture)] {
             if t != NONE && t as usize >= textures {
                 return Err(oob(S::Materials, i, field, t as u64, textures));
             }
@@ -513,19 +378,9 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
             return Err(invalid(S::Textures, i, "texture has zero width or height"));
         }
         let (texels, name) = match t.format {
-            texture_format::RGBA8_SRGB | texture_format::RGBA8_LINEAR => {
-                (kg.byte_texels.len(), "offset (byte texels)")
-            }
+            texture_format::RGBA8_SRGB | texture_format::RGBA8_LINEAR => (kg.byte_texels.len(), "offset (byte texels)"),
             texture_format::RGBA32F => (kg.float_texels.len(), "offset (float texels)"),
-            f => {
-                return Err(oob(
-                    S::Textures,
-                    i,
-                    "format",
-                    f as u64,
-                    texture_format::COUNT as usize,
-                ))
-            }
+            f => return Err(oob(S::Textures, i, "format", f as u64, texture_format::COUNT as usize)),
         };
         let end = (t.width as u64 * t.height as u64).checked_add(t.offset);
         if end.is_none_or(|e| e > texels as u64) {
@@ -542,61 +397,34 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
                     return Err(oob(S::Lights, i, "index", l.index as u64, tris));
                 }
                 if kg.tri_lights.get(l.index as usize) != Some(&(i as u32)) {
-                    return Err(invalid(
-                        S::Lights,
-                        i,
-                        "triangle light not mapped back by tri_lights",
-                    ));
+                    return Err(invalid(S::Lights, i, "triangle light not mapped back by tri_lights"));
                 }
             }
             light_kind::ENVIRONMENT => {
                 if kg.environment[0].light != i as u32 {
-                    return Err(invalid(
-                        S::Lights,
-                        i,
-                        "environment light not named by the environment",
-                    ));
+                    return Err(invalid(S::Lights, i, "environment light not named by the environment"));
                 }
             }
-            k => {
-                return Err(oob(
-                    S::Lights,
-                    i,
-                    "kind",
-                    k as u64,
-                    light_kind::COUNT as usize,
-                ))
-            }
+            k => return Err(oob(S::Lights, i, "kind", k as u64, light_kind::COUNT as usize)),
         }
         if !(l.pmf.is_finite() && l.pmf > 0.0 && l.pmf <= 1.0) {
-            return Err(invalid(
-                S::Lights,
-                i,
-                "selection probability must be in (0, 1]",
-            ));
+            return Err(invalid(S::Lights, i, "selection probability must be in (0, 1]"));
         }
     }
     let expected_cdf = if lights == 0 { 0 } else { lights + 1 };
     if kg.light_cdf.len() != expected_cdf {
-        return Err(ArenaError::WrongCount {
-            section: S::LightCdf,
-            found: kg.light_cdf.len(),
-            expected: expected_cdf,
-        });
+        return Err(ArenaError::WrongCount { section: S::LightCdf, found: kg.light_cdf.len(), expected: expected_cdf });
     }
     validate_cdf(S::LightCdf, kg.light_cdf)?;
     if !kg.tri_lights.is_empty() && kg.tri_lights.len() != tris {
-        return Err(ArenaError::WrongCount {
-            section: S::TriLights,
-            found: kg.tri_lights.len(),
-            expected: tris,
-        });
+        return Err(ArenaError::WrongCount { section: S::TriLights, found: kg.tri_lights.len(), expected: tris });
     }
     for (i, &l) in kg.tri_lights.iter().enumerate() {
         if l != NONE {
-            let ok = kg.lights.get(l as usize).is_some_and(|light| {
-                light.kind == light_kind::TRIANGLE && light.index as usize == i
-            });
+            let ok = kg
+                .lights
+                .get(l as usize)
+                .is_some_and(|light| light.kind == light_kind::TRIANGLE && light.index as usize == i);
             if !ok {
                 return Err(oob(S::TriLights, i, "light", l as u64, lights));
             }
@@ -606,44 +434,21 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
     // Environment and its importance table.
     let env = &kg.environment[0];
     if !finite(&env.color) || !env.rotation_cos.is_finite() || !env.rotation_sin.is_finite() {
-        return Err(invalid(
-            S::Environment,
-            0,
-            "environment colour or rotation is not finite",
-        ));
+        return Err(invalid(S::Environment, 0, "environment colour or rotation is not finite"));
     }
-    if env.light != NONE
-        && kg
-            .lights
-            .get(env.light as usize)
-            .is_none_or(|l| l.kind != light_kind::ENVIRONMENT)
-    {
+    if env.light != NONE && kg.lights.get(env.light as usize).is_none_or(|l| l.kind != light_kind::ENVIRONMENT) {
         return Err(oob(S::Environment, 0, "light", env.light as u64, lights));
     }
     let (w, h) = (env.table_width as usize, env.table_height as usize);
     if env.texture != NONE {
         let Some(t) = kg.textures.get(env.texture as usize) else {
-            return Err(oob(
-                S::Environment,
-                0,
-                "texture",
-                env.texture as u64,
-                textures,
-            ));
+            return Err(oob(S::Environment, 0, "texture", env.texture as u64, textures));
         };
         if (t.width as usize, t.height as usize) != (w, h) {
-            return Err(invalid(
-                S::Environment,
-                0,
-                "importance table size differs from the map's",
-            ));
+            return Err(invalid(S::Environment, 0, "importance table size differs from the map's"));
         }
     } else if w != 0 || h != 0 {
-        return Err(invalid(
-            S::Environment,
-            0,
-            "constant environment with an importance table",
-        ));
+        return Err(invalid(S::Environment, 0, "constant environment with an importance table"));
     }
     let want_marginal = if h == 0 { 0 } else { h + 1 };
     if kg.env_marginal_cdf.len() != want_marginal {
@@ -696,11 +501,7 @@ fn validate_cdf(section: SectionId, cdf: &[f32]) -> Result<(), ArenaError> {
 fn validate_bvh(nodes: &[CwBvhNode], tris: usize) -> Result<(), ArenaError> {
     const S: SectionId = SectionId::BvhNodes;
     if nodes.is_empty() {
-        return if tris == 0 {
-            Ok(())
-        } else {
-            Err(invalid(S, 0, "triangles without a BVH"))
-        };
+        return if tris == 0 { Ok(()) } else { Err(invalid(S, 0, "triangles without a BVH")) };
     }
     let mut depth = vec![0u32; nodes.len()];
     depth[0] = 1;
@@ -712,20 +513,10 @@ fn validate_bvh(nodes: &[CwBvhNode], tris: usize) -> Result<(), ArenaError> {
         let base = n.child_base_idx as usize;
         if internal > 0 {
             if base <= i {
-                return Err(invalid(
-                    S,
-                    i,
-                    "child index does not follow its parent (cycle)",
-                ));
+                return Err(invalid(S, i, "child index does not follow its parent (cycle)"));
             }
             if base + internal > nodes.len() {
-                return Err(oob(
-                    S,
-                    i,
-                    "child_base_idx",
-                    base as u64,
-                    nodes.len() + 1 - internal,
-                ));
+                return Err(oob(S, i, "child_base_idx", base as u64, nodes.len() + 1 - internal));
             }
             if depth[i] >= MAX_BVH_DEPTH {
                 return Err(invalid(S, i, "BVH deeper than the traversal stack (32)"));
@@ -754,13 +545,7 @@ fn validate_bvh(nodes: &[CwBvhNode], tris: usize) -> Result<(), ArenaError> {
                 }
                 let first = n.primitive_base_idx as usize + offset;
                 if first + count > tris {
-                    return Err(oob(
-                        S,
-                        i,
-                        "primitive_base_idx",
-                        n.primitive_base_idx as u64,
-                        tris,
-                    ));
+                    return Err(oob(S, i, "primitive_base_idx", n.primitive_base_idx as u64, tris));
                 }
             }
         }
@@ -788,25 +573,14 @@ mod tests {
                 v2: positions[t[2] as usize].into(),
             })
             .collect();
-        let cw = build_cwbvh_from_tris(
-            &tris,
-            BvhBuildParams::medium_build(),
-            &mut Default::default(),
-        );
+        let cw = build_cwbvh_from_tris(&tris, BvhBuildParams::medium_build(), &mut Default::default());
         let mut kd = KernelData::default();
         for &orig in &cw.primitive_indices {
             let t = idx[orig as usize];
             let p = |i: usize| glam::Vec3::from_array(positions[t[i] as usize]);
             let w = |v: glam::Vec3| v.extend(0.0).to_array();
-            kd.triangles.push(KTriangle {
-                v0: w(p(0)),
-                e1: w(p(1) - p(0)),
-                e2: w(p(2) - p(0)),
-            });
-            kd.tri_verts.push(KTriVerts {
-                v: t,
-                material: (orig >= 2) as u32,
-            });
+            kd.triangles.push(KTriangle { v0: w(p(0)), e1: w(p(1) - p(0)), e2: w(p(2) - p(0)) });
+            kd.tri_verts.push(KTriVerts { v: t, material: (orig >= 2) as u32 });
         }
         kd.prim_order = cw.primitive_indices.clone();
         kd.bvh_nodes = cw.nodes;
@@ -829,46 +603,19 @@ mod tests {
             },
         ];
         kd.textures = vec![
-            KTexture {
-                offset: 0,
-                width: 2,
-                height: 2,
-                format: texture_format::RGBA8_SRGB,
-                pad: [0; 3],
-            },
-            KTexture {
-                offset: 0,
-                width: 4,
-                height: 2,
-                format: texture_format::RGBA32F,
-                pad: [0; 3],
-            },
+            KTexture { offset: 0, width: 2, height: 2, format: texture_format::RGBA8_SRGB, pad: [0; 3] },
+            KTexture { offset: 0, width: 4, height: 2, format: texture_format::RGBA32F, pad: [0; 3] },
         ];
-        kd.byte_texels = vec![
-            [255, 0, 0, 255],
-            [0, 255, 0, 255],
-            [0, 0, 255, 255],
-            [255, 255, 255, 255],
-        ];
+        kd.byte_texels = vec![[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255], [255, 255, 255, 255]];
         kd.float_texels = vec![[1.0; 4]; 8];
         kd.tri_lights = vec![NONE; 4];
         for (slot, &orig) in kd.prim_order.iter().enumerate() {
             if orig >= 2 {
                 kd.tri_lights[slot] = kd.lights.len() as u32;
-                kd.lights.push(KLight {
-                    kind: light_kind::TRIANGLE,
-                    index: slot as u32,
-                    pmf: 0.25,
-                    pad: 0,
-                });
+                kd.lights.push(KLight { kind: light_kind::TRIANGLE, index: slot as u32, pmf: 0.25, pad: 0 });
             }
         }
-        kd.lights.push(KLight {
-            kind: light_kind::ENVIRONMENT,
-            index: 0,
-            pmf: 0.5,
-            pad: 0,
-        });
+        kd.lights.push(KLight { kind: light_kind::ENVIRONMENT, index: 0, pmf: 0.5, pad: 0 });
         kd.light_cdf = vec![0.0, 0.25, 0.5, 1.0];
         kd.environment = vec![KEnvironment {
             color: [1.0; 4],
@@ -921,11 +668,7 @@ mod tests {
         let arena = encode(&kd.view());
         let kg = decode(arena.as_bytes()).unwrap();
         for &id in SectionId::ALL {
-            assert_eq!(
-                kg.section_bytes(id),
-                kd.view().section_bytes(id),
-                "section {id}"
-            );
+            assert_eq!(kg.section_bytes(id), kd.view().section_bytes(id), "section {id}");
             let (bytes, _) = kg.section_bytes(id);
             if !bytes.is_empty() {
                 let base = arena.as_bytes().as_ptr() as usize;
@@ -938,22 +681,14 @@ mod tests {
         }
         // Encoding is deterministic: the same data gives the same bytes.
         assert_eq!(encode(&kd.view()).as_bytes(), arena.as_bytes());
-        assert_eq!(
-            stored_checksum(arena.as_bytes()),
-            Some(checksum(arena.as_bytes()))
-        );
+        assert_eq!(stored_checksum(arena.as_bytes()), Some(checksum(arena.as_bytes())));
     }
 
     #[test]
     fn header_damage_is_refused() {
         let arena = encode(&fixture().view());
         let b = arena.as_bytes();
-        assert_eq!(
-            decode(&b[..HEADER_LEN - 1]).err(),
-            Some(ArenaError::TooShort {
-                len: HEADER_LEN - 1
-            })
-        );
+        assert_eq!(decode(&b[..HEADER_LEN - 1]).err(), Some(ArenaError::TooShort { len: HEADER_LEN - 1 }));
         let mut bad = ArenaBuf::zeroed(b.len());
         let mut with = |at: usize, bytes: &[u8]| {
             bad.as_bytes_mut().copy_from_slice(b);
@@ -961,56 +696,27 @@ mod tests {
             decode(bad.as_bytes()).unwrap_err()
         };
         assert!(matches!(with(0, b"XHITRACE"), ArenaError::BadMagic { .. }));
-        assert_eq!(
-            with(8, &2u32.to_le_bytes()),
-            ArenaError::UnsupportedVersion {
-                found: 2,
-                expected: FORMAT_VERSION
-            }
-        );
-        assert!(matches!(
-            with(12, &0u32.to_le_bytes()),
-            ArenaError::LayoutMismatch { found: 0, .. }
-        ));
+        assert_eq!(with(8, &2u32.to_le_bytes()), ArenaError::UnsupportedVersion { found: 2, expected: FORMAT_VERSION });
+        assert!(matches!(with(12, &0u32.to_le_bytes()), ArenaError::LayoutMismatch { found: 0, .. }));
         assert_eq!(
             with(28, &3u32.to_le_bytes()),
-            ArenaError::SectionCount {
-                found: 3,
-                expected: SectionId::COUNT as u32
-            }
+            ArenaError::SectionCount { found: 3, expected: SectionId::COUNT as u32 }
         );
         // A section table entry pointing past the end.
         let entry = PREAMBLE_LEN + TABLE_ENTRY_LEN * SectionId::Materials as usize;
         assert!(matches!(
             with(entry + 24, &u64::MAX.to_le_bytes()),
-            ArenaError::OutOfBounds {
-                section: SectionId::Materials,
-                ..
-            }
+            ArenaError::OutOfBounds { section: SectionId::Materials, .. }
         ));
-        assert!(matches!(
-            with(entry, &0u32.to_le_bytes()),
-            ArenaError::SectionOrder {
-                index: 8,
-                found: 0,
-                ..
-            }
-        ));
+        assert!(matches!(with(entry, &0u32.to_le_bytes()), ArenaError::SectionOrder { index: 8, found: 0, .. }));
         assert!(matches!(
             with(entry + 4, &1u32.to_le_bytes()),
-            ArenaError::ElementSize {
-                section: SectionId::Materials,
-                found: 1,
-                ..
-            }
+            ArenaError::ElementSize { section: SectionId::Materials, found: 1, .. }
         ));
         // Truncated and padded copies.
         let mut short = ArenaBuf::zeroed(b.len() - 64);
         short.as_bytes_mut().copy_from_slice(&b[..b.len() - 64]);
-        assert!(matches!(
-            decode(short.as_bytes()),
-            Err(ArenaError::LengthMismatch { .. })
-        ));
+        assert!(matches!(decode(short.as_bytes()), Err(ArenaError::LengthMismatch { .. })));
     }
 
     #[test]
@@ -1023,10 +729,7 @@ mod tests {
         for at in (0..b.len()).step_by(7) {
             copy.as_bytes_mut().copy_from_slice(b);
             copy.as_bytes_mut()[at] ^= 0x10;
-            assert!(
-                decode(copy.as_bytes()).is_err(),
-                "flipped byte {at} was accepted"
-            );
+            assert!(decode(copy.as_bytes()).is_err(), "flipped byte {at} was accepted");
         }
         copy.as_bytes_mut().copy_from_slice(b);
         copy.as_bytes_mut()[b.len() - 1] ^= 1;
@@ -1041,10 +744,7 @@ mod tests {
         let arena = encode(&fixture().view());
         let mut shifted = vec![0u8; arena.len() + 1];
         shifted[1..].copy_from_slice(arena.as_bytes());
-        assert!(matches!(
-            decode(&shifted[1..]),
-            Err(ArenaError::Misaligned { .. })
-        ));
+        assert!(matches!(decode(&shifted[1..]), Err(ArenaError::Misaligned { .. })));
     }
 
     #[test]
@@ -1057,124 +757,55 @@ mod tests {
             other => panic!("expected {s}.{f} out of range, got {other}"),
         };
         oob(refuse(|kd| kd.tri_verts[1].v[2] = 8), S::TriVerts, "v");
-        oob(
-            refuse(|kd| kd.tri_verts[0].material = 2),
-            S::TriVerts,
-            "material",
-        );
-        oob(
-            refuse(|kd| kd.materials[0].base_color_texture = 2),
-            S::Materials,
-            "base_color_texture",
-        );
-        oob(
-            refuse(|kd| kd.materials[1].emission_texture = 7),
-            S::Materials,
-            "emission_texture",
-        );
+        oob(refuse(|kd| kd.tri_verts[0].material = 2), S::TriVerts, "material");
+        oob(refuse(|kd| kd.materials[0].base_color_texture = 2), S::Materials, "base_color_texture");
+        oob(refuse(|kd| kd.materials[1].emission_texture = 7), S::Materials, "emission_texture");
         oob(refuse(|kd| kd.materials[0].kind = 9), S::Materials, "kind");
-        oob(
-            refuse(|kd| kd.textures[0].offset = 1),
-            S::Textures,
-            "offset (byte texels)",
-        );
-        oob(
-            refuse(|kd| kd.textures[1].width = 5),
-            S::Textures,
-            "offset (float texels)",
-        );
+        oob(refuse(|kd| kd.textures[0].offset = 1), S::Textures, "offset (byte texels)");
+        oob(refuse(|kd| kd.textures[1].width = 5), S::Textures, "offset (float texels)");
         oob(refuse(|kd| kd.prim_order[0] = 4), S::PrimOrder, "triangle");
         oob(refuse(|kd| kd.lights[0].index = 4), S::Lights, "index");
         oob(refuse(|kd| kd.lights[0].kind = 7), S::Lights, "kind");
-        oob(
-            refuse(|kd| kd.environment[0].texture = 2),
-            S::Environment,
-            "texture",
-        );
-        oob(
-            refuse(|kd| kd.integrator[0].max_bounces = 3),
-            S::Integrator,
-            "max_bounces",
-        );
-        oob(
-            refuse(|kd| kd.bvh_nodes[0].primitive_base_idx = 3),
-            S::BvhNodes,
-            "primitive_base_idx",
-        );
+        oob(refuse(|kd| kd.environment[0].texture = 2), S::Environment, "texture");
+        oob(refuse(|kd| kd.integrator[0].max_bounces = 3), S::Integrator, "max_bounces");
+        oob(refuse(|kd| kd.bvh_nodes[0].primitive_base_idx = 3), S::BvhNodes, "primitive_base_idx");
         assert!(matches!(
             refuse(|kd| kd.prim_order[1] = kd.prim_order[0]),
-            ArenaError::Invalid {
-                section: S::PrimOrder,
-                ..
-            }
+            ArenaError::Invalid { section: S::PrimOrder, .. }
         ));
         assert!(matches!(
             refuse(|kd| kd.tri_lights[0] = 2),
-            ArenaError::IndexOutOfRange {
-                section: S::TriLights,
-                ..
-            } | ArenaError::Invalid { .. }
+            ArenaError::IndexOutOfRange { section: S::TriLights, .. } | ArenaError::Invalid { .. }
         ));
-        assert!(matches!(
-            refuse(|kd| kd.light_cdf[1] = 0.9),
-            ArenaError::Invalid {
-                section: S::LightCdf,
-                ..
-            }
-        ));
+        assert!(matches!(refuse(|kd| kd.light_cdf[1] = 0.9), ArenaError::Invalid { section: S::LightCdf, .. }));
         assert!(matches!(
             refuse(|kd| kd.env_conditional_cdf[2] = 2.0),
-            ArenaError::Invalid {
-                section: S::EnvConditionalCdf,
-                ..
-            }
+            ArenaError::Invalid { section: S::EnvConditionalCdf, .. }
         ));
-        assert!(matches!(
-            refuse(|kd| kd.camera[0].width = 0),
-            ArenaError::Invalid {
-                section: S::Camera,
-                ..
-            }
-        ));
+        assert!(matches!(refuse(|kd| kd.camera[0].width = 0), ArenaError::Invalid { section: S::Camera, .. }));
         assert!(matches!(
             refuse(|kd| kd.camera[0].position[0] = f32::NAN),
-            ArenaError::Invalid {
-                section: S::Camera,
-                ..
-            }
+            ArenaError::Invalid { section: S::Camera, .. }
         ));
         assert!(matches!(
             refuse(|kd| kd.camera.push(kd.camera[0])),
-            ArenaError::WrongCount {
-                section: S::Camera,
-                found: 2,
-                ..
-            }
+            ArenaError::WrongCount { section: S::Camera, found: 2, .. }
         ));
         assert!(matches!(
             refuse(|kd| {
                 kd.normals.pop();
             }),
-            ArenaError::WrongCount {
-                section: S::Uvs,
-                ..
-            }
+            ArenaError::WrongCount { section: S::Uvs, .. }
         ));
         assert!(matches!(
             refuse(|kd| {
                 kd.sobol_directions.pop();
             }),
-            ArenaError::WrongCount {
-                section: S::SobolDirections,
-                ..
-            }
+            ArenaError::WrongCount { section: S::SobolDirections, .. }
         ));
         assert!(matches!(
             refuse(|kd| kd.env_marginal_cdf.truncate(2)),
-            ArenaError::WrongCount {
-                section: S::EnvMarginalCdf,
-                ..
-            }
+            ArenaError::WrongCount { section: S::EnvMarginalCdf, .. }
         ));
     }
 
@@ -1186,24 +817,15 @@ mod tests {
         // A leaf slot claiming primitives past the triangle array.
         let e = refuse(|kd| {
             let n = &mut kd.bvh_nodes[0];
-            let slot = n
-                .child_meta
-                .iter()
-                .position(|&m| m != 0 && n.imask == 0)
-                .unwrap_or(0);
+            let slot = n.child_meta.iter().position(|&m| m != 0 && n.imask == 0).unwrap_or(0);
             n.imask = 0;
             n.child_meta[slot] = 0b1110_0000 | 3;
         });
         assert!(
             matches!(
                 e,
-                ArenaError::IndexOutOfRange {
-                    section: S::BvhNodes,
-                    ..
-                } | ArenaError::Invalid {
-                    section: S::BvhNodes,
-                    ..
-                }
+                ArenaError::IndexOutOfRange { section: S::BvhNodes, .. }
+                    | ArenaError::Invalid { section: S::BvhNodes, .. }
             ),
             "{e}"
         );
@@ -1229,41 +851,16 @@ mod tests {
             n.child_meta[0] = 0b0010_0000 | 24;
             n.child_base_idx = 5;
         });
-        assert!(
-            matches!(
-                e,
-                ArenaError::IndexOutOfRange {
-                    section: S::BvhNodes,
-                    field: "child_base_idx",
-                    ..
-                }
-            ),
-            "{e}"
-        );
+        assert!(matches!(e, ArenaError::IndexOutOfRange { section: S::BvhNodes, field: "child_base_idx", .. }), "{e}");
         // Leaf metadata with a bad count code.
         let e = refuse(|kd| {
             let n = &mut kd.bvh_nodes[0];
             n.imask = 0;
             n.child_meta[0] = 0b0100_0000;
         });
-        assert!(
-            matches!(
-                e,
-                ArenaError::Invalid {
-                    section: S::BvhNodes,
-                    ..
-                }
-            ),
-            "{e}"
-        );
+        assert!(matches!(e, ArenaError::Invalid { section: S::BvhNodes, .. }), "{e}");
         // Triangles without any BVH.
-        assert!(matches!(
-            refuse(|kd| kd.bvh_nodes.clear()),
-            ArenaError::Invalid {
-                section: S::BvhNodes,
-                ..
-            }
-        ));
+        assert!(matches!(refuse(|kd| kd.bvh_nodes.clear()), ArenaError::Invalid { section: S::BvhNodes, .. }));
     }
 
     #[test]

@@ -96,12 +96,7 @@ impl Bsdf {
                 if !(wi.z > 0.0) {
                     return None;
                 }
-                Some(BsdfSample {
-                    wi,
-                    weight: albedo,
-                    pdf: wi.z * FRAC_1_PI,
-                    delta: false,
-                })
+                Some(BsdfSample { wi, weight: albedo, pdf: wi.z * FRAC_1_PI, delta: false })
             }
             Bsdf::Conductor { f0, alpha } => conductor_sample(f0, alpha, wo, u),
             Bsdf::Dielectric { eta, tint } => dielectric_sample(eta, tint, wo, u_lobe),
@@ -122,11 +117,7 @@ impl Bsdf {
 /// IOR outside (`> 0`). Returns 1 under total internal reflection.
 #[inline]
 pub fn fresnel_dielectric(cos_i: f32, eta: f32) -> f32 {
-    let (cos_i, eta) = if cos_i < 0.0 {
-        (-cos_i, 1.0 / eta)
-    } else {
-        (cos_i, eta)
-    };
+    let (cos_i, eta) = if cos_i < 0.0 { (-cos_i, 1.0 / eta) } else { (cos_i, eta) };
     let cos_i = cos_i.min(1.0);
     let sin2_t = (1.0 - cos_i * cos_i).max(0.0) / (eta * eta);
     if sin2_t >= 1.0 {
@@ -256,12 +247,7 @@ fn conductor_sample(f0: Vec3, alpha: f32, wo: Vec3, u: Vec2) -> Option<BsdfSampl
         return None;
     }
     let weight = fresnel_schlick(f0, cos_oh) * (wi.z * (wo.z + so) / (so * wi.z + si * wo.z));
-    Some(BsdfSample {
-        wi,
-        weight,
-        pdf,
-        delta: false,
-    })
+    Some(BsdfSample { wi, weight, pdf, delta: false })
 }
 
 /// Smooth dielectric (pbrt-v4 `DielectricBxDF`, specular case). Reflection
@@ -280,18 +266,9 @@ fn dielectric_sample(eta: f32, tint: Vec3, wo: Vec3, u_lobe: f32) -> Option<Bsdf
     let t = 1.0 - r;
     // NaN or negative u_lobe acts as 0, so reflection is chosen only with r > 0.
     if u_lobe.max(0.0) < r || !(t > 0.0) {
-        return Some(BsdfSample {
-            wi: Vec3::new(-wo.x, -wo.y, wo.z),
-            weight: Vec3::ONE,
-            pdf: r,
-            delta: true,
-        });
+        return Some(BsdfSample { wi: Vec3::new(-wo.x, -wo.y, wo.z), weight: Vec3::ONE, pdf: r, delta: true });
     }
-    let (etap, cos_i) = if wo.z > 0.0 {
-        (eta, wo.z)
-    } else {
-        (1.0 / eta, -wo.z)
-    };
+    let (etap, cos_i) = if wo.z > 0.0 { (eta, wo.z) } else { (1.0 / eta, -wo.z) };
     let inv_etap = 1.0 / etap;
     let sin2_t = (1.0 - cos_i * cos_i).max(0.0) * (inv_etap * inv_etap);
     if !(sin2_t < 1.0) {
@@ -299,12 +276,7 @@ fn dielectric_sample(eta: f32, tint: Vec3, wo: Vec3, u_lobe: f32) -> Option<Bsdf
     }
     let cos_t = (1.0 - sin2_t).sqrt();
     let wi = Vec3::new(-wo.x * inv_etap, -wo.y * inv_etap, -cos_t.copysign(wo.z));
-    Some(BsdfSample {
-        wi,
-        weight: tint * (inv_etap * inv_etap),
-        pdf: t,
-        delta: true,
-    })
+    Some(BsdfSample { wi, weight: tint * (inv_etap * inv_etap), pdf: t, delta: true })
 }
 
 #[cfg(test)]
@@ -328,11 +300,7 @@ mod tests {
 
     /// Normal, 45° and grazing 80° incidence, azimuths off the axes.
     fn test_wos() -> [(f32, Vec3); 3] {
-        [
-            (0.0, Vec3::Z),
-            (45.0, dir(45.0, 0.3)),
-            (80.0, dir(80.0, 2.0)),
-        ]
+        [(0.0, Vec3::Z), (45.0, dir(45.0, 0.3)), (80.0, dir(80.0, 2.0))]
     }
 
     fn bin_of(w: Vec3) -> usize {
@@ -342,18 +310,10 @@ mod tests {
         c * PHI_BINS + p
     }
 
-    const GL_X: [f64; 4] = [
-        -0.861_136_311_594_052_6,
-        -0.339_981_043_584_856_3,
-        0.339_981_043_584_856_3,
-        0.861_136_311_594_052_6,
-    ];
-    const GL_W: [f64; 4] = [
-        0.347_854_845_137_453_8,
-        0.652_145_154_862_546_1,
-        0.652_145_154_862_546_1,
-        0.347_854_845_137_453_8,
-    ];
+    const GL_X: [f64; 4] =
+        [-0.861_136_311_594_052_6, -0.339_981_043_584_856_3, 0.339_981_043_584_856_3, 0.861_136_311_594_052_6];
+    const GL_W: [f64; 4] =
+        [0.347_854_845_137_453_8, 0.652_145_154_862_546_1, 0.652_145_154_862_546_1, 0.347_854_845_137_453_8];
 
     /// 4x4 Gauss-Legendre rule on [x0, x1] x [y0, y1].
     fn gl2(f: &impl Fn(f64, f64) -> f64, x0: f64, x1: f64, y0: f64, y1: f64) -> f64 {
@@ -373,20 +333,13 @@ mod tests {
     fn adapt(f: &impl Fn(f64, f64) -> f64, r: [f64; 4], whole: f64, depth: u32) -> f64 {
         let [x0, x1, y0, y1] = r;
         let (xm, ym) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
-        let quads = [
-            [x0, xm, y0, ym],
-            [xm, x1, y0, ym],
-            [x0, xm, ym, y1],
-            [xm, x1, ym, y1],
-        ];
+        let quads = [[x0, xm, y0, ym], [xm, x1, y0, ym], [x0, xm, ym, y1], [xm, x1, ym, y1]];
         let parts = quads.map(|q| gl2(f, q[0], q[1], q[2], q[3]));
         let sum: f64 = parts.iter().sum();
         if depth == 0 || (sum - whole).abs() <= 1e-6 * sum.abs() + 1e-13 {
             return sum;
         }
-        (0..4)
-            .map(|k| adapt(f, quads[k], parts[k], depth - 1))
-            .sum()
+        (0..4).map(|k| adapt(f, quads[k], parts[k], depth - 1)).sum()
     }
 
     /// Probability of each (cos θ, φ) bin under `eval(wo, .).1`: ∫ pdf sinθ dθ dφ.
@@ -407,12 +360,7 @@ mod tests {
                 // Start from a 2x2 split so narrow lobes are not missed.
                 let (tm, pm) = (0.5 * (t0 + t1), 0.5 * (p0 + p1));
                 let mut s = 0.0;
-                for r in [
-                    [t0, tm, p0, pm],
-                    [tm, t1, p0, pm],
-                    [t0, tm, pm, p1],
-                    [tm, t1, pm, p1],
-                ] {
+                for r in [[t0, tm, p0, pm], [tm, t1, p0, pm], [t0, tm, pm, p1], [tm, t1, pm, p1]] {
                     s += adapt(&pdf, r, gl2(&pdf, r[0], r[1], r[2], r[3]), 10);
                 }
                 p[c * PHI_BINS + k] = s;
@@ -458,26 +406,16 @@ mod tests {
 
     #[test]
     fn chi2_diffuse() {
-        let bsdf = Bsdf::Diffuse {
-            albedo: Vec3::new(0.8, 0.5, 0.2),
-        };
+        let bsdf = Bsdf::Diffuse { albedo: Vec3::new(0.8, 0.5, 0.2) };
         for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
             chi2_bsdf(&format!("diffuse wo {deg}°"), bsdf, wo, 100 + k as u64);
         }
     }
 
     fn chi2_conductor(alpha: f32, seed: u64) {
-        let bsdf = Bsdf::Conductor {
-            f0: Vec3::new(0.9, 0.6, 0.3),
-            alpha,
-        };
+        let bsdf = Bsdf::Conductor { f0: Vec3::new(0.9, 0.6, 0.3), alpha };
         for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
-            chi2_bsdf(
-                &format!("conductor alpha {alpha} wo {deg}°"),
-                bsdf,
-                wo,
-                seed + k as u64,
-            );
+            chi2_bsdf(&format!("conductor alpha {alpha} wo {deg}°"), bsdf, wo, seed + k as u64);
         }
     }
 
@@ -506,14 +444,9 @@ mod tests {
     }
 
     fn reflective_bsdfs() -> Vec<Bsdf> {
-        let mut v = vec![Bsdf::Diffuse {
-            albedo: Vec3::new(0.8, 0.5, 0.2),
-        }];
+        let mut v = vec![Bsdf::Diffuse { albedo: Vec3::new(0.8, 0.5, 0.2) }];
         for alpha in [0.0, 0.01, 0.05, 0.3, 0.8, 1.0] {
-            v.push(Bsdf::Conductor {
-                f0: Vec3::new(0.95, 0.64, 0.54),
-                alpha,
-            });
+            v.push(Bsdf::Conductor { f0: Vec3::new(0.95, 0.64, 0.54), alpha });
         }
         v
     }
@@ -535,16 +468,10 @@ mod tests {
                     assert!(!s.delta && s.wi.z > 0.0 && (s.wi.length() - 1.0).abs() < 1e-4);
                     assert!(s.weight.is_finite() && s.pdf.is_finite() && s.pdf > 0.0);
                     let (f, pdf) = bsdf.eval(wo, s.wi);
-                    assert!(
-                        rel_close(s.pdf, pdf, 1e-3),
-                        "{bsdf:?} {wo} {s:?}: eval pdf {pdf}"
-                    );
+                    assert!(rel_close(s.pdf, pdf, 1e-3), "{bsdf:?} {wo} {s:?}: eval pdf {pdf}");
                     let w = f / pdf;
                     for c in 0..3 {
-                        assert!(
-                            rel_close(s.weight[c], w[c], 1e-3),
-                            "{bsdf:?} {wo} {s:?}: eval {f} / {pdf}"
-                        );
+                        assert!(rel_close(s.weight[c], w[c], 1e-3), "{bsdf:?} {wo} {s:?}: eval {f} / {pdf}");
                     }
                 }
             }
@@ -568,8 +495,7 @@ mod tests {
                 let (o, i) = (wo.as_dvec3(), wi.as_dvec3());
                 let h = (o + i).normalize();
                 let tan2_h = (1.0 - h.z * h.z) / (h.z * h.z);
-                let d =
-                    1.0 / (std::f64::consts::PI * a2 * h.z.powi(4) * (1.0 + tan2_h / a2).powi(2));
+                let d = 1.0 / (std::f64::consts::PI * a2 * h.z.powi(4) * (1.0 + tan2_h / a2).powi(2));
                 let lambda = |w: glam::DVec3| {
                     let tan2 = (1.0 - w.z * w.z) / (w.z * w.z);
                     0.5 * (-1.0 + (1.0 + a2 * tan2).sqrt())
@@ -579,10 +505,7 @@ mod tests {
                 let schlick = (1.0 - o.dot(h)).powi(5);
                 let pdf = g1 * d / (4.0 * o.z);
                 let (fcos, p) = bsdf.eval(wo, wi);
-                assert!(
-                    rel_close(p, pdf as f32, 1e-4),
-                    "{alpha} {wo} {wi}: {p} {pdf}"
-                );
+                assert!(rel_close(p, pdf as f32, 1e-4), "{alpha} {wo} {wi}: {p} {pdf}");
                 for c in 0..3 {
                     let fr = f0[c] as f64 + (1.0 - f0[c] as f64) * schlick;
                     let expect = d * fr * g2 / (4.0 * o.z * i.z) * i.z;
@@ -597,10 +520,7 @@ mod tests {
         const N: usize = 100_000;
         let mut rng = Pcg32::new(12, 3);
         for alpha in [0.05, 0.3, 0.8] {
-            let bsdf = Bsdf::Conductor {
-                f0: Vec3::ONE,
-                alpha,
-            };
+            let bsdf = Bsdf::Conductor { f0: Vec3::ONE, alpha };
             for deg in [0.0, 30.0, 45.0, 60.0, 80.0] {
                 let wo = dir(deg, 0.7);
                 let (mut sum, mut sum2, mut max) = (0.0f64, 0.0f64, 0.0f32);
@@ -615,14 +535,9 @@ mod tests {
                 }
                 let mean = sum / N as f64;
                 let sigma = ((sum2 / N as f64 - mean * mean).max(0.0) / N as f64).sqrt();
-                println!(
-                    "furnace conductor alpha {alpha} wo {deg}°: mean weight {mean:.5} ± {sigma:.5}"
-                );
+                println!("furnace conductor alpha {alpha} wo {deg}°: mean weight {mean:.5} ± {sigma:.5}");
                 // G2/G1 <= 1 for every sample, so the bound is exact up to rounding.
-                assert!(
-                    max <= 1.0 + 1e-5,
-                    "alpha {alpha} wo {deg}: max weight {max}"
-                );
+                assert!(max <= 1.0 + 1e-5, "alpha {alpha} wo {deg}: max weight {max}");
                 assert!(mean <= 1.0 + 4.0 * sigma + 1e-6);
                 if alpha == 0.05 {
                     assert!(mean >= 0.95, "alpha {alpha} wo {deg}: {mean}");
@@ -662,16 +577,10 @@ mod tests {
         let mut rng = Pcg32::new(14, 5);
         let mut bsdfs = reflective_bsdfs();
         for eta in [1.5, 1e-30, 0.7, 1e30] {
-            bsdfs.push(Bsdf::Dielectric {
-                eta,
-                tint: Vec3::ONE,
-            });
+            bsdfs.push(Bsdf::Dielectric { eta, tint: Vec3::ONE });
         }
         for alpha in [f32::NAN, -1.0, 1e30] {
-            bsdfs.push(Bsdf::Conductor {
-                f0: Vec3::splat(0.5),
-                alpha,
-            });
+            bsdfs.push(Bsdf::Conductor { f0: Vec3::splat(0.5), alpha });
         }
         let edge_u = [0.0, 0.5, ONE_MINUS_EPSILON, 1.0];
         for bsdf in bsdfs {
@@ -686,20 +595,9 @@ mod tests {
                 }
             }
             let flat = Vec3::new(0.6, 0.8, 0.0);
-            assert!(
-                bsdf.sample(flat, Vec2::splat(0.3), 0.3).is_none(),
-                "{bsdf:?}"
-            );
-            assert!(
-                bsdf.sample(Vec3::NAN, Vec2::splat(0.3), 0.3).is_none(),
-                "{bsdf:?}"
-            );
-            for wo in [
-                Vec3::Z,
-                dir(89.99, 0.0),
-                Vec3::new(1.0, 0.0, 1e-7).normalize(),
-                Vec3::new(0.0, 1.0, 1e-30),
-            ] {
+            assert!(bsdf.sample(flat, Vec2::splat(0.3), 0.3).is_none(), "{bsdf:?}");
+            assert!(bsdf.sample(Vec3::NAN, Vec2::splat(0.3), 0.3).is_none(), "{bsdf:?}");
+            for wo in [Vec3::Z, dir(89.99, 0.0), Vec3::new(1.0, 0.0, 1e-7).normalize(), Vec3::new(0.0, 1.0, 1e-30)] {
                 for &ux in &edge_u {
                     for &uy in &edge_u {
                         for ul in [0.0, ONE_MINUS_EPSILON, 1.0, f32::NAN] {
@@ -717,13 +615,7 @@ mod tests {
         assert!(ggx_d(Vec3::NEG_Z, 0.3) == 0.0 && ggx_d(Vec3::Z, 0.0).is_finite());
         // Out-of-range roughness behaves as the clamped value.
         let (wo, wi) = (dir(30.0, 0.1), dir(31.0, 0.1 + PI));
-        let eval = |alpha| {
-            Bsdf::Conductor {
-                f0: Vec3::ONE,
-                alpha,
-            }
-            .eval(wo, wi)
-        };
+        let eval = |alpha| Bsdf::Conductor { f0: Vec3::ONE, alpha }.eval(wo, wi);
         assert_eq!(eval(0.0), eval(MIN_ALPHA));
         assert_eq!(eval(f32::NAN), eval(MIN_ALPHA));
         assert_eq!(eval(7.0), eval(MAX_ALPHA));
@@ -745,18 +637,8 @@ mod tests {
             };
             let tau = 2.0 * std::f64::consts::PI;
             let r = [0.0, std::f64::consts::FRAC_PI_2, 0.0, tau];
-            let proj = adapt(
-                &|t, p| f(t, p).0,
-                r,
-                gl2(&|t, p| f(t, p).0, r[0], r[1], r[2], r[3]),
-                12,
-            );
-            let vis = adapt(
-                &|t, p| f(t, p).1,
-                r,
-                gl2(&|t, p| f(t, p).1, r[0], r[1], r[2], r[3]),
-                12,
-            );
+            let proj = adapt(&|t, p| f(t, p).0, r, gl2(&|t, p| f(t, p).0, r[0], r[1], r[2], r[3]), 12);
+            let vis = adapt(&|t, p| f(t, p).1, r, gl2(&|t, p| f(t, p).1, r[0], r[1], r[2], r[3]), 12);
             assert!((proj - 1.0).abs() < 1e-3, "alpha {alpha}: ∫D cos = {proj}");
             assert!((vis - 1.0).abs() < 1e-3, "alpha {alpha}: ∫D_wo = {vis}");
         }
@@ -780,10 +662,7 @@ mod tests {
             let cos_i = rng.next_f32();
             for eta in [1.1f32, 1.5, 2.4] {
                 let a = fresnel_dielectric(cos_i, eta);
-                assert!(
-                    (a as f64 - reference(cos_i as f64, eta as f64)).abs() < 1e-6,
-                    "{cos_i}"
-                );
+                assert!((a as f64 - reference(cos_i as f64, eta as f64)).abs() < 1e-6, "{cos_i}");
                 assert!((0.0..=1.0).contains(&a));
             }
             // Same reflectance on both sides of the interface for corresponding
@@ -792,10 +671,7 @@ mod tests {
             if cos_i >= 0.05 {
                 let c = cos_i as f64;
                 let cos_t = (1.0 - (1.0 - c * c) / 2.25).sqrt() as f32;
-                let (a, b) = (
-                    fresnel_dielectric(cos_i, 1.5),
-                    fresnel_dielectric(-cos_t, 1.5),
-                );
+                let (a, b) = (fresnel_dielectric(cos_i, 1.5), fresnel_dielectric(-cos_t, 1.5));
                 assert!((a - b).abs() < 1e-5, "{cos_i}: {a} {b}");
             }
         }
@@ -814,13 +690,7 @@ mod tests {
         assert!(!reflective_bsdfs().iter().any(|b| b.is_delta()));
         let mut rng = Pcg32::new(16, 7);
         // (angle from the normal of wo's side, wo outside?)
-        for (deg, outside) in [
-            (0.0, true),
-            (60.0, true),
-            (85.0, true),
-            (20.0, false),
-            (40.0, false),
-        ] {
+        for (deg, outside) in [(0.0, true), (60.0, true), (85.0, true), (20.0, false), (40.0, false)] {
             let mut wo = dir(deg, 1.1);
             if !outside {
                 wo.z = -wo.z;
@@ -828,9 +698,7 @@ mod tests {
             let f = fresnel_dielectric(wo.z, eta) as f64;
             let mut reflected = 0usize;
             for _ in 0..N {
-                let s = glass
-                    .sample(wo, rng.next_vec2(), rng.next_f32())
-                    .expect("glass sample");
+                let s = glass.sample(wo, rng.next_vec2(), rng.next_f32()).expect("glass sample");
                 assert!(s.delta && s.pdf > 0.0 && s.weight.is_finite());
                 assert!((s.wi.length() - 1.0).abs() < 1e-5);
                 if s.wi.z * wo.z > 0.0 {
@@ -857,10 +725,7 @@ mod tests {
             let sigma = (f * (1.0 - f) / N as f64).sqrt();
             let freq = reflected as f64 / N as f64;
             println!("dielectric wo {deg}° outside {outside}: F = {f:.5}, reflected {freq:.5} ± {sigma:.5}");
-            assert!(
-                (freq - f).abs() <= 4.0 * sigma + 1e-9,
-                "{deg} {outside}: {freq} vs {f}"
-            );
+            assert!((freq - f).abs() <= 4.0 * sigma + 1e-9, "{deg} {outside}: {freq} vs {f}");
         }
         // Total internal reflection from inside at grazing angles always reflects.
         for deg in [42.0, 50.0, 70.0, 85.0, 89.9] {
@@ -873,21 +738,13 @@ mod tests {
             }
         }
         // eta = 1 passes straight through.
-        let air = Bsdf::Dielectric {
-            eta: 1.0,
-            tint: Vec3::ONE,
-        };
+        let air = Bsdf::Dielectric { eta: 1.0, tint: Vec3::ONE };
         let wo = dir(30.0, 0.5);
         let s = air.sample(wo, Vec2::ZERO, 0.0).unwrap();
         assert!((s.wi + wo).length() < 1e-6 && s.weight == Vec3::ONE && s.pdf == 1.0);
         // Invalid eta gives no sample.
         for eta in [0.0, -1.0, f32::NAN, f32::INFINITY] {
-            assert!(Bsdf::Dielectric {
-                eta,
-                tint: Vec3::ONE
-            }
-            .sample(wo, Vec2::ZERO, 0.5)
-            .is_none());
+            assert!(Bsdf::Dielectric { eta, tint: Vec3::ONE }.sample(wo, Vec2::ZERO, 0.5).is_none());
         }
     }
 }

@@ -78,15 +78,8 @@ mod tests {
 
     #[test]
     fn order_and_split_do_not_change_bits() {
-        let values: Vec<[f32; 3]> = (0..100)
-            .map(|i| {
-                [
-                    (i as f32 * 0.37).sin().abs() * 3.1,
-                    i as f32 * 1e-3,
-                    1.0 / (1.0 + i as f32),
-                ]
-            })
-            .collect();
+        let values: Vec<[f32; 3]> =
+            (0..100).map(|i| [(i as f32 * 0.37).sin().abs() * 3.1, i as f32 * 1e-3, 1.0 / (1.0 + i as f32)]).collect();
         let mut forward = PixelAccum::default();
         values.iter().for_each(|v| forward.add_sample(*v));
         let mut backward = PixelAccum::default();

@@ -15,3 +15,4 @@ pub use arena::{decode, encode, ArenaBuf, ArenaError};
 pub use layout::{KernelData, KernelGlobals, SectionId};
 pub mod film;
 pub mod kernel;
+pub mod protocol;

@@ -63,11 +63,8 @@ pub fn sample_concentric_disk(u: Vec2) -> Vec2 {
     if o.x == 0.0 && o.y == 0.0 {
         return Vec2::ZERO;
     }
-    let (r, theta) = if o.x.abs() > o.y.abs() {
-        (o.x, FRAC_PI_4 * (o.y / o.x))
-    } else {
-        (o.y, FRAC_PI_2 - FRAC_PI_4 * (o.x / o.y))
-    };
+    let (r, theta) =
+        if o.x.abs() > o.y.abs() { (o.x, FRAC_PI_4 * (o.y / o.x)) } else { (o.y, FRAC_PI_2 - FRAC_PI_4 * (o.x / o.y)) };
     let (s, c) = theta.sin_cos();
     Vec2::new(r * c, r * s)
 }
@@ -161,11 +158,7 @@ pub fn sample_cdf(cdf: &[f32], u: f32) -> (usize, f32, f32) {
     }
     let top = cdf[n];
     // Largest float strictly below `top`, so that `u < cdf[n]` always holds.
-    let u_max = if top > 0.0 && top.is_finite() {
-        f32::from_bits(top.to_bits() - 1)
-    } else {
-        0.0
-    };
+    let u_max = if top > 0.0 && top.is_finite() { f32::from_bits(top.to_bits() - 1) } else { 0.0 };
     // `f32::max` returns the other operand for NaN: NaN maps to 0.
     let u = u.max(0.0).min(u_max);
     // Count of cdf[1..n] entries <= u: the bin whose [cdf[i], cdf[i+1])
@@ -228,10 +221,7 @@ pub(crate) mod tests {
 
     impl Pcg32 {
         pub(crate) fn new(seed: u64, seq: u64) -> Self {
-            let mut r = Pcg32 {
-                state: 0,
-                inc: (seq << 1) | 1,
-            };
+            let mut r = Pcg32 { state: 0, inc: (seq << 1) | 1 };
             r.next_u32();
             r.state = r.state.wrapping_add(seed);
             r.next_u32();
@@ -381,10 +371,7 @@ pub(crate) mod tests {
 
     fn check_chi2(name: &str, obs: &[f64], exp: &[f64]) {
         let r = chi2_test(obs, exp, 5.0).unwrap_or_else(|e| panic!("{name}: {e}"));
-        println!(
-            "chi2 {name}: chi2 = {:.1}, dof = {}, p = {:.4}",
-            r.chi2, r.dof, r.p_value
-        );
+        println!("chi2 {name}: chi2 = {:.1}, dof = {}, p = {:.4}", r.chi2, r.dof, r.p_value);
         assert!(
             r.p_value >= SIGNIFICANCE / CHI2_TESTS,
             "{name}: p = {} < {} (chi2 {}, dof {})",
@@ -440,10 +427,7 @@ pub(crate) mod tests {
             assert!(f.t.dot(f.b).abs() < eps, "{n:?} {f:?}");
             assert!(f.t.dot(n).abs() < eps, "{n:?} {f:?}");
             assert!(f.b.dot(n).abs() < eps, "{n:?} {f:?}");
-            assert!(
-                (f.t.cross(f.b) - n).length() < 2.0 * eps,
-                "handedness {n:?} {f:?}"
-            );
+            assert!((f.t.cross(f.b) - n).length() < 2.0 * eps, "handedness {n:?} {f:?}");
             assert!((f.to_local(n) - Vec3::Z).length() < eps);
             let v = sample_uniform_sphere(rng.next_vec2());
             assert!((f.to_world(f.to_local(v)) - v).length() < 2.0 * eps);
@@ -516,17 +500,9 @@ pub(crate) mod tests {
         let exp = vec![N as f64 / (NR * NP) as f64; NR * NP];
         check_chi2("concentric disk", &obs, &exp);
         assert_eq!(sample_concentric_disk(Vec2::splat(0.5)), Vec2::ZERO);
-        for u in [
-            Vec2::ZERO,
-            Vec2::ONE,
-            Vec2::new(0.0, 1.0),
-            Vec2::new(1.0, 0.5),
-        ] {
+        for u in [Vec2::ZERO, Vec2::ONE, Vec2::new(0.0, 1.0), Vec2::new(1.0, 0.5)] {
             let d = sample_concentric_disk(u);
-            assert!(
-                d.is_finite() && (d.length() - 1.0).abs() < 1e-6,
-                "{u:?} {d:?}"
-            );
+            assert!(d.is_finite() && (d.length() - 1.0).abs() < 1e-6, "{u:?} {d:?}");
         }
     }
 
@@ -584,10 +560,7 @@ pub(crate) mod tests {
             let (a, b) = (rng.next_f32() * 10.0, rng.next_f32() * 10.0);
             let (na, nb) = (1.0 + rng.next_f32() * 4.0, 1.0 + rng.next_f32() * 4.0);
             let s = power_heuristic(na, a, nb, b) + power_heuristic(nb, b, na, a);
-            assert!(
-                (s - 1.0).abs() < 1e-5 || a == 0.0 && b == 0.0,
-                "{a} {b} {s}"
-            );
+            assert!((s - 1.0).abs() < 1e-5 || a == 0.0 && b == 0.0, "{a} {b} {s}");
         }
     }
 
@@ -611,13 +584,7 @@ pub(crate) mod tests {
         // 64 weights, about a third of them zero, spanning 3 decades.
         let mut rng = Pcg32::new(7, 3);
         let weights: Vec<f32> = (0..64)
-            .map(|i| {
-                if i == 0 || i == 63 || rng.next_f32() < 0.33 {
-                    0.0
-                } else {
-                    10f32.powf(3.0 * rng.next_f32())
-                }
-            })
+            .map(|i| if i == 0 || i == 63 || rng.next_f32() < 0.33 { 0.0 } else { 10f32.powf(3.0 * rng.next_f32()) })
             .collect();
         let (cdf, total) = build_cdf(&weights);
         let mut obs = vec![0.0; weights.len()];
@@ -625,21 +592,14 @@ pub(crate) mod tests {
         for _ in 0..N {
             let (i, pmf, r) = sample_cdf(&cdf, rng.next_f32());
             assert!(weights[i] > 0.0, "zero-weight bin {i} chosen");
-            assert!(
-                (pmf - weights[i] / total).abs() <= 1e-6,
-                "{pmf} {}",
-                weights[i] / total
-            );
+            assert!((pmf - weights[i] / total).abs() <= 1e-6, "{pmf} {}", weights[i] / total);
             assert!((0.0..1.0).contains(&r));
             obs[i] += 1.0;
             if r < 0.5 {
                 remap_low[i] += 1.0;
             }
         }
-        let exp: Vec<f64> = weights
-            .iter()
-            .map(|&w| N as f64 * w as f64 / total as f64)
-            .collect();
+        let exp: Vec<f64> = weights.iter().map(|&w| N as f64 * w as f64 / total as f64).collect();
         check_chi2("sample_cdf", &obs, &exp);
         // The remapped sample is uniform within each bin: half of it below 0.5 (5 sigma).
         for i in 0..weights.len() {

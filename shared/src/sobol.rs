@@ -90,19 +90,15 @@ impl fmt::Display for SobolError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
             Self::Degree { s } => write!(f, "Sobol polynomial degree {s} is not in 1..=32"),
-            Self::InitialCount { s, len } => write!(
-                f,
-                "Sobol row of degree {s} has {len} initial direction numbers, expected {s}"
-            ),
-            Self::Coefficients { s, a } => write!(
-                f,
-                "Sobol row of degree {s} has coefficients {a:#x}, wider than {} bits",
-                s - 1
-            ),
-            Self::Initial { k, m } => write!(
-                f,
-                "Sobol initial direction number m_{k} = {m} is not odd and below 2^{k}"
-            ),
+            Self::InitialCount { s, len } => {
+                write!(f, "Sobol row of degree {s} has {len} initial direction numbers, expected {s}")
+            }
+            Self::Coefficients { s, a } => {
+                write!(f, "Sobol row of degree {s} has coefficients {a:#x}, wider than {} bits", s - 1)
+            }
+            Self::Initial { k, m } => {
+                write!(f, "Sobol initial direction number m_{k} = {m} is not odd and below 2^{k}")
+            }
         }
     }
 }
@@ -162,9 +158,7 @@ pub fn van_der_corput_directions() -> [u32; SOBOL_BITS] {
 #[inline]
 pub fn sobol(directions: &[u32], index: u32, dim: u32) -> u32 {
     let base = (dim as usize).saturating_mul(SOBOL_BITS);
-    let v = directions
-        .get(base..)
-        .and_then(<[u32]>::first_chunk::<SOBOL_BITS>);
+    let v = directions.get(base..).and_then(<[u32]>::first_chunk::<SOBOL_BITS>);
     debug_assert!(v.is_some(), "Sobol dimension {dim} is outside the table");
     let Some(v) = v else { return 0 };
     let mut bits = index;
@@ -251,22 +245,8 @@ mod tests {
     #[test]
     fn published_direction_numbers() {
         let t = table(3);
-        let d1 = [
-            0x8000_0000,
-            0xc000_0000,
-            0xa000_0000,
-            0xf000_0000,
-            0x8800_0000,
-            0xcc00_0000,
-        ];
-        let d2 = [
-            0x8000_0000,
-            0xc000_0000,
-            0x6000_0000,
-            0x9000_0000,
-            0xe800_0000,
-            0x5c00_0000,
-        ];
+        let d1 = [0x8000_0000, 0xc000_0000, 0xa000_0000, 0xf000_0000, 0x8800_0000, 0xcc00_0000];
+        let d2 = [0x8000_0000, 0xc000_0000, 0x6000_0000, 0x9000_0000, 0xe800_0000, 0x5c00_0000];
         assert_eq!(t[32..38], d1);
         assert_eq!(t[64..70], d2);
     }
@@ -281,11 +261,7 @@ mod tests {
         ];
         for (dim, points) in expected.iter().enumerate() {
             for (i, &p) in points.iter().enumerate() {
-                assert_eq!(
-                    frac(sobol(&t, i as u32, dim as u32)),
-                    p,
-                    "dim {dim} point {i}"
-                );
+                assert_eq!(frac(sobol(&t, i as u32, dim as u32)), p, "dim {dim} point {i}");
             }
         }
     }
@@ -299,11 +275,7 @@ mod tests {
         let seq = ::sobol::Sobol::<u32>::new(DIMS, &JoeKuoD6::minimal());
         for (i, point) in (0..4096u32).zip(seq) {
             for (dim, &p) in point.iter().enumerate() {
-                assert_eq!(
-                    sobol(&t, i ^ (i >> 1), dim as u32),
-                    p,
-                    "point {i} dim {dim}"
-                );
+                assert_eq!(sobol(&t, i ^ (i >> 1), dim as u32), p, "point {i} dim {dim}");
             }
         }
     }
@@ -335,17 +307,13 @@ mod tests {
         let exact = 3.0 * 3f64.ln() - 4.0 * 2f64.ln();
         let pts: Vec<(f64, f64)> = (6..=16)
             .map(|log_n| {
-                let mse = (0..REPS)
-                    .map(|rep| (estimate(rep, 1 << log_n) - exact).powi(2))
-                    .sum::<f64>()
-                    / f64::from(REPS);
+                let mse =
+                    (0..REPS).map(|rep| (estimate(rep, 1 << log_n) - exact).powi(2)).sum::<f64>() / f64::from(REPS);
                 (f64::from(log_n), 0.5 * mse.log2())
             })
             .collect();
         let n = pts.len() as f64;
-        let (mx, my) = pts
-            .iter()
-            .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+        let (mx, my) = pts.iter().fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
         let sxy: f64 = pts.iter().map(|(x, y)| (x - mx) * (y - my)).sum();
         let sxx: f64 = pts.iter().map(|(x, _)| (x - mx).powi(2)).sum();
         sxy / sxx
@@ -367,10 +335,7 @@ mod tests {
         let t = table(2);
         let qmc = error_slope(|rep, n| {
             let hash = pixel_hash(rep, 7, 1234);
-            (0..n)
-                .map(|i| integrand(sample(&t, hash, i, 0), sample(&t, hash, i, 1)))
-                .sum::<f64>()
-                / f64::from(n)
+            (0..n).map(|i| integrand(sample(&t, hash, i, 0), sample(&t, hash, i, 1))).sum::<f64>() / f64::from(n)
         });
         let random = error_slope(|rep, n| {
             // xorshift32 stream per repetition and size (seed must be nonzero).
@@ -389,34 +354,13 @@ mod tests {
 
     #[test]
     fn rejects_bad_rows() {
-        assert_eq!(
-            direction_numbers(0, 0, &[]),
-            Err(SobolError::Degree { s: 0 })
-        );
-        assert_eq!(
-            direction_numbers(33, 0, &[1; 33]),
-            Err(SobolError::Degree { s: 33 })
-        );
-        assert_eq!(
-            direction_numbers(2, 1, &[1]),
-            Err(SobolError::InitialCount { s: 2, len: 1 })
-        );
-        assert_eq!(
-            direction_numbers(2, 2, &[1, 3]),
-            Err(SobolError::Coefficients { s: 2, a: 2 })
-        );
-        assert_eq!(
-            direction_numbers(2, 1, &[1, 2]),
-            Err(SobolError::Initial { k: 2, m: 2 })
-        );
-        assert_eq!(
-            direction_numbers(2, 1, &[1, 5]),
-            Err(SobolError::Initial { k: 2, m: 5 })
-        );
-        assert_eq!(
-            direction_numbers(1, 0, &[3]),
-            Err(SobolError::Initial { k: 1, m: 3 })
-        );
+        assert_eq!(direction_numbers(0, 0, &[]), Err(SobolError::Degree { s: 0 }));
+        assert_eq!(direction_numbers(33, 0, &[1; 33]), Err(SobolError::Degree { s: 33 }));
+        assert_eq!(direction_numbers(2, 1, &[1]), Err(SobolError::InitialCount { s: 2, len: 1 }));
+        assert_eq!(direction_numbers(2, 2, &[1, 3]), Err(SobolError::Coefficients { s: 2, a: 2 }));
+        assert_eq!(direction_numbers(2, 1, &[1, 2]), Err(SobolError::Initial { k: 2, m: 2 }));
+        assert_eq!(direction_numbers(2, 1, &[1, 5]), Err(SobolError::Initial { k: 2, m: 5 }));
+        assert_eq!(direction_numbers(1, 0, &[3]), Err(SobolError::Initial { k: 1, m: 3 }));
         // Degree 32 is accepted: all 32 numbers are initial ones.
         let m: Vec<u32> = (1..=32).map(|k| (1u64 << (k - 1)) as u32 | 1).collect();
         let v = direction_numbers(32, 0, &m).unwrap();

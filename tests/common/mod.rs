@@ -3,27 +3,21 @@
 
 use phitrace::build::{build, KernelSettings};
 use phitrace::device::DeviceSpec;
-use phitrace::render::{render, Film, Progress, RenderOptions};
+use phitrace::render::{render, CoprocessorOptions, Film, Progress, RenderOptions};
 use phitrace::scene::Scene;
 use phitrace_shared::arena::{decode, encode};
 
 pub fn settings(width: u32, height: u32, max_bounces: u32) -> KernelSettings {
-    KernelSettings {
-        width,
-        height,
-        max_bounces,
-        ..Default::default()
-    }
+    KernelSettings { width, height, max_bounces, ..Default::default() }
 }
 
 pub fn options(device: &str, samples: u32, tile: u32) -> RenderOptions {
     RenderOptions {
-        device: device.parse::<DeviceSpec>().unwrap(),
-        samples,
         tile: (tile, tile),
         subtile: (8, 8),
-        passes: 1,
         pin: false,
+        coprocessor: CoprocessorOptions { program: Some(env!("CARGO_BIN_EXE_phitrace").into()), ..Default::default() },
+        ..RenderOptions::new(device.parse::<DeviceSpec>().unwrap(), samples)
     }
 }
 
@@ -31,8 +25,8 @@ pub fn options(device: &str, samples: u32, tile: u32) -> RenderOptions {
 pub fn render_scene(scene: &Scene, settings: &KernelSettings, opts: &RenderOptions) -> Film {
     let (kd, _) = build(scene, settings).expect("scene builds");
     let arena = encode(&kd.view());
-    let kg = decode(arena.as_bytes()).expect("arena decodes");
-    render(&kg, opts, &Progress::default()).0
+    decode(arena.as_bytes()).expect("arena decodes");
+    render(arena.as_bytes(), opts, &Progress::default()).expect("render succeeds").0
 }
 
 /// Mean and standard error of the mean of one channel over all pixels.

@@ -30,9 +30,7 @@ pub fn bones(detail: f32) -> Scene {
     for (g, name) in GROUPS.iter().enumerate() {
         let members: Vec<&Part> = parts.iter().filter(|p| p.group == g).collect();
         let built = mesh::par_map(members.len(), |i| members[i].build(h));
-        let (nv, nt) = built.iter().fold((0, 0), |(v, t), m| {
-            (v + m.positions.len(), t + m.indices.len())
-        });
+        let (nv, nt) = built.iter().fold((0, 0), |(v, t), m| (v + m.positions.len(), t + m.indices.len()));
         let mut group = Mesh {
             name: format!("bones/{name}"),
             positions: Vec::with_capacity(nv),
@@ -50,12 +48,7 @@ pub fn bones(detail: f32) -> Scene {
     // A 6 m square floor: big enough to fill the view below the skeleton, small
     // enough that the sky (whose sampling weight grows with the scene's
     // bounding sphere) does not starve the area light of light samples.
-    let mut floor = mesh::quad(
-        Vec3::new(-3.0, 0.0, -3.0),
-        Vec3::new(0.0, 0.0, 6.0),
-        Vec3::new(6.0, 0.0, 0.0),
-        FLOOR,
-    );
+    let mut floor = mesh::quad(Vec3::new(-3.0, 0.0, -3.0), Vec3::new(0.0, 0.0, 6.0), Vec3::new(6.0, 0.0, 0.0), FLOOR);
     floor.name = "floor".into();
     meshes.push(floor);
 
@@ -69,18 +62,8 @@ pub fn bones(detail: f32) -> Scene {
     meshes.push(light);
 
     let materials = vec![
-        Material {
-            name: "bone".into(),
-            base_color: Vec3::new(0.85, 0.8, 0.7),
-            roughness: 1.0,
-            ..Default::default()
-        },
-        Material {
-            name: "floor".into(),
-            base_color: Vec3::splat(0.06),
-            roughness: 1.0,
-            ..Default::default()
-        },
+        Material { name: "bone".into(), base_color: Vec3::new(0.85, 0.8, 0.7), roughness: 1.0, ..Default::default() },
+        Material { name: "floor".into(), base_color: Vec3::splat(0.06), roughness: 1.0, ..Default::default() },
         Material {
             name: "light".into(),
             base_color: Vec3::splat(0.8),
@@ -178,30 +161,14 @@ impl Spline {
 enum Shape {
     /// A long bone or process: a tube of radius `r` bulging to `r0`/`r1`
     /// (the epiphyses) at its ends, with round caps.
-    Tube {
-        path: Spline,
-        r: f32,
-        r0: f32,
-        r1: f32,
-    },
+    Tube { path: Spline, r: f32, r0: f32, r1: f32 },
     /// A superellipsoid with half axes `radii` (exponent 2 is an ellipsoid,
     /// larger is boxier), rotated by `rot` about `centre`.
     /// `bend` cups it: local z grows by `bend * x^2` (the iliac wings).
-    Blob {
-        centre: Vec3,
-        radii: Vec3,
-        rot: Quat,
-        exponent: f32,
-        bend: f32,
-    },
+    Blob { centre: Vec3, radii: Vec3, rot: Quat, exponent: f32, bend: f32 },
     /// An elliptical ring of tube radius `minor` (a vertebral arch, the
     /// pelvic ring) in the local xz plane.
-    Ring {
-        centre: Vec3,
-        rot: Quat,
-        major: Vec2,
-        minor: f32,
-    },
+    Ring { centre: Vec3, rot: Quat, major: Vec2, minor: f32 },
 }
 
 struct Part {
@@ -225,20 +192,13 @@ impl Part {
             Shape::Blob { radii, .. } => radii.min_element(),
             Shape::Ring { minor, .. } => *minor,
         };
-        Part {
-            group,
-            shape,
-            bump: (0.12 * size).min(0.0007),
-            dents: Vec::new(),
-        }
+        Part { group, shape, bump: (0.12 * size).min(0.0007), dents: Vec::new() }
     }
 
     /// Approximate surface area, m^2.
     fn area(&self) -> f32 {
         match &self.shape {
-            Shape::Tube { path, r, r0, r1 } => {
-                TAU * r.max(0.5 * (r0 + r1)) * path.length() + TAU * (r0 * r0 + r1 * r1)
-            }
+            Shape::Tube { path, r, r0, r1 } => TAU * r.max(0.5 * (r0 + r1)) * path.length() + TAU * (r0 * r0 + r1 * r1),
             Shape::Blob { radii: d, .. } => {
                 let p = 1.6;
                 let m = ((d.x * d.y).powf(p) + (d.x * d.z).powf(p) + (d.y * d.z).powf(p)) / 3.0;
@@ -260,9 +220,7 @@ impl Part {
                 let meridian = 0.5 * ellipse_perimeter(d.x.max(d.z), d.y);
                 (n(ellipse_perimeter(d.x, d.z), 6), n(meridian, 4))
             }
-            Shape::Ring { major, minor, .. } => {
-                (n(ellipse_perimeter(major.x, major.y), 6), n(TAU * minor, 4))
-            }
+            Shape::Ring { major, minor, .. } => (n(ellipse_perimeter(major.x, major.y), 6), n(TAU * minor, 4)),
         }
     }
 
@@ -283,35 +241,22 @@ impl Part {
                 // Epiphyses: Gaussian bulges over the last ~12 % at each end.
                 let radius = |t: f32| {
                     let e = 0.12;
-                    r + (r0 - r) * (-(t / e).powi(2)).exp()
-                        + (r1 - r) * (-((1.0 - t) / e).powi(2)).exp()
+                    r + (r0 - r) * (-(t / e).powi(2)).exp() + (r1 - r) * (-((1.0 - t) / e).powi(2)).exp()
                 };
                 mesh::tube(a, b, BONE, |t| path.at(t), radius)
             }
-            Shape::Blob {
-                centre,
-                radii,
-                rot,
-                exponent,
-                bend,
-            } => {
+            Shape::Blob { centre, radii, rot, exponent, bend } => {
                 let e = 2.0 / exponent;
                 mesh::sphere_grid(a, b, BONE, |u, v| {
                     let (st, ct) = (PI * v).sin_cos();
                     let (sp, cp) = (TAU * u).sin_cos();
                     let rho = spow(st, e);
-                    let mut local =
-                        Vec3::new(rho * spow(cp, e), -spow(ct, e), -rho * spow(sp, e)) * *radii;
+                    let mut local = Vec3::new(rho * spow(cp, e), -spow(ct, e), -rho * spow(sp, e)) * *radii;
                     local.z += bend * local.x * local.x;
                     *centre + *rot * local
                 })
             }
-            Shape::Ring {
-                centre,
-                rot,
-                major,
-                minor,
-            } => mesh::torus_grid(a, b, BONE, |u, v| {
+            Shape::Ring { centre, rot, major, minor } => mesh::torus_grid(a, b, BONE, |u, v| {
                 let (sp, cp) = (TAU * u).sin_cos();
                 let (st, ct) = (TAU * v).sin_cos();
                 let ring = Vec3::new(major.x * cp, 0.0, -major.y * sp);
@@ -322,11 +267,7 @@ impl Part {
         // CT-like bumps: octaves of value noise (wavelength, share of the
         // amplitude, seed), each only where the tessellation resolves it
         // (wavelength over about twice the edge length).
-        let octaves = [
-            (0.02f32, 0.7f32, 11u32),
-            (0.006, 0.3, 17),
-            (0.002, 0.12, 29),
-        ];
+        let octaves = [(0.02f32, 0.7f32, 11u32), (0.006, 0.3, 17), (0.002, 0.12, 29)];
         let weights = octaves.map(|(l, w, _)| w * (l / (2.0 * h) - 0.5).clamp(0.0, 1.0));
         let bump = self.bump;
         let dents = &self.dents;
@@ -349,28 +290,11 @@ impl Part {
 }
 
 fn tube(group: usize, points: &[Vec3], r: f32, r0: f32, r1: f32) -> Part {
-    Part::new(
-        group,
-        Shape::Tube {
-            path: Spline(points.to_vec()),
-            r,
-            r0,
-            r1,
-        },
-    )
+    Part::new(group, Shape::Tube { path: Spline(points.to_vec()), r, r0, r1 })
 }
 
 fn blob(group: usize, centre: Vec3, radii: Vec3, rot: Quat, exponent: f32) -> Part {
-    Part::new(
-        group,
-        Shape::Blob {
-            centre,
-            radii,
-            rot,
-            exponent,
-            bend: 0.0,
-        },
-    )
+    Part::new(group, Shape::Blob { centre, radii, rot, exponent, bend: 0.0 })
 }
 
 fn ball(group: usize, centre: Vec3, r: f32) -> Part {
@@ -397,36 +321,17 @@ fn skeleton() -> Vec<Part> {
 
 fn skull(parts: &mut Vec<Part>) {
     // Cranium with eye sockets and the nasal opening pressed in.
-    let mut cranium = blob(
-        SKULL,
-        v(0.0, 1.62, -0.01),
-        v(0.07, 0.08, 0.092),
-        Quat::IDENTITY,
-        2.0,
-    );
-    cranium.dents = vec![
-        (v(0.03, 1.598, 0.086), 0.017, 0.016),
-        (v(-0.03, 1.598, 0.086), 0.017, 0.016),
-    ];
+    let mut cranium = blob(SKULL, v(0.0, 1.62, -0.01), v(0.07, 0.08, 0.092), Quat::IDENTITY, 2.0);
+    cranium.dents = vec![(v(0.03, 1.598, 0.086), 0.017, 0.016), (v(-0.03, 1.598, 0.086), 0.017, 0.016)];
     parts.push(cranium);
-    let mut face = blob(
-        SKULL,
-        v(0.0, 1.548, 0.042),
-        v(0.042, 0.032, 0.042),
-        Quat::IDENTITY,
-        2.3,
-    );
+    let mut face = blob(SKULL, v(0.0, 1.548, 0.042), v(0.042, 0.032, 0.042), Quat::IDENTITY, 2.3);
     face.dents = vec![(v(0.0, 1.568, 0.085), 0.011, 0.011)];
     parts.push(face);
     for s in [-1.0f32, 1.0] {
         // Cheekbones.
         parts.push(tube(
             SKULL,
-            &[
-                v(s * 0.047, 1.57, 0.062),
-                v(s * 0.061, 1.568, 0.035),
-                v(s * 0.063, 1.566, 0.012),
-            ],
+            &[v(s * 0.047, 1.57, 0.062), v(s * 0.061, 1.568, 0.035), v(s * 0.063, 1.566, 0.012)],
             0.0055,
             0.007,
             0.005,
@@ -451,13 +356,7 @@ fn skull(parts: &mut Vec<Part>) {
         for k in 0..14 {
             let a = (k as f32 - 6.5) / 6.5 * 1.2;
             let c = v(r * a.sin(), y, z + 1.25 * r * a.cos());
-            parts.push(blob(
-                SKULL,
-                c,
-                v(0.0035, 0.006, 0.004),
-                Quat::from_rotation_y(a),
-                2.4,
-            ));
+            parts.push(blob(SKULL, c, v(0.0035, 0.006, 0.004), Quat::from_rotation_y(a), 2.4));
         }
     }
 }
@@ -512,27 +411,13 @@ fn spine(parts: &mut Vec<Part>) -> Vec<Vec3> {
             // The arch behind the body, with spinous and transverse processes.
             let (arch_x, arch_z, minor) = (0.75 * d.x, 0.55 * d.z, (0.35 * d.y).max(0.0025));
             let arch = c + back * (d.z + arch_z);
-            parts.push(Part::new(
-                SPINE,
-                Shape::Ring {
-                    centre: arch,
-                    rot,
-                    major: Vec2::new(arch_x, arch_z),
-                    minor,
-                },
-            ));
+            parts.push(Part::new(SPINE, Shape::Ring { centre: arch, rot, major: Vec2::new(arch_x, arch_z), minor }));
             let root = arch + back * arch_z;
             let c7 = kind == 2 && i == 0;
             let len = if c7 { 0.03 } else { spin_len };
             let tip = root + back * len - t * spin_drop;
             let r = 0.22 * d.x.max(0.011);
-            parts.push(tube(
-                SPINE,
-                &[root, root.lerp(tip, 0.5) - t * 0.15 * spin_drop, tip],
-                r,
-                r,
-                1.3 * r,
-            ));
+            parts.push(tube(SPINE, &[root, root.lerp(tip, 0.5) - t * 0.15 * spin_drop, tip], r, r, 1.3 * r));
             for side in [-1.0f32, 1.0] {
                 let from = arch + Vec3::X * side * arch_x * 0.8;
                 let to = from + Vec3::X * side * trans_len + back * 0.008;
@@ -545,12 +430,8 @@ fn spine(parts: &mut Vec<Part>) -> Vec<Vec3> {
 
 /// Ribs, sternum, clavicles and shoulder blades; `thoracic` are T1..T12.
 fn thorax(parts: &mut Vec<Part>, thoracic: &[Vec3]) {
-    let half_width = [
-        0.055, 0.075, 0.09, 0.103, 0.113, 0.12, 0.124, 0.126, 0.124, 0.119, 0.11, 0.096,
-    ];
-    let depth = [
-        0.045, 0.06, 0.072, 0.082, 0.09, 0.096, 0.1, 0.102, 0.1, 0.096, 0.088, 0.075,
-    ];
+    let half_width = [0.055, 0.075, 0.09, 0.103, 0.113, 0.12, 0.124, 0.126, 0.124, 0.119, 0.11, 0.096];
+    let depth = [0.045, 0.06, 0.072, 0.082, 0.09, 0.096, 0.1, 0.102, 0.1, 0.096, 0.088, 0.075];
     for (i, &c) in thoracic.iter().enumerate() {
         let (a, b) = (half_width[i], depth[i]);
         let end = match i {
@@ -567,11 +448,7 @@ fn thorax(parts: &mut Vec<Part>, thoracic: &[Vec3]) {
             for k in 0..=12 {
                 let f = k as f32 / 12.0;
                 let psi = start + (end - start) * f;
-                points.push(v(
-                    side * a * psi.sin(),
-                    c.y - drop * f.powf(1.3),
-                    zc - b * psi.cos(),
-                ));
+                points.push(v(side * a * psi.sin(), c.y - drop * f.powf(1.3), zc - b * psi.cos()));
             }
             let r = if i == 0 { 0.0045 } else { 0.0055 };
             parts.push(tube(THORAX, &points, r, 1.2 * r, 0.9 * r));
@@ -579,27 +456,9 @@ fn thorax(parts: &mut Vec<Part>, thoracic: &[Vec3]) {
     }
     // Sternum: manubrium, body, xiphoid, leaning forward at the bottom.
     let front = thoracic[3].z - 0.035 + 2.0 * depth[3] - 0.012;
-    parts.push(blob(
-        THORAX,
-        v(0.0, 1.405, front - 0.022),
-        v(0.026, 0.022, 0.007),
-        Quat::from_rotation_x(-0.3),
-        2.4,
-    ));
-    parts.push(blob(
-        THORAX,
-        v(0.0, 1.32, front),
-        v(0.016, 0.064, 0.007),
-        Quat::from_rotation_x(-0.3),
-        2.6,
-    ));
-    parts.push(blob(
-        THORAX,
-        v(0.0, 1.245, front + 0.02),
-        v(0.008, 0.015, 0.004),
-        Quat::from_rotation_x(-0.3),
-        2.0,
-    ));
+    parts.push(blob(THORAX, v(0.0, 1.405, front - 0.022), v(0.026, 0.022, 0.007), Quat::from_rotation_x(-0.3), 2.4));
+    parts.push(blob(THORAX, v(0.0, 1.32, front), v(0.016, 0.064, 0.007), Quat::from_rotation_x(-0.3), 2.6));
+    parts.push(blob(THORAX, v(0.0, 1.245, front + 0.02), v(0.008, 0.015, 0.004), Quat::from_rotation_x(-0.3), 2.0));
     for s in [-1.0f32, 1.0] {
         let clavicle = [
             v(s * 0.02, 1.425, front - 0.02),
@@ -610,20 +469,10 @@ fn thorax(parts: &mut Vec<Part>, thoracic: &[Vec3]) {
         parts.push(tube(THORAX, &clavicle, 0.006, 0.009, 0.008));
         // Shoulder blade: a thin plate wrapped round the back, its spine and socket.
         let rot = Quat::from_rotation_y(-s * 0.5) * Quat::from_rotation_z(s * 0.15);
-        parts.push(blob(
-            THORAX,
-            v(s * 0.1, 1.35, -0.09),
-            v(0.05, 0.075, 0.007),
-            rot,
-            2.2,
-        ));
+        parts.push(blob(THORAX, v(s * 0.1, 1.35, -0.09), v(0.05, 0.075, 0.007), rot, 2.2));
         parts.push(tube(
             THORAX,
-            &[
-                v(s * 0.065, 1.395, -0.105),
-                v(s * 0.12, 1.415, -0.085),
-                v(s * 0.168, 1.44, -0.04),
-            ],
+            &[v(s * 0.065, 1.395, -0.105), v(s * 0.12, 1.415, -0.085), v(s * 0.168, 1.44, -0.04)],
             0.004,
             0.004,
             0.007,
@@ -633,34 +482,12 @@ fn thorax(parts: &mut Vec<Part>, thoracic: &[Vec3]) {
 }
 
 fn pelvis(parts: &mut Vec<Part>) {
-    parts.push(blob(
-        PELVIS,
-        v(0.0, 0.955, -0.045),
-        v(0.045, 0.055, 0.018),
-        Quat::from_rotation_x(-0.45),
-        2.3,
-    ));
-    parts.push(tube(
-        PELVIS,
-        &[
-            v(0.0, 0.905, -0.07),
-            v(0.0, 0.88, -0.06),
-            v(0.0, 0.865, -0.045),
-        ],
-        0.005,
-        0.006,
-        0.003,
-    ));
+    parts.push(blob(PELVIS, v(0.0, 0.955, -0.045), v(0.045, 0.055, 0.018), Quat::from_rotation_x(-0.45), 2.3));
+    parts.push(tube(PELVIS, &[v(0.0, 0.905, -0.07), v(0.0, 0.88, -0.06), v(0.0, 0.865, -0.045)], 0.005, 0.006, 0.003));
     for s in [-1.0f32, 1.0] {
         // Iliac wing, flaring forward and out, with a rim along its crest.
         let rot = Quat::from_rotation_y(-s * 0.75) * Quat::from_rotation_z(-s * 0.25);
-        let mut wing = blob(
-            PELVIS,
-            v(s * 0.1, 1.0, -0.005),
-            v(0.072, 0.058, 0.011),
-            rot,
-            2.2,
-        );
+        let mut wing = blob(PELVIS, v(s * 0.1, 1.0, -0.005), v(0.072, 0.058, 0.011), rot, 2.2);
         if let Shape::Blob { bend, .. } = &mut wing.shape {
             *bend = 9.0;
         }
@@ -673,13 +500,7 @@ fn pelvis(parts: &mut Vec<Part>) {
             .collect();
         parts.push(tube(PELVIS, &crest, 0.006, 0.006, 0.006));
         // Socket of the hip, and the ring of pubis and ischium below it.
-        parts.push(blob(
-            PELVIS,
-            v(s * 0.085, 0.925, 0.02),
-            v(0.026, 0.03, 0.026),
-            Quat::IDENTITY,
-            2.0,
-        ));
+        parts.push(blob(PELVIS, v(s * 0.085, 0.925, 0.02), v(0.026, 0.03, 0.026), Quat::IDENTITY, 2.0));
         let axis = v(s * 0.85, 0.0, 0.55).normalize();
         parts.push(Part::new(
             PELVIS,
@@ -691,24 +512,14 @@ fn pelvis(parts: &mut Vec<Part>) {
             },
         ));
     }
-    parts.push(tube(
-        PELVIS,
-        &[v(-0.022, 0.884, 0.056), v(0.022, 0.884, 0.056)],
-        0.008,
-        0.009,
-        0.009,
-    ));
+    parts.push(tube(PELVIS, &[v(-0.022, 0.884, 0.056), v(0.022, 0.884, 0.056)], 0.008, 0.009, 0.009));
 }
 
 fn arm(parts: &mut Vec<Part>, s: f32) {
     parts.push(ball(ARMS, v(s * 0.176, 1.422, -0.018), 0.022));
     parts.push(tube(
         ARMS,
-        &[
-            v(s * 0.178, 1.42, -0.02),
-            v(s * 0.19, 1.3, -0.026),
-            v(s * 0.2, 1.135, -0.03),
-        ],
+        &[v(s * 0.178, 1.42, -0.02), v(s * 0.19, 1.3, -0.026), v(s * 0.2, 1.135, -0.03)],
         0.011,
         0.02,
         0.022,
@@ -716,22 +527,14 @@ fn arm(parts: &mut Vec<Part>, s: f32) {
     // Forearm: ulna (olecranon at the elbow) and radius, to the wrist.
     parts.push(tube(
         ARMS,
-        &[
-            v(s * 0.19, 1.13, -0.042),
-            v(s * 0.195, 1.0, -0.02),
-            v(s * 0.2, 0.878, 0.0),
-        ],
+        &[v(s * 0.19, 1.13, -0.042), v(s * 0.195, 1.0, -0.02), v(s * 0.2, 0.878, 0.0)],
         0.006,
         0.012,
         0.008,
     ));
     parts.push(tube(
         ARMS,
-        &[
-            v(s * 0.217, 1.12, -0.025),
-            v(s * 0.222, 1.0, -0.004),
-            v(s * 0.222, 0.878, 0.012),
-        ],
+        &[v(s * 0.217, 1.12, -0.025), v(s * 0.222, 1.0, -0.004), v(s * 0.222, 0.878, 0.012)],
         0.006,
         0.009,
         0.013,
@@ -739,11 +542,7 @@ fn arm(parts: &mut Vec<Part>, s: f32) {
     // Hand, hanging with the palm towards the thigh: carpals, then five rays.
     for row in 0..2 {
         for col in 0..4 {
-            let c = v(
-                s * (0.21 + 0.003 * row as f32),
-                0.862 - 0.014 * row as f32,
-                -0.011 + 0.009 * col as f32,
-            );
+            let c = v(s * (0.21 + 0.003 * row as f32), 0.862 - 0.014 * row as f32, -0.011 + 0.009 * col as f32);
             parts.push(ball(ARMS, c, 0.0058));
         }
     }
@@ -752,32 +551,16 @@ fn arm(parts: &mut Vec<Part>, s: f32) {
     for k in 0..5 {
         let (mut p, mut dir, lengths, mut r): (Vec3, Vec3, &[f32], f32) = if k == 0 {
             let dir = v(-s * 0.2, -0.8, 0.55).normalize();
-            (
-                v(s * 0.205, 0.846, 0.022),
-                dir,
-                &[0.04, 0.032, 0.025],
-                0.0055,
-            )
+            (v(s * 0.205, 0.846, 0.022), dir, &[0.04, 0.032, 0.025], 0.0055)
         } else {
             let z = 0.017 - 0.0095 * (k - 1) as f32;
             let dir = v(0.0, -1.0, -0.06 * (k as f32 - 2.5)).normalize();
             let palm = 0.062 - 0.004 * k as f32;
-            (
-                v(s * 0.212, 0.84, z),
-                dir,
-                &[palm, 0.04, 0.025, 0.018],
-                0.0045,
-            )
+            (v(s * 0.212, 0.84, z), dir, &[palm, 0.04, 0.025, 0.018], 0.0045)
         };
         for &len in lengths {
             let q = p + dir * len;
-            parts.push(tube(
-                ARMS,
-                &[p + dir * 0.003, q - dir * 0.003],
-                r,
-                1.25 * r,
-                1.15 * r,
-            ));
+            parts.push(tube(ARMS, &[p + dir * 0.003, q - dir * 0.003], r, 1.25 * r, 1.15 * r));
             p = q;
             dir = (dir + curl * 0.12).normalize();
             r *= 0.85;
@@ -796,84 +579,32 @@ fn leg(parts: &mut Vec<Part>, s: f32) {
         v(s * 0.09, 0.52, 0.015),
     ];
     parts.push(tube(LEGS, &femur, 0.0135, 0.016, 0.026));
-    parts.push(blob(
-        LEGS,
-        v(s * 0.134, 0.884, 0.01),
-        v(0.017, 0.026, 0.02),
-        Quat::IDENTITY,
-        2.0,
-    ));
+    parts.push(blob(LEGS, v(s * 0.134, 0.884, 0.01), v(0.017, 0.026, 0.02), Quat::IDENTITY, 2.0));
     for dx in [-0.021f32, 0.021] {
-        parts.push(blob(
-            LEGS,
-            v(s * 0.09 + dx, 0.497, 0.008),
-            v(0.02, 0.022, 0.03),
-            Quat::IDENTITY,
-            2.0,
-        ));
+        parts.push(blob(LEGS, v(s * 0.09 + dx, 0.497, 0.008), v(0.02, 0.022, 0.03), Quat::IDENTITY, 2.0));
     }
-    parts.push(blob(
-        LEGS,
-        v(s * 0.09, 0.5, 0.05),
-        v(0.02, 0.024, 0.01),
-        Quat::IDENTITY,
-        2.0,
-    ));
+    parts.push(blob(LEGS, v(s * 0.09, 0.5, 0.05), v(0.02, 0.024, 0.01), Quat::IDENTITY, 2.0));
     // Tibia with its plateau, and the thin fibula beside it.
-    parts.push(blob(
-        LEGS,
-        v(s * 0.09, 0.466, 0.01),
-        v(0.037, 0.012, 0.028),
-        Quat::IDENTITY,
-        2.6,
-    ));
+    parts.push(blob(LEGS, v(s * 0.09, 0.466, 0.01), v(0.037, 0.012, 0.028), Quat::IDENTITY, 2.6));
     parts.push(tube(
         LEGS,
-        &[
-            v(s * 0.09, 0.462, 0.012),
-            v(s * 0.088, 0.3, 0.006),
-            v(s * 0.086, 0.082, 0.0),
-        ],
+        &[v(s * 0.09, 0.462, 0.012), v(s * 0.088, 0.3, 0.006), v(s * 0.086, 0.082, 0.0)],
         0.012,
         0.026,
         0.018,
     ));
     parts.push(tube(
         LEGS,
-        &[
-            v(s * 0.126, 0.452, -0.006),
-            v(s * 0.123, 0.25, -0.009),
-            v(s * 0.116, 0.07, -0.006),
-        ],
+        &[v(s * 0.126, 0.452, -0.006), v(s * 0.123, 0.25, -0.009), v(s * 0.116, 0.07, -0.006)],
         0.0055,
         0.009,
         0.01,
     ));
     // Foot: talus, heel, the small tarsals, then five rays to the toes.
-    parts.push(blob(
-        LEGS,
-        v(s * 0.088, 0.05, 0.0),
-        v(0.02, 0.015, 0.028),
-        Quat::IDENTITY,
-        2.2,
-    ));
-    parts.push(blob(
-        LEGS,
-        v(s * 0.092, 0.025, -0.032),
-        v(0.02, 0.022, 0.042),
-        Quat::from_rotation_x(0.25),
-        2.2,
-    ));
+    parts.push(blob(LEGS, v(s * 0.088, 0.05, 0.0), v(0.02, 0.015, 0.028), Quat::IDENTITY, 2.2));
+    parts.push(blob(LEGS, v(s * 0.092, 0.025, -0.032), v(0.02, 0.022, 0.042), Quat::from_rotation_x(0.25), 2.2));
     for k in 0..4 {
-        parts.push(ball(
-            LEGS,
-            v(
-                s * (0.072 + 0.012 * k as f32),
-                0.031 - 0.002 * k as f32,
-                0.04,
-            ),
-            0.011,
-        ));
+        parts.push(ball(LEGS, v(s * (0.072 + 0.012 * k as f32), 0.031 - 0.002 * k as f32, 0.04), 0.011));
     }
     for k in 0..5 {
         let x0 = s * (0.07 + 0.012 * k as f32);
@@ -887,11 +618,7 @@ fn leg(parts: &mut Vec<Part>, s: f32) {
         let dir = Vec3::new(dir.x, 0.0, dir.z).normalize();
         let mut p = head + dir * 0.004;
         let bones = if k == 0 { 2 } else { 3 };
-        let mut len = if k == 0 {
-            0.03
-        } else {
-            0.022 - 0.002 * k as f32
-        };
+        let mut len = if k == 0 { 0.03 } else { 0.022 - 0.002 * k as f32 };
         let mut rr = 0.85 * r;
         for _ in 0..bones {
             let q = p + dir * len;
@@ -916,10 +643,7 @@ mod tests {
     #[test]
     fn planned_size_matches_the_benchmark_and_scales_linearly() {
         let full = planned_triangles(1.0);
-        assert!(
-            (7_700_000..=8_000_000).contains(&full),
-            "{full} triangles at detail 1"
-        );
+        assert!((7_700_000..=8_000_000).contains(&full), "{full} triangles at detail 1");
         for d in [0.05f32, 0.1, 0.5] {
             let ratio = planned_triangles(d) as f64 / (full as f64 * d as f64);
             assert!((0.97..1.03).contains(&ratio), "detail {d}: ratio {ratio}");
@@ -935,10 +659,7 @@ mod tests {
         assert!(s.triangle_count() > 100_000);
         check_scene(&s);
         assert!(s.textures.is_empty());
-        assert!(s
-            .materials
-            .iter()
-            .all(|m| m.base_color_texture.is_none() && m.emission_texture.is_none()));
+        assert!(s.materials.iter().all(|m| m.base_color_texture.is_none() && m.emission_texture.is_none()));
         // Every bone group is a union of closed, outward-facing surfaces.
         for m in bone_meshes(&s) {
             assert!(m.uvs.is_none());
@@ -957,20 +678,11 @@ mod tests {
         let floor = &s.materials[FLOOR as usize];
         assert!(floor.kind == MaterialKind::Diffuse && floor.base_color.max_element() < 0.15);
         // Exactly one emitter: a one-sided quad above and in front, facing the bones.
-        let emitters: Vec<_> = s
-            .materials
-            .iter()
-            .enumerate()
-            .filter(|(_, m)| m.emission != Vec3::ZERO)
-            .collect();
+        let emitters: Vec<_> = s.materials.iter().enumerate().filter(|(_, m)| m.emission != Vec3::ZERO).collect();
         assert_eq!(emitters.len(), 1);
         let (li, light) = emitters[0];
         assert!(!light.emission_two_sided && (10.0..=20.0).contains(&light.emission.max_element()));
-        let quads: Vec<_> = s
-            .meshes
-            .iter()
-            .filter(|m| m.material as usize == li)
-            .collect();
+        let quads: Vec<_> = s.meshes.iter().filter(|m| m.material as usize == li).collect();
         assert_eq!(quads.len(), 1);
         assert_eq!(quads[0].indices.len(), 2);
         let (lo, hi) = mesh::bounds(bone_meshes(&s));
@@ -983,9 +695,7 @@ mod tests {
             let face = (p(b) - p(a)).cross(p(c) - p(a));
             assert!(face.dot(target - centre) > 0.0, "light faces away");
         }
-        let Environment::Color(sky) = s.environment else {
-            panic!("expected a constant sky")
-        };
+        let Environment::Color(sky) = s.environment else { panic!("expected a constant sky") };
         assert!(sky.min_element() >= 0.3 && sky.max_element() <= 0.6 && sky.z > sky.x);
     }
 
@@ -993,10 +703,7 @@ mod tests {
     fn camera_frames_the_skeleton_standing_on_the_floor() {
         let s = bones(0.01);
         let (lo, hi) = mesh::bounds(bone_meshes(&s));
-        assert!(
-            (1.65..1.8).contains(&(hi.y - lo.y)) && hi.x - lo.x < 0.6 && hi.z - lo.z < 0.45,
-            "{lo} .. {hi}"
-        );
+        assert!((1.65..1.8).contains(&(hi.y - lo.y)) && hi.x - lo.x < 0.6 && hi.z - lo.z < 0.45, "{lo} .. {hi}");
         assert!((-0.001..0.006).contains(&lo.y), "feet at {}", lo.y);
         let c = s.camera;
         assert!(c.aperture_radius == 0.0 && (35.0..=40.0).contains(&c.vfov_deg));
@@ -1013,11 +720,7 @@ mod tests {
         // The floor lies under everything.
         let (flo, fhi) = mesh::bounds(s.meshes.iter().filter(|m| m.material == FLOOR));
         assert!(
-            flo.y == 0.0
-                && fhi.y == 0.0
-                && flo.x < lo.x - 2.0
-                && fhi.z > hi.z + 2.0
-                && fhi.z > s.camera.position.z
+            flo.y == 0.0 && fhi.y == 0.0 && flo.x < lo.x - 2.0 && fhi.z > hi.z + 2.0 && fhi.z > s.camera.position.z
         );
     }
 
@@ -1037,17 +740,9 @@ mod tests {
         let s = bones(1.0);
         let dt = t.elapsed();
         let n = s.triangle_count();
-        eprintln!(
-            "bones(1.0): {n} triangles, {} meshes, {dt:?}",
-            s.meshes.len()
-        );
+        eprintln!("bones(1.0): {n} triangles, {} meshes, {dt:?}", s.meshes.len());
         for m in &s.meshes {
-            eprintln!(
-                "  {:<14} {:>8} triangles {:>8} vertices",
-                m.name,
-                m.indices.len(),
-                m.positions.len()
-            );
+            eprintln!("  {:<14} {:>8} triangles {:>8} vertices", m.name, m.indices.len(), m.positions.len());
         }
         assert!((7_700_000..=8_000_000).contains(&n));
         assert_eq!(n, planned_triangles(1.0));

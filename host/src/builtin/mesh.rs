@@ -20,11 +20,7 @@ use glam::{Affine3A, Mat3, Vec2, Vec3, Vec3A};
 use crate::scene::Mesh;
 
 fn mesh(name: &str, material: u32) -> Mesh {
-    Mesh {
-        name: name.to_string(),
-        material,
-        ..Mesh::default()
-    }
+    Mesh { name: name.to_string(), material, ..Mesh::default() }
 }
 
 /// Triangles of a `nu x nv` quad grid whose vertex `(i, j)` is `base + i + j * row`.
@@ -114,12 +110,7 @@ pub fn uv_sphere(radius: f32, segments: u32, rings: u32, material: u32) -> Mesh 
             let v = j as f32 / rings as f32;
             let (s, c) = (PI * v).sin_cos();
             let r = if j == 0 || j == rings { 0.0 } else { s };
-            ProfilePoint {
-                r: radius * r,
-                y: -radius * c,
-                n: Vec2::new(r, -c),
-                v,
-            }
+            ProfilePoint { r: radius * r, y: -radius * c, n: Vec2::new(r, -c), v }
         })
         .collect();
     lathe("sphere", &profile, segments, material)
@@ -264,13 +255,7 @@ pub fn capsule(radius: f32, half_length: f32, segments: u32, rings: u32, materia
 /// A torus around +y: ring radius `major`, tube radius `minor`
 /// (`2 * major_segments * minor_segments` triangles); uv u along the ring,
 /// v around the tube.
-pub fn torus(
-    major: f32,
-    minor: f32,
-    major_segments: u32,
-    minor_segments: u32,
-    material: u32,
-) -> Mesh {
+pub fn torus(major: f32, minor: f32, major_segments: u32, minor_segments: u32, material: u32) -> Mesh {
     let (nu, nv) = (major_segments.max(3), minor_segments.max(3));
     let n = ((nu + 1) * (nv + 1)) as usize;
     let mut m = mesh("torus", material);
@@ -310,10 +295,7 @@ pub fn grid(nx: u32, nz: u32, size: Vec2, material: u32, height: impl Fn(f32, f3
     let mut h = Vec::with_capacity(bw * (rows + 2) as usize);
     for j in -1..=rows as i32 {
         for i in -1..=cols as i32 {
-            h.push(height(
-                origin.x + i as f32 * step.x,
-                origin.y + j as f32 * step.y,
-            ));
+            h.push(height(origin.x + i as f32 * step.x, origin.y + j as f32 * step.y));
         }
     }
     let n = (cols * rows) as usize;
@@ -323,9 +305,7 @@ pub fn grid(nx: u32, nz: u32, size: Vec2, material: u32, height: impl Fn(f32, f3
     let mut uvs = Vec::with_capacity(n);
     for j in 0..rows as usize {
         for i in 0..cols as usize {
-            let at = |di: isize, dj: isize| {
-                h[(j as isize + 1 + dj) as usize * bw + (i as isize + 1 + di) as usize]
-            };
+            let at = |di: isize, dj: isize| h[(j as isize + 1 + dj) as usize * bw + (i as isize + 1 + di) as usize];
             let dx = (at(1, 0) - at(-1, 0)) / (2.0 * step.x);
             let dz = (at(0, 1) - at(0, -1)) / (2.0 * step.y);
             let x = origin.x + i as f32 * step.x;
@@ -356,12 +336,7 @@ pub fn grid(nx: u32, nz: u32, size: Vec2, material: u32, height: impl Fn(f32, f3
 pub fn quad(corner: Vec3, edge_u: Vec3, edge_v: Vec3, material: u32) -> Mesh {
     let n = edge_u.cross(edge_v).normalize();
     let mut m = mesh("quad", material);
-    m.positions = vec![
-        corner,
-        corner + edge_u,
-        corner + edge_u + edge_v,
-        corner + edge_v,
-    ];
+    m.positions = vec![corner, corner + edge_u, corner + edge_u + edge_v, corner + edge_v];
     m.normals = Some(vec![n; 4]);
     m.uvs = Some(vec![Vec2::ZERO, Vec2::X, Vec2::ONE, Vec2::Y]);
     m.indices = vec![[0, 1, 2], [0, 2, 3]];
@@ -397,12 +372,7 @@ pub fn sphere_grid_triangles(segments: u32, rings: u32) -> usize {
 }
 
 /// Connects positions laid out as [`sphere_grid`] lays them out.
-fn sphere_grid_from_positions(
-    positions: Vec<Vec3>,
-    segments: u32,
-    rings: u32,
-    material: u32,
-) -> Mesh {
+fn sphere_grid_from_positions(positions: Vec<Vec3>, segments: u32, rings: u32, material: u32) -> Mesh {
     let s = segments;
     let north = positions.len() as u32 - 1;
     let mut indices = Vec::with_capacity(sphere_grid_triangles(segments, rings));
@@ -437,8 +407,7 @@ pub fn torus_grid(nu: u32, nv: u32, material: u32, f: impl Fn(f32, f32) -> Vec3)
     m.positions.reserve((nu * nv) as usize);
     for j in 0..nv {
         for i in 0..nu {
-            m.positions
-                .push(f(i as f32 / nu as f32, j as f32 / nv as f32));
+            m.positions.push(f(i as f32 / nu as f32, j as f32 / nv as f32));
         }
     }
     m.indices.reserve(2 * (nu * nv) as usize);
@@ -458,19 +427,11 @@ pub fn torus_grid(nu: u32, nv: u32, material: u32, f: impl Fn(f32, f32) -> Vec3)
 /// hemispherical end caps, like a bent capsule: welded, `segments` around,
 /// `rings` rows from end to end (caps included), area-weighted normals, no uvs.
 /// The cross-sections follow a rotation-minimising frame.
-pub fn tube(
-    segments: u32,
-    rings: u32,
-    material: u32,
-    path: impl Fn(f32) -> Vec3,
-    radius: impl Fn(f32) -> f32,
-) -> Mesh {
+pub fn tube(segments: u32, rings: u32, material: u32, path: impl Fn(f32) -> Vec3, radius: impl Fn(f32) -> f32) -> Mesh {
     let (segments, rings) = (segments.max(3), rings.max(2));
     // Sample the centre line finely to measure it and to carry the frame.
     const SAMPLES: usize = 64;
-    let pts: Vec<Vec3> = (0..=SAMPLES)
-        .map(|k| path(k as f32 / SAMPLES as f32))
-        .collect();
+    let pts: Vec<Vec3> = (0..=SAMPLES).map(|k| path(k as f32 / SAMPLES as f32)).collect();
     let mut arc = Vec::with_capacity(SAMPLES + 1);
     arc.push(0.0f32);
     for k in 0..SAMPLES {
@@ -536,11 +497,7 @@ pub fn smooth_normals(mesh: &mut Mesh) {
         acc[b as usize] += n;
         acc[c as usize] += n;
     }
-    mesh.normals = Some(
-        acc.into_iter()
-            .map(|n| Vec3::from(n.normalize_or(Vec3A::Y)))
-            .collect(),
-    );
+    mesh.normals = Some(acc.into_iter().map(|n| Vec3::from(n.normalize_or(Vec3A::Y))).collect());
 }
 
 /// Moves every vertex along its normal by `offset(p)` metres and recomputes
@@ -595,8 +552,7 @@ pub fn append(into: &mut Mesh, other: &Mesh) {
     let base = into.positions.len() as u32;
     let empty = into.positions.is_empty();
     into.positions.extend_from_slice(&other.positions);
-    into.indices
-        .extend(other.indices.iter().map(|t| t.map(|i| i + base)));
+    into.indices.extend(other.indices.iter().map(|t| t.map(|i| i + base)));
     if empty {
         into.normals.clone_from(&other.normals);
         into.uvs.clone_from(&other.uvs);
@@ -616,10 +572,7 @@ pub fn append(into: &mut Mesh, other: &Mesh) {
 /// rest, each with its vertices compacted: `(picked, rest)`.
 pub fn partition(mesh: &Mesh, pick: impl Fn([Vec3; 3]) -> bool) -> (Mesh, Mesh) {
     let mut out = [empty_like(mesh), empty_like(mesh)];
-    let mut remap = [
-        vec![u32::MAX; mesh.positions.len()],
-        vec![u32::MAX; mesh.positions.len()],
-    ];
+    let mut remap = [vec![u32::MAX; mesh.positions.len()], vec![u32::MAX; mesh.positions.len()]];
     for tri in &mesh.indices {
         let corners = tri.map(|i| mesh.positions[i as usize]);
         let side = usize::from(!pick(corners));
@@ -674,20 +627,8 @@ pub fn shell(patch: &Mesh, inner: f32, outer: f32, material: u32) -> Mesh {
     };
     let mut m = mesh("shell", material);
     m.positions.reserve(2 * n);
-    m.positions.extend(
-        patch
-            .positions
-            .iter()
-            .zip(normals)
-            .map(|(p, q)| *p + *q * outer),
-    );
-    m.positions.extend(
-        patch
-            .positions
-            .iter()
-            .zip(normals)
-            .map(|(p, q)| *p + *q * inner),
-    );
+    m.positions.extend(patch.positions.iter().zip(normals).map(|(p, q)| *p + *q * outer));
+    m.positions.extend(patch.positions.iter().zip(normals).map(|(p, q)| *p + *q * inner));
     let n = n as u32;
     m.indices.reserve(2 * patch.indices.len());
     for &[a, b, c] in &patch.indices {
@@ -701,11 +642,8 @@ pub fn shell(patch: &Mesh, inner: f32, outer: f32, material: u32) -> Mesh {
             *edges.entry((x.min(y), x.max(y))).or_insert(0) += if x < y { 1 } else { -1 };
         }
     }
-    let mut boundary: Vec<(u32, u32)> = edges
-        .into_iter()
-        .filter(|&(_, c)| c != 0)
-        .map(|((x, y), c)| if c > 0 { (x, y) } else { (y, x) })
-        .collect();
+    let mut boundary: Vec<(u32, u32)> =
+        edges.into_iter().filter(|&(_, c)| c != 0).map(|((x, y), c)| if c > 0 { (x, y) } else { (y, x) }).collect();
     boundary.sort_unstable();
     for (a, b) in boundary {
         // The patch lies left of a -> b seen from outside; the wall faces right.
@@ -827,19 +765,15 @@ pub fn fbm2(p: Vec2, octaves: u32, seed: u32, period: i32) -> f32 {
 /// `T` takes `i = k, k + T, ...`, which balances uneven items); the result
 /// does not depend on the number of threads.
 pub fn par_map<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |t| t.get())
-        .clamp(1, 16)
-        .min(n);
+    let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).clamp(1, 16).min(n);
     if threads <= 1 {
         return (0..n).map(f).collect();
     }
     let f = &f;
     let mut out: Vec<Option<T>> = (0..n).map(|_| None).collect();
     std::thread::scope(|s| {
-        let workers: Vec<_> = (0..threads)
-            .map(|k| s.spawn(move || (k..n).step_by(threads).map(f).collect::<Vec<T>>()))
-            .collect();
+        let workers: Vec<_> =
+            (0..threads).map(|k| s.spawn(move || (k..n).step_by(threads).map(f).collect::<Vec<T>>())).collect();
         for (k, w) in workers.into_iter().enumerate() {
             let results = w.join().expect("par_map worker panicked");
             for (j, r) in results.into_iter().enumerate() {
@@ -847,9 +781,7 @@ pub fn par_map<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
             }
         }
     });
-    out.into_iter()
-        .map(|r| r.expect("every item computed"))
-        .collect()
+    out.into_iter().map(|r| r.expect("every item computed")).collect()
 }
 
 #[cfg(test)]
@@ -860,24 +792,12 @@ pub(crate) mod tests {
     pub(crate) fn check_mesh(m: &Mesh) {
         let n = m.positions.len();
         assert!(n > 0 && !m.indices.is_empty(), "{}: empty", m.name);
-        assert!(
-            m.indices.iter().flatten().all(|&i| (i as usize) < n),
-            "{}: index out of range",
-            m.name
-        );
-        assert!(
-            m.positions.iter().all(|p| p.is_finite()),
-            "{}: NaN position",
-            m.name
-        );
+        assert!(m.indices.iter().flatten().all(|&i| (i as usize) < n), "{}: index out of range", m.name);
+        assert!(m.positions.iter().all(|p| p.is_finite()), "{}: NaN position", m.name);
         if let Some(normals) = &m.normals {
             assert_eq!(normals.len(), n, "{}: normals length", m.name);
             for q in normals {
-                assert!(
-                    (q.length() - 1.0).abs() < 1e-3,
-                    "{}: normal {q} not unit",
-                    m.name
-                );
+                assert!((q.length() - 1.0).abs() < 1e-3, "{}: normal {q} not unit", m.name);
             }
         }
         if let Some(uvs) = &m.uvs {
@@ -893,30 +813,13 @@ pub(crate) mod tests {
         assert!(!scene.meshes.is_empty());
         for m in &scene.meshes {
             check_mesh(m);
-            assert!(
-                (m.material as usize) < scene.materials.len(),
-                "{}: material {}",
-                m.name,
-                m.material
-            );
+            assert!((m.material as usize) < scene.materials.len(), "{}: material {}", m.name, m.material);
         }
         let ntex = scene.textures.len() as u32;
         for mat in &scene.materials {
-            assert!(
-                mat.base_color_texture.is_none_or(|t| t < ntex),
-                "{}: texture",
-                mat.name
-            );
-            assert!(
-                mat.emission_texture.is_none_or(|t| t < ntex),
-                "{}: texture",
-                mat.name
-            );
-            assert!(
-                mat.base_color.is_finite()
-                    && mat.emission.is_finite()
-                    && mat.emission.min_element() >= 0.0
-            );
+            assert!(mat.base_color_texture.is_none_or(|t| t < ntex), "{}: texture", mat.name);
+            assert!(mat.emission_texture.is_none_or(|t| t < ntex), "{}: texture", mat.name);
+            assert!(mat.base_color.is_finite() && mat.emission.is_finite() && mat.emission.min_element() >= 0.0);
             assert!((0.0..=1.0).contains(&mat.roughness) && mat.ior >= 1.0);
         }
         for t in &scene.textures {
@@ -928,11 +831,7 @@ pub(crate) mod tests {
                 }
                 TextureData::RgbaF32(texels) => {
                     assert_eq!(texels.len(), n, "{}: texel count", t.name);
-                    assert!(
-                        texels.iter().flatten().all(|c| c.is_finite() && *c >= 0.0),
-                        "{}: bad texel",
-                        t.name
-                    );
+                    assert!(texels.iter().flatten().all(|c| c.is_finite() && *c >= 0.0), "{}: bad texel", t.name);
                 }
             }
         }
@@ -962,33 +861,17 @@ pub(crate) mod tests {
         check_mesh(m);
         let v = signed_volume(m);
         assert!(v > 0.0, "{}: negative volume {v}", m.name);
-        assert!(
-            ((v - expected) / expected).abs() < tol,
-            "{}: volume {v}, expected {expected}",
-            m.name
-        );
+        assert!(((v - expected) / expected).abs() < tol, "{}: volume {v}, expected {expected}", m.name);
         if let Some(normals) = &m.normals {
             for (p, q) in m.positions.iter().zip(normals) {
-                assert!(
-                    q.dot(*p - centre) > 0.0,
-                    "{}: normal {q} at {p} points inward",
-                    m.name
-                );
+                assert!(q.dot(*p - centre) > 0.0, "{}: normal {q} at {p} points inward", m.name);
             }
         }
         for &[a, b, c] in &m.indices {
-            let (pa, pb, pc) = (
-                m.positions[a as usize],
-                m.positions[b as usize],
-                m.positions[c as usize],
-            );
+            let (pa, pb, pc) = (m.positions[a as usize], m.positions[b as usize], m.positions[c as usize]);
             let face = (pb - pa).cross(pc - pa);
             let mid = (pa + pb + pc) / 3.0;
-            assert!(
-                face.dot(mid - centre) > 0.0,
-                "{}: face at {mid} winds inward",
-                m.name
-            );
+            assert!(face.dot(mid - centre) > 0.0, "{}: face at {mid} winds inward", m.name);
         }
     }
 
@@ -1002,12 +885,7 @@ pub(crate) mod tests {
         }
         for (&(x, y), &k) in &edges {
             assert_eq!(k, 1, "{}: edge {x}->{y} used {k} times", m.name);
-            assert_eq!(
-                edges.get(&(y, x)),
-                Some(&1),
-                "{}: edge {x}->{y} has no twin",
-                m.name
-            );
+            assert_eq!(edges.get(&(y, x)), Some(&1), "{}: edge {x}->{y} has no twin", m.name);
         }
     }
 
@@ -1021,16 +899,9 @@ pub(crate) mod tests {
         assert_eq!(m.indices.len(), 2 * 64 * 31);
         check_closed_convex(&m, Vec3::ZERO, SPHERE * 3.375, 0.02);
         let uvs = m.uvs.as_ref().unwrap();
-        assert!(uvs
-            .iter()
-            .all(|t| (0.0..=1.0).contains(&t.x) && (0.0..=1.0).contains(&t.y)));
+        assert!(uvs.iter().all(|t| (0.0..=1.0).contains(&t.x) && (0.0..=1.0).contains(&t.y)));
         // glTF convention: v = 0 at the top.
-        let top = m
-            .positions
-            .iter()
-            .zip(uvs)
-            .max_by(|a, b| a.0.y.total_cmp(&b.0.y))
-            .unwrap();
+        let top = m.positions.iter().zip(uvs).max_by(|a, b| a.0.y.total_cmp(&b.0.y)).unwrap();
         assert_eq!(top.1.y, 0.0);
     }
 
@@ -1066,8 +937,7 @@ pub(crate) mod tests {
     fn capsule_is_closed_and_outward() {
         let (r, h) = (0.3, 0.8);
         let m = capsule(r, h, 64, 16, 0);
-        let expected = SPHERE * (r as f64).powi(3)
-            + std::f64::consts::PI * (r as f64).powi(2) * 2.0 * h as f64;
+        let expected = SPHERE * (r as f64).powi(3) + std::f64::consts::PI * (r as f64).powi(2) * 2.0 * h as f64;
         check_closed_convex(&m, Vec3::ZERO, expected, 0.02);
         let uvs = m.uvs.as_ref().unwrap();
         assert!(uvs.iter().all(|t| (-1e-6..=1.0 + 1e-6).contains(&t.y)));
@@ -1081,10 +951,7 @@ pub(crate) mod tests {
         check_mesh(&m);
         let expected = 2.0 * std::f64::consts::PI.powi(2) * big as f64 * (small as f64).powi(2);
         let v = signed_volume(&m);
-        assert!(
-            v > 0.0 && ((v - expected) / expected).abs() < 0.02,
-            "volume {v}"
-        );
+        assert!(v > 0.0 && ((v - expected) / expected).abs() < 0.02, "volume {v}");
         // Outward from the tube's centre circle.
         for (p, q) in m.positions.iter().zip(m.normals.as_ref().unwrap()) {
             let c = Vec3::new(p.x, 0.0, p.z).normalize() * big;
@@ -1113,10 +980,7 @@ pub(crate) mod tests {
         assert_watertight(&t);
         let expected = 2.0 * std::f64::consts::PI.powi(2) * 0.09;
         let v = signed_volume(&t);
-        assert!(
-            ((v - expected) / expected).abs() < 0.02,
-            "torus_grid volume {v}"
-        );
+        assert!(((v - expected) / expected).abs() < 0.02, "torus_grid volume {v}");
     }
 
     #[test]
@@ -1124,44 +988,27 @@ pub(crate) mod tests {
         // A straight tube is a capsule; a bent one keeps its volume.
         let (r, len) = (0.1f32, 1.0f32);
         let straight = tube(48, 64, 0, |t| Vec3::new(0.0, t * len, 0.0), |_| r);
-        let expected =
-            SPHERE * (r as f64).powi(3) + std::f64::consts::PI * (r as f64).powi(2) * len as f64;
+        let expected = SPHERE * (r as f64).powi(3) + std::f64::consts::PI * (r as f64).powi(2) * len as f64;
         check_closed_convex(&straight, Vec3::new(0.0, 0.5, 0.0), expected, 0.02);
         assert_watertight(&straight);
-        let bent = tube(
-            48,
-            96,
-            0,
-            |t| Vec3::new((t * 2.0).sin(), (t * 2.0).cos(), 0.2 * t) * 0.5,
-            |_| r,
-        );
+        let bent = tube(48, 96, 0, |t| Vec3::new((t * 2.0).sin(), (t * 2.0).cos(), 0.2 * t) * 0.5, |_| r);
         check_mesh(&bent);
         assert_watertight(&bent);
         let arc = 0.5 * 4.04f64.sqrt();
-        let expected =
-            SPHERE * (r as f64).powi(3) + std::f64::consts::PI * (r as f64).powi(2) * arc;
+        let expected = SPHERE * (r as f64).powi(3) + std::f64::consts::PI * (r as f64).powi(2) * arc;
         let v = signed_volume(&bent);
-        assert!(
-            ((v - expected) / expected).abs() < 0.03,
-            "bent tube volume {v} vs {expected}"
-        );
+        assert!(((v - expected) / expected).abs() < 0.03, "bent tube volume {v} vs {expected}");
     }
 
     #[test]
     fn grid_faces_up_with_matching_normals() {
-        let m = grid(40, 30, Vec2::new(4.0, 3.0), 2, |x, z| {
-            0.2 * (x * 1.3).sin() * (z * 0.7).cos()
-        });
+        let m = grid(40, 30, Vec2::new(4.0, 3.0), 2, |x, z| 0.2 * (x * 1.3).sin() * (z * 0.7).cos());
         assert_eq!(m.indices.len(), 2 * 40 * 30);
         assert_eq!(m.positions.len(), 41 * 31);
         check_mesh(&m);
         let normals = m.normals.as_ref().unwrap();
         for &[a, b, c] in &m.indices {
-            let (pa, pb, pc) = (
-                m.positions[a as usize],
-                m.positions[b as usize],
-                m.positions[c as usize],
-            );
+            let (pa, pb, pc) = (m.positions[a as usize], m.positions[b as usize], m.positions[c as usize]);
             let face = (pb - pa).cross(pc - pa).normalize();
             assert!(face.y > 0.0);
             assert!(face.dot(normals[a as usize]) > 0.95);
@@ -1198,11 +1045,7 @@ pub(crate) mod tests {
         // A mirror flips the winding back so the volume stays positive.
         let mirrored = transform(base, Affine3A::from_scale(Vec3::new(-1.0, 1.0, 1.0)));
         assert!((signed_volume(&mirrored) / v0 - 1.0).abs() < 1e-4);
-        for (p, q) in mirrored
-            .positions
-            .iter()
-            .zip(mirrored.normals.as_ref().unwrap())
-        {
+        for (p, q) in mirrored.positions.iter().zip(mirrored.normals.as_ref().unwrap()) {
             assert!(q.dot(*p) > 0.0);
         }
     }
@@ -1212,10 +1055,7 @@ pub(crate) mod tests {
         let mut s = icosphere(1.0, 3, 0);
         displace(&mut s, |_| 0.5);
         let v = signed_volume(&s);
-        assert!(
-            (v / (SPHERE * 3.375) - 1.0).abs() < 0.05,
-            "displaced volume {v}"
-        );
+        assert!((v / (SPHERE * 3.375) - 1.0).abs() < 0.05, "displaced volume {v}");
         let (cap, rest) = partition(&s, |c| c.iter().all(|p| p.y > 1.0));
         assert_eq!(cap.indices.len() + rest.indices.len(), s.indices.len());
         check_mesh(&cap);
@@ -1233,11 +1073,7 @@ pub(crate) mod tests {
             })
             .sum();
         let v = signed_volume(&slab);
-        assert!(
-            (v / (area * 0.02) - 1.0).abs() < 0.05,
-            "slab volume {v} vs {}",
-            area * 0.02
-        );
+        assert!((v / (area * 0.02) - 1.0).abs() < 0.05, "slab volume {v} vs {}", area * 0.02);
     }
 
     #[test]
@@ -1255,9 +1091,6 @@ pub(crate) mod tests {
             let b = value_noise((q + Vec2::new(8.0, 8.0)).extend(0.5), 1, 8);
             assert!((a - b).abs() < 1e-4, "not periodic: {a} vs {b}");
         }
-        assert!(
-            lo >= -1.0 && hi <= 1.0 && hi - lo > 0.8,
-            "range [{lo}, {hi}]"
-        );
+        assert!(lo >= -1.0 && hi <= 1.0 && hi - lo > 0.8, "range [{lo}, {hi}]");
     }
 }

@@ -32,21 +32,11 @@ pub fn builtin(name: &str, detail: f32) -> Option<Scene> {
 
 /// Quads (4 corners, in the order the Cornell data lists them) to a flat mesh.
 fn quads(name: &str, material: u32, corners: &[[f32; 3]]) -> Mesh {
-    let positions: Vec<Vec3> = corners
-        .iter()
-        .map(|&c| Vec3::from_array(c) * 0.01)
-        .collect();
+    let positions: Vec<Vec3> = corners.iter().map(|&c| Vec3::from_array(c) * 0.01).collect();
     let indices = (0..corners.len() as u32 / 4)
         .flat_map(|q| [[4 * q, 4 * q + 1, 4 * q + 2], [4 * q, 4 * q + 2, 4 * q + 3]])
         .collect();
-    Mesh {
-        name: name.into(),
-        positions,
-        normals: None,
-        uvs: None,
-        indices,
-        material,
-    }
+    Mesh { name: name.into(), positions, normals: None, uvs: None, indices, material }
 }
 
 /// The Cornell box (https://www.graphics.cornell.edu/online/box/data.html):
@@ -71,65 +61,19 @@ pub fn cornell() -> Scene {
     ];
     let (white, red, green, light) = (0, 1, 2, 3);
     let meshes = vec![
-        quads(
-            "floor",
-            white,
-            &[
-                [552.8, 0.0, 0.0],
-                [0.0, 0.0, 0.0],
-                [0.0, 0.0, 559.2],
-                [549.6, 0.0, 559.2],
-            ],
-        ),
-        quads(
-            "ceiling",
-            white,
-            &[
-                [556.0, 548.8, 0.0],
-                [556.0, 548.8, 559.2],
-                [0.0, 548.8, 559.2],
-                [0.0, 548.8, 0.0],
-            ],
-        ),
+        quads("floor", white, &[[552.8, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 559.2], [549.6, 0.0, 559.2]]),
+        quads("ceiling", white, &[[556.0, 548.8, 0.0], [556.0, 548.8, 559.2], [0.0, 548.8, 559.2], [0.0, 548.8, 0.0]]),
         quads(
             "back wall",
             white,
-            &[
-                [549.6, 0.0, 559.2],
-                [0.0, 0.0, 559.2],
-                [0.0, 548.8, 559.2],
-                [556.0, 548.8, 559.2],
-            ],
+            &[[549.6, 0.0, 559.2], [0.0, 0.0, 559.2], [0.0, 548.8, 559.2], [556.0, 548.8, 559.2]],
         ),
-        quads(
-            "right wall",
-            green,
-            &[
-                [0.0, 0.0, 559.2],
-                [0.0, 0.0, 0.0],
-                [0.0, 548.8, 0.0],
-                [0.0, 548.8, 559.2],
-            ],
-        ),
-        quads(
-            "left wall",
-            red,
-            &[
-                [552.8, 0.0, 0.0],
-                [549.6, 0.0, 559.2],
-                [556.0, 548.8, 559.2],
-                [556.0, 548.8, 0.0],
-            ],
-        ),
+        quads("right wall", green, &[[0.0, 0.0, 559.2], [0.0, 0.0, 0.0], [0.0, 548.8, 0.0], [0.0, 548.8, 559.2]]),
+        quads("left wall", red, &[[552.8, 0.0, 0.0], [549.6, 0.0, 559.2], [556.0, 548.8, 559.2], [556.0, 548.8, 0.0]]),
         quads(
             "light",
             light,
-            &[
-                [343.0, 548.3, 227.0],
-                [343.0, 548.3, 332.0],
-                [213.0, 548.3, 332.0],
-                [213.0, 548.3, 227.0],
-            ],
+            &[[343.0, 548.3, 227.0], [343.0, 548.3, 332.0], [213.0, 548.3, 332.0], [213.0, 548.3, 227.0]],
         ),
         quads(
             "short block",
@@ -206,17 +150,9 @@ pub fn cornell() -> Scene {
 /// Every pixel's expected value is exactly 1.
 pub fn furnace() -> Scene {
     let sphere = mesh::uv_sphere(1.0, 64, 32, 0);
-    let material = Material {
-        name: "white".into(),
-        base_color: Vec3::ONE,
-        ..Default::default()
-    };
-    let camera = Camera {
-        position: Vec3::new(0.0, 0.0, 4.0),
-        look_at: Vec3::ZERO,
-        vfov_deg: 40.0,
-        ..Default::default()
-    };
+    let material = Material { name: "white".into(), base_color: Vec3::ONE, ..Default::default() };
+    let camera =
+        Camera { position: Vec3::new(0.0, 0.0, 4.0), look_at: Vec3::ZERO, vfov_deg: 40.0, ..Default::default() };
     Scene {
         name: "furnace".into(),
         meshes: vec![sphere],
@@ -233,22 +169,13 @@ pub fn plane() -> Scene {
     let s = 1000.0;
     let plane = Mesh {
         name: "plane".into(),
-        positions: vec![
-            Vec3::new(-s, 0.0, -s),
-            Vec3::new(-s, 0.0, s),
-            Vec3::new(s, 0.0, s),
-            Vec3::new(s, 0.0, -s),
-        ],
+        positions: vec![Vec3::new(-s, 0.0, -s), Vec3::new(-s, 0.0, s), Vec3::new(s, 0.0, s), Vec3::new(s, 0.0, -s)],
         normals: Some(vec![Vec3::Y; 4]),
         uvs: None,
         indices: vec![[0, 1, 2], [0, 2, 3]],
         material: 0,
     };
-    let material = Material {
-        name: "grey".into(),
-        base_color: Vec3::splat(0.5),
-        ..Default::default()
-    };
+    let material = Material { name: "grey".into(), base_color: Vec3::splat(0.5), ..Default::default() };
     let camera = Camera {
         position: Vec3::new(0.0, 1.0, 0.0),
         look_at: Vec3::new(0.0, 0.0, 0.5),

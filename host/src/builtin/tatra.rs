@@ -11,9 +11,7 @@ use std::f32::consts::{PI, TAU};
 use glam::{Affine3A, Quat, Vec2, Vec3};
 
 use super::mesh::{self, fbm, fbm2, spow, value_noise2};
-use crate::scene::{
-    Camera, Environment, Material, MaterialKind, Mesh, Scene, Texture, TextureData,
-};
+use crate::scene::{Camera, Environment, Material, MaterialKind, Mesh, Scene, Texture, TextureData};
 
 const PAINT: u32 = 0;
 const CHROME: u32 = 1;
@@ -50,11 +48,7 @@ pub fn sun_direction() -> Vec3 {
 
 /// The scene at `detail` (clamped to [1e-4, 4]; 1.0 is about 1.3 M triangles).
 pub fn tatra(detail: f32) -> Scene {
-    let detail = if detail.is_finite() {
-        detail.clamp(1e-4, 4.0)
-    } else {
-        1.0
-    };
+    let detail = if detail.is_finite() { detail.clamp(1e-4, 4.0) } else { 1.0 };
     // Every surface is a 2D grid, so each side scales with sqrt(detail).
     let s = detail.sqrt();
     let res = |base: f32, min: u32| ((base * s).round() as u32).max(min);
@@ -95,11 +89,7 @@ pub fn tatra(detail: f32) -> Scene {
             ior: 1.5,
             ..Default::default()
         },
-        Material {
-            name: "interior".into(),
-            base_color: Vec3::new(0.03, 0.025, 0.02),
-            ..Default::default()
-        },
+        Material { name: "interior".into(), base_color: Vec3::new(0.03, 0.025, 0.02), ..Default::default() },
         Material {
             name: "tyre".into(),
             base_color: Vec3::ONE,
@@ -130,11 +120,7 @@ pub fn tatra(detail: f32) -> Scene {
         materials,
         textures,
         camera,
-        environment: Environment::Map {
-            texture: SKY_TEXTURE,
-            strength: 1.0,
-            rotation_deg: 0.0,
-        },
+        environment: Environment::Map { texture: SKY_TEXTURE, strength: 1.0, rotation_deg: 0.0 },
     }
 }
 
@@ -161,10 +147,7 @@ fn spline(knots: &[(f32, f32)], x: f32) -> f32 {
     };
     let (m0, m1) = (slope(k) * h, slope(k + 1) * h);
     let (t2, t3) = (t * t, t * t * t);
-    (2.0 * t3 - 3.0 * t2 + 1.0) * y0
-        + (t3 - 2.0 * t2 + t) * m0
-        + (-2.0 * t3 + 3.0 * t2) * y1
-        + (t3 - t2) * m1
+    (2.0 * t3 - 3.0 * t2 + 1.0) * y0 + (t3 - 2.0 * t2 + t) * m0 + (-2.0 * t3 + 3.0 * t2) * y1 + (t3 - t2) * m1
 }
 
 /// Height of the widest line (the belt), metres.
@@ -197,17 +180,7 @@ fn floor(x: f32) -> f32 {
 
 /// Half width at the belt, metres.
 fn half_width(x: f32) -> f32 {
-    spline(
-        &[
-            (-2.4, 0.62),
-            (-1.7, 0.82),
-            (-0.6, 0.84),
-            (1.0, 0.84),
-            (1.8, 0.8),
-            (2.4, 0.62),
-        ],
-        x,
-    )
+    spline(&[(-2.4, 0.62), (-1.7, 0.82), (-0.6, 0.84), (1.0, 0.84), (1.8, 0.8), (2.4, 0.62)], x)
 }
 
 /// Axial superellipse: the end rounding factor at axial coordinate `a` in
@@ -248,11 +221,7 @@ fn arches(x: f32, y: f32) -> f32 {
     for (axle, radius, crown) in [(AXLES[0], 0.42, 0.75), (AXLES[1], 0.42, 0.6)] {
         let dx = (x - axle).abs();
         let centre = crown - radius;
-        let arch = if dx < radius {
-            centre + (radius * radius - dx * dx).sqrt()
-        } else {
-            centre - 6.0 * (dx - radius)
-        };
+        let arch = if dx < radius { centre + (radius * radius - dx * dx).sqrt() } else { centre - 6.0 * (dx - radius) };
         out = smax(out, arch, 0.03);
     }
     out
@@ -267,11 +236,7 @@ fn body_point(u: f32, v: f32) -> Vec3 {
     let n = section_exponent(c > 0.0);
     let (cy, cz) = (spow(c, 2.0 / n), spow(s, 2.0 / n));
     let yc = belt(x);
-    let y = if cy > 0.0 {
-        yc + cy * r * (roof(x) - yc)
-    } else {
-        yc + cy * r * (yc - floor(x))
-    };
+    let y = if cy > 0.0 { yc + cy * r * (roof(x) - yc) } else { yc + cy * r * (yc - floor(x)) };
     Vec3::new(x, arches(x, y), cz * rw * half_width(x))
 }
 
@@ -324,11 +289,7 @@ fn car(meshes: &mut Vec<Mesh>, res: &impl Fn(f32, u32) -> u32) {
     meshes.extend([paint, interior, glass]);
 
     // Louvre slats across the dark engine-cover panels, lying on the body.
-    let mut slats = Mesh {
-        name: "louvres".into(),
-        material: PAINT,
-        ..Default::default()
-    };
+    let mut slats = Mesh { name: "louvres".into(), material: PAINT, ..Default::default() };
     for k in 0..8 {
         let x = -1.1 - 0.085 * k as f32;
         let v = (-x / HALF_LENGTH).acos() / PI;
@@ -371,10 +332,7 @@ fn car(meshes: &mut Vec<Mesh>, res: &impl Fn(f32, u32) -> u32) {
         let mid = 0.5 * (bottom + tip);
         Vec3::new(x, mid + cy * r * 0.5 * (tip - bottom), cz * r * 0.03)
     });
-    meshes.push(Mesh {
-        name: "fin".into(),
-        ..fin
-    });
+    meshes.push(Mesh { name: "fin".into(), ..fin });
 
     // Wheels: balloon tyres (tori), painted discs and chrome hub caps.
     let (tyre_minor, tyre_major) = (0.095, WHEEL_RADIUS - 0.095);
@@ -385,21 +343,9 @@ fn car(meshes: &mut Vec<Mesh>, res: &impl Fn(f32, u32) -> u32) {
     };
     let disc = mesh::cylinder(tyre_major + 0.01, 0.055, res(96.0, 8), PAINT);
     let cap = mesh::uv_sphere(0.15, res(96.0, 8), res(32.0, 4), CHROME);
-    let mut tyres = Mesh {
-        name: "tyres".into(),
-        material: TYRE,
-        ..Default::default()
-    };
-    let mut discs = Mesh {
-        name: "wheel discs".into(),
-        material: PAINT,
-        ..Default::default()
-    };
-    let mut caps = Mesh {
-        name: "hub caps".into(),
-        material: CHROME,
-        ..Default::default()
-    };
+    let mut tyres = Mesh { name: "tyres".into(), material: TYRE, ..Default::default() };
+    let mut discs = Mesh { name: "wheel discs".into(), material: PAINT, ..Default::default() };
+    let mut caps = Mesh { name: "hub caps".into(), material: CHROME, ..Default::default() };
     for (x, track) in AXLES.into_iter().zip(TRACK) {
         for side in [-1.0f32, 1.0] {
             let centre = Vec3::new(x, WHEEL_RADIUS - 0.006, side * track);
@@ -414,49 +360,27 @@ fn car(meshes: &mut Vec<Mesh>, res: &impl Fn(f32, u32) -> u32) {
     meshes.extend([tyres, discs, caps]);
 
     // Chrome bumpers hugging the nose and the tail at bumper height.
-    let mut bumpers = Mesh {
-        name: "bumpers".into(),
-        material: CHROME,
-        ..Default::default()
-    };
+    let mut bumpers = Mesh { name: "bumpers".into(), material: CHROME, ..Default::default() };
     for (height, v_start) in [(0.45f32, 0.8f32), (0.5, 0.2)] {
         let path = outline(height, v_start, 0.025);
-        let b = mesh::tube(
-            res(48.0, 6),
-            res(256.0, 12),
-            CHROME,
-            |t| path.at(t),
-            |_| 0.028,
-        );
+        let b = mesh::tube(res(48.0, 6), res(256.0, 12), CHROME, |t| path.at(t), |_| 0.028);
         mesh::append(&mut bumpers, &b);
     }
     meshes.push(bumpers);
 
     // Three headlights (the T87's centre lamp and two in the wings): glass
     // lenses half sunk into the body, each in a chrome ring.
-    let mut lenses = Mesh {
-        name: "headlights".into(),
-        material: GLASS,
-        ..Default::default()
-    };
-    let mut rims = Mesh {
-        name: "headlight rims".into(),
-        material: CHROME,
-        ..Default::default()
-    };
+    let mut lenses = Mesh { name: "headlights".into(), material: GLASS, ..Default::default() };
+    let mut rims = Mesh { name: "headlight rims".into(), material: CHROME, ..Default::default() };
     let lens = mesh::uv_sphere(0.085, res(64.0, 8), res(32.0, 4), GLASS);
     let rim = mesh::torus(0.085, 0.012, res(96.0, 8), res(16.0, 4), CHROME);
     for (u, v) in [(0.0f32, 0.93f32), (0.21, 0.9), (0.79, 0.9)] {
         let p = body_point(u, v);
         let n = body_normal(u, v);
         let orient = Quat::from_rotation_arc(Vec3::Y, n);
-        let lamp = Affine3A::from_rotation_translation(orient, p)
-            * Affine3A::from_scale(Vec3::new(1.0, 0.45, 1.0));
+        let lamp = Affine3A::from_rotation_translation(orient, p) * Affine3A::from_scale(Vec3::new(1.0, 0.45, 1.0));
         mesh::append(&mut lenses, &mesh::transform(lens.clone(), lamp));
-        mesh::append(
-            &mut rims,
-            &mesh::transform(rim.clone(), Affine3A::from_rotation_translation(orient, p)),
-        );
+        mesh::append(&mut rims, &mesh::transform(rim.clone(), Affine3A::from_rotation_translation(orient, p)));
     }
     meshes.extend([lenses, rims]);
 }
@@ -479,10 +403,7 @@ impl Polyline {
 
     fn at(&self, t: f32) -> Vec3 {
         let s = t.clamp(0.0, 1.0) * self.arc[self.arc.len() - 1];
-        let k = self
-            .arc
-            .partition_point(|&a| a <= s)
-            .clamp(1, self.points.len() - 1);
+        let k = self.arc.partition_point(|&a| a <= s).clamp(1, self.points.len() - 1);
         let f = (s - self.arc[k - 1]) / (self.arc[k] - self.arc[k - 1]).max(1e-9);
         self.points[k - 1].lerp(self.points[k], f.clamp(0.0, 1.0))
     }
@@ -509,11 +430,7 @@ fn outline(height: f32, v_start: f32, offset: f32) -> Polyline {
     let v_tip = bisect(v_start, end, &|v| body_point(0.5, v).y < height);
     let mut points = Vec::with_capacity(2 * N + 1);
     for k in 0..=2 * N {
-        let (side, f) = if k <= N {
-            (-1.0, k as f32 / N as f32)
-        } else {
-            (1.0, (2 * N - k) as f32 / N as f32)
-        };
+        let (side, f) = if k <= N { (-1.0, k as f32 / N as f32) } else { (1.0, (2 * N - k) as f32 / N as f32) };
         // Cluster samples towards the tip, where the outline turns fastest.
         let v = v_start + (v_tip - v_start) * (0.5 * PI * f).sin();
         // The section angle on the +z side (u in [1/4, 1/2]) that reaches `height`.
@@ -533,11 +450,7 @@ fn outline(height: f32, v_start: f32, offset: f32) -> Polyline {
 /// Linear to sRGB-encoded 8-bit.
 fn srgb8(c: f32) -> u8 {
     let c = c.clamp(0.0, 1.0);
-    let s = if c <= 0.003_130_8 {
-        12.92 * c
-    } else {
-        1.055 * c.powf(1.0 / 2.4) - 0.055
-    };
+    let s = if c <= 0.003_130_8 { 12.92 * c } else { 1.055 * c.powf(1.0 / 2.4) - 0.055 };
     (s * 255.0 + 0.5) as u8
 }
 
@@ -580,9 +493,7 @@ fn ground_texture(size: u32) -> Texture {
         let tuft = 0.5 + 0.5 * fbm2(q * 24.0, 3, 2, per(24.0));
         let streak = Vec2::new(q.x * 160.0, q.y * 40.0);
         let blade = 0.5 + 0.5 * value_noise2(streak, 3, per(40.0));
-        let mut c = grass_dark
-            .lerp(grass_light, tone * (0.5 + 0.7 * tuft))
-            .lerp(dry, 0.4 * blade * tone);
+        let mut c = grass_dark.lerp(grass_light, tone * (0.5 + 0.7 * tuft)).lerp(dry, 0.4 * blade * tone);
         c *= 0.55 + 0.6 * blade * tuft + 0.25 * tuft;
         // Bare earth with grit and pebbles, soft-edged, with tufts left in it.
         let bare = fbm2(q + Vec2::splat(0.37), 5, 3, period);
@@ -600,12 +511,7 @@ fn ground_texture(size: u32) -> Texture {
         rgba8(c)
     };
     let texels = mesh::par_map((size * size) as usize, texel);
-    Texture {
-        name: "meadow".into(),
-        width: size,
-        height: size,
-        data: TextureData::Rgba8 { texels, srgb: true },
-    }
+    Texture { name: "meadow".into(), width: size, height: size, data: TextureData::Rgba8 { texels, srgb: true } }
 }
 
 /// Tyre rubber, `size` x `size`, one tread block across u and the whole tube
@@ -631,12 +537,7 @@ fn tyre_texture(size: u32) -> Texture {
             texels.push(rgba8(c));
         }
     }
-    Texture {
-        name: "tyre".into(),
-        width: size,
-        height: size,
-        data: TextureData::Rgba8 { texels, srgb: true },
-    }
+    Texture { name: "tyre".into(), width: size, height: size, data: TextureData::Rgba8 { texels, srgb: true } }
 }
 
 /// Sky radiance without the sun disk for a unit direction.
@@ -649,8 +550,7 @@ fn sky_radiance(d: Vec3) -> Vec3 {
     let sky = horizon.lerp(zenith, up);
     // Forward scattering around the sun.
     let cos_sun = d.dot(sun_direction()).clamp(-1.0, 1.0);
-    let glow = Vec3::new(1.0, 0.85, 0.65)
-        * (0.6 * (-(cos_sun.acos()) / 0.12).exp() + 0.05 * (1.0 + cos_sun).powi(2));
+    let glow = Vec3::new(1.0, 0.85, 0.65) * (0.6 * (-(cos_sun.acos()) / 0.12).exp() + 0.05 * (1.0 + cos_sun).powi(2));
     let sky = sky + glow * up.max(0.05);
     // The ground below the horizon, blended over half a degree.
     let t = ((e + 0.01) / 0.01).clamp(0.0, 1.0);
@@ -666,11 +566,7 @@ pub fn texel_direction(col: u32, row: u32, width: u32, height: u32) -> Vec3 {
     let v = 1.0 - (row as f32 + 0.5) / height as f32;
     let phi = TAU * (u - 0.5);
     let theta = PI * (1.0 - v);
-    Vec3::new(
-        theta.sin() * phi.cos(),
-        theta.cos(),
-        theta.sin() * phi.sin(),
-    )
+    Vec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin())
 }
 
 /// The equirectangular HDR sky (Blender's orientation, row 0 = up), with the
@@ -694,11 +590,7 @@ fn sky(width: u32, height: u32) -> Texture {
                         let u = (col as f32 + (si as f32 + 0.5) / SS as f32) / width as f32;
                         let v = 1.0 - (row as f32 + (sj as f32 + 0.5) / SS as f32) / height as f32;
                         let (phi, theta) = (TAU * (u - 0.5), PI * (1.0 - v));
-                        let s = Vec3::new(
-                            theta.sin() * phi.cos(),
-                            theta.cos(),
-                            theta.sin() * phi.sin(),
-                        );
+                        let s = Vec3::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
                         inside += u32::from(s.dot(sun) >= cos_r);
                     }
                 }
@@ -707,12 +599,7 @@ fn sky(width: u32, height: u32) -> Texture {
             texels.push([c.x, c.y, c.z, 1.0]);
         }
     }
-    Texture {
-        name: "sky".into(),
-        width,
-        height,
-        data: TextureData::RgbaF32(texels),
-    }
+    Texture { name: "sky".into(), width, height, data: TextureData::RgbaF32(texels) }
 }
 
 #[cfg(test)]
@@ -729,37 +616,23 @@ mod tests {
     fn full_detail_matches_the_benchmark_size() {
         let s = tatra(1.0);
         let n = s.triangle_count();
-        assert!(
-            (1_200_000..=1_400_000).contains(&n),
-            "{n} triangles at detail 1"
-        );
+        assert!((1_200_000..=1_400_000).contains(&n), "{n} triangles at detail 1");
         assert_eq!(s.name, "tatra");
         check_scene(&s);
         // Textures: a 1024^2 sRGB ground, a tyre texture, a 2:1 HDR sky.
         assert_eq!((s.textures[0].width, s.textures[0].height), (1024, 1024));
-        assert!(matches!(
-            s.textures[0].data,
-            TextureData::Rgba8 { srgb: true, .. }
-        ));
+        assert!(matches!(s.textures[0].data, TextureData::Rgba8 { srgb: true, .. }));
         assert_eq!((s.textures[2].width, s.textures[2].height), (1024, 512));
         assert!(matches!(s.textures[2].data, TextureData::RgbaF32(_)));
         // Lit by the sky map only: nothing emits.
         assert!(s.materials.iter().all(|m| m.emission == Vec3::ZERO));
-        let Environment::Map {
-            texture,
-            strength,
-            rotation_deg,
-        } = s.environment
-        else {
+        let Environment::Map { texture, strength, rotation_deg } = s.environment else {
             panic!("expected an environment map");
         };
         assert_eq!((texture, strength, rotation_deg), (SKY_TEXTURE, 1.0, 0.0));
         let kinds = |k| s.materials.iter().filter(|m| m.kind == k).count();
         assert!(kinds(MaterialKind::Dielectric) >= 1 && kinds(MaterialKind::Conductor) >= 2);
-        assert!(s
-            .materials
-            .iter()
-            .all(|m| m.kind != MaterialKind::Dielectric || m.ior == 1.5));
+        assert!(s.materials.iter().all(|m| m.kind != MaterialKind::Dielectric || m.ior == 1.5));
     }
 
     #[test]
@@ -767,10 +640,7 @@ mod tests {
         // Extrapolated linearly, lower details land on the full-size count.
         for d in [0.1f32, 0.25, 2.0] {
             let per_unit = tatra(d).triangle_count() as f64 / d as f64;
-            assert!(
-                (1.2e6..1.45e6).contains(&per_unit),
-                "detail {d}: {per_unit} triangles per unit detail"
-            );
+            assert!((1.2e6..1.45e6).contains(&per_unit), "detail {d}: {per_unit} triangles per unit detail");
         }
         let tiny = tatra(0.01);
         check_scene(&tiny);
@@ -806,10 +676,7 @@ mod tests {
         assert!((4.0..7.5).contains(&v), "body volume {v} m^3");
         let (lo, hi) = mesh::bounds([&body]);
         assert!((hi.x - lo.x - 2.0 * HALF_LENGTH).abs() < 0.01);
-        assert!(
-            (1.5..1.8).contains(&(hi.z - lo.z)) && (1.45..1.6).contains(&hi.y),
-            "{lo} {hi}"
-        );
+        assert!((1.5..1.8).contains(&(hi.z - lo.z)) && (1.45..1.6).contains(&hi.y), "{lo} {hi}");
         let (windows, _) = mesh::partition(&body, |c| is_window((c[0] + c[1] + c[2]) / 3.0));
         let glass = mesh::shell(&windows, 0.002, 0.008, GLASS);
         assert_watertight(&glass);
@@ -835,55 +702,35 @@ mod tests {
         // Eye height, pinhole, and the car stands on the ground.
         assert!((1.2..2.0).contains(&s.camera.position.y) && s.camera.aperture_radius == 0.0);
         assert!((35.0..=40.0).contains(&s.camera.vfov_deg));
-        assert!(
-            lo.y.abs() < 0.01 && ground_height(0.0, 0.0) == 0.0,
-            "car bottom at {}",
-            lo.y
-        );
+        assert!(lo.y.abs() < 0.01 && ground_height(0.0, 0.0) == 0.0, "car bottom at {}", lo.y);
         // The whole scene: 300 m of ground, gentle hills.
         let (glo, ghi) = mesh::bounds(&s.meshes);
         assert!((ghi.x - glo.x - 300.0).abs() < 0.5 && (ghi.z - glo.z - 300.0).abs() < 0.5);
-        assert!(
-            glo.y > -15.0 && ghi.y < 20.0,
-            "ground heights {glo} .. {ghi}"
-        );
+        assert!(glo.y > -15.0 && ghi.y < 20.0, "ground heights {glo} .. {ghi}");
     }
 
     /// Solid angle of the env-map texel in `row` of a `width x height` map.
     fn texel_solid_angle(row: u32, width: u32, height: u32) -> f64 {
         let theta = std::f64::consts::PI * (row as f64 + 0.5) / height as f64;
-        (std::f64::consts::TAU / width as f64)
-            * (std::f64::consts::PI / height as f64)
-            * theta.sin()
+        (std::f64::consts::TAU / width as f64) * (std::f64::consts::PI / height as f64) * theta.sin()
     }
 
     #[test]
     fn brightest_sky_texel_is_the_sun() {
         for width in [256u32, 1024] {
             let sky = sky(width, width / 2);
-            let TextureData::RgbaF32(texels) = &sky.data else {
-                panic!("sky is not HDR")
-            };
+            let TextureData::RgbaF32(texels) = &sky.data else { panic!("sky is not HDR") };
             let lum = |c: &[f32; 4]| 0.2126 * c[0] + 0.7152 * c[1] + 0.0722 * c[2];
-            let (k, _) = texels
-                .iter()
-                .enumerate()
-                .max_by(|a, b| lum(a.1).total_cmp(&lum(b.1)))
-                .unwrap();
+            let (k, _) = texels.iter().enumerate().max_by(|a, b| lum(a.1).total_cmp(&lum(b.1))).unwrap();
             let d = texel_direction(k as u32 % width, k as u32 / width, width, width / 2);
             // Back through the documented mapping: u = 0.5 + atan2(z, x) / 2pi,
             // v = 1 - acos(y) / pi, row 0 = v = 1 (the top).
             let u = 0.5 + d.z.atan2(d.x) / TAU;
             let v = 1.0 - d.y.acos() / PI;
             assert!((u * width as f32 - 0.5 - (k as u32 % width) as f32).abs() < 1e-2);
-            assert!(
-                ((1.0 - v) * (width / 2) as f32 - 0.5 - (k as u32 / width) as f32).abs() < 1e-2
-            );
+            assert!(((1.0 - v) * (width / 2) as f32 - 0.5 - (k as u32 / width) as f32).abs() < 1e-2);
             let angle = d.dot(sun_direction()).clamp(-1.0, 1.0).acos().to_degrees();
-            assert!(
-                angle < 1.0,
-                "{width}: brightest texel {angle} degrees from the sun"
-            );
+            assert!(angle < 1.0, "{width}: brightest texel {angle} degrees from the sun");
             let e = d.y.asin().to_degrees();
             assert!((30.0..40.0).contains(&e), "sun elevation {e}");
         }
@@ -893,9 +740,7 @@ mod tests {
     fn sun_dominates_and_sky_is_blue() {
         let (w, h) = (1024u32, 512u32);
         let map = sky(w, h);
-        let TextureData::RgbaF32(texels) = &map.data else {
-            panic!("sky is not HDR")
-        };
+        let TextureData::RgbaF32(texels) = &map.data else { panic!("sky is not HDR") };
         let sun = sun_direction();
         let cos_r = (SUN_RADIUS_DEG.to_radians() * 2.0).cos();
         // Irradiance on a horizontal plane from the sun texels and from the rest.
@@ -919,17 +764,11 @@ mod tests {
         let sky_mean = sky_mean / sky_omega;
         let sun_l = 0.2126 * SUN_RADIANCE.x + 0.7152 * SUN_RADIANCE.y + 0.0722 * SUN_RADIANCE.z;
         let contrast = sun_l as f64 / sky_mean;
-        assert!(
-            (2e4..5e4).contains(&contrast),
-            "sun / sky radiance {contrast}"
-        );
+        assert!((2e4..5e4).contains(&contrast), "sun / sky radiance {contrast}");
         // The sun's energy survives the rasterisation: integral over the disk.
         let disk = PI * SUN_RADIUS_DEG.to_radians().powi(2);
         let expected = sun_l as f64 * disk as f64 * sun.y as f64;
-        assert!(
-            (e_sun / expected - 1.0).abs() < 0.1,
-            "sun irradiance {e_sun} vs {expected}"
-        );
+        assert!((e_sun / expected - 1.0).abs() < 0.1, "sun irradiance {e_sun} vs {expected}");
         // Blue zenith, bright horizon, dim ground.
         let zenith = sky_radiance(Vec3::Y);
         let horizon = sky_radiance(Vec3::new(-1.0, 0.02, 0.0).normalize());
@@ -944,18 +783,9 @@ mod tests {
         let t = std::time::Instant::now();
         let s = tatra(1.0);
         let dt = t.elapsed();
-        eprintln!(
-            "tatra(1.0): {} triangles, {} meshes, {dt:?}",
-            s.triangle_count(),
-            s.meshes.len()
-        );
+        eprintln!("tatra(1.0): {} triangles, {} meshes, {dt:?}", s.triangle_count(), s.meshes.len());
         for m in &s.meshes {
-            eprintln!(
-                "  {:<16} {:>8} triangles {:>8} vertices",
-                m.name,
-                m.indices.len(),
-                m.positions.len()
-            );
+            eprintln!("  {:<16} {:>8} triangles {:>8} vertices", m.name, m.indices.len(), m.positions.len());
         }
     }
 }

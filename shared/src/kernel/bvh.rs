@@ -55,29 +55,21 @@ pub fn intersect_closest(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) 
     if kg.bvh_nodes.is_empty() {
         return None;
     }
-    let bvh = Nodes {
-        nodes: kg.bvh_nodes,
-    };
+    let bvh = Nodes { nodes: kg.bvh_nodes };
     let mut ray = Ray::new(o, d, 0.0, tmax);
     let mut state = Traversal::default();
     state.reinit(ray.direction);
     let mut node: &CwBvhNode;
     let mut best = None;
-    traverse!(
-        bvh,
-        node,
-        state,
-        node.intersect_ray(&ray, state.oct_inv4),
-        {
-            let prim = state.primitive_id;
-            if let Some(tri) = kg.triangles.get(prim as usize) {
-                if let Some((t, u, v)) = intersect_triangle(tri, o, d, ray.tmax) {
-                    ray.tmax = t;
-                    best = Some(Hit { t, prim, u, v });
-                }
+    traverse!(bvh, node, state, node.intersect_ray(&ray, state.oct_inv4), {
+        let prim = state.primitive_id;
+        if let Some(tri) = kg.triangles.get(prim as usize) {
+            if let Some((t, u, v)) = intersect_triangle(tri, o, d, ray.tmax) {
+                ray.tmax = t;
+                best = Some(Hit { t, prim, u, v });
             }
         }
-    );
+    });
     best
 }
 
@@ -87,30 +79,22 @@ pub fn occluded(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
     if kg.bvh_nodes.is_empty() {
         return false;
     }
-    let bvh = Nodes {
-        nodes: kg.bvh_nodes,
-    };
+    let bvh = Nodes { nodes: kg.bvh_nodes };
     let ray = Ray::new(o, d, 0.0, tmax);
     let mut state = Traversal::default();
     state.reinit(ray.direction);
     let mut node: &CwBvhNode;
     let mut hit = false;
     'traversal: {
-        traverse!(
-            bvh,
-            node,
-            state,
-            node.intersect_ray(&ray, state.oct_inv4),
-            {
-                let prim = state.primitive_id as usize;
-                if let Some(tri) = kg.triangles.get(prim) {
-                    if intersect_triangle(tri, o, d, tmax).is_some() {
-                        hit = true;
-                        break 'traversal;
-                    }
+        traverse!(bvh, node, state, node.intersect_ray(&ray, state.oct_inv4), {
+            let prim = state.primitive_id as usize;
+            if let Some(tri) = kg.triangles.get(prim) {
+                if intersect_triangle(tri, o, d, tmax).is_some() {
+                    hit = true;
+                    break 'traversal;
                 }
             }
-        );
+        });
     }
     hit
 }

@@ -45,15 +45,7 @@ pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoin
     }
     let t = |i: usize| Vec2::from_array(kg.uvs[tv.v[i] as usize]);
     let uv = w * t(0) + u * t(1) + v * t(2);
-    SurfacePoint {
-        p,
-        ng,
-        ns,
-        uv,
-        material: tv.material,
-        front: ng.dot(d) < 0.0,
-        area: 0.5 * len,
-    }
+    SurfacePoint { p, ng, ns, uv, material: tv.material, front: ng.dot(d) < 0.0, area: 0.5 * len }
 }
 
 /// Move a ray origin off the surface along `n` (the side the new ray leaves

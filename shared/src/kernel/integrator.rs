@@ -35,14 +35,7 @@ impl SampleDims<'_> {
 
 /// Accumulate samples `start..end` of pixel (x, y) into `acc`. The result
 /// depends only on the KernelGlobals, the pixel and the sample indices.
-pub fn path_trace(
-    kg: &KernelGlobals<'_>,
-    x: u32,
-    y: u32,
-    start: u32,
-    end: u32,
-    acc: &mut PixelAccum,
-) {
+pub fn path_trace(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
     let pixel_hash = sobol::pixel_hash(x, y, kg.integrator[0].seed);
     for s in start..end {
         acc.add_sample(sample_radiance(kg, x, y, s, pixel_hash).to_array());
@@ -55,26 +48,10 @@ fn max_component(v: Vec3) -> f32 {
 }
 
 /// Radiance of sample `index` of pixel (x, y).
-pub fn sample_radiance(
-    kg: &KernelGlobals<'_>,
-    x: u32,
-    y: u32,
-    index: u32,
-    pixel_hash: u32,
-) -> Vec3 {
+pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, pixel_hash: u32) -> Vec3 {
     let integ = &kg.integrator[0];
-    let dims = SampleDims {
-        directions: kg.sobol_directions,
-        pixel_hash,
-        index,
-    };
-    let (mut o, mut d) = camera_ray(
-        &kg.camera[0],
-        x,
-        y,
-        dims.get2(sobol::FILTER_U),
-        dims.get2(sobol::LENS_U),
-    );
+    let dims = SampleDims { directions: kg.sobol_directions, pixel_hash, index };
+    let (mut o, mut d) = camera_ray(&kg.camera[0], x, y, dims.get2(sobol::FILTER_U), dims.get2(sobol::LENS_U));
     let mut radiance = Vec3::ZERO;
     let mut throughput = Vec3::ONE;
     // Density of the direction that led here, for MIS; delta scattering
@@ -87,11 +64,7 @@ pub fn sample_radiance(
         let Some(hit) = intersect_closest(kg, o, d, f32::INFINITY) else {
             let le = env_radiance(kg, d);
             if le != Vec3::ZERO {
-                let w = if prev_delta {
-                    1.0
-                } else {
-                    power_heuristic(1.0, prev_pdf, 1.0, env_pdf(kg, d))
-                };
+                let w = if prev_delta { 1.0 } else { power_heuristic(1.0, prev_pdf, 1.0, env_pdf(kg, d)) };
                 radiance += throughput * le * w;
             }
             break;
@@ -105,12 +78,7 @@ pub fn sample_radiance(
                 1.0
             } else {
                 let cos_light = sp.ng.dot(d);
-                power_heuristic(
-                    1.0,
-                    prev_pdf,
-                    1.0,
-                    triangle_light_pdf(kg, hit.prim, sp.area, hit.t, cos_light),
-                )
+                power_heuristic(1.0, prev_pdf, 1.0, triangle_light_pdf(kg, hit.prim, sp.area, hit.t, cos_light))
             };
             radiance += throughput * le * w;
         }
@@ -128,32 +96,15 @@ pub fn sample_radiance(
         }
         let wo = -d;
         let (bsdf, ng) = match mat.kind {
-            material_kind::DIELECTRIC => (
-                Bsdf::Dielectric {
-                    eta: mat.ior,
-                    tint: color,
-                },
-                sp.ng,
-            ),
-            material_kind::CONDUCTOR => (
-                Bsdf::Conductor {
-                    f0: color,
-                    alpha: mat.alpha,
-                },
-                if sp.front { sp.ng } else { -sp.ng },
-            ),
-            _ => (
-                Bsdf::Diffuse { albedo: color },
-                if sp.front { sp.ng } else { -sp.ng },
-            ),
+            material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, sp.ng),
+            material_kind::CONDUCTOR => {
+                (Bsdf::Conductor { f0: color, alpha: mat.alpha }, if sp.front { sp.ng } else { -sp.ng })
+            }
+            _ => (Bsdf::Diffuse { albedo: color }, if sp.front { sp.ng } else { -sp.ng }),
         };
         let ns = if ng.dot(sp.ns) < 0.0 { -sp.ns } else { sp.ns };
         // A shading normal bent away from the viewer gives no usable frame.
-        let n = if ns.dot(wo).signum() == ng.dot(wo).signum() {
-            ns
-        } else {
-            ng
-        };
+        let n = if ns.dot(wo).signum() == ng.dot(wo).signum() { ns } else { ng };
         let frame = Frame::from_normal(n.into());
         let wo_local = frame.to_local(wo.into());
 
@@ -165,11 +116,7 @@ pub fn sample_radiance(
                 let (f, bsdf_pdf) = bsdf.eval(wo_local, frame.to_local(ls.wi.into()));
                 if same_side && f != Vec3::ZERO {
                     let origin = offset_ray_origin(sp.p, ng);
-                    let tmax = if ls.dist.is_finite() {
-                        ls.dist * (1.0 - 1e-4)
-                    } else {
-                        f32::INFINITY
-                    };
+                    let tmax = if ls.dist.is_finite() { ls.dist * (1.0 - 1e-4) } else { f32::INFINITY };
                     if !occluded(kg, origin, ls.wi, tmax) {
                         let w = power_heuristic(1.0, ls.pdf, 1.0, bsdf_pdf);
                         radiance += throughput * f * ls.radiance * (w / ls.pdf);
@@ -179,11 +126,7 @@ pub fn sample_radiance(
         }
 
         // Sample the BSDF for the next direction.
-        let Some(bs) = bsdf.sample(
-            wo_local,
-            dims.get2(base + sobol::BSDF_U),
-            dims.get(base + sobol::BSDF_LOBE),
-        ) else {
+        let Some(bs) = bsdf.sample(wo_local, dims.get2(base + sobol::BSDF_U), dims.get(base + sobol::BSDF_LOBE)) else {
             break;
         };
         let wi = Vec3A::from(frame.to_world(bs.wi));

@@ -4,9 +4,7 @@
 
 use super::texture::{eval_texture, WrapV};
 use crate::layout::{light_kind, material_flags, KernelGlobals, NONE};
-use crate::sampling::{
-    sample_cdf, sample_uniform_sphere, sample_uniform_triangle, uniform_sphere_pdf,
-};
+use crate::sampling::{sample_cdf, sample_uniform_sphere, sample_uniform_triangle, uniform_sphere_pdf};
 use glam::{Vec2, Vec3, Vec3A, Vec4};
 use std::f32::consts::PI;
 
@@ -57,10 +55,7 @@ fn from_map(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3A {
 /// t = acos(y) / pi (row 0 looks straight up).
 #[inline]
 fn equirect_uv(d: Vec3A) -> Vec2 {
-    Vec2::new(
-        0.5 + d.z.atan2(d.x) * (0.5 / PI),
-        d.y.clamp(-1.0, 1.0).acos() * (1.0 / PI),
-    )
+    Vec2::new(0.5 + d.z.atan2(d.x) * (0.5 / PI), d.y.clamp(-1.0, 1.0).acos() * (1.0 / PI))
 }
 
 /// Radiance arriving from the environment along unit direction `d`.
@@ -111,13 +106,7 @@ pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A) -> f32 {
 /// Density with which [`sample_light`] picks the point at distance `dist`
 /// along a ray that hit emissive triangle `prim` with cosine `cos_light`.
 #[inline]
-pub fn triangle_light_pdf(
-    kg: &KernelGlobals<'_>,
-    prim: u32,
-    area: f32,
-    dist: f32,
-    cos_light: f32,
-) -> f32 {
+pub fn triangle_light_pdf(kg: &KernelGlobals<'_>, prim: u32, area: f32, dist: f32, cos_light: f32) -> f32 {
     let Some(&light) = kg.tri_lights.get(prim as usize) else {
         return 0.0;
     };
@@ -164,12 +153,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
                 return None;
             }
             let pdf = pmf * dist2 / (area * cos_light.abs());
-            Some(LightSample {
-                wi,
-                dist,
-                radiance,
-                pdf,
-            })
+            Some(LightSample { wi, dist, radiance, pdf })
         }
         _ => {
             let env = &kg.environment[0];
@@ -178,10 +162,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
             } else {
                 let (w, h) = (env.table_width as usize, env.table_height as usize);
                 let (row, _, v_in) = sample_cdf(kg.env_marginal_cdf, u.y);
-                let (col, _, u_in) = sample_cdf(
-                    &kg.env_conditional_cdf[row * (w + 1)..(row + 1) * (w + 1)],
-                    u.x,
-                );
+                let (col, _, u_in) = sample_cdf(&kg.env_conditional_cdf[row * (w + 1)..(row + 1) * (w + 1)], u.x);
                 let tu = (col as f32 + u_in) / w as f32;
                 let tv = (row as f32 + v_in) / h as f32;
                 let (sin_t, cos_t) = (PI * tv).sin_cos();
@@ -192,12 +173,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
             if pdf.is_nan() || pdf <= 0.0 {
                 return None;
             }
-            Some(LightSample {
-                wi,
-                dist: f32::INFINITY,
-                radiance: env_radiance(kg, wi),
-                pdf: pmf * pdf,
-            })
+            Some(LightSample { wi, dist: f32::INFINITY, radiance: env_radiance(kg, wi), pdf: pmf * pdf })
         }
     }
 }

@@ -56,18 +56,10 @@ pub fn eval_texture(kg: &KernelGlobals<'_>, tex: u32, uv: Vec2, wrap_v: WrapV) -
     let fetch = |c: i64, r: i64| -> Vec4 {
         let i = t.offset as usize + (r * w + c) as usize;
         match t.format {
-            texture_format::RGBA32F => kg
-                .float_texels
-                .get(i)
-                .map_or(Vec4::ZERO, |p| Vec4::from_array(*p)),
+            texture_format::RGBA32F => kg.float_texels.get(i).map_or(Vec4::ZERO, |p| Vec4::from_array(*p)),
             f => kg.byte_texels.get(i).map_or(Vec4::ZERO, |p| {
                 if f == texture_format::RGBA8_SRGB {
-                    Vec4::new(
-                        srgb_to_linear(p[0]),
-                        srgb_to_linear(p[1]),
-                        srgb_to_linear(p[2]),
-                        p[3] as f32 / 255.0,
-                    )
+                    Vec4::new(srgb_to_linear(p[0]), srgb_to_linear(p[1]), srgb_to_linear(p[2]), p[3] as f32 / 255.0)
                 } else {
                     Vec4::new(p[0] as f32, p[1] as f32, p[2] as f32, p[3] as f32) / 255.0
                 }

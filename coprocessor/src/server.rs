@@ -1,0 +1,273 @@
+//! The coprocessor process: attach to the arena the host hands over, keep it
+//! resident, and render tiles against it with many threads, each taking
+//! pixels one at a time from an atomic counter (`schedule(dynamic, 1)`).
+//!
+//! The loop is single-threaded over commands; a tile is rendered by the
+//! whole pool (this thread included) before the next command is read, so
+//! commands complete in order.
+
+use crate::channel::{Channel, Message};
+use memmap2::{Mmap, MmapOptions, MmapRaw};
+use phitrace_shared::arena::{checksum, decode, view_validated};
+use phitrace_shared::film::PixelAccum;
+use phitrace_shared::kernel::path_trace;
+use phitrace_shared::protocol::{kind, Frame, TraceCommand};
+use std::fs::File;
+use std::os::fd::OwnedFd;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::Instant;
+
+/// How the coprocessor is set up by its host.
+#[derive(Clone, Debug)]
+pub struct ServerConfig {
+    /// Logical CPUs to pin the render threads to (round robin); empty: no pinning.
+    pub cores: Vec<usize>,
+    /// Render threads, this thread included.
+    pub threads: usize,
+}
+
+/// The arena as this process sees it: a read-only mapping of the host's segment.
+struct Resident {
+    map: Mmap,
+    _file: File,
+}
+
+/// The film segment: the host reads the pixels of a tile after its `TRACE_DONE`.
+struct FilmSegment {
+    map: MmapRaw,
+    width: u32,
+    height: u32,
+}
+
+/// One tile being rendered by the pool.
+struct Job {
+    arena: Arc<Resident>,
+    film: Arc<FilmSegment>,
+    cmd: TraceCommand,
+    next: AtomicUsize,
+    /// Pool threads (not counting the command thread) done with this job.
+    finished: Mutex<usize>,
+    all_finished: Condvar,
+}
+
+impl Job {
+    /// Take pixels until none are left, writing each into the film segment.
+    fn work(&self) {
+        let Ok(kg) = view_validated(&self.arena.map) else { return };
+        let c = self.cmd;
+        let n = c.w as usize * c.h as usize;
+        let base = self.film.map.as_mut_ptr() as *mut PixelAccum;
+        loop {
+            let i = self.next.fetch_add(1, Ordering::Relaxed);
+            if i >= n {
+                break;
+            }
+            let (x, y) = (c.x + (i % c.w as usize) as u32, c.y + (i / c.w as usize) as u32);
+            let mut acc = PixelAccum::default();
+            path_trace(&kg, x, y, c.start, c.end, &mut acc);
+            let index = y as usize * self.film.width as usize + x as usize;
+            // SAFETY: the tile lies inside the film's width x height (checked
+            // when the command was decoded) and the segment holds exactly
+            // width * height pixels (checked at ALLOC), so the write is in
+            // bounds and aligned (the mapping is page-aligned, pixels are 32
+            // bytes). Each pixel index is taken by exactly one thread through
+            // the atomic counter, and the host reads this tile only after
+            // TRACE_DONE, which is sent after every thread has finished.
+            unsafe { base.add(index).write(acc) };
+        }
+    }
+}
+
+/// Persistent render threads, woken per tile.
+struct Pool {
+    slot: Mutex<(u64, Option<Arc<Job>>, bool)>,
+    wake: Condvar,
+}
+
+impl Pool {
+    fn worker(&self, core: Option<usize>) {
+        if let Some(id) = core {
+            core_affinity::set_for_current(core_affinity::CoreId { id });
+        }
+        let mut seen = 0u64;
+        loop {
+            let job = {
+                let mut slot = self.slot.lock().unwrap();
+                while slot.0 == seen && !slot.2 {
+                    slot = self.wake.wait(slot).unwrap();
+                }
+                if slot.2 {
+                    return;
+                }
+                seen = slot.0;
+                slot.1.clone()
+            };
+            if let Some(job) = job {
+                job.work();
+                *job.finished.lock().unwrap() += 1;
+                job.all_finished.notify_one();
+            }
+        }
+    }
+}
+
+/// Serve commands on `channel` until the host says `SHUTDOWN` or goes away.
+pub fn serve(channel: Channel, config: ServerConfig) -> Result<(), String> {
+    // Die with the host, whatever happens to it.
+    let _ = rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::KILL));
+    let threads = config.threads.max(1);
+    if let Some(&core) = config.cores.first() {
+        core_affinity::set_for_current(core_affinity::CoreId { id: core });
+    }
+    let pool = Pool { slot: Mutex::new((0, None, false)), wake: Condvar::new() };
+    std::thread::scope(|scope| {
+        for t in 1..threads {
+            let core = (!config.cores.is_empty()).then(|| config.cores[t % config.cores.len()]);
+            let pool = &pool;
+            scope.spawn(move || pool.worker(core));
+        }
+        let hello = Frame::new(kind::HELLO, 0, &[threads as u64, config.cores.len() as u64, std::process::id() as u64]);
+        let result = channel
+            .send(&hello, &[], &[])
+            .map_err(|e| format!("cannot greet the host: {e}"))
+            .and_then(|()| command_loop(&channel, &pool, threads));
+        let mut slot = pool.slot.lock().unwrap();
+        slot.2 = true;
+        pool.wake.notify_all();
+        drop(slot);
+        result
+    })
+}
+
+fn command_loop(channel: &Channel, pool: &Pool, threads: usize) -> Result<(), String> {
+    let mut arena: Option<Arc<Resident>> = None;
+    let mut film: Option<Arc<FilmSegment>> = None;
+    loop {
+        let msg = match channel.recv() {
+            Ok(Some(m)) => m,
+            Ok(None) => return Ok(()),
+            Err(e) => return Err(format!("reading a command: {e}")),
+        };
+        let f = msg.frame;
+        let reply = match f.kind {
+            kind::ALLOC => {
+                arena = None;
+                film = None;
+                alloc(msg).map(|(a, fl, crc)| {
+                    arena = Some(Arc::new(a));
+                    film = Some(Arc::new(fl));
+                    Frame::new(kind::ALLOC_OK, 0, &[crc as u64])
+                })
+            }
+            kind::UPDATE => match arena.take() {
+                None => Err("UPDATE before ALLOC: no arena is resident".to_string()),
+                // The host rewrote a section in place while no tile was in
+                // flight; validate everything again before rendering from it.
+                Some(a) => match decode(&a.map) {
+                    Ok(_) => {
+                        let crc = checksum(&a.map);
+                        arena = Some(a);
+                        Ok(Frame::new(kind::UPDATE_OK, 0, &[crc as u64]))
+                    }
+                    Err(e) => Err(format!("updated arena refused: {e}")),
+                },
+            },
+            kind::TRACE => trace(pool, threads, &arena, &film, &f),
+            kind::FREE => {
+                arena = None;
+                film = None;
+                Ok(Frame::new(kind::FREE_OK, 0, &[]))
+            }
+            kind::PING => Ok(Frame::new(kind::PONG, f.ticket, &[])),
+            kind::SHUTDOWN => return Ok(()),
+            k => Err(format!("unknown command kind {k}")),
+        };
+        let sent = match reply {
+            Ok(frame) => channel.send(&frame, &[], &[]),
+            Err(text) => channel.send_text(&Frame::new(kind::ERROR, f.ticket, &[f.kind as u64]), &text),
+        };
+        if let Err(e) = sent {
+            return Err(format!("replying to the host: {e}"));
+        }
+    }
+}
+
+/// Map the arena and film segments handed over with `ALLOC` and validate the arena.
+fn alloc(mut msg: Message) -> Result<(Resident, FilmSegment, u32), String> {
+    let a = msg.frame.args;
+    if msg.fds.len() != 2 {
+        return Err(format!("ALLOC carries {} descriptors, expected 2 (arena, film)", msg.fds.len()));
+    }
+    let film_fd: OwnedFd = msg.fds.pop().unwrap();
+    let arena_fd: OwnedFd = msg.fds.pop().unwrap();
+    let (arena_file, film_file) = (File::from(arena_fd), File::from(film_fd));
+    let size = |f: &File| f.metadata().map(|m| m.len()).map_err(|e| format!("cannot stat a segment: {e}"));
+    let (arena_len, film_len) = (size(&arena_file)?, size(&film_file)?);
+    if arena_len != a[0] {
+        return Err(format!("arena segment holds {arena_len} bytes, the host announced {}", a[0]));
+    }
+    let (width, height) = (a[3], a[4]);
+    let want_film = width.checked_mul(height).and_then(|p| p.checked_mul(std::mem::size_of::<PixelAccum>() as u64));
+    if width > u32::MAX as u64 || height > u32::MAX as u64 || want_film != Some(film_len) || film_len != a[2] {
+        return Err(format!("film segment of {film_len} bytes does not hold {width}x{height} pixels"));
+    }
+    // SAFETY: the arena segment is a memfd the host created for this arena
+    // and writes only while no command of ours is running: before ALLOC and
+    // between an UPDATE it sends and our reply (the host has no tile in
+    // flight then, and we create no view of the bytes until we read the
+    // UPDATE message). Nothing else holds the descriptor.
+    let map =
+        unsafe { MmapOptions::new().populate().map(&arena_file) }.map_err(|e| format!("cannot map the arena: {e}"))?;
+    let film_map = MmapOptions::new().map_raw(&film_file).map_err(|e| format!("cannot map the film: {e}"))?;
+    let kg = decode(&map).map_err(|e| format!("arena refused: {e}"))?;
+    if kg.camera[0].width as u64 != width || kg.camera[0].height as u64 != height {
+        return Err(format!(
+            "film is {width}x{height} but the arena's camera renders {}x{}",
+            kg.camera[0].width, kg.camera[0].height
+        ));
+    }
+    let crc = checksum(&map);
+    Ok((
+        Resident { map, _file: arena_file },
+        FilmSegment { map: film_map, width: width as u32, height: height as u32 },
+        crc,
+    ))
+}
+
+fn trace(
+    pool: &Pool,
+    threads: usize,
+    arena: &Option<Arc<Resident>>,
+    film: &Option<Arc<FilmSegment>>,
+    f: &Frame,
+) -> Result<Frame, String> {
+    let (Some(arena), Some(film)) = (arena, film) else {
+        return Err(format!("tile {}: no arena is resident (TRACE before ALLOC or after FREE)", f.ticket));
+    };
+    let cmd = TraceCommand::from_frame(f, film.width, film.height).map_err(|e| format!("tile {}: {e}", f.ticket))?;
+    let started = Instant::now();
+    let job = Arc::new(Job {
+        arena: arena.clone(),
+        film: film.clone(),
+        cmd,
+        next: AtomicUsize::new(0),
+        finished: Mutex::new(0),
+        all_finished: Condvar::new(),
+    });
+    {
+        let mut slot = pool.slot.lock().unwrap();
+        slot.0 += 1;
+        slot.1 = Some(job.clone());
+        pool.wake.notify_all();
+    }
+    job.work();
+    let mut finished = job.finished.lock().unwrap();
+    while *finished < threads - 1 {
+        finished = job.all_finished.wait(finished).unwrap();
+    }
+    drop(finished);
+    // Release the pool's reference so FREE unmaps at once.
+    pool.slot.lock().unwrap().1 = None;
+    Ok(Frame::new(kind::TRACE_DONE, f.ticket, &[started.elapsed().as_nanos() as u64]))
+}

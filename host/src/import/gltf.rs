@@ -1,0 +1,1422 @@
+//! glTF 2.0 import (`.gltf` with external or `data:` buffers and images,
+//! `.glb`).
+//!
+//! The JSON is parsed by `gltf-json`; everything after that works on the JSON
+//! directly, with every index and byte range checked here (the `gltf`
+//! crate's wrapper types unwrap on some invalid input, and its validation
+//! refuses files that merely require an extension it does not know).
+//!
+//! Conventions (glTF's, which are the scene's): y-up, metres, CCW front
+//! faces, uv (0, 0) = the first texel of the top row. Node transforms are
+//! `parent * child`; a mesh used by several nodes is emitted once per node,
+//! in world space; a node whose world matrix mirrors (negative determinant)
+//! has its triangles' winding reversed, as the spec asks.
+//!
+//! Materials (pbrMetallicRoughness): metallic >= 0.5 gives a conductor with
+//! the base colour as F0; otherwise KHR_materials_transmission > 0.5 gives a
+//! dielectric with the KHR_materials_ior index (1.5 by default); otherwise
+//! diffuse. The kernel takes one roughness per material: with a
+//! metallicRoughness texture, roughness = factor * mean(G) and metallic =
+//! factor * mean(B) over the texture. Emission = emissiveFactor *
+//! KHR_materials_emissive_strength (times emissiveTexture). doubleSided makes
+//! emission two-sided. Missing normals are computed smooth and area-weighted
+//! over shared indices (the spec asks for flat normals; smooth is this
+//! project's choice). A primitive with an index beyond its vertex count is
+//! dropped with a report line; accessors reaching outside their buffer view
+//! or buffer are an error.
+
+use super::image::{decode_ldr, sniff, Limits, Rgba8Image};
+use super::{
+    smooth_normals, Folder, ImportError, ImportOptions, ImportReport, PunctualLight,
+    PunctualLightKind, TriangleBudget,
+};
+use crate::scene::{Camera, Material, MaterialKind, Mesh, Scene};
+use glam::{Mat3, Mat4, Quat, Vec2, Vec3};
+use gltf::json;
+use json::validation::Checked;
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::Path;
+use std::rc::Rc;
+
+/// Extensions whose data this importer reads.
+const SUPPORTED: &[&str] = &[
+    "KHR_materials_emissive_strength",
+    "KHR_materials_ior",
+    "KHR_materials_transmission",
+    "KHR_mesh_quantization",
+];
+/// Extensions without which the geometry cannot be read.
+const UNREADABLE: &[(&str, &str)] = &[
+    (
+        "KHR_draco_mesh_compression",
+        "Draco-compressed geometry cannot be decoded",
+    ),
+    (
+        "EXT_meshopt_compression",
+        "meshopt-compressed buffers cannot be decoded",
+    ),
+];
+/// Deepest node hierarchy accepted (deeper is taken for a cycle).
+const MAX_DEPTH: usize = 256;
+/// Most node visits (a node reachable by many paths counts once per path).
+const MAX_NODE_VISITS: usize = 1 << 22;
+/// Most elements of a sparse accessor without a buffer view (its base is
+/// zeros, so no buffer bounds it).
+const MAX_SPARSE_ONLY: u64 = 1 << 24;
+
+pub(crate) fn load(
+    path: &Path,
+    opts: &ImportOptions,
+    report: &mut ImportReport,
+) -> Result<Scene, ImportError> {
+    let bytes = std::fs::read(path).map_err(|e| ImportError::io(path, e))?;
+    let (json_bytes, bin) = if bytes.starts_with(b"glTF") {
+        let (j, b) = split_glb(&bytes, path)?;
+        (j, b)
+    } else {
+        (&bytes[..], None)
+    };
+    let root = json::Root::from_slice(json_bytes)
+        .map_err(|e| ImportError::malformed(path, format!("glTF JSON: {e}")))?;
+    check_extensions(&root, path, report)?;
+    let folder = Folder::of(path)?;
+    let buffers = load_buffers(&root, path, &folder, bin)?;
+    let mut ctx = Ctx {
+        path,
+        root: &root,
+        folder,
+        buffers,
+        limits: Limits::new(opts),
+        triangles: TriangleBudget::new(opts),
+        report,
+        scene: Scene::default(),
+        prims: HashMap::new(),
+        mesh_uses: HashMap::new(),
+        materials: HashMap::new(),
+        images: HashMap::new(),
+        textures: HashMap::new(),
+        cameras: Vec::new(),
+        visits: 0,
+    };
+    ctx.traverse_scene()?;
+    ctx.report_unused();
+    let camera = ctx.pick_camera(opts)?;
+    let mut scene = std::mem::take(&mut ctx.scene);
+    match camera {
+        Some((cam, aspect)) => {
+            scene.camera = aim(cam, &scene.meshes);
+            report.camera_aspect_ratio = aspect;
+        }
+        None => report.default_camera = true,
+    }
+    if let Some(s) = scene_of(&root).and_then(|s| root.scenes.get(s)) {
+        if let Some(n) = &s.name {
+            scene.name = n.clone();
+        }
+    }
+    Ok(scene)
+}
+
+/// The JSON chunk and the optional BIN chunk of a `.glb`, every length
+/// checked against the file.
+fn split_glb<'a>(bytes: &'a [u8], path: &Path) -> Result<(&'a [u8], Option<&'a [u8]>), ImportError> {
+    let bad = |m: String| ImportError::malformed(path, format!("GLB: {m}"));
+    let u32_at = |at: usize| -> Option<u32> {
+        bytes
+            .get(at..at + 4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    let version = u32_at(4).ok_or_else(|| bad("truncated header".into()))?;
+    let length = u32_at(8).ok_or_else(|| bad("truncated header".into()))? as usize;
+    if version != 2 {
+        return Err(bad(format!("version {version} is not 2")));
+    }
+    if length > bytes.len() {
+        return Err(bad(format!(
+            "header says {length} bytes, the file has {}",
+            bytes.len()
+        )));
+    }
+    if length < 12 {
+        return Err(bad(format!("header length {length} is too small")));
+    }
+    let bytes = &bytes[..length];
+    let mut at = 12;
+    let mut json = None;
+    let mut bin = None;
+    let mut chunk = 0;
+    while at < bytes.len() {
+        let (Some(len), Some(ty)) = (u32_at(at), u32_at(at + 4)) else {
+            return Err(bad(format!("chunk {chunk}: truncated chunk header")));
+        };
+        let len = len as usize;
+        let start = at + 8;
+        if start > bytes.len() || len > bytes.len() - start {
+            return Err(bad(format!(
+                "chunk {chunk} claims {len} bytes, but only {} remain",
+                bytes.len().saturating_sub(start)
+            )));
+        }
+        let data = &bytes[start..start + len];
+        match &ty.to_le_bytes() {
+            b"JSON" if chunk == 0 => json = Some(data),
+            b"BIN\0" if chunk == 1 => bin = Some(data),
+            _ if chunk == 0 => return Err(bad("the first chunk is not JSON".into())),
+            _ => {} // Unknown chunks are skipped, as the spec asks.
+        }
+        at = start + len;
+        chunk += 1;
+    }
+    let json = json.ok_or_else(|| bad("no JSON chunk".into()))?;
+    Ok((json, bin))
+}
+
+/// Report unsupported extensions; refuse those that make the data unreadable.
+fn check_extensions(
+    root: &json::Root,
+    path: &Path,
+    report: &mut ImportReport,
+) -> Result<(), ImportError> {
+    for ext in &root.extensions_required {
+        if let Some((_, why)) = UNREADABLE.iter().find(|(n, _)| n == ext) {
+            return Err(ImportError::UnsupportedExtension {
+                path: path.to_path_buf(),
+                extension: ext.clone(),
+                why,
+            });
+        }
+    }
+    let mut seen: Vec<&String> = Vec::new();
+    for ext in root.extensions_used.iter().chain(&root.extensions_required) {
+        if seen.contains(&ext) || SUPPORTED.contains(&ext.as_str()) {
+            continue;
+        }
+        seen.push(ext);
+        let required = root.extensions_required.contains(ext);
+        if ext == "KHR_lights_punctual" {
+            continue; // Reported per light.
+        }
+        if required {
+            report.ignore(format!(
+                "extension {ext}: required but not supported; imported without it (the result may differ)"
+            ));
+        } else {
+            report.ignore(format!("extension {ext}: not supported, ignored"));
+        }
+    }
+    Ok(())
+}
+
+/// The buffers' bytes: the GLB BIN chunk, `data:` URIs, or files inside the
+/// scene folder; each at least its `byteLength`, cut to it.
+fn load_buffers(
+    root: &json::Root,
+    path: &Path,
+    folder: &Folder,
+    bin: Option<&[u8]>,
+) -> Result<Vec<Vec<u8>>, ImportError> {
+    let mut out = Vec::with_capacity(root.buffers.len());
+    for (i, b) in root.buffers.iter().enumerate() {
+        let what = match &b.name {
+            Some(n) => format!("buffer {i} '{n}'"),
+            None => format!("buffer {i}"),
+        };
+        let need = b.byte_length.0;
+        let data = match &b.uri {
+            None => {
+                let bin = bin.ok_or_else(|| {
+                    ImportError::malformed(path, format!("{what} has no URI and there is no GLB BIN chunk"))
+                })?;
+                if (bin.len() as u64) < need {
+                    return Err(ImportError::malformed(
+                        path,
+                        format!("{what}: byteLength {need} exceeds the BIN chunk ({} bytes)", bin.len()),
+                    ));
+                }
+                bin[..need as usize].to_vec()
+            }
+            Some(uri) => {
+                let data = read_uri(uri, path, folder, Some(need), &what)?;
+                if (data.len() as u64) < need {
+                    return Err(ImportError::malformed(
+                        path,
+                        format!("{what}: byteLength {need}, but '{}' holds {} bytes", short(uri), data.len()),
+                    ));
+                }
+                data
+            }
+        };
+        out.push(data);
+    }
+    Ok(out)
+}
+
+/// A URI for messages: data URIs cut short.
+fn short(uri: &str) -> String {
+    if uri.len() > 48 {
+        format!("{}...", &uri[..uri.char_indices().nth(40).map_or(uri.len(), |(i, _)| i)])
+    } else {
+        uri.to_string()
+    }
+}
+
+/// The bytes behind a URI: a `data:` URI, or a relative (percent-encoded)
+/// path inside the scene folder. `limit` bounds what is read from a file.
+fn read_uri(
+    uri: &str,
+    path: &Path,
+    folder: &Folder,
+    limit: Option<u64>,
+    what: &str,
+) -> Result<Vec<u8>, ImportError> {
+    if let Some(rest) = uri.strip_prefix("data:") {
+        let Some((head, data)) = rest.split_once(',') else {
+            return Err(ImportError::malformed(path, format!("{what}: malformed data URI")));
+        };
+        return if head.ends_with(";base64") {
+            base64_decode(data).ok_or_else(|| {
+                ImportError::malformed(path, format!("{what}: invalid base64 in data URI"))
+            })
+        } else {
+            Ok(percent_decode(data).into_bytes())
+        };
+    }
+    if let Some(colon) = uri.find(':') {
+        let scheme = &uri[..colon];
+        if scheme.len() > 1
+            && !scheme.contains('/')
+            && scheme.chars().all(|c| c.is_ascii_alphanumeric() || "+.-".contains(c))
+        {
+            return Err(ImportError::malformed(
+                path,
+                format!("{what}: URI scheme '{scheme}:' is not supported (only relative paths and data: URIs)"),
+            ));
+        }
+    }
+    let reference = percent_decode(uri);
+    let file = folder.resolve(&reference)?;
+    let f = std::fs::File::open(&file).map_err(|e| ImportError::io(&file, e))?;
+    let mut data = Vec::new();
+    match limit {
+        Some(n) => f.take(n).read_to_end(&mut data),
+        None => (&f).read_to_end(&mut data),
+    }
+    .map_err(|e| ImportError::io(&file, e))?;
+    Ok(data)
+}
+
+fn percent_decode(s: &str) -> String {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' && i + 2 < b.len() + 0 && i + 2 <= b.len() - 1 {
+            let hex = std::str::from_utf8(&b[i + 1..i + 3]).ok();
+            if let Some(v) = hex.and_then(|h| u8::from_str_radix(h, 16).ok()) {
+                out.push(v);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// Standard base64 (RFC 4648), padding optional, whitespace skipped.
+fn base64_decode(s: &str) -> Option<Vec<u8>> {
+    let mut out = Vec::with_capacity(s.len() / 4 * 3 + 3);
+    let mut acc = 0u32;
+    let mut bits = 0;
+    let mut ended = false;
+    for c in s.bytes() {
+        let v = match c {
+            b'A'..=b'Z' => c - b'A',
+            b'a'..=b'z' => c - b'a' + 26,
+            b'0'..=b'9' => c - b'0' + 52,
+            b'+' | b'-' => 62,
+            b'/' | b'_' => 63,
+            b'=' => {
+                ended = true;
+                continue;
+            }
+            b' ' | b'\n' | b'\r' | b'\t' => continue,
+            _ => return None,
+        };
+        if ended {
+            return None;
+        }
+        acc = (acc << 6) | v as u32;
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+            acc &= (1 << bits) - 1;
+        }
+    }
+    Some(out)
+}
+
+fn scene_of(root: &json::Root) -> Option<usize> {
+    match &root.scene {
+        Some(s) => Some(s.value()),
+        None if !root.scenes.is_empty() => Some(0),
+        None => None,
+    }
+}
+
+/// A primitive converted once, in its mesh's local space.
+struct LocalPrim {
+    name: String,
+    positions: Vec<Vec3>,
+    normals: Vec<Vec3>,
+    uvs: Option<Vec<Vec2>>,
+    indices: Vec<[u32; 3]>,
+    material: u32,
+}
+
+/// A camera met in the hierarchy.
+struct CameraUse {
+    camera: usize,
+    node: usize,
+    world: Mat4,
+}
+
+struct Ctx<'a> {
+    path: &'a Path,
+    root: &'a json::Root,
+    folder: Folder,
+    buffers: Vec<Vec<u8>>,
+    limits: Limits,
+    triangles: TriangleBudget,
+    report: &'a mut ImportReport,
+    scene: Scene,
+    /// (mesh, primitive) -> the converted primitive, or None where dropped.
+    prims: HashMap<(usize, usize), Option<Rc<LocalPrim>>>,
+    /// How many instances of each mesh were emitted so far.
+    mesh_uses: HashMap<usize, usize>,
+    /// glTF material (None = the default material) -> scene material.
+    materials: HashMap<Option<usize>, u32>,
+    /// Decoded images (None where the image was not decodable and reported).
+    images: HashMap<usize, Option<Rc<Rgba8Image>>>,
+    /// glTF image -> scene texture (colour data, sRGB).
+    textures: HashMap<usize, Option<u32>>,
+    cameras: Vec<CameraUse>,
+    visits: usize,
+}
+
+/// Element layout of an accessor.
+#[derive(Clone, Copy)]
+struct Layout {
+    component: json::accessor::ComponentType,
+    dims: usize,
+    normalized: bool,
+}
+
+impl Layout {
+    fn component_size(&self) -> usize {
+        use json::accessor::ComponentType::*;
+        match self.component {
+            I8 | U8 => 1,
+            I16 | U16 => 2,
+            U32 | F32 => 4,
+        }
+    }
+
+    /// Component `bytes` (little endian) as f32, with glTF's normalisation.
+    fn value(&self, b: &[u8]) -> f32 {
+        use json::accessor::ComponentType::*;
+        let n = self.normalized;
+        match self.component {
+            F32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
+            U8 if n => b[0] as f32 / 255.0,
+            U8 => b[0] as f32,
+            I8 if n => (b[0] as i8 as f32 / 127.0).max(-1.0),
+            I8 => b[0] as i8 as f32,
+            U16 if n => u16::from_le_bytes([b[0], b[1]]) as f32 / 65535.0,
+            U16 => u16::from_le_bytes([b[0], b[1]]) as f32,
+            I16 if n => (i16::from_le_bytes([b[0], b[1]]) as f32 / 32767.0).max(-1.0),
+            I16 => i16::from_le_bytes([b[0], b[1]]) as f32,
+            U32 if n => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32 / u32::MAX as f32,
+            U32 => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32,
+        }
+    }
+
+    fn index(&self, b: &[u8]) -> Option<u32> {
+        use json::accessor::ComponentType::*;
+        match self.component {
+            U8 => Some(b[0] as u32),
+            U16 => Some(u16::from_le_bytes([b[0], b[1]]) as u32),
+            U32 => Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            _ => None,
+        }
+    }
+}
+
+fn type_name(t: json::accessor::Type) -> &'static str {
+    use json::accessor::Type::*;
+    match t {
+        Scalar => "SCALAR",
+        Vec2 => "VEC2",
+        Vec3 => "VEC3",
+        Vec4 => "VEC4",
+        Mat2 => "MAT2",
+        Mat3 => "MAT3",
+        Mat4 => "MAT4",
+    }
+}
+
+fn mode_name(m: json::mesh::Mode) -> &'static str {
+    use json::mesh::Mode::*;
+    match m {
+        Points => "POINTS",
+        Lines => "LINES",
+        LineLoop => "LINE_LOOP",
+        LineStrip => "LINE_STRIP",
+        Triangles => "TRIANGLES",
+        TriangleStrip => "TRIANGLE_STRIP",
+        TriangleFan => "TRIANGLE_FAN",
+    }
+}
+
+impl<'a> Ctx<'a> {
+    fn err(&self, m: String) -> ImportError {
+        ImportError::malformed(self.path, m)
+    }
+
+    /// The bytes of buffer view `view` from `offset` on, for `count` elements
+    /// of `elem` bytes at the view's stride (or `elem` when tightly packed);
+    /// every range checked. Returns (bytes, stride).
+    fn view_range(
+        &self,
+        view: usize,
+        offset: u64,
+        count: u64,
+        elem: usize,
+        packed: bool,
+        what: &str,
+    ) -> Result<(&[u8], usize), ImportError> {
+        let v = self
+            .root
+            .buffer_views
+            .get(view)
+            .ok_or_else(|| self.err(format!("{what}: buffer view {view} does not exist")))?;
+        let b = v.buffer.value();
+        let data = self.buffers.get(b).ok_or_else(|| {
+            self.err(format!("{what}: buffer view {view} uses buffer {b}, which does not exist"))
+        })?;
+        let vstart = v.byte_offset.map_or(0, |o| o.0);
+        let vlen = v.byte_length.0;
+        if vstart.checked_add(vlen).is_none_or(|e| e > data.len() as u64) {
+            return Err(self.err(format!(
+                "{what}: buffer view {view} (offset {vstart}, length {vlen}) lies outside buffer {b} ({} bytes)",
+                data.len()
+            )));
+        }
+        let stride = match v.byte_stride {
+            Some(s) if !packed => s.0,
+            _ => elem,
+        };
+        if stride < elem {
+            return Err(self.err(format!(
+                "{what}: byteStride {stride} is smaller than the element size {elem}"
+            )));
+        }
+        if count > 0 {
+            let span = (count - 1)
+                .checked_mul(stride as u64)
+                .and_then(|s| s.checked_add(elem as u64))
+                .and_then(|s| s.checked_add(offset));
+            if span.is_none_or(|e| e > vlen) {
+                return Err(self.err(format!(
+                    "{what}: {count} elements of {elem} bytes at stride {stride} from byte {offset} exceed buffer view {view} ({vlen} bytes)"
+                )));
+            }
+        } else if offset > vlen {
+            return Err(self.err(format!(
+                "{what}: byteOffset {offset} exceeds buffer view {view} ({vlen} bytes)"
+            )));
+        }
+        let start = (vstart + offset) as usize;
+        Ok((&data[start..(vstart + vlen) as usize], stride))
+    }
+
+    /// Accessor `index` as `count * dims` floats (normalised integers
+    /// converted), sparse substitution applied. `dims` must match.
+    fn read_floats(&self, index: usize, dims: &[usize], what: &str) -> Result<(Vec<f32>, usize), ImportError> {
+        let what = format!("{what} (accessor {index})");
+        let acc = self
+            .root
+            .accessors
+            .get(index)
+            .ok_or_else(|| self.err(format!("{what} does not exist")))?;
+        let (Checked::Valid(ty), Checked::Valid(ct)) = (acc.type_, acc.component_type) else {
+            return Err(self.err(format!("{what}: invalid type or componentType")));
+        };
+        let d = ty.multiplicity();
+        if !dims.contains(&d) || matches!(ty, json::accessor::Type::Mat2 | json::accessor::Type::Mat3 | json::accessor::Type::Mat4) {
+            return Err(self.err(format!("{what}: type {} is not expected here", type_name(ty))));
+        }
+        let layout = Layout {
+            component: ct.0,
+            dims: d,
+            normalized: acc.normalized,
+        };
+        let count = acc.count.0;
+        let cs = layout.component_size();
+        let elem = cs * d;
+        let mut out = match acc.buffer_view {
+            Some(v) => {
+                let offset = acc.byte_offset.map_or(0, |o| o.0);
+                let (bytes, stride) = self.view_range(v.value(), offset, count, elem, false, &what)?;
+                let mut out = Vec::with_capacity(count as usize * d);
+                for i in 0..count as usize {
+                    let e = &bytes[i * stride..i * stride + elem];
+                    out.extend(e.chunks_exact(cs).map(|c| layout.value(c)));
+                }
+                out
+            }
+            None => {
+                if acc.sparse.is_none() {
+                    return Err(self.err(format!("{what}: no bufferView and not sparse")));
+                }
+                if count > MAX_SPARSE_ONLY {
+                    return Err(self.err(format!(
+                        "{what}: sparse accessor of {count} elements without a buffer view (at most {MAX_SPARSE_ONLY})"
+                    )));
+                }
+                vec![0.0; count as usize * d]
+            }
+        };
+        if let Some(sp) = &acc.sparse {
+            let n = sp.count.0;
+            if n > count {
+                return Err(self.err(format!("{what}: sparse count {n} exceeds count {count}")));
+            }
+            let Checked::Valid(ict) = sp.indices.component_type else {
+                return Err(self.err(format!("{what}: invalid sparse index componentType")));
+            };
+            let il = Layout {
+                component: ict.0,
+                dims: 1,
+                normalized: false,
+            };
+            let isz = il.component_size();
+            let (ib, _) = self.view_range(
+                sp.indices.buffer_view.value(),
+                sp.indices.byte_offset.0,
+                n,
+                isz,
+                true,
+                &format!("{what} sparse indices"),
+            )?;
+            let (vb, _) = self.view_range(
+                sp.values.buffer_view.value(),
+                sp.values.byte_offset.0,
+                n,
+                elem,
+                true,
+                &format!("{what} sparse values"),
+            )?;
+            for k in 0..n as usize {
+                let i = il
+                    .index(&ib[k * isz..(k + 1) * isz])
+                    .ok_or_else(|| self.err(format!("{what}: sparse indices must be unsigned")))?
+                    as usize;
+                if i as u64 >= count {
+                    return Err(self.err(format!("{what}: sparse index {i} exceeds count {count}")));
+                }
+                let e = &vb[k * elem..(k + 1) * elem];
+                for (j, c) in e.chunks_exact(cs).enumerate() {
+                    out[i * d + j] = layout.value(c);
+                }
+            }
+        }
+        Ok((out, d))
+    }
+
+    /// Index accessor `index` as u32s.
+    fn read_indices(&self, index: usize, what: &str) -> Result<Vec<u32>, ImportError> {
+        let w = format!("{what} (accessor {index})");
+        let acc = self
+            .root
+            .accessors
+            .get(index)
+            .ok_or_else(|| self.err(format!("{w} does not exist")))?;
+        let (Checked::Valid(ty), Checked::Valid(ct)) = (acc.type_, acc.component_type) else {
+            return Err(self.err(format!("{w}: invalid type or componentType")));
+        };
+        use json::accessor::ComponentType::*;
+        if ty != json::accessor::Type::Scalar || !matches!(ct.0, U8 | U16 | U32) {
+            return Err(self.err(format!(
+                "{w}: indices must be SCALAR unsigned bytes, shorts or ints"
+            )));
+        }
+        if acc.sparse.is_some() || acc.buffer_view.is_none() {
+            // Rare for indices; read as floats (exact below 2^24).
+            let (f, _) = self.read_floats(index, &[1], what)?;
+            return Ok(f.into_iter().map(|v| v as u32).collect());
+        }
+        let layout = Layout {
+            component: ct.0,
+            dims: 1,
+            normalized: false,
+        };
+        let cs = layout.component_size();
+        let count = acc.count.0;
+        let view = acc.buffer_view.map(|v| v.value()).unwrap_or(usize::MAX);
+        let (bytes, stride) =
+            self.view_range(view, acc.byte_offset.map_or(0, |o| o.0), count, cs, false, &w)?;
+        Ok((0..count as usize)
+            .filter_map(|i| layout.index(&bytes[i * stride..i * stride + cs]))
+            .collect())
+    }
+
+    fn traverse_scene(&mut self) -> Result<(), ImportError> {
+        let roots: Vec<usize> = match scene_of(self.root) {
+            Some(s) => {
+                let scene = self
+                    .root
+                    .scenes
+                    .get(s)
+                    .ok_or_else(|| self.err(format!("scene {s} does not exist")))?;
+                if self.root.scenes.len() > 1 {
+                    self.report.ignore(format!(
+                        "{} other scenes: only scene {s} is imported",
+                        self.root.scenes.len() - 1
+                    ));
+                }
+                scene.nodes.iter().map(|n| n.value()).collect()
+            }
+            None => {
+                // No scenes: every node that is nobody's child.
+                let mut child = vec![false; self.root.nodes.len()];
+                for n in &self.root.nodes {
+                    for c in n.children.iter().flatten() {
+                        if let Some(f) = child.get_mut(c.value()) {
+                            *f = true;
+                        }
+                    }
+                }
+                if !self.root.nodes.is_empty() {
+                    self.report
+                        .ignore("no scene in file: importing every root node");
+                }
+                (0..self.root.nodes.len()).filter(|&i| !child[i]).collect()
+            }
+        };
+        let mut path = Vec::new();
+        for n in roots {
+            self.visit(n, Mat4::IDENTITY, &mut path)?;
+        }
+        if !self.root.animations.is_empty() {
+            self.report.ignore(format!(
+                "{} animations: not supported, the rest pose is imported",
+                self.root.animations.len()
+            ));
+        }
+        Ok(())
+    }
+
+    fn node_label(&self, i: usize) -> String {
+        match self.root.nodes.get(i).and_then(|n| n.name.as_deref()) {
+            Some(n) => format!("node {i} '{n}'"),
+            None => format!("node {i}"),
+        }
+    }
+
+    fn visit(&mut self, index: usize, parent: Mat4, path: &mut Vec<usize>) -> Result<(), ImportError> {
+        let root = self.root;
+        let node = root
+            .nodes
+            .get(index)
+            .ok_or_else(|| self.err(format!("node {index} does not exist")))?;
+        if path.contains(&index) {
+            return Err(self.err(format!("{} is its own ancestor (a cycle in the node hierarchy)", self.node_label(index))));
+        }
+        if path.len() >= MAX_DEPTH {
+            return Err(self.err(format!("the node hierarchy is deeper than {MAX_DEPTH}")));
+        }
+        self.visits += 1;
+        if self.visits > MAX_NODE_VISITS {
+            return Err(self.err(format!(
+                "more than {MAX_NODE_VISITS} node instances (nodes shared by many parents)"
+            )));
+        }
+        let local = match node.matrix {
+            Some(m) => Mat4::from_cols_array(&m),
+            None => {
+                let t = Vec3::from_array(node.translation.unwrap_or([0.0; 3]));
+                let r = node.rotation.map_or([0.0, 0.0, 0.0, 1.0], |q| q.0);
+                let s = Vec3::from_array(node.scale.unwrap_or([1.0; 3]));
+                let q = Quat::from_array(r);
+                let q = if q.length_squared() > 0.0 { q.normalize() } else { Quat::IDENTITY };
+                Mat4::from_scale_rotation_translation(s, q, t)
+            }
+        };
+        let world = parent * local;
+        if !world.is_finite() {
+            return Err(self.err(format!("{}: non-finite transform", self.node_label(index))));
+        }
+        if let Some(c) = node.camera {
+            self.cameras.push(CameraUse {
+                camera: c.value(),
+                node: index,
+                world,
+            });
+        }
+        if let Some(l) = node
+            .extensions
+            .as_ref()
+            .and_then(|e| e.khr_lights_punctual.as_ref())
+        {
+            self.light(l.light.value(), index, world);
+        }
+        if let Some(m) = node.mesh {
+            if node.skin.is_some() {
+                self.report.ignore(format!(
+                    "{}: skin ignored, the mesh is imported unskinned at the node's transform",
+                    self.node_label(index)
+                ));
+            }
+            self.instance(m.value(), world)?;
+        }
+        path.push(index);
+        for c in node.children.iter().flatten() {
+            self.visit(c.value(), world, path)?;
+        }
+        path.pop();
+        Ok(())
+    }
+
+    fn light(&mut self, light: usize, node: usize, world: Mat4) {
+        let Some(l) = self
+            .root
+            .extensions
+            .as_ref()
+            .and_then(|e| e.khr_lights_punctual.as_ref())
+            .and_then(|k| k.lights.get(light))
+        else {
+            self.report.ignore(format!(
+                "{}: light {light} does not exist",
+                self.node_label(node)
+            ));
+            return;
+        };
+        use json::extensions::scene::khr_lights_punctual::Type;
+        let kind = match l.type_ {
+            Checked::Valid(Type::Point) => PunctualLightKind::Point,
+            Checked::Valid(Type::Directional) => PunctualLightKind::Directional,
+            Checked::Valid(Type::Spot) => {
+                let (inner, outer) = l
+                    .spot
+                    .as_ref()
+                    .map_or((0.0, std::f32::consts::FRAC_PI_4), |s| {
+                        (s.inner_cone_angle, s.outer_cone_angle)
+                    });
+                PunctualLightKind::Spot {
+                    inner_cone_angle: inner,
+                    outer_cone_angle: outer,
+                }
+            }
+            Checked::Invalid => {
+                self.report.ignore(format!(
+                    "{}: light {light} has an invalid type",
+                    self.node_label(node)
+                ));
+                return;
+            }
+        };
+        let name = l.name.clone().unwrap_or_else(|| format!("light {light}"));
+        let p = PunctualLight {
+            name: name.clone(),
+            kind,
+            color: Vec3::from_array(l.color),
+            intensity: l.intensity,
+            position: world.transform_point3(Vec3::ZERO),
+            direction: world.transform_vector3(-Vec3::Z).normalize_or_zero(),
+            range: l.range,
+        };
+        let (what, unit) = match kind {
+            PunctualLightKind::Point => ("point".to_string(), "cd"),
+            PunctualLightKind::Spot {
+                inner_cone_angle,
+                outer_cone_angle,
+            } => (
+                format!(
+                    "spot, cone {:.1}..{:.1} deg",
+                    inner_cone_angle.to_degrees(),
+                    outer_cone_angle.to_degrees()
+                ),
+                "cd",
+            ),
+            PunctualLightKind::Directional => ("directional".to_string(), "lux"),
+        };
+        self.report.ignore(format!(
+            "light '{name}' ({what}, {} {unit}, colour {:?}, at {:?} towards {:?}): punctual lights are not supported by the kernel yet (kept in the report's lights)",
+            p.intensity,
+            p.color.to_array(),
+            p.position.to_array(),
+            p.direction.to_array()
+        ));
+        self.report.lights.push(p);
+    }
+
+    /// Emit every primitive of mesh `mesh` transformed by `world`.
+    fn instance(&mut self, mesh: usize, world: Mat4) -> Result<(), ImportError> {
+        let root = self.root;
+        let m = root
+            .meshes
+            .get(mesh)
+            .ok_or_else(|| self.err(format!("mesh {mesh} does not exist")))?;
+        let k = {
+            let u = self.mesh_uses.entry(mesh).or_insert(0);
+            *u += 1;
+            *u
+        };
+        let normal_matrix = Mat3::from_mat4(world).inverse().transpose();
+        let flip = world.determinant() < 0.0;
+        for p in 0..m.primitives.len() {
+            let prim = match self.prims.get(&(mesh, p)) {
+                Some(c) => c.clone(),
+                None => {
+                    let c = self.convert_primitive(mesh, p)?.map(Rc::new);
+                    self.prims.insert((mesh, p), c.clone());
+                    c
+                }
+            };
+            let Some(prim) = prim else { continue };
+            self.triangles.take(prim.indices.len(), self.path)?;
+            let name = if k > 1 {
+                format!("{} (instance {k})", prim.name)
+            } else {
+                prim.name.clone()
+            };
+            let normals = prim
+                .normals
+                .iter()
+                .map(|n| {
+                    let t = normal_matrix * *n;
+                    let t = t.normalize_or_zero();
+                    if t == Vec3::ZERO { Vec3::Y } else { t }
+                })
+                .collect();
+            self.scene.meshes.push(Mesh {
+                name,
+                positions: prim
+                    .positions
+                    .iter()
+                    .map(|p| world.transform_point3(*p))
+                    .collect(),
+                normals: Some(normals),
+                uvs: prim.uvs.clone(),
+                indices: if flip {
+                    prim.indices.iter().map(|t| [t[0], t[2], t[1]]).collect()
+                } else {
+                    prim.indices.clone()
+                },
+                material: prim.material,
+            });
+        }
+        Ok(())
+    }
+
+    /// Convert a primitive to local space; `None` (with a report line) where
+    /// it is not imported.
+    fn convert_primitive(&mut self, mesh: usize, p: usize) -> Result<Option<LocalPrim>, ImportError> {
+        let root = self.root;
+        let m = &root.meshes[mesh];
+        let prim = &m.primitives[p];
+        let label = match &m.name {
+            Some(n) => format!("mesh '{n}'"),
+            None => format!("mesh {mesh}"),
+        };
+        let mesh_name = m.name.clone().unwrap_or_else(|| format!("mesh {mesh}"));
+        let name = if m.primitives.len() > 1 {
+            format!("{mesh_name} primitive {p}")
+        } else {
+            mesh_name
+        };
+        let what = format!("{label} primitive {p}");
+        let mode = match prim.mode {
+            Checked::Valid(m) => m,
+            Checked::Invalid => {
+                self.report.ignore(format!("{what}: invalid mode"));
+                return Ok(None);
+            }
+        };
+        use json::mesh::Mode;
+        if !matches!(mode, Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan) {
+            self.report
+                .ignore(format!("{what}: mode {} is not triangles", mode_name(mode)));
+            return Ok(None);
+        }
+        if prim.extensions.is_some() {
+            // No primitive extension is read (Draco is refused up front).
+        }
+        if prim.targets.as_ref().is_some_and(|t| !t.is_empty()) {
+            self.report
+                .ignore(format!("{what}: morph targets ignored (the base shape is imported)"));
+        }
+        let mut position = None;
+        let mut normal = None;
+        let mut uv = None;
+        for (sem, acc) in &prim.attributes {
+            use json::mesh::Semantic;
+            match sem {
+                Checked::Valid(Semantic::Positions) => position = Some(acc.value()),
+                Checked::Valid(Semantic::Normals) => normal = Some(acc.value()),
+                Checked::Valid(Semantic::TexCoords(0)) => uv = Some(acc.value()),
+                Checked::Valid(Semantic::TexCoords(n)) => {
+                    self.report.ignore(format!("{what}: TEXCOORD_{n} ignored (only TEXCOORD_0 is used)"))
+                }
+                Checked::Valid(Semantic::Tangents) => {}
+                Checked::Valid(Semantic::Colors(_)) => self
+                    .report
+                    .ignore(format!("{what}: vertex colours ignored")),
+                Checked::Valid(_) => {}
+                Checked::Invalid => self
+                    .report
+                    .ignore(format!("{what}: an attribute with an unknown name ignored")),
+            }
+        }
+        let Some(position) = position else {
+            self.report.ignore(format!("{what}: no POSITION attribute, skipped"));
+            return Ok(None);
+        };
+        let (pos, _) = self.read_floats(position, &[3], &format!("{what} POSITION"))?;
+        let positions: Vec<Vec3> = pos.chunks_exact(3).map(Vec3::from_slice).collect();
+        let n = positions.len();
+        let raw: Vec<u32> = match prim.indices {
+            Some(i) => self.read_indices(i.value(), &format!("{what} indices"))?,
+            None => (0..n as u32).collect(),
+        };
+        let mut indices: Vec<[u32; 3]> = match mode {
+            Mode::Triangles => {
+                if raw.len() % 3 != 0 {
+                    self.report.ignore(format!(
+                        "{what}: {} trailing indices do not make a triangle, ignored",
+                        raw.len() % 3
+                    ));
+                }
+                raw.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect()
+            }
+            Mode::TriangleStrip => (0..raw.len().saturating_sub(2))
+                .map(|i| {
+                    if i % 2 == 0 {
+                        [raw[i], raw[i + 1], raw[i + 2]]
+                    } else {
+                        [raw[i + 1], raw[i], raw[i + 2]]
+                    }
+                })
+                .collect(),
+            _ => (1..raw.len().saturating_sub(1))
+                .map(|i| [raw[0], raw[i], raw[i + 1]])
+                .collect(),
+        };
+        if let Some(bad) = indices.iter().flatten().find(|&&i| i as usize >= n) {
+            self.report.ignore(format!(
+                "{what}: index {bad} is beyond the vertex count {n}; primitive dropped"
+            ));
+            return Ok(None);
+        }
+        if mode != Mode::Triangles {
+            self.report
+                .import(format!("{what}: {} converted to triangles", mode_name(mode)));
+        }
+        // Drop nothing else: degenerate triangles are harmless.
+        indices.shrink_to_fit();
+        let normals = match normal {
+            Some(a) => {
+                let (v, _) = self.read_floats(a, &[3], &format!("{what} NORMAL"))?;
+                if v.len() / 3 != n {
+                    return Err(self.err(format!(
+                        "{what}: NORMAL has {} entries for {n} positions",
+                        v.len() / 3
+                    )));
+                }
+                let v: Vec<Vec3> = v.chunks_exact(3).map(Vec3::from_slice).collect();
+                if v.iter().any(|n| !n.is_finite() || n.length_squared() < 1e-12) {
+                    self.report.ignore(format!(
+                        "{what}: NORMAL has non-finite or zero normals; smooth normals computed instead"
+                    ));
+                    smooth_normals(&positions, &indices)
+                } else {
+                    v.into_iter().map(|n| n.normalize()).collect()
+                }
+            }
+            None => {
+                self.report
+                    .import(format!("{what}: no normals, smooth normals computed"));
+                smooth_normals(&positions, &indices)
+            }
+        };
+        let uvs = match uv {
+            Some(a) => {
+                let (v, _) = self.read_floats(a, &[2], &format!("{what} TEXCOORD_0"))?;
+                if v.len() / 2 != n {
+                    return Err(self.err(format!(
+                        "{what}: TEXCOORD_0 has {} entries for {n} positions",
+                        v.len() / 2
+                    )));
+                }
+                Some(v.chunks_exact(2).map(Vec2::from_slice).collect())
+            }
+            None => None,
+        };
+        let material = self.material(prim.material.map(|m| m.value()))?;
+        Ok(Some(LocalPrim {
+            name,
+            positions,
+            normals,
+            uvs,
+            indices,
+            material,
+        }))
+    }
+
+    /// The scene material for glTF material `index` (None = the glTF
+    /// default material: white, metallic 1, roughness 1).
+    fn material(&mut self, index: Option<usize>) -> Result<u32, ImportError> {
+        if let Some(&m) = self.materials.get(&index) {
+            return Ok(m);
+        }
+        let root = self.root;
+        let default = json::Material::default();
+        let (mat, label) = match index {
+            Some(i) => {
+                let m = root
+                    .materials
+                    .get(i)
+                    .ok_or_else(|| self.err(format!("material {i} does not exist")))?;
+                let label = match &m.name {
+                    Some(n) => format!("material '{n}'"),
+                    None => format!("material {i}"),
+                };
+                (m, label)
+            }
+            None => {
+                self.report.ignore(
+                    "primitives without a material: the glTF default material (white, metallic 1, roughness 1)",
+                );
+                (&default, "default material".to_string())
+            }
+        };
+        let pbr = &mat.pbr_metallic_roughness;
+        let f = pbr.base_color_factor.0;
+        let mut out = Material {
+            name: mat
+                .name
+                .clone()
+                .unwrap_or_else(|| index.map_or("default".into(), |i| format!("material {i}"))),
+            base_color: Vec3::new(f[0], f[1], f[2]),
+            ..Default::default()
+        };
+        if f[3] < 1.0 || !matches!(mat.alpha_mode, Checked::Valid(json::material::AlphaMode::Opaque)) {
+            self.report
+                .ignore(format!("{label}: alpha (mode and factor) ignored, imported opaque"));
+        }
+        if let Some(t) = &pbr.base_color_texture {
+            out.base_color_texture = self.colour_texture(t, &label, "baseColorTexture")?;
+        }
+        let mut metallic = pbr.metallic_factor.0;
+        let mut roughness = pbr.roughness_factor.0;
+        if let Some(t) = &pbr.metallic_roughness_texture {
+            if let Some(img) = self.texture_image(t.index.value(), &label, "metallicRoughnessTexture")? {
+                let (g, b) = (img.channel_mean(1), img.channel_mean(2));
+                self.report.ignore(format!(
+                    "{label}: metallicRoughnessTexture reduced to its means (roughness {roughness} * {g:.3}, metallic {metallic} * {b:.3}): the kernel takes constants"
+                ));
+                roughness *= g;
+                metallic *= b;
+            }
+        }
+        out.roughness = roughness.clamp(0.0, 1.0);
+        let ext = mat.extensions.as_ref();
+        let transmission = ext
+            .and_then(|e| e.transmission.as_ref())
+            .map_or(0.0, |t| t.transmission_factor.0);
+        if ext.and_then(|e| e.transmission.as_ref()).is_some_and(|t| t.transmission_texture.is_some()) {
+            self.report
+                .ignore(format!("{label}: transmissionTexture ignored (the factor decides)"));
+        }
+        let ior = ext.and_then(|e| e.ior.as_ref()).map(|i| i.ior.0);
+        out.ior = match ior {
+            Some(i) if i >= 1.0 && i.is_finite() => i,
+            Some(i) => {
+                self.report
+                    .ignore(format!("{label}: ior {i} is not >= 1; 1.5 used"));
+                1.5
+            }
+            None => 1.5,
+        };
+        out.kind = if metallic >= 0.5 {
+            MaterialKind::Conductor
+        } else if transmission > 0.5 {
+            MaterialKind::Dielectric
+        } else {
+            MaterialKind::Diffuse
+        };
+        let strength = ext
+            .and_then(|e| e.emissive_strength.as_ref())
+            .map_or(1.0, |s| s.emissive_strength.0);
+        out.emission = Vec3::from_array(mat.emissive_factor.0) * strength;
+        if let Some(t) = &mat.emissive_texture {
+            out.emission_texture = self.colour_texture(t, &label, "emissiveTexture")?;
+        }
+        out.emission_two_sided = mat.double_sided;
+        if mat.normal_texture.is_some() {
+            self.report.ignore(format!("{label}: normalTexture ignored"));
+        }
+        if mat.occlusion_texture.is_some() {
+            self.report.ignore(format!("{label}: occlusionTexture ignored"));
+        }
+        let kind = match out.kind {
+            MaterialKind::Diffuse => "diffuse",
+            MaterialKind::Conductor => "conductor",
+            MaterialKind::Dielectric => "dielectric",
+        };
+        self.report.import(format!("{label}: {kind}"));
+        let id = self.scene.materials.len() as u32;
+        self.scene.materials.push(out);
+        self.materials.insert(index, id);
+        Ok(id)
+    }
+
+    /// A colour (sRGB) texture for a material slot.
+    fn colour_texture(
+        &mut self,
+        info: &json::texture::Info,
+        label: &str,
+        slot: &str,
+    ) -> Result<Option<u32>, ImportError> {
+        if info.tex_coord != 0 {
+            self.report.ignore(format!(
+                "{label}: {slot} uses TEXCOORD_{}; TEXCOORD_0 is used instead",
+                info.tex_coord
+            ));
+        }
+        let t = info.index.value();
+        let Some(image) = self.root.textures.get(t).map(|t| t.source.value()) else {
+            return Err(self.err(format!("{label}: {slot}: texture {t} does not exist")));
+        };
+        if let Some(&id) = self.textures.get(&image) {
+            return Ok(id);
+        }
+        let id = match self.texture_image(t, label, slot)? {
+            Some(img) => {
+                let name = self
+                    .root
+                    .images
+                    .get(image)
+                    .and_then(|i| i.name.clone().or_else(|| i.uri.clone().filter(|u| !u.starts_with("data:"))))
+                    .unwrap_or_else(|| format!("image {image}"));
+                let id = self.scene.textures.len() as u32;
+                self.report.import(format!(
+                    "texture '{name}': {} x {}, sRGB",
+                    img.width, img.height
+                ));
+                let img = Rc::try_unwrap(img).unwrap_or_else(|rc| (*rc).clone());
+                // The decoded image now lives in the scene.
+                self.images.remove(&image);
+                self.scene.textures.push(img.into_texture(name, true));
+                Some(id)
+            }
+            None => None,
+        };
+        self.textures.insert(image, id);
+        Ok(id)
+    }
+
+    /// The decoded image of glTF texture `t`; `None` (reported) where it is
+    /// in a format that cannot be decoded.
+    fn texture_image(&mut self, t: usize, label: &str, slot: &str) -> Result<Option<Rc<Rgba8Image>>, ImportError> {
+        let root = self.root;
+        let tex = root
+            .textures
+            .get(t)
+            .ok_or_else(|| self.err(format!("{label}: {slot}: texture {t} does not exist")))?;
+        let i = tex.source.value();
+        if let Some(c) = self.images.get(&i) {
+            return Ok(c.clone());
+        }
+        if let Some(&Some(id)) = self.textures.get(&i) {
+            // Already moved into the scene as a colour texture: reuse it.
+            if let Some(crate::scene::Texture {
+                width,
+                height,
+                data: crate::scene::TextureData::Rgba8 { texels, .. },
+                ..
+            }) = self.scene.textures.get(id as usize)
+            {
+                return Ok(Some(Rc::new(Rgba8Image {
+                    width: *width,
+                    height: *height,
+                    texels: texels.clone(),
+                })));
+            }
+        }
+        let img = root
+            .images
+            .get(i)
+            .ok_or_else(|| self.err(format!("{label}: {slot}: image {i} does not exist")))?;
+        let what = match &img.name {
+            Some(n) => format!("image {i} '{n}'"),
+            None => format!("image {i}"),
+        };
+        let (bytes, origin): (Vec<u8>, std::path::PathBuf) = match (&img.buffer_view, &img.uri) {
+            (Some(v), _) => {
+                let len = root.buffer_views.get(v.value()).map_or(0, |v| v.byte_length.0);
+                let (b, _) = self.view_range(v.value(), 0, len.min(1), len as usize, true, &what)?;
+                (b[..len as usize].to_vec(), self.path.to_path_buf())
+            }
+            (None, Some(uri)) => {
+                let origin = if uri.starts_with("data:") {
+                    self.path.to_path_buf()
+                } else {
+                    self.folder.resolve(&percent_decode(uri))?
+                };
+                (read_uri(uri, self.path, &self.folder, None, &what)?, origin)
+            }
+            (None, None) => return Err(self.err(format!("{what}: neither bufferView nor uri"))),
+        };
+        if sniff(&bytes).is_none() {
+            let mime = img.mime_type.as_ref().map_or("unknown type", |m| m.0.as_str());
+            self.report.ignore(format!(
+                "{label}: {slot}: {what} ({mime}) is not PNG or JPEG, ignored"
+            ));
+            self.images.insert(i, None);
+            return Ok(None);
+        }
+        let decoded = Rc::new(decode_ldr(&bytes, &origin, &what, &mut self.limits)?);
+        self.images.insert(i, Some(decoded.clone()));
+        Ok(Some(decoded))
+    }
+
+    fn report_unused(&mut self) {
+        if !self.root.skins.is_empty() {
+            self.report
+                .ignore(format!("{} skins: skinning is not supported", self.root.skins.len()));
+        }
+    }
+
+    fn camera_label(&self, c: usize) -> String {
+        match self.root.cameras.get(c).and_then(|c| c.name.as_deref()) {
+            Some(n) => format!("camera {c} '{n}'"),
+            None => format!("camera {c}"),
+        }
+    }
+
+    /// The camera `opts.camera` names, or the first perspective one met;
+    /// with the `aspectRatio` the file gives.
+    fn pick_camera(&mut self, opts: &ImportOptions) -> Result<Option<(Camera, Option<f32>)>, ImportError> {
+        let root = self.root;
+        let chosen = match &opts.camera {
+            Some(want) => {
+                let by_index = want.parse::<usize>().ok();
+                let found = self.cameras.iter().position(|u| {
+                    Some(u.camera) == by_index
+                        || root.cameras.get(u.camera).and_then(|c| c.name.as_deref()) == Some(want)
+                        || root.nodes.get(u.node).and_then(|n| n.name.as_deref()) == Some(want)
+                });
+                match found {
+                    Some(f) => Some(f),
+                    None => {
+                        let mut names: Vec<String> =
+                            self.cameras.iter().map(|u| self.camera_label(u.camera)).collect();
+                        names.dedup();
+                        return Err(ImportError::CameraNotFound {
+                            path: self.path.to_path_buf(),
+                            wanted: want.clone(),
+                            available: if names.is_empty() {
+                                "no cameras in its scene".into()
+                            } else {
+                                names.join(", ")
+                            },
+                        });
+                    }
+                }
+            }
+            None => self.cameras.iter().position(|u| {
+                root.cameras
+                    .get(u.camera)
+                    .is_some_and(|c| matches!(c.type_, Checked::Valid(json::camera::Type::Perspective)) && c.perspective.is_some())
+            }),
+        };
+        for u in &self.cameras {
+            if let Some(c) = root.cameras.get(u.camera) {
+                if !matches!(c.type_, Checked::Valid(json::camera::Type::Perspective)) || c.perspective.is_none() {
+                    self.report.ignore(format!(
+                        "{}: only perspective cameras are supported",
+                        self.camera_label(u.camera)
+                    ));
+                }
+            }
+        }
+        let Some(f) = chosen else { return Ok(None) };
+        let u = &self.cameras[f];
+        let label = self.camera_label(u.camera);
+        let c = root
+            .cameras
+            .get(u.camera)
+            .ok_or_else(|| self.err(format!("{label} does not exist")))?;
+        let Some(p) = c.perspective.as_ref().filter(|_| {
+            matches!(c.type_, Checked::Valid(json::camera::Type::Perspective))
+        }) else {
+            self.report
+                .ignore(format!("{label} is not a perspective camera: framing the bounding box"));
+            return Ok(None);
+        };
+        let vfov = p.yfov.to_degrees();
+        if !(vfov > 0.0 && vfov < 180.0) {
+            return Err(self.err(format!("{label}: yfov {} rad is not in (0, pi)", p.yfov)));
+        }
+        let position = u.world.transform_point3(Vec3::ZERO);
+        let forward = u.world.transform_vector3(-Vec3::Z).normalize_or_zero();
+        let up = u.world.transform_vector3(Vec3::Y).normalize_or_zero();
+        if forward == Vec3::ZERO || up == Vec3::ZERO || forward.cross(up).length_squared() < 1e-12 {
+            return Err(self.err(format!("{label}: degenerate camera transform")));
+        }
+        let others = self.cameras.len() - 1;
+        self.report.import(format!(
+            "{label} at {:?}, vertical fov {vfov:.3} deg{}",
+            position.to_array(),
+            if others > 0 {
+                format!(" ({others} other camera instances not used)")
+            } else {
+                String::new()
+            }
+        ));
+        Ok(Some((
+            Camera {
+                position,
+                look_at: position + forward,
+                up,
+                vfov_deg: vfov,
+                aperture_radius: 0.0,
+                focus_distance: 1.0,
+            },
+            p.aspect_ratio,
+        )))
+    }
+}
+
+/// Put the camera's target (and focus distance) at the depth of the
+/// geometry's centre along its view direction, keeping the direction.
+fn aim(mut cam: Camera, meshes: &[Mesh]) -> Camera {
+    let forward = (cam.look_at - cam.position).normalize_or_zero();
+    let mut lo = Vec3::splat(f32::INFINITY);
+    let mut hi = Vec3::splat(f32::NEG_INFINITY);
+    for p in meshes.iter().flat_map(|m| m.positions.iter()) {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    let depth = (0.5 * (lo + hi) - cam.position).dot(forward);
+    if depth.is_finite() && depth > 1e-6 {
+        cam.look_at = cam.position + forward * depth;
+        cam.focus_distance = depth;
+    }
+    cam
+}

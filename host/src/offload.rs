@@ -1,0 +1,503 @@
+//! The offload runtime: a coprocessor process with the arena resident in
+//! shared memory, driven with the semantics of the paper's `#pragma offload`.
+//!
+//! | paper | here |
+//! |---|---|
+//! | `mic_alloc_kg`: `in(kg_bin:length(n) alloc_if(1) free_if(0))` | [`Coprocessor::alloc_kg`]: copy the arena into a fresh segment once |
+//! | `in(...)` of one part | [`Coprocessor::update`]: copy one section again |
+//! | `mic_path_trace`: `nocopy(kg_bin alloc_if(0) free_if(0))`, `signal` | [`Coprocessor::path_trace`]: a tile against the resident arena, asynchronous |
+//! | `wait` | [`Coprocessor::wait`] |
+//! | `mic_free_kg`: `free_if(1)` | [`Coprocessor::free_kg`] |
+//!
+//! Segments are anonymous memfds handed to the child over the control socket
+//! (`SCM_RIGHTS`): nothing is named in `/dev/shm`, nothing outlives the two
+//! processes. The protocol is described in `docs/offload-protocol.md`.
+
+use crate::render::Tile;
+use memmap2::{MmapMut, MmapOptions, MmapRaw};
+use phitrace_coprocessor::channel::{Channel, Message};
+use phitrace_shared::arena::{seal, section_table};
+use phitrace_shared::film::PixelAccum;
+use phitrace_shared::protocol::{kind, Frame, TraceCommand};
+use phitrace_shared::SectionId;
+use std::collections::HashMap;
+use std::fs::File;
+use std::os::fd::AsFd;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+/// How to start a coprocessor.
+#[derive(Clone, Debug)]
+pub struct CoprocessorConfig {
+    /// The `phitrace` executable (its hidden `coprocessor` subcommand is the device side).
+    pub program: PathBuf,
+    /// Logical CPUs the coprocessor's threads are pinned to; empty: not pinned.
+    pub cores: Vec<usize>,
+    /// Render threads (the paper's Xeon Phi runs 4 per core).
+    pub threads: usize,
+    /// Name used in messages, e.g. `mic0`.
+    pub name: String,
+}
+
+impl Default for CoprocessorConfig {
+    fn default() -> Self {
+        CoprocessorConfig {
+            program: std::env::current_exe().unwrap_or_else(|_| PathBuf::from("phitrace")),
+            cores: Vec::new(),
+            threads: 4,
+            name: "mic0".into(),
+        }
+    }
+}
+
+#[derive(Debug, Error)]
+pub enum OffloadError {
+    #[error("{name}: cannot start the coprocessor '{program}': {source}")]
+    Spawn { name: String, program: String, source: std::io::Error },
+    #[error("{name}: {what}")]
+    Protocol { name: String, what: String },
+    #[error("{name}: the coprocessor process died{during} ({status})")]
+    Died { name: String, during: String, status: String },
+    #[error("{name}: the coprocessor refused {what}: {message}")]
+    Refused { name: String, what: String, message: String },
+    #[error("{name}: no arena is allocated (call alloc_kg first, or it was freed)")]
+    NotAllocated { name: String },
+    #[error("{name}: {pending} tiles are still in flight; wait for them before {what}")]
+    Busy { name: String, pending: usize, what: &'static str },
+    #[error("{name}: update of section {section}: {what}")]
+    Update { name: String, section: SectionId, what: String },
+    #[error("{name}: shared memory: {source}")]
+    Memory { name: String, source: std::io::Error },
+}
+
+/// What the runtime copied and ran: the proof of alloc / nocopy semantics.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Counters {
+    /// Bytes copied into coprocessor segments by `alloc_kg`.
+    pub alloc_bytes: u64,
+    /// Bytes copied by `update`.
+    pub update_bytes: u64,
+    /// Tiles run against the resident arena (no copy).
+    pub tiles_no_copy: u64,
+    /// Seconds spent copying (alloc and update).
+    pub transfer_seconds: f64,
+    /// Seconds the coprocessor spent rendering, as it reports.
+    pub busy_seconds: f64,
+}
+
+/// An asynchronous tile in flight.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Ticket(u64);
+
+struct Resident {
+    arena: MmapMut,
+    _arena_file: File,
+    film: MmapRaw,
+    _film_file: File,
+    width: u32,
+}
+
+/// A running coprocessor process.
+pub struct Coprocessor {
+    name: String,
+    child: Option<Child>,
+    channel: Channel,
+    resident: Option<Resident>,
+    next_ticket: u64,
+    in_flight: HashMap<u64, Tile>,
+    finished: HashMap<u64, Result<(), String>>,
+    counters: Counters,
+    threads: usize,
+    dead: Option<String>,
+}
+
+fn memfd(name: &str, len: u64, who: &str) -> Result<File, OffloadError> {
+    let mem = |source| OffloadError::Memory { name: who.into(), source };
+    let fd = rustix::fs::memfd_create(name, rustix::fs::MemfdFlags::CLOEXEC).map_err(|e| mem(e.into()))?;
+    let file = File::from(fd);
+    file.set_len(len).map_err(mem)?;
+    Ok(file)
+}
+
+impl Coprocessor {
+    /// Start the coprocessor process and wait until it is ready.
+    pub fn spawn(config: &CoprocessorConfig) -> Result<Coprocessor, OffloadError> {
+        let name = config.name.clone();
+        let (channel, theirs) =
+            Channel::pair().map_err(|source| OffloadError::Memory { name: name.clone(), source })?;
+        let cores: Vec<String> = config.cores.iter().map(|c| c.to_string()).collect();
+        let mut cmd = Command::new(&config.program);
+        cmd.arg("coprocessor").arg("--threads").arg(config.threads.max(1).to_string());
+        if !cores.is_empty() {
+            cmd.arg("--cores").arg(cores.join(","));
+        }
+        // The child's end of the control socket is its standard input.
+        cmd.stdin(Stdio::from(theirs)).stdout(Stdio::null()).stderr(Stdio::inherit());
+        let child = cmd.spawn().map_err(|source| OffloadError::Spawn {
+            name: name.clone(),
+            program: config.program.display().to_string(),
+            source,
+        })?;
+        let mut cop = Coprocessor {
+            name,
+            child: Some(child),
+            channel,
+            resident: None,
+            next_ticket: 1,
+            in_flight: HashMap::new(),
+            finished: HashMap::new(),
+            counters: Counters::default(),
+            threads: config.threads,
+            dead: None,
+        };
+        let hello = cop.recv_reply(Duration::from_secs(20), "starting")?;
+        if hello.frame.kind != kind::HELLO {
+            return Err(cop.protocol(format!("expected HELLO, got message kind {}", hello.frame.kind)));
+        }
+        cop.threads = hello.frame.args[0] as usize;
+        Ok(cop)
+    }
+
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The coprocessor's process id.
+    pub fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(Child::id)
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// Tiles submitted and not yet collected with [`wait`](Self::wait).
+    pub fn pending(&self) -> usize {
+        self.in_flight.len()
+    }
+
+    fn protocol(&self, what: String) -> OffloadError {
+        OffloadError::Protocol { name: self.name.clone(), what }
+    }
+
+    /// Note that the child has gone, reap it, and describe how it ended.
+    fn died(&mut self, during: String) -> OffloadError {
+        let status = match self.child.as_mut() {
+            Some(c) => {
+                // It may take a moment between the socket closing and the exit.
+                let deadline = Instant::now() + Duration::from_secs(2);
+                loop {
+                    match c.try_wait() {
+                        Ok(Some(s)) => break s.to_string(),
+                        Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
+                        Ok(None) => {
+                            let _ = c.kill();
+                            break c.wait().map(|s| s.to_string()).unwrap_or_else(|e| e.to_string());
+                        }
+                        Err(e) => break e.to_string(),
+                    }
+                }
+            }
+            None => "already reaped".into(),
+        };
+        self.child = None;
+        self.resident = None;
+        self.dead = Some(status.clone());
+        OffloadError::Died { name: self.name.clone(), during, status }
+    }
+
+    fn check_alive(&self) -> Result<(), OffloadError> {
+        match &self.dead {
+            Some(status) => {
+                Err(OffloadError::Died { name: self.name.clone(), during: String::new(), status: status.clone() })
+            }
+            None => Ok(()),
+        }
+    }
+
+    /// The next message, noticing within `poll` of it that the child died.
+    fn recv_reply(&mut self, limit: Duration, during: &str) -> Result<Message, OffloadError> {
+        let deadline = Instant::now() + limit;
+        let _ = self.channel.set_read_timeout(Some(Duration::from_millis(100)));
+        loop {
+            match self.channel.recv() {
+                Ok(Some(m)) => return Ok(m),
+                Ok(None) => return Err(self.died(format!(" while {during}"))),
+                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
+                    if let Some(Ok(Some(_))) = self.child.as_mut().map(Child::try_wait) {
+                        return Err(self.died(format!(" while {during}")));
+                    }
+                    if Instant::now() > deadline {
+                        return Err(
+                            self.protocol(format!("no answer after {:.0} s while {during}", limit.as_secs_f64()))
+                        );
+                    }
+                }
+                Err(e) => return Err(self.protocol(format!("reading from the coprocessor: {e}"))),
+            }
+        }
+    }
+
+    fn send(&mut self, frame: &Frame, fds: &[std::os::fd::BorrowedFd<'_>], during: &str) -> Result<(), OffloadError> {
+        match self.channel.send(frame, &[], fds) {
+            Ok(()) => Ok(()),
+            Err(e)
+                if e.kind() == std::io::ErrorKind::BrokenPipe
+                    || e.raw_os_error() == Some(rustix::io::Errno::CONNRESET.raw_os_error()) =>
+            {
+                Err(self.died(format!(" while {during}")))
+            }
+            Err(e) => Err(self.protocol(format!("sending to the coprocessor: {e}"))),
+        }
+    }
+
+    /// Wait for the reply to a synchronous command, collecting tile
+    /// completions that arrive first.
+    fn reply_to(&mut self, expected: u32, what: &str) -> Result<Frame, OffloadError> {
+        loop {
+            let m = self.recv_reply(Duration::from_secs(600), what)?;
+            match m.frame.kind {
+                k if k == expected => return Ok(m.frame),
+                kind::TRACE_DONE | kind::ERROR if m.frame.ticket != 0 => self.complete(m),
+                kind::ERROR => {
+                    return Err(OffloadError::Refused { name: self.name.clone(), what: what.into(), message: m.text() })
+                }
+                k => return Err(self.protocol(format!("unexpected message kind {k} while {what}"))),
+            }
+        }
+    }
+
+    fn complete(&mut self, m: Message) {
+        let t = m.frame.ticket;
+        if m.frame.kind == kind::TRACE_DONE {
+            self.counters.busy_seconds += m.frame.args[0] as f64 * 1e-9;
+            self.finished.insert(t, Ok(()));
+        } else {
+            self.finished.insert(t, Err(m.text()));
+        }
+    }
+
+    /// Copy `arena` into a fresh shared segment and make it resident: the
+    /// coprocessor validates it (checksum and every cross-reference) and
+    /// answers with the checksum of its copy, which is returned. An arena
+    /// already resident is freed first.
+    pub fn alloc_kg(&mut self, arena: &[u8]) -> Result<u32, OffloadError> {
+        self.check_alive()?;
+        if !self.in_flight.is_empty() {
+            return Err(OffloadError::Busy {
+                name: self.name.clone(),
+                pending: self.in_flight.len(),
+                what: "allocating",
+            });
+        }
+        if self.resident.is_some() {
+            self.free_kg()?;
+        }
+        let infos =
+            section_table(arena).map_err(|e| self.protocol(format!("the arena to allocate is malformed: {e}")))?;
+        let camera = infos[SectionId::Camera as usize];
+        let cam: phitrace_shared::layout::KCamera = match arena.get(camera.offset..camera.offset + camera.len) {
+            Some(b) if camera.count == 1 => bytemuck::pod_read_unaligned(b),
+            _ => return Err(self.protocol("the arena to allocate has no camera".into())),
+        };
+        let film_bytes = cam.width as u64 * cam.height as u64 * std::mem::size_of::<PixelAccum>() as u64;
+        let who = self.name.clone();
+        let mem = |source| OffloadError::Memory { name: who.clone(), source };
+        let arena_file = memfd("phitrace-arena", arena.len() as u64, &self.name)?;
+        let film_file = memfd("phitrace-film", film_bytes, &self.name)?;
+        let started = Instant::now();
+        // SAFETY: the memfd was created just now and is shared only with the
+        // coprocessor, which maps it after ALLOC and reads it only while the
+        // host does not write (writes happen here, before ALLOC, and in
+        // `update`, which requires that no tile is in flight).
+        let mut map = unsafe { MmapOptions::new().populate().map_mut(&arena_file) }.map_err(mem)?;
+        map.copy_from_slice(arena);
+        let seconds = started.elapsed().as_secs_f64();
+        let film = MmapOptions::new().map_raw(&film_file).map_err(mem)?;
+        let crc = phitrace_shared::arena::stored_checksum(arena).unwrap_or(0);
+        let frame = Frame::new(
+            kind::ALLOC,
+            0,
+            &[arena.len() as u64, crc as u64, film_bytes, cam.width as u64, cam.height as u64],
+        );
+        self.send(&frame, &[arena_file.as_fd(), film_file.as_fd()], "allocating the arena")?;
+        let reply = self.reply_to(kind::ALLOC_OK, "the arena")?;
+        self.counters.alloc_bytes += arena.len() as u64;
+        self.counters.transfer_seconds += seconds;
+        self.resident =
+            Some(Resident { arena: map, _arena_file: arena_file, film, _film_file: film_file, width: cam.width });
+        Ok(reply.args[0] as u32)
+    }
+
+    /// Replace the bytes of one section of the resident arena (same length),
+    /// copying only that section; the coprocessor validates the whole arena
+    /// again and returns its new checksum.
+    pub fn update(&mut self, section: SectionId, bytes: &[u8]) -> Result<u32, OffloadError> {
+        self.check_alive()?;
+        if !self.in_flight.is_empty() {
+            return Err(OffloadError::Busy {
+                name: self.name.clone(),
+                pending: self.in_flight.len(),
+                what: "updating",
+            });
+        }
+        let name = self.name.clone();
+        let Some(res) = self.resident.as_mut() else {
+            return Err(OffloadError::NotAllocated { name });
+        };
+        let infos = section_table(&res.arena).map_err(|e| OffloadError::Update {
+            name: name.clone(),
+            section,
+            what: e.to_string(),
+        })?;
+        let info = infos[section as usize];
+        if info.len != bytes.len() {
+            return Err(OffloadError::Update {
+                name,
+                section,
+                what: format!(
+                    "{} bytes given for a section of {} bytes; a change of size needs alloc_kg",
+                    bytes.len(),
+                    info.len
+                ),
+            });
+        }
+        let started = Instant::now();
+        res.arena[info.offset..info.offset + info.len].copy_from_slice(bytes);
+        seal(&mut res.arena);
+        let crc = phitrace_shared::arena::stored_checksum(&res.arena).unwrap_or(0);
+        self.counters.transfer_seconds += started.elapsed().as_secs_f64();
+        self.counters.update_bytes += bytes.len() as u64;
+        self.send(&Frame::new(kind::UPDATE, 0, &[section as u64, crc as u64]), &[], "updating")?;
+        match self.reply_to(kind::UPDATE_OK, &format!("the update of section {section}")) {
+            Ok(f) => Ok(f.args[0] as u32),
+            Err(e) => {
+                // The coprocessor dropped the arena it could not validate.
+                self.resident = None;
+                Err(e)
+            }
+        }
+    }
+
+    /// Submit samples `start..end` of `tile` and return at once (`signal`).
+    pub fn path_trace(&mut self, tile: Tile, start: u32, end: u32) -> Result<Ticket, OffloadError> {
+        self.check_alive()?;
+        if self.resident.is_none() {
+            return Err(OffloadError::NotAllocated { name: self.name.clone() });
+        }
+        if let Some(other) = self.in_flight.values().find(|t| overlaps(t, &tile)) {
+            return Err(self.protocol(format!("tile {tile:?} overlaps tile {other:?}, which is still in flight")));
+        }
+        let t = self.next_ticket;
+        self.next_ticket += 1;
+        let cmd = TraceCommand { x: tile.x, y: tile.y, w: tile.w, h: tile.h, start, end };
+        self.send(&Frame::new(kind::TRACE, t, &cmd.args()), &[], &format!("submitting tile {t}"))?;
+        self.in_flight.insert(t, tile);
+        self.counters.tiles_no_copy += 1;
+        Ok(Ticket(t))
+    }
+
+    /// Wait for a tile and return its pixels (scanline order), read straight
+    /// from the shared film segment.
+    pub fn wait(&mut self, ticket: Ticket) -> Result<Vec<PixelAccum>, OffloadError> {
+        let Some(&tile) = self.in_flight.get(&ticket.0) else {
+            return Err(self.protocol(format!("ticket {} is not in flight", ticket.0)));
+        };
+        while !self.finished.contains_key(&ticket.0) {
+            self.check_alive()?;
+            let during = format!(" tile {} ({}x{} at {}, {})", ticket.0, tile.w, tile.h, tile.x, tile.y);
+            let m = match self.recv_reply(Duration::from_secs(24 * 3600), &format!("rendering{during}")) {
+                Ok(m) => m,
+                Err(e) => {
+                    self.in_flight.clear();
+                    return Err(e);
+                }
+            };
+            match m.frame.kind {
+                kind::TRACE_DONE | kind::ERROR if m.frame.ticket != 0 => self.complete(m),
+                k => {
+                    return Err(
+                        self.protocol(format!("unexpected message kind {k} while waiting for tile {}", ticket.0))
+                    )
+                }
+            }
+        }
+        self.in_flight.remove(&ticket.0);
+        if let Err(message) = self.finished.remove(&ticket.0).unwrap() {
+            return Err(OffloadError::Refused { name: self.name.clone(), what: format!("tile {}", ticket.0), message });
+        }
+        let res = self.resident.as_ref().ok_or_else(|| OffloadError::NotAllocated { name: self.name.clone() })?;
+        let mut out = Vec::with_capacity(tile.pixels() as usize);
+        let base = res.film.as_ptr() as *const PixelAccum;
+        for row in tile.y..tile.y + tile.h {
+            let start = row as usize * res.width as usize + tile.x as usize;
+            // SAFETY: the tile was accepted by the coprocessor, so it lies in
+            // the width x height film the segment holds; the coprocessor wrote
+            // these pixels before sending TRACE_DONE, which we have received,
+            // and writes no pixel of this tile again (no other tile in flight
+            // overlaps it).
+            out.extend_from_slice(unsafe { std::slice::from_raw_parts(base.add(start), tile.w as usize) });
+        }
+        Ok(out)
+    }
+
+    /// Release the arena and film segments on both sides (`free_if(1)`).
+    pub fn free_kg(&mut self) -> Result<(), OffloadError> {
+        self.check_alive()?;
+        if !self.in_flight.is_empty() {
+            return Err(OffloadError::Busy { name: self.name.clone(), pending: self.in_flight.len(), what: "freeing" });
+        }
+        if self.resident.is_none() {
+            return Err(OffloadError::NotAllocated { name: self.name.clone() });
+        }
+        self.send(&Frame::new(kind::FREE, 0, &[]), &[], "freeing")?;
+        self.reply_to(kind::FREE_OK, "freeing")?;
+        self.resident = None;
+        Ok(())
+    }
+
+    /// One empty round trip (for latency measurements).
+    pub fn ping(&mut self) -> Result<(), OffloadError> {
+        self.check_alive()?;
+        self.send(&Frame::new(kind::PING, 0, &[]), &[], "pinging")?;
+        self.reply_to(kind::PONG, "pinging").map(|_| ())
+    }
+
+    /// Send an arbitrary frame and return the reply: for tests of how the
+    /// coprocessor treats malformed commands.
+    #[doc(hidden)]
+    pub fn raw_command(&mut self, frame: &Frame) -> Result<Message, OffloadError> {
+        self.send(frame, &[], "sending a raw command")?;
+        self.recv_reply(Duration::from_secs(60), "waiting for a raw reply")
+    }
+}
+
+fn overlaps(a: &Tile, b: &Tile) -> bool {
+    a.x < b.x + b.w && b.x < a.x + a.w && a.y < b.y + b.h && b.y < a.y + a.h
+}
+
+impl Drop for Coprocessor {
+    /// Stop the process on every path: ask it to exit, then kill it if it
+    /// does not, and always reap it.
+    fn drop(&mut self) {
+        let Some(mut child) = self.child.take() else { return };
+        self.resident = None;
+        let _ = self.channel.send(&Frame::new(kind::SHUTDOWN, 0, &[]), &[], &[]);
+        let deadline = Instant::now() + Duration::from_secs(2);
+        loop {
+            match child.try_wait() {
+                Ok(Some(_)) => return,
+                Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(2)),
+                _ => break,
+            }
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+}
