@@ -152,3 +152,20 @@ fn bad_input_gives_a_clear_error_and_leaves_no_file() {
         assert!(entries(dir.path()).is_empty(), "{args:?} left {:?}", entries(dir.path()));
     }
 }
+
+#[test]
+fn mic_device_from_the_command_line_matches_omp_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mic, omp) = (dir.path().join("mic.exr"), dir.path().join("omp.exr"));
+    for (device, out) in [("mic:2", &mic), ("omp:2", &omp)] {
+        let o = phitrace(&[
+            "render", "builtin:cornell", "--res", "40x30", "--samples", "3", "--device", device, "--tile", "16",
+            "--coprocessor-threads", "3", "-o", out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{device}: {}", stderr(&o));
+        if device.starts_with("mic") {
+            assert!(stderr(&o).contains("tiles with no copy"), "{}", stderr(&o));
+        }
+    }
+    assert_eq!(std::fs::read(&mic).unwrap(), std::fs::read(&omp).unwrap());
+}

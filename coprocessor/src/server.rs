@@ -46,9 +46,10 @@ struct Job {
     film: Arc<FilmSegment>,
     cmd: TraceCommand,
     next: AtomicUsize,
-    /// Pool threads (not counting the command thread) done with this job.
-    finished: Mutex<usize>,
-    all_finished: Condvar,
+    /// Pixels written so far; the tile is done when all are.
+    written: AtomicUsize,
+    done: Mutex<bool>,
+    all_written: Condvar,
 }
 
 impl Job {
@@ -75,6 +76,23 @@ impl Job {
             // the atomic counter, and the host reads this tile only after
             // TRACE_DONE, which is sent after every thread has finished.
             unsafe { base.add(index).write(acc) };
+            // Release: the write above is visible to whoever sees the count.
+            if self.written.fetch_add(1, Ordering::AcqRel) + 1 == n {
+                *self.done.lock().unwrap() = true;
+                self.all_written.notify_all();
+            }
+        }
+    }
+
+    /// Block until every pixel of the tile has been written.
+    fn wait_written(&self) {
+        let n = self.cmd.w as usize * self.cmd.h as usize;
+        if self.written.load(Ordering::Acquire) == n {
+            return;
+        }
+        let mut done = self.done.lock().unwrap();
+        while !*done {
+            done = self.all_written.wait(done).unwrap();
         }
     }
 }
@@ -105,8 +123,6 @@ impl Pool {
             };
             if let Some(job) = job {
                 job.work();
-                *job.finished.lock().unwrap() += 1;
-                job.all_finished.notify_one();
             }
         }
     }
@@ -131,7 +147,7 @@ pub fn serve(channel: Channel, config: ServerConfig) -> Result<(), String> {
         let result = channel
             .send(&hello, &[], &[])
             .map_err(|e| format!("cannot greet the host: {e}"))
-            .and_then(|()| command_loop(&channel, &pool, threads));
+            .and_then(|()| command_loop(&channel, &pool));
         let mut slot = pool.slot.lock().unwrap();
         slot.2 = true;
         pool.wake.notify_all();
@@ -140,7 +156,7 @@ pub fn serve(channel: Channel, config: ServerConfig) -> Result<(), String> {
     })
 }
 
-fn command_loop(channel: &Channel, pool: &Pool, threads: usize) -> Result<(), String> {
+fn command_loop(channel: &Channel, pool: &Pool) -> Result<(), String> {
     let mut arena: Option<Arc<Resident>> = None;
     let mut film: Option<Arc<FilmSegment>> = None;
     loop {
@@ -173,10 +189,16 @@ fn command_loop(channel: &Channel, pool: &Pool, threads: usize) -> Result<(), St
                     Err(e) => Err(format!("updated arena refused: {e}")),
                 },
             },
-            kind::TRACE => trace(pool, threads, &arena, &film, &f),
+            kind::TRACE => trace(pool, &arena, &film, &f),
             kind::FREE => {
-                arena = None;
-                film = None;
+                // A pool thread that woke late may still hold the last job
+                // for a moment; unmap only when nobody does.
+                if let Some(a) = arena.take() {
+                    release(a);
+                }
+                if let Some(f) = film.take() {
+                    release(f);
+                }
                 Ok(Frame::new(kind::FREE_OK, 0, &[]))
             }
             kind::PING => Ok(Frame::new(kind::PONG, f.ticket, &[])),
@@ -189,6 +211,20 @@ fn command_loop(channel: &Channel, pool: &Pool, threads: usize) -> Result<(), St
         };
         if let Err(e) = sent {
             return Err(format!("replying to the host: {e}"));
+        }
+    }
+}
+
+/// Drop the last reference to a segment, waiting for pool threads that are
+/// still leaving the previous job.
+fn release<T>(mut segment: Arc<T>) {
+    loop {
+        match Arc::try_unwrap(segment) {
+            Ok(inner) => return drop(inner),
+            Err(shared) => {
+                segment = shared;
+                std::thread::yield_now();
+            }
         }
     }
 }
@@ -237,7 +273,6 @@ fn alloc(mut msg: Message) -> Result<(Resident, FilmSegment, u32), String> {
 
 fn trace(
     pool: &Pool,
-    threads: usize,
     arena: &Option<Arc<Resident>>,
     film: &Option<Arc<FilmSegment>>,
     f: &Frame,
@@ -252,8 +287,9 @@ fn trace(
         film: film.clone(),
         cmd,
         next: AtomicUsize::new(0),
-        finished: Mutex::new(0),
-        all_finished: Condvar::new(),
+        written: AtomicUsize::new(0),
+        done: Mutex::new(false),
+        all_written: Condvar::new(),
     });
     {
         let mut slot = pool.slot.lock().unwrap();
@@ -261,13 +297,10 @@ fn trace(
         slot.1 = Some(job.clone());
         pool.wake.notify_all();
     }
+    // Threads that wake after the last pixel was taken find nothing to do;
+    // the tile is complete once every pixel is written.
     job.work();
-    let mut finished = job.finished.lock().unwrap();
-    while *finished < threads - 1 {
-        finished = job.all_finished.wait(finished).unwrap();
-    }
-    drop(finished);
-    // Release the pool's reference so FREE unmaps at once.
+    job.wait_written();
     pool.slot.lock().unwrap().1 = None;
     Ok(Frame::new(kind::TRACE_DONE, f.ticket, &[started.elapsed().as_nanos() as u64]))
 }

@@ -177,6 +177,11 @@ impl Coprocessor {
         self.counters
     }
 
+    /// Whether an arena is resident (between `alloc_kg` and `free_kg`).
+    pub fn is_allocated(&self) -> bool {
+        self.resident.is_some()
+    }
+
     /// Tiles submitted and not yet collected with [`wait`](Self::wait).
     pub fn pending(&self) -> usize {
         self.in_flight.len()
@@ -296,8 +301,13 @@ impl Coprocessor {
                 what: "allocating",
             });
         }
-        if self.resident.is_some() {
-            self.free_kg()?;
+        // An arena already resident is released on the coprocessor; its
+        // segments are reused when the sizes match (their pages are already
+        // faulted in, so the copy runs at memory speed).
+        let previous = self.resident.take();
+        if previous.is_some() {
+            self.send(&Frame::new(kind::FREE, 0, &[]), &[], "freeing the previous arena")?;
+            self.reply_to(kind::FREE_OK, "freeing the previous arena")?;
         }
         let infos =
             section_table(arena).map_err(|e| self.protocol(format!("the arena to allocate is malformed: {e}")))?;
@@ -309,17 +319,29 @@ impl Coprocessor {
         let film_bytes = cam.width as u64 * cam.height as u64 * std::mem::size_of::<PixelAccum>() as u64;
         let who = self.name.clone();
         let mem = |source| OffloadError::Memory { name: who.clone(), source };
-        let arena_file = memfd("phitrace-arena", arena.len() as u64, &self.name)?;
-        let film_file = memfd("phitrace-film", film_bytes, &self.name)?;
+        // Transfer time: mapping (the page faults of a fresh segment, taken
+        // up front by `populate`) and the copy.
         let started = Instant::now();
-        // SAFETY: the memfd was created just now and is shared only with the
-        // coprocessor, which maps it after ALLOC and reads it only while the
-        // host does not write (writes happen here, before ALLOC, and in
-        // `update`, which requires that no tile is in flight).
-        let mut map = unsafe { MmapOptions::new().populate().map_mut(&arena_file) }.map_err(mem)?;
+        let (arena_file, mut map, film_file, film) = match previous {
+            Some(p) if p.arena.len() == arena.len() && p.film.len() as u64 == film_bytes => {
+                (p._arena_file, p.arena, p._film_file, p.film)
+            }
+            _ => {
+                let arena_file = memfd("phitrace-arena", arena.len() as u64, &self.name)?;
+                let film_file = memfd("phitrace-film", film_bytes, &self.name)?;
+                // SAFETY: the memfd was created just now and is shared only
+                // with the coprocessor, which maps it after ALLOC and reads it
+                // only while the host does not write (writes happen here,
+                // before ALLOC, and in `update`, which requires that no tile
+                // is in flight).
+                let map = unsafe { MmapOptions::new().populate().map_mut(&arena_file) }.map_err(mem)?;
+                let film = MmapOptions::new().map_raw(&film_file).map_err(mem)?;
+                (arena_file, map, film_file, film)
+            }
+        };
+        // The coprocessor holds no mapping of a reused segment now (FREE_OK).
         map.copy_from_slice(arena);
         let seconds = started.elapsed().as_secs_f64();
-        let film = MmapOptions::new().map_raw(&film_file).map_err(mem)?;
         let crc = phitrace_shared::arena::stored_checksum(arena).unwrap_or(0);
         let frame = Frame::new(
             kind::ALLOC,

@@ -27,8 +27,7 @@
 
 use super::image::{decode_ldr, sniff, Limits, Rgba8Image};
 use super::{
-    smooth_normals, Folder, ImportError, ImportOptions, ImportReport, PunctualLight,
-    PunctualLightKind, TriangleBudget,
+    smooth_normals, Folder, ImportError, ImportOptions, ImportReport, PunctualLight, PunctualLightKind, TriangleBudget,
 };
 use crate::scene::{Camera, Material, MaterialKind, Mesh, Scene};
 use glam::{Mat3, Mat4, Quat, Vec2, Vec3};
@@ -40,22 +39,12 @@ use std::path::Path;
 use std::rc::Rc;
 
 /// Extensions whose data this importer reads.
-const SUPPORTED: &[&str] = &[
-    "KHR_materials_emissive_strength",
-    "KHR_materials_ior",
-    "KHR_materials_transmission",
-    "KHR_mesh_quantization",
-];
+const SUPPORTED: &[&str] =
+    &["KHR_materials_emissive_strength", "KHR_materials_ior", "KHR_materials_transmission", "KHR_mesh_quantization"];
 /// Extensions without which the geometry cannot be read.
 const UNREADABLE: &[(&str, &str)] = &[
-    (
-        "KHR_draco_mesh_compression",
-        "Draco-compressed geometry cannot be decoded",
-    ),
-    (
-        "EXT_meshopt_compression",
-        "meshopt-compressed buffers cannot be decoded",
-    ),
+    ("KHR_draco_mesh_compression", "Draco-compressed geometry cannot be decoded"),
+    ("EXT_meshopt_compression", "meshopt-compressed buffers cannot be decoded"),
 ];
 /// Deepest node hierarchy accepted (deeper is taken for a cycle).
 const MAX_DEPTH: usize = 256;
@@ -65,11 +54,7 @@ const MAX_NODE_VISITS: usize = 1 << 22;
 /// zeros, so no buffer bounds it).
 const MAX_SPARSE_ONLY: u64 = 1 << 24;
 
-pub(crate) fn load(
-    path: &Path,
-    opts: &ImportOptions,
-    report: &mut ImportReport,
-) -> Result<Scene, ImportError> {
+pub(crate) fn load(path: &Path, opts: &ImportOptions, report: &mut ImportReport) -> Result<Scene, ImportError> {
     let bytes = std::fs::read(path).map_err(|e| ImportError::io(path, e))?;
     let (json_bytes, bin) = if bytes.starts_with(b"glTF") {
         let (j, b) = split_glb(&bytes, path)?;
@@ -77,8 +62,8 @@ pub(crate) fn load(
     } else {
         (&bytes[..], None)
     };
-    let root = json::Root::from_slice(json_bytes)
-        .map_err(|e| ImportError::malformed(path, format!("glTF JSON: {e}")))?;
+    let root =
+        json::Root::from_slice(json_bytes).map_err(|e| ImportError::malformed(path, format!("glTF JSON: {e}")))?;
     check_extensions(&root, path, report)?;
     let folder = Folder::of(path)?;
     let buffers = load_buffers(&root, path, &folder, bin)?;
@@ -122,21 +107,15 @@ pub(crate) fn load(
 /// checked against the file.
 fn split_glb<'a>(bytes: &'a [u8], path: &Path) -> Result<(&'a [u8], Option<&'a [u8]>), ImportError> {
     let bad = |m: String| ImportError::malformed(path, format!("GLB: {m}"));
-    let u32_at = |at: usize| -> Option<u32> {
-        bytes
-            .get(at..at + 4)
-            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-    };
+    let u32_at =
+        |at: usize| -> Option<u32> { bytes.get(at..at + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])) };
     let version = u32_at(4).ok_or_else(|| bad("truncated header".into()))?;
     let length = u32_at(8).ok_or_else(|| bad("truncated header".into()))? as usize;
     if version != 2 {
         return Err(bad(format!("version {version} is not 2")));
     }
     if length > bytes.len() {
-        return Err(bad(format!(
-            "header says {length} bytes, the file has {}",
-            bytes.len()
-        )));
+        return Err(bad(format!("header says {length} bytes, the file has {}", bytes.len())));
     }
     if length < 12 {
         return Err(bad(format!("header length {length} is too small")));
@@ -173,18 +152,10 @@ fn split_glb<'a>(bytes: &'a [u8], path: &Path) -> Result<(&'a [u8], Option<&'a [
 }
 
 /// Report unsupported extensions; refuse those that make the data unreadable.
-fn check_extensions(
-    root: &json::Root,
-    path: &Path,
-    report: &mut ImportReport,
-) -> Result<(), ImportError> {
+fn check_extensions(root: &json::Root, path: &Path, report: &mut ImportReport) -> Result<(), ImportError> {
     for ext in &root.extensions_required {
         if let Some((_, why)) = UNREADABLE.iter().find(|(n, _)| n == ext) {
-            return Err(ImportError::UnsupportedExtension {
-                path: path.to_path_buf(),
-                extension: ext.clone(),
-                why,
-            });
+            return Err(ImportError::UnsupportedExtension { path: path.to_path_buf(), extension: ext.clone(), why });
         }
     }
     let mut seen: Vec<&String> = Vec::new();
@@ -263,21 +234,14 @@ fn short(uri: &str) -> String {
 
 /// The bytes behind a URI: a `data:` URI, or a relative (percent-encoded)
 /// path inside the scene folder. `limit` bounds what is read from a file.
-fn read_uri(
-    uri: &str,
-    path: &Path,
-    folder: &Folder,
-    limit: Option<u64>,
-    what: &str,
-) -> Result<Vec<u8>, ImportError> {
+fn read_uri(uri: &str, path: &Path, folder: &Folder, limit: Option<u64>, what: &str) -> Result<Vec<u8>, ImportError> {
     if let Some(rest) = uri.strip_prefix("data:") {
         let Some((head, data)) = rest.split_once(',') else {
             return Err(ImportError::malformed(path, format!("{what}: malformed data URI")));
         };
         return if head.ends_with(";base64") {
-            base64_decode(data).ok_or_else(|| {
-                ImportError::malformed(path, format!("{what}: invalid base64 in data URI"))
-            })
+            base64_decode(data)
+                .ok_or_else(|| ImportError::malformed(path, format!("{what}: invalid base64 in data URI")))
         } else {
             Ok(percent_decode(data).into_bytes())
         };
@@ -311,7 +275,7 @@ fn percent_decode(s: &str) -> String {
     let mut out = Vec::with_capacity(b.len());
     let mut i = 0;
     while i < b.len() {
-        if b[i] == b'%' && i + 2 < b.len() + 0 && i + 2 <= b.len() - 1 {
+        if b[i] == b'%' && i + 2 < b.len() {
             let hex = std::str::from_utf8(&b[i + 1..i + 3]).ok();
             if let Some(v) = hex.and_then(|h| u8::from_str_radix(h, 16).ok()) {
                 out.push(v);
@@ -411,7 +375,6 @@ struct Ctx<'a> {
 #[derive(Clone, Copy)]
 struct Layout {
     component: json::accessor::ComponentType,
-    dims: usize,
     normalized: bool,
 }
 
@@ -504,9 +467,10 @@ impl<'a> Ctx<'a> {
             .get(view)
             .ok_or_else(|| self.err(format!("{what}: buffer view {view} does not exist")))?;
         let b = v.buffer.value();
-        let data = self.buffers.get(b).ok_or_else(|| {
-            self.err(format!("{what}: buffer view {view} uses buffer {b}, which does not exist"))
-        })?;
+        let data = self
+            .buffers
+            .get(b)
+            .ok_or_else(|| self.err(format!("{what}: buffer view {view} uses buffer {b}, which does not exist")))?;
         let vstart = v.byte_offset.map_or(0, |o| o.0);
         let vlen = v.byte_length.0;
         if vstart.checked_add(vlen).is_none_or(|e| e > data.len() as u64) {
@@ -520,9 +484,7 @@ impl<'a> Ctx<'a> {
             _ => elem,
         };
         if stride < elem {
-            return Err(self.err(format!(
-                "{what}: byteStride {stride} is smaller than the element size {elem}"
-            )));
+            return Err(self.err(format!("{what}: byteStride {stride} is smaller than the element size {elem}")));
         }
         if count > 0 {
             let span = (count - 1)
@@ -535,9 +497,7 @@ impl<'a> Ctx<'a> {
                 )));
             }
         } else if offset > vlen {
-            return Err(self.err(format!(
-                "{what}: byteOffset {offset} exceeds buffer view {view} ({vlen} bytes)"
-            )));
+            return Err(self.err(format!("{what}: byteOffset {offset} exceeds buffer view {view} ({vlen} bytes)")));
         }
         let start = (vstart + offset) as usize;
         Ok((&data[start..(vstart + vlen) as usize], stride))
@@ -547,23 +507,17 @@ impl<'a> Ctx<'a> {
     /// converted), sparse substitution applied. `dims` must match.
     fn read_floats(&self, index: usize, dims: &[usize], what: &str) -> Result<(Vec<f32>, usize), ImportError> {
         let what = format!("{what} (accessor {index})");
-        let acc = self
-            .root
-            .accessors
-            .get(index)
-            .ok_or_else(|| self.err(format!("{what} does not exist")))?;
+        let acc = self.root.accessors.get(index).ok_or_else(|| self.err(format!("{what} does not exist")))?;
         let (Checked::Valid(ty), Checked::Valid(ct)) = (acc.type_, acc.component_type) else {
             return Err(self.err(format!("{what}: invalid type or componentType")));
         };
         let d = ty.multiplicity();
-        if !dims.contains(&d) || matches!(ty, json::accessor::Type::Mat2 | json::accessor::Type::Mat3 | json::accessor::Type::Mat4) {
+        if !dims.contains(&d)
+            || matches!(ty, json::accessor::Type::Mat2 | json::accessor::Type::Mat3 | json::accessor::Type::Mat4)
+        {
             return Err(self.err(format!("{what}: type {} is not expected here", type_name(ty))));
         }
-        let layout = Layout {
-            component: ct.0,
-            dims: d,
-            normalized: acc.normalized,
-        };
+        let layout = Layout { component: ct.0, normalized: acc.normalized };
         let count = acc.count.0;
         let cs = layout.component_size();
         let elem = cs * d;
@@ -598,11 +552,7 @@ impl<'a> Ctx<'a> {
             let Checked::Valid(ict) = sp.indices.component_type else {
                 return Err(self.err(format!("{what}: invalid sparse index componentType")));
             };
-            let il = Layout {
-                component: ict.0,
-                dims: 1,
-                normalized: false,
-            };
+            let il = Layout { component: ict.0, normalized: false };
             let isz = il.component_size();
             let (ib, _) = self.view_range(
                 sp.indices.buffer_view.value(),
@@ -640,53 +590,34 @@ impl<'a> Ctx<'a> {
     /// Index accessor `index` as u32s.
     fn read_indices(&self, index: usize, what: &str) -> Result<Vec<u32>, ImportError> {
         let w = format!("{what} (accessor {index})");
-        let acc = self
-            .root
-            .accessors
-            .get(index)
-            .ok_or_else(|| self.err(format!("{w} does not exist")))?;
+        let acc = self.root.accessors.get(index).ok_or_else(|| self.err(format!("{w} does not exist")))?;
         let (Checked::Valid(ty), Checked::Valid(ct)) = (acc.type_, acc.component_type) else {
             return Err(self.err(format!("{w}: invalid type or componentType")));
         };
         use json::accessor::ComponentType::*;
         if ty != json::accessor::Type::Scalar || !matches!(ct.0, U8 | U16 | U32) {
-            return Err(self.err(format!(
-                "{w}: indices must be SCALAR unsigned bytes, shorts or ints"
-            )));
+            return Err(self.err(format!("{w}: indices must be SCALAR unsigned bytes, shorts or ints")));
         }
         if acc.sparse.is_some() || acc.buffer_view.is_none() {
             // Rare for indices; read as floats (exact below 2^24).
             let (f, _) = self.read_floats(index, &[1], what)?;
             return Ok(f.into_iter().map(|v| v as u32).collect());
         }
-        let layout = Layout {
-            component: ct.0,
-            dims: 1,
-            normalized: false,
-        };
+        let layout = Layout { component: ct.0, normalized: false };
         let cs = layout.component_size();
         let count = acc.count.0;
         let view = acc.buffer_view.map(|v| v.value()).unwrap_or(usize::MAX);
-        let (bytes, stride) =
-            self.view_range(view, acc.byte_offset.map_or(0, |o| o.0), count, cs, false, &w)?;
-        Ok((0..count as usize)
-            .filter_map(|i| layout.index(&bytes[i * stride..i * stride + cs]))
-            .collect())
+        let (bytes, stride) = self.view_range(view, acc.byte_offset.map_or(0, |o| o.0), count, cs, false, &w)?;
+        Ok((0..count as usize).filter_map(|i| layout.index(&bytes[i * stride..i * stride + cs])).collect())
     }
 
     fn traverse_scene(&mut self) -> Result<(), ImportError> {
         let roots: Vec<usize> = match scene_of(self.root) {
             Some(s) => {
-                let scene = self
-                    .root
-                    .scenes
-                    .get(s)
-                    .ok_or_else(|| self.err(format!("scene {s} does not exist")))?;
+                let scene = self.root.scenes.get(s).ok_or_else(|| self.err(format!("scene {s} does not exist")))?;
                 if self.root.scenes.len() > 1 {
-                    self.report.ignore(format!(
-                        "{} other scenes: only scene {s} is imported",
-                        self.root.scenes.len() - 1
-                    ));
+                    self.report
+                        .ignore(format!("{} other scenes: only scene {s} is imported", self.root.scenes.len() - 1));
                 }
                 scene.nodes.iter().map(|n| n.value()).collect()
             }
@@ -701,8 +632,7 @@ impl<'a> Ctx<'a> {
                     }
                 }
                 if !self.root.nodes.is_empty() {
-                    self.report
-                        .ignore("no scene in file: importing every root node");
+                    self.report.ignore("no scene in file: importing every root node");
                 }
                 (0..self.root.nodes.len()).filter(|&i| !child[i]).collect()
             }
@@ -712,10 +642,8 @@ impl<'a> Ctx<'a> {
             self.visit(n, Mat4::IDENTITY, &mut path)?;
         }
         if !self.root.animations.is_empty() {
-            self.report.ignore(format!(
-                "{} animations: not supported, the rest pose is imported",
-                self.root.animations.len()
-            ));
+            self.report
+                .ignore(format!("{} animations: not supported, the rest pose is imported", self.root.animations.len()));
         }
         Ok(())
     }
@@ -729,21 +657,18 @@ impl<'a> Ctx<'a> {
 
     fn visit(&mut self, index: usize, parent: Mat4, path: &mut Vec<usize>) -> Result<(), ImportError> {
         let root = self.root;
-        let node = root
-            .nodes
-            .get(index)
-            .ok_or_else(|| self.err(format!("node {index} does not exist")))?;
+        let node = root.nodes.get(index).ok_or_else(|| self.err(format!("node {index} does not exist")))?;
         if path.contains(&index) {
-            return Err(self.err(format!("{} is its own ancestor (a cycle in the node hierarchy)", self.node_label(index))));
+            return Err(
+                self.err(format!("{} is its own ancestor (a cycle in the node hierarchy)", self.node_label(index)))
+            );
         }
         if path.len() >= MAX_DEPTH {
             return Err(self.err(format!("the node hierarchy is deeper than {MAX_DEPTH}")));
         }
         self.visits += 1;
         if self.visits > MAX_NODE_VISITS {
-            return Err(self.err(format!(
-                "more than {MAX_NODE_VISITS} node instances (nodes shared by many parents)"
-            )));
+            return Err(self.err(format!("more than {MAX_NODE_VISITS} node instances (nodes shared by many parents)")));
         }
         let local = match node.matrix {
             Some(m) => Mat4::from_cols_array(&m),
@@ -761,17 +686,9 @@ impl<'a> Ctx<'a> {
             return Err(self.err(format!("{}: non-finite transform", self.node_label(index))));
         }
         if let Some(c) = node.camera {
-            self.cameras.push(CameraUse {
-                camera: c.value(),
-                node: index,
-                world,
-            });
+            self.cameras.push(CameraUse { camera: c.value(), node: index, world });
         }
-        if let Some(l) = node
-            .extensions
-            .as_ref()
-            .and_then(|e| e.khr_lights_punctual.as_ref())
-        {
+        if let Some(l) = node.extensions.as_ref().and_then(|e| e.khr_lights_punctual.as_ref()) {
             self.light(l.light.value(), index, world);
         }
         if let Some(m) = node.mesh {
@@ -799,10 +716,7 @@ impl<'a> Ctx<'a> {
             .and_then(|e| e.khr_lights_punctual.as_ref())
             .and_then(|k| k.lights.get(light))
         else {
-            self.report.ignore(format!(
-                "{}: light {light} does not exist",
-                self.node_label(node)
-            ));
+            self.report.ignore(format!("{}: light {light} does not exist", self.node_label(node)));
             return;
         };
         use json::extensions::scene::khr_lights_punctual::Type;
@@ -813,19 +727,11 @@ impl<'a> Ctx<'a> {
                 let (inner, outer) = l
                     .spot
                     .as_ref()
-                    .map_or((0.0, std::f32::consts::FRAC_PI_4), |s| {
-                        (s.inner_cone_angle, s.outer_cone_angle)
-                    });
-                PunctualLightKind::Spot {
-                    inner_cone_angle: inner,
-                    outer_cone_angle: outer,
-                }
+                    .map_or((0.0, std::f32::consts::FRAC_PI_4), |s| (s.inner_cone_angle, s.outer_cone_angle));
+                PunctualLightKind::Spot { inner_cone_angle: inner, outer_cone_angle: outer }
             }
             Checked::Invalid => {
-                self.report.ignore(format!(
-                    "{}: light {light} has an invalid type",
-                    self.node_label(node)
-                ));
+                self.report.ignore(format!("{}: light {light} has an invalid type", self.node_label(node)));
                 return;
             }
         };
@@ -841,15 +747,8 @@ impl<'a> Ctx<'a> {
         };
         let (what, unit) = match kind {
             PunctualLightKind::Point => ("point".to_string(), "cd"),
-            PunctualLightKind::Spot {
-                inner_cone_angle,
-                outer_cone_angle,
-            } => (
-                format!(
-                    "spot, cone {:.1}..{:.1} deg",
-                    inner_cone_angle.to_degrees(),
-                    outer_cone_angle.to_degrees()
-                ),
+            PunctualLightKind::Spot { inner_cone_angle, outer_cone_angle } => (
+                format!("spot, cone {:.1}..{:.1} deg", inner_cone_angle.to_degrees(), outer_cone_angle.to_degrees()),
                 "cd",
             ),
             PunctualLightKind::Directional => ("directional".to_string(), "lux"),
@@ -867,10 +766,7 @@ impl<'a> Ctx<'a> {
     /// Emit every primitive of mesh `mesh` transformed by `world`.
     fn instance(&mut self, mesh: usize, world: Mat4) -> Result<(), ImportError> {
         let root = self.root;
-        let m = root
-            .meshes
-            .get(mesh)
-            .ok_or_else(|| self.err(format!("mesh {mesh} does not exist")))?;
+        let m = root.meshes.get(mesh).ok_or_else(|| self.err(format!("mesh {mesh} does not exist")))?;
         let k = {
             let u = self.mesh_uses.entry(mesh).or_insert(0);
             *u += 1;
@@ -889,27 +785,23 @@ impl<'a> Ctx<'a> {
             };
             let Some(prim) = prim else { continue };
             self.triangles.take(prim.indices.len(), self.path)?;
-            let name = if k > 1 {
-                format!("{} (instance {k})", prim.name)
-            } else {
-                prim.name.clone()
-            };
+            let name = if k > 1 { format!("{} (instance {k})", prim.name) } else { prim.name.clone() };
             let normals = prim
                 .normals
                 .iter()
                 .map(|n| {
                     let t = normal_matrix * *n;
                     let t = t.normalize_or_zero();
-                    if t == Vec3::ZERO { Vec3::Y } else { t }
+                    if t == Vec3::ZERO {
+                        Vec3::Y
+                    } else {
+                        t
+                    }
                 })
                 .collect();
             self.scene.meshes.push(Mesh {
                 name,
-                positions: prim
-                    .positions
-                    .iter()
-                    .map(|p| world.transform_point3(*p))
-                    .collect(),
+                positions: prim.positions.iter().map(|p| world.transform_point3(*p)).collect(),
                 normals: Some(normals),
                 uvs: prim.uvs.clone(),
                 indices: if flip {
@@ -934,11 +826,7 @@ impl<'a> Ctx<'a> {
             None => format!("mesh {mesh}"),
         };
         let mesh_name = m.name.clone().unwrap_or_else(|| format!("mesh {mesh}"));
-        let name = if m.primitives.len() > 1 {
-            format!("{mesh_name} primitive {p}")
-        } else {
-            mesh_name
-        };
+        let name = if m.primitives.len() > 1 { format!("{mesh_name} primitive {p}") } else { mesh_name };
         let what = format!("{label} primitive {p}");
         let mode = match prim.mode {
             Checked::Valid(m) => m,
@@ -949,16 +837,14 @@ impl<'a> Ctx<'a> {
         };
         use json::mesh::Mode;
         if !matches!(mode, Mode::Triangles | Mode::TriangleStrip | Mode::TriangleFan) {
-            self.report
-                .ignore(format!("{what}: mode {} is not triangles", mode_name(mode)));
+            self.report.ignore(format!("{what}: mode {} is not triangles", mode_name(mode)));
             return Ok(None);
         }
         if prim.extensions.is_some() {
             // No primitive extension is read (Draco is refused up front).
         }
         if prim.targets.as_ref().is_some_and(|t| !t.is_empty()) {
-            self.report
-                .ignore(format!("{what}: morph targets ignored (the base shape is imported)"));
+            self.report.ignore(format!("{what}: morph targets ignored (the base shape is imported)"));
         }
         let mut position = None;
         let mut normal = None;
@@ -973,13 +859,9 @@ impl<'a> Ctx<'a> {
                     self.report.ignore(format!("{what}: TEXCOORD_{n} ignored (only TEXCOORD_0 is used)"))
                 }
                 Checked::Valid(Semantic::Tangents) => {}
-                Checked::Valid(Semantic::Colors(_)) => self
-                    .report
-                    .ignore(format!("{what}: vertex colours ignored")),
+                Checked::Valid(Semantic::Colors(_)) => self.report.ignore(format!("{what}: vertex colours ignored")),
                 Checked::Valid(_) => {}
-                Checked::Invalid => self
-                    .report
-                    .ignore(format!("{what}: an attribute with an unknown name ignored")),
+                Checked::Invalid => self.report.ignore(format!("{what}: an attribute with an unknown name ignored")),
             }
         }
         let Some(position) = position else {
@@ -996,35 +878,22 @@ impl<'a> Ctx<'a> {
         let mut indices: Vec<[u32; 3]> = match mode {
             Mode::Triangles => {
                 if raw.len() % 3 != 0 {
-                    self.report.ignore(format!(
-                        "{what}: {} trailing indices do not make a triangle, ignored",
-                        raw.len() % 3
-                    ));
+                    self.report
+                        .ignore(format!("{what}: {} trailing indices do not make a triangle, ignored", raw.len() % 3));
                 }
                 raw.chunks_exact(3).map(|t| [t[0], t[1], t[2]]).collect()
             }
             Mode::TriangleStrip => (0..raw.len().saturating_sub(2))
-                .map(|i| {
-                    if i % 2 == 0 {
-                        [raw[i], raw[i + 1], raw[i + 2]]
-                    } else {
-                        [raw[i + 1], raw[i], raw[i + 2]]
-                    }
-                })
+                .map(|i| if i % 2 == 0 { [raw[i], raw[i + 1], raw[i + 2]] } else { [raw[i + 1], raw[i], raw[i + 2]] })
                 .collect(),
-            _ => (1..raw.len().saturating_sub(1))
-                .map(|i| [raw[0], raw[i], raw[i + 1]])
-                .collect(),
+            _ => (1..raw.len().saturating_sub(1)).map(|i| [raw[0], raw[i], raw[i + 1]]).collect(),
         };
         if let Some(bad) = indices.iter().flatten().find(|&&i| i as usize >= n) {
-            self.report.ignore(format!(
-                "{what}: index {bad} is beyond the vertex count {n}; primitive dropped"
-            ));
+            self.report.ignore(format!("{what}: index {bad} is beyond the vertex count {n}; primitive dropped"));
             return Ok(None);
         }
         if mode != Mode::Triangles {
-            self.report
-                .import(format!("{what}: {} converted to triangles", mode_name(mode)));
+            self.report.import(format!("{what}: {} converted to triangles", mode_name(mode)));
         }
         // Drop nothing else: degenerate triangles are harmless.
         indices.shrink_to_fit();
@@ -1032,10 +901,7 @@ impl<'a> Ctx<'a> {
             Some(a) => {
                 let (v, _) = self.read_floats(a, &[3], &format!("{what} NORMAL"))?;
                 if v.len() / 3 != n {
-                    return Err(self.err(format!(
-                        "{what}: NORMAL has {} entries for {n} positions",
-                        v.len() / 3
-                    )));
+                    return Err(self.err(format!("{what}: NORMAL has {} entries for {n} positions", v.len() / 3)));
                 }
                 let v: Vec<Vec3> = v.chunks_exact(3).map(Vec3::from_slice).collect();
                 if v.iter().any(|n| !n.is_finite() || n.length_squared() < 1e-12) {
@@ -1048,8 +914,7 @@ impl<'a> Ctx<'a> {
                 }
             }
             None => {
-                self.report
-                    .import(format!("{what}: no normals, smooth normals computed"));
+                self.report.import(format!("{what}: no normals, smooth normals computed"));
                 smooth_normals(&positions, &indices)
             }
         };
@@ -1057,24 +922,14 @@ impl<'a> Ctx<'a> {
             Some(a) => {
                 let (v, _) = self.read_floats(a, &[2], &format!("{what} TEXCOORD_0"))?;
                 if v.len() / 2 != n {
-                    return Err(self.err(format!(
-                        "{what}: TEXCOORD_0 has {} entries for {n} positions",
-                        v.len() / 2
-                    )));
+                    return Err(self.err(format!("{what}: TEXCOORD_0 has {} entries for {n} positions", v.len() / 2)));
                 }
                 Some(v.chunks_exact(2).map(Vec2::from_slice).collect())
             }
             None => None,
         };
         let material = self.material(prim.material.map(|m| m.value()))?;
-        Ok(Some(LocalPrim {
-            name,
-            positions,
-            normals,
-            uvs,
-            indices,
-            material,
-        }))
+        Ok(Some(LocalPrim { name, positions, normals, uvs, indices, material }))
     }
 
     /// The scene material for glTF material `index` (None = the glTF
@@ -1087,10 +942,7 @@ impl<'a> Ctx<'a> {
         let default = json::Material::default();
         let (mat, label) = match index {
             Some(i) => {
-                let m = root
-                    .materials
-                    .get(i)
-                    .ok_or_else(|| self.err(format!("material {i} does not exist")))?;
+                let m = root.materials.get(i).ok_or_else(|| self.err(format!("material {i} does not exist")))?;
                 let label = match &m.name {
                     Some(n) => format!("material '{n}'"),
                     None => format!("material {i}"),
@@ -1107,16 +959,12 @@ impl<'a> Ctx<'a> {
         let pbr = &mat.pbr_metallic_roughness;
         let f = pbr.base_color_factor.0;
         let mut out = Material {
-            name: mat
-                .name
-                .clone()
-                .unwrap_or_else(|| index.map_or("default".into(), |i| format!("material {i}"))),
+            name: mat.name.clone().unwrap_or_else(|| index.map_or("default".into(), |i| format!("material {i}"))),
             base_color: Vec3::new(f[0], f[1], f[2]),
             ..Default::default()
         };
         if f[3] < 1.0 || !matches!(mat.alpha_mode, Checked::Valid(json::material::AlphaMode::Opaque)) {
-            self.report
-                .ignore(format!("{label}: alpha (mode and factor) ignored, imported opaque"));
+            self.report.ignore(format!("{label}: alpha (mode and factor) ignored, imported opaque"));
         }
         if let Some(t) = &pbr.base_color_texture {
             out.base_color_texture = self.colour_texture(t, &label, "baseColorTexture")?;
@@ -1135,19 +983,15 @@ impl<'a> Ctx<'a> {
         }
         out.roughness = roughness.clamp(0.0, 1.0);
         let ext = mat.extensions.as_ref();
-        let transmission = ext
-            .and_then(|e| e.transmission.as_ref())
-            .map_or(0.0, |t| t.transmission_factor.0);
+        let transmission = ext.and_then(|e| e.transmission.as_ref()).map_or(0.0, |t| t.transmission_factor.0);
         if ext.and_then(|e| e.transmission.as_ref()).is_some_and(|t| t.transmission_texture.is_some()) {
-            self.report
-                .ignore(format!("{label}: transmissionTexture ignored (the factor decides)"));
+            self.report.ignore(format!("{label}: transmissionTexture ignored (the factor decides)"));
         }
         let ior = ext.and_then(|e| e.ior.as_ref()).map(|i| i.ior.0);
         out.ior = match ior {
             Some(i) if i >= 1.0 && i.is_finite() => i,
             Some(i) => {
-                self.report
-                    .ignore(format!("{label}: ior {i} is not >= 1; 1.5 used"));
+                self.report.ignore(format!("{label}: ior {i} is not >= 1; 1.5 used"));
                 1.5
             }
             None => 1.5,
@@ -1159,9 +1003,7 @@ impl<'a> Ctx<'a> {
         } else {
             MaterialKind::Diffuse
         };
-        let strength = ext
-            .and_then(|e| e.emissive_strength.as_ref())
-            .map_or(1.0, |s| s.emissive_strength.0);
+        let strength = ext.and_then(|e| e.emissive_strength.as_ref()).map_or(1.0, |s| s.emissive_strength.0);
         out.emission = Vec3::from_array(mat.emissive_factor.0) * strength;
         if let Some(t) = &mat.emissive_texture {
             out.emission_texture = self.colour_texture(t, &label, "emissiveTexture")?;
@@ -1193,10 +1035,7 @@ impl<'a> Ctx<'a> {
         slot: &str,
     ) -> Result<Option<u32>, ImportError> {
         if info.tex_coord != 0 {
-            self.report.ignore(format!(
-                "{label}: {slot} uses TEXCOORD_{}; TEXCOORD_0 is used instead",
-                info.tex_coord
-            ));
+            self.report.ignore(format!("{label}: {slot} uses TEXCOORD_{}; TEXCOORD_0 is used instead", info.tex_coord));
         }
         let t = info.index.value();
         let Some(image) = self.root.textures.get(t).map(|t| t.source.value()) else {
@@ -1214,13 +1053,10 @@ impl<'a> Ctx<'a> {
                     .and_then(|i| i.name.clone().or_else(|| i.uri.clone().filter(|u| !u.starts_with("data:"))))
                     .unwrap_or_else(|| format!("image {image}"));
                 let id = self.scene.textures.len() as u32;
-                self.report.import(format!(
-                    "texture '{name}': {} x {}, sRGB",
-                    img.width, img.height
-                ));
-                let img = Rc::try_unwrap(img).unwrap_or_else(|rc| (*rc).clone());
+                self.report.import(format!("texture '{name}': {} x {}, sRGB", img.width, img.height));
                 // The decoded image now lives in the scene.
                 self.images.remove(&image);
+                let img = Rc::try_unwrap(img).unwrap_or_else(|rc| (*rc).clone());
                 self.scene.textures.push(img.into_texture(name, true));
                 Some(id)
             }
@@ -1234,10 +1070,8 @@ impl<'a> Ctx<'a> {
     /// in a format that cannot be decoded.
     fn texture_image(&mut self, t: usize, label: &str, slot: &str) -> Result<Option<Rc<Rgba8Image>>, ImportError> {
         let root = self.root;
-        let tex = root
-            .textures
-            .get(t)
-            .ok_or_else(|| self.err(format!("{label}: {slot}: texture {t} does not exist")))?;
+        let tex =
+            root.textures.get(t).ok_or_else(|| self.err(format!("{label}: {slot}: texture {t} does not exist")))?;
         let i = tex.source.value();
         if let Some(c) = self.images.get(&i) {
             return Ok(c.clone());
@@ -1251,17 +1085,10 @@ impl<'a> Ctx<'a> {
                 ..
             }) = self.scene.textures.get(id as usize)
             {
-                return Ok(Some(Rc::new(Rgba8Image {
-                    width: *width,
-                    height: *height,
-                    texels: texels.clone(),
-                })));
+                return Ok(Some(Rc::new(Rgba8Image { width: *width, height: *height, texels: texels.clone() })));
             }
         }
-        let img = root
-            .images
-            .get(i)
-            .ok_or_else(|| self.err(format!("{label}: {slot}: image {i} does not exist")))?;
+        let img = root.images.get(i).ok_or_else(|| self.err(format!("{label}: {slot}: image {i} does not exist")))?;
         let what = match &img.name {
             Some(n) => format!("image {i} '{n}'"),
             None => format!("image {i}"),
@@ -1269,7 +1096,10 @@ impl<'a> Ctx<'a> {
         let (bytes, origin): (Vec<u8>, std::path::PathBuf) = match (&img.buffer_view, &img.uri) {
             (Some(v), _) => {
                 let len = root.buffer_views.get(v.value()).map_or(0, |v| v.byte_length.0);
-                let (b, _) = self.view_range(v.value(), 0, len.min(1), len as usize, true, &what)?;
+                if len == 0 {
+                    return Err(self.err(format!("{what}: empty buffer view")));
+                }
+                let (b, _) = self.view_range(v.value(), 0, 1, len as usize, true, &what)?;
                 (b[..len as usize].to_vec(), self.path.to_path_buf())
             }
             (None, Some(uri)) => {
@@ -1284,9 +1114,7 @@ impl<'a> Ctx<'a> {
         };
         if sniff(&bytes).is_none() {
             let mime = img.mime_type.as_ref().map_or("unknown type", |m| m.0.as_str());
-            self.report.ignore(format!(
-                "{label}: {slot}: {what} ({mime}) is not PNG or JPEG, ignored"
-            ));
+            self.report.ignore(format!("{label}: {slot}: {what} ({mime}) is not PNG or JPEG, ignored"));
             self.images.insert(i, None);
             return Ok(None);
         }
@@ -1297,8 +1125,7 @@ impl<'a> Ctx<'a> {
 
     fn report_unused(&mut self) {
         if !self.root.skins.is_empty() {
-            self.report
-                .ignore(format!("{} skins: skinning is not supported", self.root.skins.len()));
+            self.report.ignore(format!("{} skins: skinning is not supported", self.root.skins.len()));
         }
     }
 
@@ -1324,8 +1151,7 @@ impl<'a> Ctx<'a> {
                 match found {
                     Some(f) => Some(f),
                     None => {
-                        let mut names: Vec<String> =
-                            self.cameras.iter().map(|u| self.camera_label(u.camera)).collect();
+                        let mut names: Vec<String> = self.cameras.iter().map(|u| self.camera_label(u.camera)).collect();
                         names.dedup();
                         return Err(ImportError::CameraNotFound {
                             path: self.path.to_path_buf(),
@@ -1340,33 +1166,27 @@ impl<'a> Ctx<'a> {
                 }
             }
             None => self.cameras.iter().position(|u| {
-                root.cameras
-                    .get(u.camera)
-                    .is_some_and(|c| matches!(c.type_, Checked::Valid(json::camera::Type::Perspective)) && c.perspective.is_some())
+                root.cameras.get(u.camera).is_some_and(|c| {
+                    matches!(c.type_, Checked::Valid(json::camera::Type::Perspective)) && c.perspective.is_some()
+                })
             }),
         };
         for u in &self.cameras {
             if let Some(c) = root.cameras.get(u.camera) {
                 if !matches!(c.type_, Checked::Valid(json::camera::Type::Perspective)) || c.perspective.is_none() {
-                    self.report.ignore(format!(
-                        "{}: only perspective cameras are supported",
-                        self.camera_label(u.camera)
-                    ));
+                    self.report
+                        .ignore(format!("{}: only perspective cameras are supported", self.camera_label(u.camera)));
                 }
             }
         }
         let Some(f) = chosen else { return Ok(None) };
         let u = &self.cameras[f];
         let label = self.camera_label(u.camera);
-        let c = root
-            .cameras
-            .get(u.camera)
-            .ok_or_else(|| self.err(format!("{label} does not exist")))?;
-        let Some(p) = c.perspective.as_ref().filter(|_| {
-            matches!(c.type_, Checked::Valid(json::camera::Type::Perspective))
-        }) else {
-            self.report
-                .ignore(format!("{label} is not a perspective camera: framing the bounding box"));
+        let c = root.cameras.get(u.camera).ok_or_else(|| self.err(format!("{label} does not exist")))?;
+        let Some(p) =
+            c.perspective.as_ref().filter(|_| matches!(c.type_, Checked::Valid(json::camera::Type::Perspective)))
+        else {
+            self.report.ignore(format!("{label} is not a perspective camera: framing the bounding box"));
             return Ok(None);
         };
         let vfov = p.yfov.to_degrees();
@@ -1383,11 +1203,7 @@ impl<'a> Ctx<'a> {
         self.report.import(format!(
             "{label} at {:?}, vertical fov {vfov:.3} deg{}",
             position.to_array(),
-            if others > 0 {
-                format!(" ({others} other camera instances not used)")
-            } else {
-                String::new()
-            }
+            if others > 0 { format!(" ({others} other camera instances not used)") } else { String::new() }
         ));
         Ok(Some((
             Camera {
@@ -1419,4 +1235,42 @@ fn aim(mut cam: Camera, meshes: &[Mesh]) -> Camera {
         cam.focus_distance = depth;
     }
     cam
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base64_and_percent_decoding() {
+        assert_eq!(base64_decode("aGVsbG8=").unwrap(), b"hello");
+        assert_eq!(base64_decode("aGVsbG8").unwrap(), b"hello");
+        assert_eq!(base64_decode("AAEC\n/w==").unwrap(), [0, 1, 2, 255]);
+        assert!(base64_decode("a@b").is_none());
+        assert!(base64_decode("aG=Vs").is_none());
+        assert_eq!(percent_decode("my%20file.png"), "my file.png");
+        assert_eq!(percent_decode("100%"), "100%");
+        assert_eq!(percent_decode("%zz%4"), "%zz%4");
+    }
+
+    #[test]
+    fn glb_chunks_are_bounds_checked() {
+        let p = Path::new("t.glb");
+        let mut g = b"glTF".to_vec();
+        g.extend_from_slice(&2u32.to_le_bytes());
+        g.extend_from_slice(&28u32.to_le_bytes());
+        g.extend_from_slice(&8u32.to_le_bytes());
+        g.extend_from_slice(b"JSON");
+        g.extend_from_slice(b"{}      ");
+        let (j, b) = split_glb(&g, p).unwrap();
+        assert_eq!(j, b"{}      ");
+        assert!(b.is_none());
+        let mut bad = g.clone();
+        bad[12..16].copy_from_slice(&9u32.to_le_bytes());
+        assert!(split_glb(&bad, p).is_err());
+        let mut bad = g.clone();
+        bad[8..12].copy_from_slice(&3u32.to_le_bytes());
+        assert!(split_glb(&bad, p).is_err());
+        assert!(split_glb(&g[..20], p).is_err());
+    }
 }

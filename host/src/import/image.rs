@@ -185,7 +185,10 @@ fn decode_jpeg(bytes: &[u8], path: &Path, what: &str, limits: &mut Limits) -> Re
     let raw = decoder.decode().map_err(bad)?;
     let (w, h) =
         decoder.dimensions().ok_or_else(|| ImportError::malformed(path, format!("{what}: JPEG: no frame header")))?;
-    if raw.len() != w * h * 4 {
+    // Greyscale images come out as one channel whatever was asked for.
+    let n = w * h;
+    let channels = if n > 0 && raw.len() % n == 0 { raw.len() / n } else { 0 };
+    if !(1..=4).contains(&channels) {
         return Err(ImportError::malformed(
             path,
             format!("{what}: JPEG: {} bytes decoded for {w} x {h} texels", raw.len()),
@@ -194,7 +197,15 @@ fn decode_jpeg(bytes: &[u8], path: &Path, what: &str, limits: &mut Limits) -> Re
     Ok(Rgba8Image {
         width: w as u32,
         height: h as u32,
-        texels: raw.chunks_exact(4).map(|p| [p[0], p[1], p[2], p[3]]).collect(),
+        texels: raw
+            .chunks_exact(channels)
+            .map(|p| match channels {
+                1 => [p[0], p[0], p[0], 255],
+                2 => [p[0], p[0], p[0], p[1]],
+                3 => [p[0], p[1], p[2], 255],
+                _ => [p[0], p[1], p[2], p[3]],
+            })
+            .collect(),
     })
 }
 
@@ -420,4 +431,91 @@ pub fn read_exr(path: &Path, limits: &mut Limits) -> Result<Texture, ImportError
         height: h as u32,
         data: TextureData::RgbaF32(layer.channel_data.pixels),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rgbe_decodes_as_radiance_does() {
+        assert_eq!(rgbe_to_rgba([0, 0, 0, 0]), [0.0, 0.0, 0.0, 1.0]);
+        // 128 * 2^(129 - 136) = 1, plus half a step.
+        let v = rgbe_to_rgba([128, 64, 0, 129]);
+        assert_eq!(v, [128.5 / 128.0, 64.5 / 128.0, 0.5 / 128.0, 1.0]);
+    }
+
+    #[test]
+    fn scanlines_reject_overruns_and_truncation() {
+        let mut scan = vec![[0u8; 4]; 8];
+        // New-style header, then a run longer than the line.
+        let data = [2, 2, 0, 8, 128 + 9, 7];
+        assert!(read_rgbe_scanline(&data, &mut 0, &mut scan).is_err());
+        let data = [2, 2, 0, 8, 128 + 8];
+        assert!(read_rgbe_scanline(&data, &mut 0, &mut scan).is_err());
+        // Flat, with an old-style run of the previous pixel.
+        let mut scan = vec![[0u8; 4]; 4];
+        let data = [9, 8, 7, 130, 1, 1, 1, 3];
+        read_rgbe_scanline(&data, &mut 0, &mut scan).unwrap();
+        assert!(scan.iter().all(|p| *p == [9, 8, 7, 130]));
+        let data = [1, 1, 1, 3];
+        assert!(read_rgbe_scanline(&data, &mut 0, &mut scan).is_err());
+    }
+
+    #[test]
+    fn jpeg_frame_size_walks_markers() {
+        let mut j = vec![0xFF, 0xD8, 0xFF, 0xE0, 0, 4, 0, 0];
+        j.extend_from_slice(&[0xFF, 0xC0, 0, 11, 8, 0x01, 0x00, 0x02, 0x00, 3]);
+        assert_eq!(jpeg_frame_size(&j), Some((512, 256)));
+        assert_eq!(jpeg_frame_size(&j[..12]), None);
+    }
+
+    #[test]
+    fn limits_check_size_then_budget() {
+        let mut l = Limits { max_size: 16, budget: 1000, left: 1000 };
+        let p = Path::new("x.png");
+        assert!(matches!(l.claim(17, 1, 4, p, "i"), Err(ImportError::ImageTooLarge { .. })));
+        l.claim(10, 10, 4, p, "i").unwrap();
+        assert_eq!(l.left, 600);
+        assert!(matches!(l.claim(16, 16, 4, p, "i"), Err(ImportError::MemoryBudget { .. })));
+        assert!(l.claim(0, 4, 4, p, "i").is_err());
+    }
+
+    /// A hand-made baseline JPEG: one 8 x 8 grey block (DC 0 -> 128).
+    fn grey_jpeg() -> Vec<u8> {
+        let mut j = vec![0xFF, 0xD8];
+        // DQT: table 0, all ones.
+        j.extend_from_slice(&[0xFF, 0xDB, 0, 67, 0]);
+        j.extend_from_slice(&[1; 64]);
+        // SOF0: 8 bit, 8 x 8, one component (id 1, 1x1, table 0).
+        j.extend_from_slice(&[0xFF, 0xC0, 0, 11, 8, 0, 8, 0, 8, 1, 1, 0x11, 0]);
+        // DHT: DC table 0 and AC table 0, one code of length 1 for symbol 0.
+        for class in [0x00, 0x10] {
+            j.extend_from_slice(&[0xFF, 0xC4, 0, 20, class, 1]);
+            j.extend_from_slice(&[0; 15]);
+            j.push(0);
+        }
+        // SOS, then DC category 0 ('0') and EOB ('0'), padded with ones.
+        j.extend_from_slice(&[0xFF, 0xDA, 0, 8, 1, 1, 0x00, 0, 63, 0]);
+        j.extend_from_slice(&[0x3F, 0xFF, 0xD9]);
+        j
+    }
+
+    #[test]
+    fn jpeg_decodes_to_rgba() {
+        let mut l = Limits { max_size: 16, budget: 1 << 20, left: 1 << 20 };
+        let img = decode_ldr(&grey_jpeg(), Path::new("g.jpg"), "image", &mut l).unwrap();
+        assert_eq!((img.width, img.height), (8, 8));
+        for t in &img.texels {
+            assert!(t[0].abs_diff(128) <= 1 && t[0] == t[1] && t[1] == t[2], "{t:?}");
+            assert_eq!(t[3], 255);
+        }
+        assert_eq!(l.left, (1 << 20) - 256);
+        // Over the size limit: refused from the frame header.
+        l.max_size = 4;
+        assert!(matches!(
+            decode_ldr(&grey_jpeg(), Path::new("g.jpg"), "image", &mut l),
+            Err(ImportError::ImageTooLarge { width: 8, .. })
+        ));
+    }
 }
