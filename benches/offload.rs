@@ -46,12 +46,20 @@ fn main() {
 
     // Arena transfer.
     let (res, detail) = if quick { (128, 0.2) } else { (256, 1.0) };
-    let (kd, _) = build(&builtin::tatra::tatra(detail), &KernelSettings { width: res, height: res, ..Default::default() }).unwrap();
+    let (kd, _) =
+        build(&builtin::tatra::tatra(detail), &KernelSettings { width: res, height: res, ..Default::default() })
+            .unwrap();
     let arena = encode(&kd.view());
     drop(kd);
     let bytes = arena.as_bytes();
     let runs = if quick { 2 } else { 5 };
-    let mut cop = Coprocessor::spawn(&CoprocessorConfig { program: program.clone(), cores: cores.clone(), threads: 2, name: "mic0".into() }).unwrap();
+    let mut cop = Coprocessor::spawn(&CoprocessorConfig {
+        program: program.clone(),
+        cores: cores.clone(),
+        threads: 2,
+        name: "mic0".into(),
+    })
+    .unwrap();
     let (mut memcpy_s, mut copy_s, mut alloc_s) = (vec![], vec![], vec![]);
     for _ in 0..runs {
         let t = Instant::now();

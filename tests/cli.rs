@@ -159,8 +159,20 @@ fn mic_device_from_the_command_line_matches_omp_bit_for_bit() {
     let (mic, omp) = (dir.path().join("mic.exr"), dir.path().join("omp.exr"));
     for (device, out) in [("mic:2", &mic), ("omp:2", &omp)] {
         let o = phitrace(&[
-            "render", "builtin:cornell", "--res", "40x30", "--samples", "3", "--device", device, "--tile", "16",
-            "--coprocessor-threads", "3", "-o", out.to_str().unwrap(),
+            "render",
+            "builtin:cornell",
+            "--res",
+            "40x30",
+            "--samples",
+            "3",
+            "--device",
+            device,
+            "--tile",
+            "16",
+            "--coprocessor-threads",
+            "3",
+            "-o",
+            out.to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{device}: {}", stderr(&o));
         if device.starts_with("mic") {

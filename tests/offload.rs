@@ -24,7 +24,11 @@ fn cornell_arena(w: u32, h: u32, bounces: u32) -> ArenaBuf {
 /// The Phitrace segments `pid` holds: memfds it has open or mapped.
 fn segments_of(pid: u32) -> Vec<String> {
     let mut found: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
-        .map(|dir| dir.filter_map(|e| std::fs::read_link(e.ok()?.path()).ok()).map(|l| l.to_string_lossy().into_owned()).collect())
+        .map(|dir| {
+            dir.filter_map(|e| std::fs::read_link(e.ok()?.path()).ok())
+                .map(|l| l.to_string_lossy().into_owned())
+                .collect()
+        })
         .unwrap_or_default();
     found.extend(std::fs::read_to_string(format!("/proc/{pid}/maps")).unwrap_or_default().lines().map(str::to_string));
     let mut names: Vec<String> = found
@@ -60,7 +64,8 @@ fn alloc_copies_once_and_tiles_run_without_copies() {
     let after_alloc = cop.counters();
     assert_eq!(after_alloc.alloc_bytes, arena.len() as u64);
     let kg = decode(arena.as_bytes()).unwrap();
-    let tiles = [Tile { x: 0, y: 0, w: 16, h: 12 }, Tile { x: 16, y: 0, w: 16, h: 12 }, Tile { x: 5, y: 12, w: 20, h: 12 }];
+    let tiles =
+        [Tile { x: 0, y: 0, w: 16, h: 12 }, Tile { x: 16, y: 0, w: 16, h: 12 }, Tile { x: 5, y: 12, w: 20, h: 12 }];
     // Several tickets in flight at once; collect them out of order.
     let tickets: Vec<_> = tiles.iter().map(|t| cop.path_trace(*t, 0, 5).unwrap()).collect();
     assert_eq!(cop.pending(), 3);
@@ -118,7 +123,9 @@ fn free_releases_the_segments_on_both_sides() {
     cop.free_kg().unwrap();
     assert!(segments_of(pid).is_empty(), "coprocessor still holds {:?}", segments_of(pid));
     assert!(!cop.is_allocated());
-    let shm: Vec<_> = std::fs::read_dir("/dev/shm").map(|d| d.filter_map(|e| e.ok()).map(|e| e.file_name()).collect()).unwrap_or_default();
+    let shm: Vec<_> = std::fs::read_dir("/dev/shm")
+        .map(|d| d.filter_map(|e| e.ok()).map(|e| e.file_name()).collect())
+        .unwrap_or_default();
     assert!(shm.iter().all(|n| !n.to_string_lossy().contains("phitrace")), "{shm:?}");
     let e = cop.path_trace(Tile { x: 0, y: 0, w: 4, h: 4 }, 0, 1).unwrap_err();
     assert!(matches!(e, OffloadError::NotAllocated { .. }), "{e}");
@@ -150,7 +157,10 @@ fn corrupted_arenas_are_refused_and_never_rendered() {
     // The coprocessor is still serving and takes a good arena.
     cop.alloc_kg(arena.as_bytes()).unwrap();
     let t = cop.path_trace(Tile { x: 0, y: 0, w: 16, h: 16 }, 0, 2).unwrap();
-    assert_eq!(cop.wait(t).unwrap(), render_tile(&decode(arena.as_bytes()).unwrap(), &Tile { x: 0, y: 0, w: 16, h: 16 }, 0, 2));
+    assert_eq!(
+        cop.wait(t).unwrap(),
+        render_tile(&decode(arena.as_bytes()).unwrap(), &Tile { x: 0, y: 0, w: 16, h: 16 }, 0, 2)
+    );
 }
 
 #[test]

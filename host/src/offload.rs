@@ -140,6 +140,10 @@ impl Coprocessor {
             program: config.program.display().to_string(),
             source,
         })?;
+        // Reads wake every 100 ms to check that the child is still alive.
+        channel
+            .set_read_timeout(Some(Duration::from_millis(100)))
+            .map_err(|source| OffloadError::Memory { name: name.clone(), source })?;
         let mut cop = Coprocessor {
             name,
             child: Some(child),
@@ -229,7 +233,6 @@ impl Coprocessor {
     /// The next message, noticing within `poll` of it that the child died.
     fn recv_reply(&mut self, limit: Duration, during: &str) -> Result<Message, OffloadError> {
         let deadline = Instant::now() + limit;
-        let _ = self.channel.set_read_timeout(Some(Duration::from_millis(100)));
         loop {
             match self.channel.recv() {
                 Ok(Some(m)) => return Ok(m),
