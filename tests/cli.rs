@@ -106,7 +106,7 @@ fn exr_matches_the_library_render_bit_for_bit() {
         tile: (5, 5),
         subtile: (2, 2),
         passes: 3,
-        pin: false,
+        pin: phitrace::render::Pin::Off,
         ..phitrace::render::RenderOptions::new("omp:1".parse().unwrap(), 3)
     };
     let (film, _) = phitrace::render::render(arena.as_bytes(), &opts, &Default::default()).unwrap();

@@ -512,8 +512,11 @@ fn punctual_lights_are_reported_with_their_units() {
         "scenes":[{{"nodes":[0,1,2,3]}}]"#
     );
     let p = b.write(dir.path(), "lights", &rest);
-    let (_, report) = load(&p);
+    let (scene, report) = load(&p);
     assert_eq!(report.lights.len(), 3);
+    assert_eq!(scene.lights.len(), 3);
+    assert_eq!(scene.lights[0].intensity, 20.0);
+    assert!(matches!(scene.lights[2].kind, phitrace::scene::LightKind::Spot { inner_cone_angle, .. } if inner_cone_angle == 0.1));
     let bulb = &report.lights[0];
     assert_eq!(bulb.kind, PunctualLightKind::Point);
     assert_eq!(bulb.intensity, 20.0);
@@ -524,8 +527,9 @@ fn punctual_lights_are_reported_with_their_units() {
         report.lights[2].kind,
         PunctualLightKind::Spot { outer_cone_angle, .. } if outer_cone_angle == 0.5
     ));
-    assert!(report.ignored.iter().any(|l| l.contains("'bulb'") && l.contains("20 cd")));
-    assert!(report.ignored.iter().any(|l| l.contains("'sun'") && l.contains("3 lux")));
+    assert!(report.imported.iter().any(|l| l.contains("'bulb'") && l.contains("20 cd")));
+    assert!(report.imported.iter().any(|l| l.contains("'sun'") && l.contains("3 lux")));
+    assert!(!report.ignored.iter().any(|l| l.contains("light")), "{:?}", report.ignored);
 }
 
 // ------------------------------------------------------ environment maps

@@ -2,9 +2,10 @@
 //! textures, light selection and environment importance tables, the Sobol
 //! table. The one place import-side data becomes kernel data, in dependency
 //! order: geometry, BVH (which fixes the triangle order), lights (which refer
-//! to triangles in that order), environment, camera and integrator.
+//! to triangles in that order), environment, punctual lights, camera and
+//! integrator.
 
-use crate::scene::{Camera, Environment, MaterialKind, Scene, TextureData};
+use crate::scene::{unit_normal, Camera, Environment, Light, LightKind, MaterialKind, Scene, TextureData};
 use crate::sobol_table;
 use glam::{Vec3, Vec3A};
 use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
@@ -52,6 +53,8 @@ pub enum BuildError {
     Camera(&'static str),
     #[error("environment: {0}")]
     Environment(String),
+    #[error("light '{name}': {what}")]
+    Light { name: String, what: String },
     #[error("BVH: {0}")]
     Bvh(String),
     #[error(transparent)]
@@ -63,6 +66,8 @@ pub enum BuildError {
 pub struct BuildStats {
     pub triangles: usize,
     pub emissive_triangles: usize,
+    /// Punctual lights (point, spot, directional) that carry light.
+    pub punctual_lights: usize,
     pub bvh_nodes: usize,
     pub bvh_seconds: f64,
     pub total_seconds: f64,
@@ -166,7 +171,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
                 kd.tri_lights = vec![NONE; kd.triangles.len()];
             }
             kd.tri_lights[i] = kd.lights.len() as u32;
-            kd.lights.push(KLight { kind: light_kind::TRIANGLE, index: i as u32, pmf: 0.0, pad: 0 });
+            kd.lights.push(KLight { kind: light_kind::TRIANGLE, index: i as u32, ..Default::default() });
             weights.push(power);
         }
     }
@@ -175,8 +180,15 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     let env_power = build_environment(scene, &mut kd, &texture_average, radius)?;
     if env_power > 0.0 {
         kd.environment[0].light = kd.lights.len() as u32;
-        kd.lights.push(KLight { kind: light_kind::ENVIRONMENT, index: 0, pmf: 0.0, pad: 0 });
+        kd.lights.push(KLight { kind: light_kind::ENVIRONMENT, index: 0, ..Default::default() });
         weights.push(env_power);
+    }
+    for light in &scene.lights {
+        if let Some((k, power)) = punctual_light(light, radius)? {
+            kd.lights.push(k);
+            weights.push(power);
+            stats.punctual_lights += 1;
+        }
     }
     let total_power: f32 = weights.iter().sum();
     if !weights.is_empty() {
@@ -200,6 +212,62 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     kd.sobol_directions = directions;
     stats.total_seconds = start.elapsed().as_secs_f64();
     Ok((kd, stats))
+}
+
+/// A punctual light's kernel form and its power for light selection, or
+/// `None` when it carries no light (black or zero intensity, a spot whose
+/// outer cone is empty). Power: 4 pi I for a point light, the outer cone's
+/// solid angle 2 pi (1 - cos outer) times I for a spot, pi r^2 E for a
+/// directional light over the scene's bounding sphere of radius r
+/// (luminance of colour times intensity in each case).
+fn punctual_light(l: &Light, radius: f32) -> Result<Option<(KLight, f32)>, BuildError> {
+    let err = |what: String| BuildError::Light { name: l.name.clone(), what };
+    if !(l.color.is_finite() && l.color.min_element() >= 0.0) {
+        return Err(err(format!("colour {} must be finite and non-negative", l.color)));
+    }
+    if !(l.intensity.is_finite() && l.intensity >= 0.0) {
+        return Err(err(format!("intensity {} must be finite and non-negative", l.intensity)));
+    }
+    if !l.position.is_finite() {
+        return Err(err(format!("position {} is not finite", l.position)));
+    }
+    let mut k = KLight {
+        position: l.position.to_array(),
+        intensity: (l.color * l.intensity).to_array(),
+        ..Default::default()
+    };
+    let directed = !matches!(l.kind, LightKind::Point);
+    if directed {
+        let d = l.direction.normalize_or_zero();
+        if !(d.is_finite() && d != Vec3::ZERO) {
+            return Err(err(format!("direction {} is zero or not finite", l.direction)));
+        }
+        k.direction = d.to_array();
+    }
+    let i = luminance(l.color * l.intensity);
+    let pi = std::f32::consts::PI;
+    let power = match l.kind {
+        LightKind::Point => {
+            k.kind = light_kind::POINT;
+            4.0 * pi * i
+        }
+        LightKind::Spot { inner_cone_angle: inner, outer_cone_angle: outer } => {
+            if !(inner.is_finite() && outer.is_finite() && inner >= 0.0 && inner <= outer && outer <= pi) {
+                return Err(err(format!(
+                    "spot cone angles {inner} (inner) and {outer} (outer) radians must satisfy 0 <= inner <= outer <= pi"
+                )));
+            }
+            k.kind = light_kind::SPOT;
+            k.cos_inner = inner.cos();
+            k.cos_outer = outer.cos().min(k.cos_inner);
+            2.0 * pi * (1.0 - k.cos_outer) * i
+        }
+        LightKind::Directional => {
+            k.kind = light_kind::DIRECTIONAL;
+            pi * radius * radius * i
+        }
+    };
+    Ok((power > 0.0 && power.is_finite()).then_some((k, power)))
 }
 
 /// Append one mesh's triangles and per-vertex data.
@@ -253,7 +321,7 @@ fn add_mesh(
     let base = kd.normals.len() as u32;
     if !flat {
         let normals = mesh.normals.as_ref().unwrap();
-        kd.normals.extend(normals.iter().map(|n| n.normalize_or_zero().to_array()));
+        kd.normals.extend(normals.iter().map(|&n| unit_normal(n).to_array()));
         match &mesh.uvs {
             Some(uv) => kd.uvs.extend(uv.iter().map(|t| t.to_array())),
             None => kd.uvs.extend(std::iter::repeat_n([0.0; 2], nv)),
@@ -263,7 +331,7 @@ fn add_mesh(
         let [a, b, c] = idx.map(|i| mesh.positions[i as usize]);
         let (e1, e2) = (b - a, c - a);
         let v = if flat {
-            let n = e1.cross(e2).normalize_or_zero();
+            let n = unit_normal(e1.cross(e2));
             let first = kd.normals.len() as u32;
             for &i in idx {
                 kd.normals.push(n.to_array());

@@ -1,13 +1,18 @@
-//! Device specs: which host devices render, with how many threads.
+//! Device specs: which devices render, with how many threads.
+//!
+//! A spec is one or more parts joined with `+`; every part's controllers
+//! take tiles from one shared queue at the same time.
 //!
 //! - `cpu:N`: N threads, each renders whole tiles (Cycles' original device).
 //! - `omp:N`: one controller renders one tile at a time, its sub-tiles taken
 //!   dynamically by N threads (`schedule(dynamic, 1)`).
 //! - `omp:NxM`: M such controllers at once (the paper's OMP8CPU2 is `omp:8x2`).
-//! - `mic`, `mic:K`: every tile on K coprocessor processes, each driven by
-//!   its own host controller thread (the paper's MIC column).
+//! - `mic`, `mic:K`: every tile it takes on one of K coprocessor processes,
+//!   each driven by its own host controller thread (the paper's MIC column).
 //!
-//! The paper's names `CPU<n>`, `OMP<n>`, `OMP<n>CPU<m>` and `MIC` are aliases.
+//! So the paper's OMP15MIC is `omp:15+mic` and OMP8CPU2MIC is `omp:8x2+mic`.
+//! The paper's names `CPU<n>`, `OMP<n>`, `OMP<n>CPU<m>`, `MIC`, `OMP<n>MIC`
+//! and `OMP<n>CPU<m>MIC` are aliases.
 
 use std::fmt;
 use thiserror::Error;
@@ -17,58 +22,98 @@ pub const MAX_THREADS: u32 = 4096;
 /// Most coprocessor processes one spec may ask for.
 pub const MAX_COPROCESSORS: u32 = 64;
 
+/// One part of a spec.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum DeviceSpec {
+pub enum Device {
     Cpu { threads: u32 },
     Omp { threads: u32, controllers: u32 },
     Mic { count: u32 },
 }
 
+/// A whole device spec: its parts, in the order given.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DeviceSpec {
+    pub parts: Vec<Device>,
+}
+
 #[derive(Debug, Error, PartialEq, Eq)]
 pub enum DeviceSpecError {
-    #[error("device spec '{0}' is not understood; expected cpu:N, omp:N, omp:NxM, mic or mic:K (or CPU16, OMP16, OMP8CPU2, MIC)")]
+    #[error(
+        "device spec '{0}' is not understood; expected parts cpu:N, omp:N, omp:NxM, mic or mic:K joined with '+' \
+         (or the paper's names CPU16, OMP16, OMP8CPU2, MIC, OMP15MIC, OMP8CPU2MIC)"
+    )]
     Syntax(String),
-    #[error("device spec '{0}': thread and controller counts must be at least 1")]
+    #[error("device spec '{0}': thread, controller and coprocessor counts must be at least 1")]
     Zero(String),
     #[error("device spec '{spec}' asks for {threads} threads; at most {MAX_THREADS} are allowed")]
     TooMany { spec: String, threads: u64 },
     #[error("device spec '{spec}' asks for {count} coprocessors; at most {MAX_COPROCESSORS} are allowed")]
     TooManyCoprocessors { spec: String, count: u32 },
-    #[error("device spec '{0}': combining devices with '+' (hybrid rendering) is not available yet")]
-    Unavailable(String),
 }
 
-impl DeviceSpec {
-    /// Host threads rendering (a coprocessor's controller thread only waits).
-    pub fn threads(&self) -> u32 {
+impl Device {
+    /// Host threads that render (a coprocessor's controller thread only waits).
+    pub fn host_threads(&self) -> u32 {
         match *self {
-            DeviceSpec::Cpu { threads } => threads,
-            DeviceSpec::Omp { threads, controllers } => threads * controllers,
-            DeviceSpec::Mic { .. } => 0,
+            Device::Cpu { threads } => threads,
+            Device::Omp { threads, controllers } => threads * controllers,
+            Device::Mic { .. } => 0,
         }
     }
 
-    /// The paper's name of this configuration, e.g. `OMP8CPU2`.
-    pub fn paper_name(&self) -> String {
+    fn paper_name(&self) -> String {
         match *self {
-            DeviceSpec::Cpu { threads } => format!("CPU{threads}"),
-            DeviceSpec::Omp { threads, controllers: 1 } => format!("OMP{threads}"),
-            DeviceSpec::Omp { threads, controllers } => format!("OMP{threads}CPU{controllers}"),
-            DeviceSpec::Mic { count: 1 } => "MIC".into(),
-            DeviceSpec::Mic { count } => format!("MIC{count}"),
+            Device::Cpu { threads } => format!("CPU{threads}"),
+            Device::Omp { threads, controllers: 1 } => format!("OMP{threads}"),
+            Device::Omp { threads, controllers } => format!("OMP{threads}CPU{controllers}"),
+            Device::Mic { count: 1 } => "MIC".into(),
+            Device::Mic { count } => format!("MIC{count}"),
         }
+    }
+}
+
+impl fmt::Display for Device {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            Device::Cpu { threads } => write!(f, "cpu:{threads}"),
+            Device::Omp { threads, controllers: 1 } => write!(f, "omp:{threads}"),
+            Device::Omp { threads, controllers } => write!(f, "omp:{threads}x{controllers}"),
+            Device::Mic { count: 1 } => write!(f, "mic"),
+            Device::Mic { count } => write!(f, "mic:{count}"),
+        }
+    }
+}
+
+impl DeviceSpec {
+    pub fn single(device: Device) -> DeviceSpec {
+        DeviceSpec { parts: vec![device] }
+    }
+
+    /// Host threads rendering, over all parts.
+    pub fn threads(&self) -> u32 {
+        self.parts.iter().map(Device::host_threads).sum()
+    }
+
+    /// Coprocessor processes, over all parts.
+    pub fn coprocessors(&self) -> u32 {
+        self.parts.iter().map(|d| if let Device::Mic { count } = d { *count } else { 0 }).sum()
+    }
+
+    /// The paper's name of this configuration, e.g. `OMP8CPU2MIC`.
+    pub fn paper_name(&self) -> String {
+        self.parts.iter().map(Device::paper_name).collect()
     }
 }
 
 impl fmt::Display for DeviceSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match *self {
-            DeviceSpec::Cpu { threads } => write!(f, "cpu:{threads}"),
-            DeviceSpec::Omp { threads, controllers: 1 } => write!(f, "omp:{threads}"),
-            DeviceSpec::Omp { threads, controllers } => write!(f, "omp:{threads}x{controllers}"),
-            DeviceSpec::Mic { count: 1 } => write!(f, "mic"),
-            DeviceSpec::Mic { count } => write!(f, "mic:{count}"),
+        for (i, d) in self.parts.iter().enumerate() {
+            if i > 0 {
+                f.write_str("+")?;
+            }
+            write!(f, "{d}")?;
         }
+        Ok(())
     }
 }
 
@@ -86,45 +131,88 @@ fn number(s: &str, spec: &str) -> Result<u32, DeviceSpecError> {
     Ok(n as u32)
 }
 
+/// Split a paper alias (`OMP8CPU2MIC`) into the parts it names.
+fn paper_parts(lower: &str) -> Option<Vec<String>> {
+    let mut rest = lower;
+    let mut parts = Vec::new();
+    while !rest.is_empty() {
+        let digits = |s: &str| s.bytes().take_while(u8::is_ascii_digit).count();
+        if let Some(r) = rest.strip_prefix("omp") {
+            let n = digits(r);
+            let (threads, r) = r.split_at(n);
+            if let Some(r2) = r.strip_prefix("cpu") {
+                let m = digits(r2);
+                let (controllers, r3) = r2.split_at(m);
+                parts.push(format!("omp:{threads}x{controllers}"));
+                rest = r3;
+            } else {
+                parts.push(format!("omp:{threads}"));
+                rest = r;
+            }
+        } else if let Some(r) = rest.strip_prefix("cpu") {
+            let n = digits(r);
+            parts.push(format!("cpu:{}", &r[..n]));
+            rest = &r[n..];
+        } else if let Some(r) = rest.strip_prefix("mic") {
+            let n = digits(r);
+            parts.push(if n == 0 { "mic".into() } else { format!("mic:{}", &r[..n]) });
+            rest = &r[n..];
+        } else {
+            return None;
+        }
+    }
+    Some(parts)
+}
+
+fn parse_part(part: &str, spec: &str) -> Result<Device, DeviceSpecError> {
+    if part == "mic" {
+        Ok(Device::Mic { count: 1 })
+    } else if let Some(k) = part.strip_prefix("mic:") {
+        let count = number(k, spec)?;
+        if count > MAX_COPROCESSORS {
+            return Err(DeviceSpecError::TooManyCoprocessors { spec: spec.into(), count });
+        }
+        Ok(Device::Mic { count })
+    } else if let Some(n) = part.strip_prefix("cpu:") {
+        Ok(Device::Cpu { threads: number(n, spec)? })
+    } else if let Some(rest) = part.strip_prefix("omp:") {
+        match rest.split_once('x') {
+            Some((n, m)) => Ok(Device::Omp { threads: number(n, spec)?, controllers: number(m, spec)? }),
+            None => Ok(Device::Omp { threads: number(rest, spec)?, controllers: 1 }),
+        }
+    } else {
+        Err(DeviceSpecError::Syntax(spec.into()))
+    }
+}
+
 impl std::str::FromStr for DeviceSpec {
     type Err = DeviceSpecError;
 
     fn from_str(spec: &str) -> Result<Self, Self::Err> {
         let s = spec.trim();
         let lower = s.to_ascii_lowercase();
-        if lower.contains('+') {
-            return Err(DeviceSpecError::Unavailable(s.into()));
+        let mut parts = Vec::new();
+        for raw in lower.split('+') {
+            let raw = raw.trim();
+            if raw.contains(':') || raw == "mic" {
+                parts.push(parse_part(raw, s)?);
+            } else {
+                let Some(named) = paper_parts(raw).filter(|p| !p.is_empty()) else {
+                    return Err(DeviceSpecError::Syntax(s.into()));
+                };
+                for p in named {
+                    parts.push(parse_part(&p, s)?);
+                }
+            }
         }
-        let parsed = if lower == "mic" {
-            DeviceSpec::Mic { count: 1 }
-        } else if let Some(k) = lower.strip_prefix("mic:") {
-            let count = number(k, s)?;
-            if count > MAX_COPROCESSORS {
-                return Err(DeviceSpecError::TooManyCoprocessors { spec: s.into(), count });
-            }
-            DeviceSpec::Mic { count }
-        } else if let Some(n) = lower.strip_prefix("cpu:") {
-            DeviceSpec::Cpu { threads: number(n, s)? }
-        } else if let Some(rest) = lower.strip_prefix("omp:") {
-            match rest.split_once('x') {
-                Some((n, m)) => DeviceSpec::Omp { threads: number(n, s)?, controllers: number(m, s)? },
-                None => DeviceSpec::Omp { threads: number(rest, s)?, controllers: 1 },
-            }
-        } else if let Some(rest) = lower.strip_prefix("omp") {
-            // Paper aliases: OMP16, OMP8CPU2.
-            match rest.split_once("cpu") {
-                Some((n, m)) => DeviceSpec::Omp { threads: number(n, s)?, controllers: number(m, s)? },
-                None => DeviceSpec::Omp { threads: number(rest, s)?, controllers: 1 },
-            }
-        } else if let Some(n) = lower.strip_prefix("cpu") {
-            DeviceSpec::Cpu { threads: number(n, s)? }
-        } else {
-            return Err(DeviceSpecError::Syntax(s.into()));
-        };
-        if parsed.threads() as u64 > MAX_THREADS as u64 {
-            return Err(DeviceSpecError::TooMany { spec: s.into(), threads: parsed.threads() as u64 });
+        let spec = DeviceSpec { parts };
+        if spec.threads() as u64 > MAX_THREADS as u64 {
+            return Err(DeviceSpecError::TooMany { spec: s.into(), threads: spec.threads() as u64 });
         }
-        Ok(parsed)
+        if spec.coprocessors() > MAX_COPROCESSORS {
+            return Err(DeviceSpecError::TooManyCoprocessors { spec: s.into(), count: spec.coprocessors() });
+        }
+        Ok(spec)
     }
 }
 
@@ -132,34 +220,47 @@ impl std::str::FromStr for DeviceSpec {
 mod tests {
     use super::*;
 
+    fn p(s: &str) -> Result<DeviceSpec, DeviceSpecError> {
+        s.parse()
+    }
+
     #[test]
     fn parses_specs_and_paper_aliases() {
-        let p = |s: &str| s.parse::<DeviceSpec>();
-        assert_eq!(p("cpu:2"), Ok(DeviceSpec::Cpu { threads: 2 }));
-        assert_eq!(p("omp:16"), Ok(DeviceSpec::Omp { threads: 16, controllers: 1 }));
-        assert_eq!(p("omp:8x2"), Ok(DeviceSpec::Omp { threads: 8, controllers: 2 }));
-        assert_eq!(p("CPU16"), Ok(DeviceSpec::Cpu { threads: 16 }));
-        assert_eq!(p("OMP16"), Ok(DeviceSpec::Omp { threads: 16, controllers: 1 }));
-        assert_eq!(p("OMP8CPU2"), Ok(DeviceSpec::Omp { threads: 8, controllers: 2 }));
-        assert_eq!(p("omp:8x2").unwrap().paper_name(), "OMP8CPU2");
-        assert_eq!(p("omp:8x2").unwrap().to_string(), "omp:8x2");
-        assert_eq!(p("mic"), Ok(DeviceSpec::Mic { count: 1 }));
-        assert_eq!(p("MIC"), Ok(DeviceSpec::Mic { count: 1 }));
-        assert_eq!(p("mic:2"), Ok(DeviceSpec::Mic { count: 2 }));
-        assert_eq!(p("mic:2").unwrap().to_string(), "mic:2");
+        let one = |d| Ok(DeviceSpec::single(d));
+        assert_eq!(p("cpu:2"), one(Device::Cpu { threads: 2 }));
+        assert_eq!(p("omp:16"), one(Device::Omp { threads: 16, controllers: 1 }));
+        assert_eq!(p("omp:8x2"), one(Device::Omp { threads: 8, controllers: 2 }));
+        assert_eq!(p("CPU16"), one(Device::Cpu { threads: 16 }));
+        assert_eq!(p("OMP16"), one(Device::Omp { threads: 16, controllers: 1 }));
+        assert_eq!(p("OMP8CPU2"), one(Device::Omp { threads: 8, controllers: 2 }));
+        assert_eq!(p("mic"), one(Device::Mic { count: 1 }));
+        assert_eq!(p("MIC"), one(Device::Mic { count: 1 }));
+        assert_eq!(p("mic:2"), one(Device::Mic { count: 2 }));
+        let hybrid = p("omp:8x2+mic:2").unwrap();
+        assert_eq!(hybrid.parts, vec![Device::Omp { threads: 8, controllers: 2 }, Device::Mic { count: 2 }]);
+        assert_eq!(hybrid.to_string(), "omp:8x2+mic:2");
+        assert_eq!(hybrid.paper_name(), "OMP8CPU2MIC2");
+        assert_eq!((hybrid.threads(), hybrid.coprocessors()), (16, 2));
+        assert_eq!(p("OMP15MIC"), p("omp:15+mic"));
+        assert_eq!(p("OMP8CPU2MIC"), p("omp:8x2+mic"));
+        assert_eq!(p("omp:15+mic").unwrap().paper_name(), "OMP15MIC");
+        assert_eq!(p("cpu:2+mic").unwrap().paper_name(), "CPU2MIC");
+        assert_eq!(p(" cpu:1 + mic ").unwrap().to_string(), "cpu:1+mic");
     }
 
     #[test]
     fn rejects_bad_specs_with_the_reason() {
-        let p = |s: &str| s.parse::<DeviceSpec>().unwrap_err();
-        assert_eq!(p("gpu:1"), DeviceSpecError::Syntax("gpu:1".into()));
-        assert_eq!(p("cpu:"), DeviceSpecError::Syntax("cpu:".into()));
-        assert_eq!(p("cpu:-1"), DeviceSpecError::Syntax("cpu:-1".into()));
-        assert_eq!(p("omp:0"), DeviceSpecError::Zero("omp:0".into()));
-        assert_eq!(p("omp:2x0"), DeviceSpecError::Zero("omp:2x0".into()));
-        assert!(matches!(p("cpu:99999999999999999999"), DeviceSpecError::TooMany { .. }));
-        assert!(matches!(p("omp:100x100"), DeviceSpecError::TooMany { threads: 10000, .. }));
-        assert_eq!(p("omp:1+mic"), DeviceSpecError::Unavailable("omp:1+mic".into()));
-        assert_eq!(p("mic:0"), DeviceSpecError::Zero("mic:0".into()));
+        let e = |s: &str| p(s).unwrap_err();
+        assert_eq!(e("gpu:1"), DeviceSpecError::Syntax("gpu:1".into()));
+        assert_eq!(e("cpu:"), DeviceSpecError::Syntax("cpu:".into()));
+        assert_eq!(e("cpu:-1"), DeviceSpecError::Syntax("cpu:-1".into()));
+        assert_eq!(e("omp:2+"), DeviceSpecError::Syntax("omp:2+".into()));
+        assert_eq!(e("omp:0"), DeviceSpecError::Zero("omp:0".into()));
+        assert_eq!(e("omp:2x0"), DeviceSpecError::Zero("omp:2x0".into()));
+        assert_eq!(e("mic:0"), DeviceSpecError::Zero("mic:0".into()));
+        assert!(matches!(e("cpu:99999999999999999999"), DeviceSpecError::TooMany { .. }));
+        assert!(matches!(e("omp:100x100"), DeviceSpecError::TooMany { threads: 10000, .. }));
+        assert!(matches!(e("mic:40+mic:40"), DeviceSpecError::TooManyCoprocessors { count: 80, .. }));
+        assert_eq!(e("OMPXMIC"), DeviceSpecError::Syntax("OMPXMIC".into()));
     }
 }

@@ -3,9 +3,11 @@
 use clap::{Args, Parser, Subcommand};
 use phitrace::build::{build, BuildStats, KernelSettings};
 use phitrace::builtin;
-use phitrace::device::DeviceSpec;
+use phitrace::device::{Device, DeviceSpec};
 use phitrace::output::{check_writable, write_image, write_text};
-use phitrace::render::{render, CoprocessorOptions, Progress, RenderOptions, RenderStats};
+use phitrace::render::{
+    plan_controllers, render_full, CoprocessorOptions, Pin, Progress, RenderOptions, RenderStats, TileOrder,
+};
 use phitrace::scene::Scene;
 use phitrace_shared::arena::{decode, encode, section_table};
 use std::path::PathBuf;
@@ -56,7 +58,8 @@ struct RenderArgs {
     /// Samples per pixel.
     #[arg(long, default_value_t = 64)]
     samples: u32,
-    /// Device: cpu:N, omp:N, omp:NxM (or CPU16, OMP16, OMP8CPU2). Default: omp with every core.
+    /// Devices: cpu:N, omp:N, omp:NxM, mic, mic:K, joined with '+' (e.g. omp:15+mic), or the paper's
+    /// names (CPU16, OMP16, OMP8CPU2, MIC, OMP15MIC, OMP8CPU2MIC). Default: omp with every core.
     #[arg(long)]
     device: Option<String>,
     /// Tile size, N or WxH.
@@ -65,13 +68,19 @@ struct RenderArgs {
     /// Sub-tile size of omp devices, N or WxH.
     #[arg(long, default_value = "32", value_parser = parse_size)]
     subtile: (u32, u32),
+    /// Order of tiles in the queue: centre-out, scanline or hilbert.
+    #[arg(long, default_value = "centre-out")]
+    tile_order: TileOrder,
     /// Render the samples in this many passes over the frame.
     #[arg(long, default_value_t = 1)]
     passes: u32,
-    /// Do not pin render threads to cores.
+    /// Pin threads to cores: auto (when there are enough cores), on (refuse a spec that does not fit), off.
+    #[arg(long, default_value = "auto")]
+    pin: Pin,
+    /// Keep the last tiles whole instead of cutting them finer (lets devices idle at the end).
     #[arg(long)]
-    no_pin: bool,
-    /// Cores given to each coprocessor of a mic device (default: the machine's cores shared out).
+    no_balance: bool,
+    /// Cores given to each coprocessor of a mic device (default: the cores host threads leave, shared out).
     #[arg(long)]
     coprocessor_cores: Option<usize>,
     /// Threads of each coprocessor (default: 4 per core, as on the Xeon Phi).
@@ -83,6 +92,9 @@ struct RenderArgs {
     /// Write timings and per-device figures as JSON.
     #[arg(long)]
     stats: Option<PathBuf>,
+    /// Write a PNG of the image coloured by the device that rendered each pixel.
+    #[arg(long)]
+    tile_map: Option<PathBuf>,
     /// No progress bar and no summary.
     #[arg(short, long)]
     quiet: bool,
@@ -170,15 +182,32 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
     if args.samples > 1 << 20 {
         return Err(format!("--samples {} is more than the {} a pixel can accumulate", args.samples, 1 << 20));
     }
-    let cores = core_affinity::get_core_ids().map_or(1, |c| c.len().max(1)) as u32;
+    let machine: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
     let device: DeviceSpec = match &args.device {
         Some(s) => s.parse().map_err(|e| format!("{e}"))?,
-        None => DeviceSpec::Omp { threads: cores, controllers: 1 },
+        None => DeviceSpec::single(Device::Omp { threads: machine.len().max(1) as u32, controllers: 1 }),
     };
+    let opts = RenderOptions {
+        device: device.clone(),
+        samples: args.samples,
+        tile: args.tile,
+        subtile: args.subtile,
+        passes: args.passes,
+        tile_order: args.tile_order,
+        pin: args.pin,
+        coprocessor: CoprocessorOptions { program: None, cores: args.coprocessor_cores, threads: args.coprocessor_threads },
+        balance_tail: !args.no_balance,
+    };
+    let plans = plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine).map_err(|e| e.to_string())?;
     let settings = kernel_settings(&args.scene)?;
     check_writable(&args.output).map_err(|e| e.to_string())?;
-    if let Some(stats) = &args.stats {
-        check_writable_text(stats)?;
+    for path in [&args.stats, &args.tile_map].into_iter().flatten() {
+        check_writable_text(path)?;
+    }
+    if let Some(map) = &args.tile_map {
+        if phitrace::output::ImageFormat::from_path(map).ok() != Some(phitrace::output::ImageFormat::Png) {
+            return Err(format!("--tile-map '{}': the tile map is a PNG image", map.display()));
+        }
     }
     let scene = load_scene(&args.scene)?;
     let (kd, build_stats) = build(&scene, &settings).map_err(|e| format!("scene '{}': {e}", scene.name))?;
@@ -187,60 +216,74 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
     drop(kd);
     decode(arena.as_bytes()).map_err(|e| format!("internal error: the arena just built does not decode: {e}"))?;
     let encode_seconds = encode_start.elapsed().as_secs_f64();
+    if !args.quiet {
+        let list: Vec<String> = plans
+            .iter()
+            .map(|p| {
+                let cores = if p.cores.is_empty() { "not pinned".to_string() } else { format!("cores {:?}", p.cores) };
+                format!("{} ({} threads, {cores})", p.name, p.threads)
+            })
+            .collect();
+        eprintln!("{device} ({}): {}", device.paper_name(), list.join(", "));
+    }
 
-    let opts = RenderOptions {
-        device,
-        samples: args.samples,
-        tile: args.tile,
-        subtile: args.subtile,
-        passes: args.passes,
-        pin: !args.no_pin,
-        coprocessor: CoprocessorOptions {
-            program: None,
-            cores: args.coprocessor_cores,
-            threads: args.coprocessor_threads,
-        },
-    };
-    let progress = Progress::default();
+    let progress = Progress::for_controllers(plans.len());
     let total = settings.width as u64 * settings.height as u64 * args.samples as u64;
-    let bar = (!args.quiet).then(|| {
-        let bar = indicatif::ProgressBar::new(total);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {percent:>3}% {msg} eta {eta}")
-                .unwrap()
-                .progress_chars("=> "),
-        );
-        bar.set_message(device.to_string());
-        bar
+    let bars = (!args.quiet).then(|| {
+        let multi = indicatif::MultiProgress::new();
+        let style = |t: &str| indicatif::ProgressStyle::with_template(t).unwrap().progress_chars("=> ");
+        let all = multi.add(indicatif::ProgressBar::new(total));
+        all.set_style(style("{elapsed_precise} [{bar:40}] {percent:>3}% all devices, eta {eta}"));
+        let per: Vec<_> = plans
+            .iter()
+            .map(|p| {
+                let b = multi.add(indicatif::ProgressBar::new(total));
+                b.set_style(style("         [{bar:40}] {percent:>3}% {msg}"));
+                b.set_message(p.name.clone());
+                b
+            })
+            .collect();
+        (multi, all, per)
     });
     let done = std::sync::atomic::AtomicBool::new(false);
     let result = std::thread::scope(|s| {
-        if let Some(bar) = &bar {
+        if let Some((_, all, per)) = &bars {
             let (progress, done) = (&progress, &done);
             s.spawn(move || {
                 while !done.load(Ordering::Relaxed) {
-                    bar.set_position(progress.samples_done.load(Ordering::Relaxed));
+                    all.set_position(progress.samples_done.load(Ordering::Relaxed));
+                    for (b, d) in per.iter().zip(&progress.per_device) {
+                        b.set_position(d.load(Ordering::Relaxed));
+                    }
                     std::thread::sleep(Duration::from_millis(100));
                 }
             });
         }
-        let result = render(arena.as_bytes(), &opts, &progress);
+        let result = render_full(arena.as_bytes(), &opts, &progress);
         done.store(true, Ordering::Relaxed);
         result
     });
-    if let Some(bar) = &bar {
-        bar.finish_and_clear();
+    if let Some((multi, _, _)) = &bars {
+        let _ = multi.clear();
     }
-    let (film, stats) = result.map_err(|e| e.to_string())?;
+    let rendered = result.map_err(|e| e.to_string())?;
+    for w in &rendered.stats.warnings {
+        eprintln!("phitrace: warning: {w}");
+    }
+    let film = &rendered.film;
     write_image(&args.output, film.width, film.height, &film.to_rgba()).map_err(|e| e.to_string())?;
+    if let Some(map) = &args.tile_map {
+        let pixels: Vec<[f32; 4]> = rendered.owner.iter().map(|&o| device_colour(o)).collect();
+        write_image(map, film.width, film.height, &pixels).map_err(|e| e.to_string())?;
+    }
     let summary = Summary {
         scene: &scene,
         args: &args,
-        device,
+        device: &device,
         build: build_stats,
         arena_bytes: arena.len(),
         encode_seconds,
-        render: &stats,
+        render: &rendered.stats,
     };
     if !args.quiet {
         eprint!("{}", summary.text());
@@ -249,6 +292,27 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
         write_text(path, &summary.json()).map_err(|e| e.to_string())?;
     }
     Ok(())
+}
+
+/// A distinct linear colour per device index, for tile maps.
+fn device_colour(device: u16) -> [f32; 4] {
+    const PALETTE: [[f32; 3]; 8] = [
+        [0.9, 0.1, 0.1],
+        [0.1, 0.6, 0.1],
+        [0.1, 0.2, 0.9],
+        [0.9, 0.7, 0.05],
+        [0.6, 0.1, 0.7],
+        [0.05, 0.7, 0.7],
+        [0.9, 0.35, 0.05],
+        [0.5, 0.5, 0.5],
+    ];
+    if device == u16::MAX {
+        return [0.0, 0.0, 0.0, 1.0];
+    }
+    let c = PALETTE[device as usize % PALETTE.len()];
+    // Cycle brightness for specs with more devices than colours.
+    let k = 1.0 / (1 + device as usize / PALETTE.len()) as f32;
+    [c[0] * k, c[1] * k, c[2] * k, 1.0]
 }
 
 fn check_writable_text(path: &std::path::Path) -> Result<(), String> {
@@ -265,7 +329,7 @@ fn check_writable_text(path: &std::path::Path) -> Result<(), String> {
 struct Summary<'a> {
     scene: &'a Scene,
     args: &'a RenderArgs,
-    device: DeviceSpec,
+    device: &'a DeviceSpec,
     build: BuildStats,
     arena_bytes: usize,
     encode_seconds: f64,
@@ -276,7 +340,7 @@ impl Summary<'_> {
     fn text(&self) -> String {
         let r = self.render;
         let mut s = format!(
-            "{}: {} triangles, BVH {:.3} s, arena {:.1} MiB (encoded in {:.3} s)\n{} ({}{}): {}x{}, {} spp, {} bounces in {:.3} s, {:.3} Msamples/s -> {}\n",
+            "{}: {} triangles, BVH {:.3} s, arena {:.1} MiB (encoded in {:.3} s)\n{} ({}{}): {}x{}, {} spp, {} bounces, {} work units in {:.3} s, {:.3} Msamples/s -> {}\n",
             self.scene.name,
             self.build.triangles,
             self.build.bvh_seconds,
@@ -289,14 +353,22 @@ impl Summary<'_> {
             self.args.scene.res.1,
             self.args.samples,
             self.args.scene.bounces,
+            r.units,
             r.seconds,
             r.msamples_per_second(),
             self.args.output.display()
         );
         for d in &r.devices {
             s += &format!(
-                "  {:<6} {:>3} threads {:>6} tiles {:>10} pixels busy {:.3} s cores {:?}\n",
-                d.name, d.threads, d.tiles, d.pixels, d.busy_seconds, d.cores
+                "  {:<6} {:>3} threads {:>6} units {:>10} pixels {:>6.1}% of samples, busy {:.3} s, idle {:.3} s, {:.3} Msamples/s\n",
+                d.name,
+                d.threads,
+                d.tiles,
+                d.pixels,
+                100.0 * d.samples as f64 / r.samples.max(1) as f64,
+                d.busy_seconds,
+                (r.seconds - d.busy_seconds).max(0.0),
+                d.samples as f64 / d.busy_seconds.max(1e-9) / 1e6,
             );
             if let Some(o) = &d.offload {
                 s += &format!(
@@ -307,20 +379,33 @@ impl Summary<'_> {
                     o.transfer_seconds
                 );
             }
+            if let Some(f) = &d.failed {
+                s += &format!("         failed: {f}\n");
+            }
         }
         s
     }
 
     fn json(&self) -> String {
         let r = self.render;
+        let esc = |t: &str| t.replace('\\', "\\\\").replace('"', "\\\"").replace('\n', "\\n");
         let devices: Vec<String> = r
             .devices
             .iter()
             .map(|d| {
+                let offload = match &d.offload {
+                    Some(o) => format!(
+                        ", \"alloc_bytes\": {}, \"update_bytes\": {}, \"tiles_no_copy\": {}, \"transfer_seconds\": {:.6}",
+                        o.alloc_bytes, o.update_bytes, o.tiles_no_copy, o.transfer_seconds
+                    ),
+                    None => String::new(),
+                };
+                let failed = d.failed.as_ref().map(|f| format!(", \"failed\": \"{}\"", esc(f))).unwrap_or_default();
                 format!(
-                    "    {{\"name\": \"{}\", \"threads\": {}, \"tiles\": {}, \"pixels\": {}, \"samples\": {}, \"busy_seconds\": {:.6}, \"idle_seconds\": {:.6}, \"msamples_per_second\": {:.6}, \"share\": {:.6}}}",
+                    "    {{\"name\": \"{}\", \"threads\": {}, \"cores\": {:?}, \"units\": {}, \"pixels\": {}, \"samples\": {}, \"busy_seconds\": {:.6}, \"idle_seconds\": {:.6}, \"msamples_per_second\": {:.6}, \"share\": {:.6}{offload}{failed}}}",
                     d.name,
                     d.threads,
+                    d.cores,
                     d.tiles,
                     d.pixels,
                     d.samples,
@@ -331,9 +416,10 @@ impl Summary<'_> {
                 )
             })
             .collect();
+        let warnings: Vec<String> = r.warnings.iter().map(|w| format!("\"{}\"", esc(w))).collect();
         format!(
-            "{{\n  \"scene\": \"{}\",\n  \"triangles\": {},\n  \"width\": {},\n  \"height\": {},\n  \"samples_per_pixel\": {},\n  \"bounces\": {},\n  \"device\": \"{}\",\n  \"paper_name\": \"{}\",\n  \"tile\": [{}, {}],\n  \"subtile\": [{}, {}],\n  \"bvh_seconds\": {:.6},\n  \"build_seconds\": {:.6},\n  \"arena_bytes\": {},\n  \"encode_seconds\": {:.6},\n  \"render_seconds\": {:.6},\n  \"samples\": {},\n  \"msamples_per_second\": {:.6},\n  \"devices\": [\n{}\n  ]\n}}\n",
-            self.scene.name,
+            "{{\n  \"scene\": \"{}\",\n  \"triangles\": {},\n  \"width\": {},\n  \"height\": {},\n  \"samples_per_pixel\": {},\n  \"bounces\": {},\n  \"device\": \"{}\",\n  \"paper_name\": \"{}\",\n  \"tile\": [{}, {}],\n  \"subtile\": [{}, {}],\n  \"bvh_seconds\": {:.6},\n  \"build_seconds\": {:.6},\n  \"arena_bytes\": {},\n  \"encode_seconds\": {:.6},\n  \"render_seconds\": {:.6},\n  \"samples\": {},\n  \"units\": {},\n  \"units_repeated\": {},\n  \"msamples_per_second\": {:.6},\n  \"warnings\": [{}],\n  \"devices\": [\n{}\n  ]\n}}\n",
+            esc(&self.scene.name),
             self.build.triangles,
             self.args.scene.res.0,
             self.args.scene.res.1,
@@ -351,7 +437,10 @@ impl Summary<'_> {
             self.encode_seconds,
             r.seconds,
             r.samples,
+            r.units,
+            r.units_repeated,
             r.msamples_per_second(),
+            warnings.join(", "),
             devices.join(",\n")
         )
     }

@@ -1,14 +1,20 @@
-//! Host devices: tiles, sub-tiles, the film, and the `cpu` and `omp`
-//! schedulers of the paper.
+//! Rendering a frame: tiles, the film, and the scheduler that drives every
+//! device of a spec at once.
 //!
-//! The image of `width x height` pixels is cut into tiles; an `omp`
-//! controller cuts its tile into sub-tiles. Work is taken dynamically from
-//! atomic counters (a fixed tile list: the cheapest queue there is). Every
-//! pixel value depends only on the scene, the settings, the pixel and the
-//! sample range, and the film sums in fixed point, so the image is the same
-//! bits for every device, thread count, tile size and pass split.
+//! The frame is cut into work units (a tile and a sample range) kept in one
+//! shared queue. Every controller (each `cpu` thread, each `omp` group, each
+//! coprocessor's host controller) takes the next unit when it is free, so
+//! all devices work on different tiles at the same time. The last units are
+//! cut finer, by samples or pixels, so that when the queue runs dry every
+//! device is still busy with a small piece instead of waiting for one big
+//! tile (no idle tail). Units a failed coprocessor had in flight go back to
+//! the queue for the other devices.
+//!
+//! Every pixel value depends only on the scene, the settings, the pixel and
+//! the sample range, and the film sums in fixed point, so the image is the
+//! same bits for every spec, tile size, split and failure.
 
-use crate::device::DeviceSpec;
+use crate::device::{Device, DeviceSpec};
 use crate::offload::{Coprocessor, CoprocessorConfig, Counters, OffloadError, Ticket};
 use phitrace_shared::arena::decode;
 use phitrace_shared::film::PixelAccum;
@@ -16,9 +22,9 @@ use phitrace_shared::kernel::path_trace;
 use phitrace_shared::{ArenaError, KernelGlobals};
 use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Barrier, Mutex};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use thiserror::Error;
 
 /// A rectangle of pixels.
@@ -46,6 +52,76 @@ impl Tile {
         }
         out
     }
+
+    fn overlaps(&self, b: &Tile) -> bool {
+        self.x < b.x + b.w && b.x < self.x + self.w && self.y < b.y + b.h && b.y < self.y + self.h
+    }
+}
+
+/// The order in which tiles enter the queue.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TileOrder {
+    /// From the centre of the image outwards, as Cycles does.
+    #[default]
+    CentreOut,
+    /// Rows from the top, left to right.
+    Scanline,
+    /// Along a Hilbert curve over the tile grid (neighbouring tiles close in time).
+    Hilbert,
+}
+
+impl std::str::FromStr for TileOrder {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "centre" | "center" | "centre-out" | "center-out" => Ok(TileOrder::CentreOut),
+            "scanline" => Ok(TileOrder::Scanline),
+            "hilbert" => Ok(TileOrder::Hilbert),
+            _ => Err(format!("tile order '{s}' is not one of centre-out, scanline, hilbert")),
+        }
+    }
+}
+
+/// Position of grid cell (x, y) along a Hilbert curve covering a 2^k grid.
+fn hilbert_index(n: u32, mut x: u32, mut y: u32) -> u64 {
+    let mut d = 0u64;
+    let mut s = n / 2;
+    while s > 0 {
+        let rx = u32::from(x & s > 0);
+        let ry = u32::from(y & s > 0);
+        d += s as u64 * s as u64 * ((3 * rx) ^ ry) as u64;
+        if ry == 0 {
+            if rx == 1 {
+                x = n - 1 - x;
+                y = n - 1 - y;
+            }
+            std::mem::swap(&mut x, &mut y);
+        }
+        s /= 2;
+    }
+    d
+}
+
+/// The frame's tiles in `order`.
+pub fn ordered_tiles(frame: &Tile, tile: (u32, u32), order: TileOrder) -> Vec<Tile> {
+    let mut tiles = frame.split(tile.0, tile.1);
+    let (tw, th) = (tile.0.max(1), tile.1.max(1));
+    match order {
+        TileOrder::Scanline => {}
+        TileOrder::CentreOut => {
+            let (cx, cy) = (frame.w as f64 / 2.0, frame.h as f64 / 2.0);
+            let dist = |t: &Tile| {
+                let (x, y) = (t.x as f64 + t.w as f64 / 2.0 - cx, t.y as f64 + t.h as f64 / 2.0 - cy);
+                x * x + y * y
+            };
+            tiles.sort_by(|a, b| dist(a).total_cmp(&dist(b)));
+        }
+        TileOrder::Hilbert => {
+            let side = frame.w.div_ceil(tw).max(frame.h.div_ceil(th)).next_power_of_two();
+            tiles.sort_by_key(|t| hilbert_index(side, t.x / tw, t.y / th));
+        }
+    }
+    tiles
 }
 
 /// The image being rendered: a fixed-point sum per pixel.
@@ -82,10 +158,33 @@ impl Film {
 pub struct CoprocessorOptions {
     /// The `phitrace` executable to start; default: this executable.
     pub program: Option<PathBuf>,
-    /// Cores given to each coprocessor; default: the machine's cores shared out.
+    /// Cores given to each coprocessor; default: the cores the host threads leave, shared out.
     pub cores: Option<usize>,
     /// Threads of each coprocessor; default: 4 per core, as on the Xeon Phi.
     pub threads: Option<usize>,
+}
+
+/// Whether threads are pinned to cores.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Pin {
+    /// Pin when the machine has a core for every host thread and coprocessor.
+    #[default]
+    Auto,
+    /// Pin, and refuse a spec that needs more cores than the machine has.
+    On,
+    Off,
+}
+
+impl std::str::FromStr for Pin {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "auto" => Ok(Pin::Auto),
+            "on" | "yes" => Ok(Pin::On),
+            "off" | "no" => Ok(Pin::Off),
+            _ => Err(format!("pinning '{s}' is not one of auto, on, off")),
+        }
+    }
 }
 
 /// Tiles each coprocessor controller keeps in flight, so the coprocessor
@@ -98,6 +197,10 @@ pub enum RenderError {
     Arena(#[from] ArenaError),
     #[error(transparent)]
     Offload(#[from] OffloadError),
+    #[error("device spec '{spec}' needs {needed} cores to pin every host thread and coprocessor, but this machine has {available} (use --pin auto or off to share cores)")]
+    NotEnoughCores { spec: String, needed: usize, available: usize },
+    #[error("every device failed, {missing} of {total} work units were not rendered: {reasons}")]
+    AllDevicesFailed { missing: usize, total: usize, reasons: String },
 }
 
 /// How a frame is cut up and scheduled.
@@ -111,9 +214,11 @@ pub struct RenderOptions {
     pub subtile: (u32, u32),
     /// Render the samples in this many passes over the whole frame.
     pub passes: u32,
-    /// Pin threads to cores when there are enough cores.
-    pub pin: bool,
+    pub tile_order: TileOrder,
+    pub pin: Pin,
     pub coprocessor: CoprocessorOptions,
+    /// Cut the last units finer so that no device idles at the end.
+    pub balance_tail: bool,
 }
 
 impl RenderOptions {
@@ -125,25 +230,257 @@ impl RenderOptions {
             tile: (64, 64),
             subtile: (32, 32),
             passes: 1,
-            pin: true,
+            tile_order: TileOrder::default(),
+            pin: Pin::Auto,
             coprocessor: CoprocessorOptions::default(),
+            balance_tail: true,
         }
     }
 }
 
-/// What one controller (a `cpu` thread or an `omp` group) did.
+/// What kind of controller a device is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ControllerKind {
+    Cpu,
+    Omp,
+    Mic,
+}
+
+/// One controller of the schedule, with its threads and cores.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ControllerPlan {
+    pub name: String,
+    pub kind: ControllerKind,
+    pub threads: u32,
+    /// Logical CPUs its threads are pinned to (empty: not pinned).
+    pub cores: Vec<usize>,
+}
+
+/// The controllers of `spec` on a machine with `machine_cores`: host
+/// threads get the first cores, coprocessors share the rest.
+pub fn plan_controllers(
+    spec: &DeviceSpec,
+    pin: Pin,
+    cop: &CoprocessorOptions,
+    machine_cores: &[usize],
+) -> Result<Vec<ControllerPlan>, RenderError> {
+    let host = spec.threads() as usize;
+    let mics = spec.coprocessors() as usize;
+    let needed = host + mics * cop.cores.unwrap_or(1).max(1);
+    let left = machine_cores.len().saturating_sub(host);
+    let per = cop.cores.unwrap_or((left / mics.max(1)).max(1)).max(1);
+    // Auto pins the host threads when they fit, and the coprocessors too
+    // when cores are left for all of them.
+    let pin_cops = match pin {
+        Pin::Off => false,
+        Pin::Auto | Pin::On => needed <= machine_cores.len(),
+    };
+    let pinned = match pin {
+        Pin::Off => false,
+        Pin::Auto => host <= machine_cores.len(),
+        Pin::On if needed <= machine_cores.len() => true,
+        Pin::On => {
+            return Err(RenderError::NotEnoughCores { spec: spec.to_string(), needed, available: machine_cores.len() });
+        }
+    };
+    let mut next_core = 0usize;
+    let mut take = |n: usize, pinned: bool| -> Vec<usize> {
+        if !pinned {
+            return Vec::new();
+        }
+        let c = machine_cores[next_core..next_core + n].to_vec();
+        next_core += n;
+        c
+    };
+    let mut plans = Vec::new();
+    let (mut cpu, mut omp) = (0, 0);
+    for part in &spec.parts {
+        match *part {
+            Device::Cpu { threads } => {
+                for _ in 0..threads {
+                    plans.push(ControllerPlan { name: format!("cpu{cpu}"), kind: ControllerKind::Cpu, threads: 1, cores: take(1, pinned) });
+                    cpu += 1;
+                }
+            }
+            Device::Omp { threads, controllers } => {
+                for _ in 0..controllers {
+                    let cores = take(threads as usize, pinned);
+                    plans.push(ControllerPlan { name: format!("omp{omp}"), kind: ControllerKind::Omp, threads, cores });
+                    omp += 1;
+                }
+            }
+            Device::Mic { .. } => {}
+        }
+    }
+    // Coprocessors share what the host threads left (at least one core each).
+    let nominal = if pin_cops { per } else { cop.cores.unwrap_or((left / mics.max(1)).max(1)) };
+    let mut mic = 0;
+    for part in &spec.parts {
+        if let Device::Mic { count } = *part {
+            for _ in 0..count {
+                // Fits when pinned: `needed` counted `per` cores for each coprocessor.
+                let cores = take(per, pin_cops);
+                let threads = cop.threads.unwrap_or(4 * nominal.max(1)) as u32;
+                plans.push(ControllerPlan { name: format!("mic{mic}"), kind: ControllerKind::Mic, threads, cores });
+                mic += 1;
+            }
+        }
+    }
+    Ok(plans)
+}
+
+/// One piece of work: samples `start..end` of the pixels of `tile`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Unit {
+    pub tile: Tile,
+    pub start: u32,
+    pub end: u32,
+}
+
+impl Unit {
+    pub fn samples(&self) -> u64 {
+        self.tile.pixels() * (self.end - self.start) as u64
+    }
+
+    /// Four smaller units covering this one: by samples when there are at
+    /// least four, else by pixels (quarters); `None` when it cannot shrink.
+    fn quarter(&self) -> Option<[Unit; 4]> {
+        let n = self.end - self.start;
+        if n >= 4 {
+            let r: [u32; 5] = std::array::from_fn(|i| self.start + n * i as u32 / 4);
+            return Some(std::array::from_fn(|i| Unit { tile: self.tile, start: r[i], end: r[i + 1] }));
+        }
+        let t = self.tile;
+        if t.w < 2 || t.h < 2 {
+            return None;
+        }
+        let (hw, hh) = (t.w / 2, t.h / 2);
+        let q = [
+            Tile { x: t.x, y: t.y, w: hw, h: hh },
+            Tile { x: t.x + hw, y: t.y, w: t.w - hw, h: hh },
+            Tile { x: t.x, y: t.y + hh, w: hw, h: t.h - hh },
+            Tile { x: t.x + hw, y: t.y + hh, w: t.w - hw, h: t.h - hh },
+        ];
+        Some(q.map(|tile| Unit { tile, ..*self }))
+    }
+}
+
+/// Sample ranges of `passes` passes over `samples` samples.
+pub fn pass_ranges(samples: u32, passes: u32) -> Vec<(u32, u32)> {
+    let passes = passes.clamp(1, samples.max(1));
+    (0..passes).map(|p| (samples * p / passes, samples * (p + 1) / passes)).collect()
+}
+
+/// The work units of a frame for `slots` controllers: every tile of every
+/// pass in tile order; with `balance_tail`, the last units are quartered
+/// (by samples, else by pixels) until the final stretch holds at least four
+/// small units per controller.
+pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize) -> Vec<Unit> {
+    let tiles = ordered_tiles(frame, opts.tile, opts.tile_order);
+    let mut units: Vec<Unit> = pass_ranges(opts.samples, opts.passes)
+        .into_iter()
+        .flat_map(|(start, end)| tiles.iter().map(move |&tile| Unit { tile, start, end }))
+        .collect();
+    if !opts.balance_tail || slots <= 1 && units.len() > 1 {
+        return units;
+    }
+    let tail = 2 * slots;
+    for _ in 0..8 {
+        let cut = units.len().saturating_sub(tail);
+        if units.len() >= 4 * slots && units[cut..].iter().all(|u| u.samples() * 4 * slots as u64 <= total(&units)) {
+            break;
+        }
+        let mut finer = Vec::with_capacity(tail * 4);
+        let mut changed = false;
+        for u in &units[cut..] {
+            match u.quarter() {
+                Some(q) => {
+                    finer.extend(q);
+                    changed = true;
+                }
+                None => finer.push(*u),
+            }
+        }
+        units.truncate(cut);
+        units.extend(finer);
+        if !changed {
+            break;
+        }
+    }
+    units
+}
+
+fn total(units: &[Unit]) -> u64 {
+    units.iter().map(Unit::samples).sum()
+}
+
+/// The shared queue: a fixed unit list taken in order from an atomic
+/// counter, plus units given back by a device that failed.
+struct WorkQueue {
+    units: Vec<Unit>,
+    next: AtomicUsize,
+    retry: Mutex<Vec<usize>>,
+    completed: AtomicUsize,
+    /// How often each unit was completed (exactly once, or the image is wrong).
+    times_done: Vec<AtomicU32>,
+    /// Controllers still able to take work.
+    live: AtomicUsize,
+}
+
+impl WorkQueue {
+    fn new(units: Vec<Unit>, controllers: usize) -> WorkQueue {
+        let times_done = units.iter().map(|_| AtomicU32::new(0)).collect();
+        WorkQueue { units, next: AtomicUsize::new(0), retry: Mutex::new(Vec::new()), completed: AtomicUsize::new(0), times_done, live: AtomicUsize::new(controllers) }
+    }
+
+    fn try_take(&self) -> Option<usize> {
+        if let Some(i) = self.retry.lock().unwrap().pop() {
+            return Some(i);
+        }
+        let i = self.next.fetch_add(1, Ordering::Relaxed);
+        (i < self.units.len()).then_some(i)
+    }
+
+    /// The next unit, waiting while other devices still hold units that
+    /// might come back; `None` when the frame is done (or nobody is left).
+    fn take(&self) -> Option<usize> {
+        loop {
+            if let Some(i) = self.try_take() {
+                return Some(i);
+            }
+            if self.completed.load(Ordering::Acquire) >= self.units.len() || self.live.load(Ordering::Acquire) == 0 {
+                return None;
+            }
+            std::thread::sleep(Duration::from_micros(500));
+        }
+    }
+
+    fn complete(&self, i: usize) {
+        self.times_done[i].fetch_add(1, Ordering::Relaxed);
+        self.completed.fetch_add(1, Ordering::Release);
+    }
+
+    fn give_back(&self, units: impl IntoIterator<Item = usize>) {
+        self.retry.lock().unwrap().extend(units);
+    }
+}
+
+/// What one controller did.
 #[derive(Clone, Debug, Default)]
 pub struct DeviceStats {
     pub name: String,
+    pub threads: u32,
     /// Logical CPUs the device's threads were pinned to (empty: not pinned).
     pub cores: Vec<usize>,
-    /// What a coprocessor's runtime copied and ran.
-    pub offload: Option<Counters>,
-    pub threads: u32,
+    /// Work units (tiles or pieces of tiles) completed.
     pub tiles: u64,
     pub pixels: u64,
     pub samples: u64,
     pub busy_seconds: f64,
+    /// What a coprocessor's runtime copied and ran.
+    pub offload: Option<Counters>,
+    /// Why the device stopped early, if it did.
+    pub failed: Option<String>,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -152,6 +489,12 @@ pub struct RenderStats {
     pub samples: u64,
     pub devices: Vec<DeviceStats>,
     pub pinned: bool,
+    /// Work units of the frame, and how many were rendered more than once
+    /// (never, unless something is wrong).
+    pub units: usize,
+    pub units_repeated: usize,
+    /// Things the user should know (a coprocessor died and its work moved).
+    pub warnings: Vec<String>,
 }
 
 impl RenderStats {
@@ -160,10 +503,25 @@ impl RenderStats {
     }
 }
 
-/// Progress shared with a reporter: camera samples finished so far.
+/// Progress shared with a reporter: camera samples finished so far, in all
+/// and per controller (in [`plan_controllers`] order).
 #[derive(Debug, Default)]
 pub struct Progress {
     pub samples_done: AtomicU64,
+    pub per_device: Vec<AtomicU64>,
+}
+
+impl Progress {
+    pub fn for_controllers(n: usize) -> Progress {
+        Progress { samples_done: AtomicU64::new(0), per_device: (0..n).map(|_| AtomicU64::new(0)).collect() }
+    }
+
+    fn add(&self, device: usize, samples: u64) {
+        self.samples_done.fetch_add(samples, Ordering::Relaxed);
+        if let Some(d) = self.per_device.get(device) {
+            d.fetch_add(samples, Ordering::Relaxed);
+        }
+    }
 }
 
 /// Render a tile's pixels for samples `start..end`, in scanline order.
@@ -176,310 +534,272 @@ pub fn render_tile(kg: &KernelGlobals<'_>, tile: &Tile, start: u32, end: u32) ->
     out
 }
 
-/// Sample ranges of `passes` passes over `samples` samples.
-pub fn pass_ranges(samples: u32, passes: u32) -> Vec<(u32, u32)> {
-    let passes = passes.clamp(1, samples.max(1));
-    (0..passes).map(|p| (samples * p / passes, samples * (p + 1) / passes)).collect()
+/// The film and, per pixel, which controller gave it the most samples in one unit.
+struct Output {
+    film: Film,
+    owner: Vec<(u16, u32)>,
 }
 
-/// Render the whole frame of `arena` with the device in `opts`. The host
-/// renders from a decoded view of the arena; a `mic` device copies the
-/// arena to its coprocessors once and renders every tile there.
+impl Output {
+    fn merge(&mut self, device: usize, unit: &Unit, px: &[PixelAccum]) {
+        self.film.merge_tile(&unit.tile, px);
+        let n = unit.end - unit.start;
+        let w = self.film.width as usize;
+        for y in unit.tile.y..unit.tile.y + unit.tile.h {
+            let row = y as usize * w;
+            for o in &mut self.owner[row + unit.tile.x as usize..row + (unit.tile.x + unit.tile.w) as usize] {
+                if n > o.1 || (n == o.1 && (device as u16) < o.0) {
+                    *o = (device as u16, n);
+                }
+            }
+        }
+    }
+}
+
+/// A finished render: the film, per-pixel owners for a tile map, and figures.
+pub struct Rendered {
+    pub film: Film,
+    /// Index into `stats.devices` of the controller that rendered the
+    /// largest piece of each pixel.
+    pub owner: Vec<u16>,
+    pub stats: RenderStats,
+}
+
+/// Render the whole frame of `arena` with the devices in `opts`. Host
+/// devices render from a decoded view of the arena; `mic` devices copy the
+/// arena to their coprocessors once.
 pub fn render(arena: &[u8], opts: &RenderOptions, progress: &Progress) -> Result<(Film, RenderStats), RenderError> {
+    render_full(arena, opts, progress).map(|r| (r.film, r.stats))
+}
+
+/// [`render`], also returning who rendered each pixel.
+pub fn render_full(arena: &[u8], opts: &RenderOptions, progress: &Progress) -> Result<Rendered, RenderError> {
     let kg = decode(arena)?;
-    if let DeviceSpec::Mic { count } = opts.device {
-        return render_mic(arena, &kg, count, opts, progress);
-    }
-    Ok(render_host(&kg, opts, progress))
-}
-
-/// Share `cores` out among `count` coprocessors, `per` each (default: all
-/// of them evenly, at least one each).
-pub fn coprocessor_cores(cores: &[usize], count: usize, per: Option<usize>) -> Vec<Vec<usize>> {
-    if cores.is_empty() {
-        return vec![Vec::new(); count];
-    }
-    let per = per.unwrap_or((cores.len() / count.max(1)).max(1)).max(1);
-    (0..count).map(|k| (0..per).map(|i| cores[(k * per + i) % cores.len()]).collect()).collect()
-}
-
-fn render_mic(
-    arena: &[u8],
-    kg: &KernelGlobals<'_>,
-    count: u32,
-    opts: &RenderOptions,
-    progress: &Progress,
-) -> Result<(Film, RenderStats), RenderError> {
     let cam = &kg.camera[0];
+    let machine: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
+    let plans = plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine)?;
     let frame = Tile { x: 0, y: 0, w: cam.width, h: cam.height };
-    let tiles = frame.split(opts.tile.0, opts.tile.1);
-    let items: Vec<(Tile, u32, u32)> = pass_ranges(opts.samples, opts.passes)
-        .into_iter()
-        .flat_map(|(s0, s1)| tiles.iter().map(move |t| (*t, s0, s1)))
-        .collect();
-    let all_cores: Vec<usize> = if opts.pin {
-        core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect()
-    } else {
-        Vec::new()
-    };
-    let assignment = coprocessor_cores(&all_cores, count as usize, opts.coprocessor.cores);
-    let film = Mutex::new(Film::new(cam.width, cam.height));
-    let next = AtomicUsize::new(0);
+    let queue = WorkQueue::new(plan_units(&frame, opts, plans.len()), plans.len());
+    let npx = cam.width as usize * cam.height as usize;
+    let output = Mutex::new(Output { film: Film::new(cam.width, cam.height), owner: vec![(u16::MAX, 0); npx] });
     let start = Instant::now();
-    let results: Vec<Result<DeviceStats, OffloadError>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = assignment
+    let results: Vec<DeviceStats> = std::thread::scope(|scope| {
+        let handles: Vec<_> = plans
             .iter()
             .enumerate()
-            .map(|(k, cores)| {
-                let ncores = cores.len().max(opts.coprocessor.cores.unwrap_or(1));
-                let config = CoprocessorConfig {
-                    program: opts.coprocessor.program.clone().unwrap_or_else(|| CoprocessorConfig::default().program),
-                    cores: cores.clone(),
-                    threads: opts.coprocessor.threads.unwrap_or(4 * ncores),
-                    name: format!("mic{k}"),
-                };
-                let (items, next, film) = (&items, &next, &film);
-                scope.spawn(move || mic_controller(&config, arena, items, next, film, progress))
+            .map(|(d, plan)| {
+                let ctx = Ctx { device: d, kg: &kg, queue: &queue, output: &output, progress };
+                scope.spawn(move || match plan.kind {
+                    ControllerKind::Cpu => cpu_controller(&ctx, plan),
+                    ControllerKind::Omp => omp_controller(&ctx, plan, opts.subtile),
+                    ControllerKind::Mic => mic_controller(&ctx, plan, opts, arena),
+                })
             })
             .collect();
-        handles.into_iter().map(|h| h.join().expect("coprocessor controller panicked")).collect()
+        handles.into_iter().map(|h| h.join().expect("render controller panicked")).collect()
     });
-    let mut devices = Vec::new();
-    for r in results {
-        devices.push(r?);
-    }
     let seconds = start.elapsed().as_secs_f64();
-    let film = film.into_inner().unwrap();
-    let samples = film.pixels.len() as u64 * opts.samples as u64;
-    Ok((film, RenderStats { seconds, samples, devices, pinned: !all_cores.is_empty() }))
-}
-
-/// One coprocessor's controller: start it, copy the arena once, then keep
-/// [`MIC_QUEUE_DEPTH`] tiles in flight until the work runs out.
-fn mic_controller(
-    config: &CoprocessorConfig,
-    arena: &[u8],
-    items: &[(Tile, u32, u32)],
-    next: &AtomicUsize,
-    film: &Mutex<Film>,
-    progress: &Progress,
-) -> Result<DeviceStats, OffloadError> {
-    let mut cop = Coprocessor::spawn(config)?;
-    cop.alloc_kg(arena)?;
-    let mut st = DeviceStats {
-        name: config.name.clone(),
-        threads: cop.threads() as u32,
-        cores: config.cores.clone(),
-        ..Default::default()
+    let missing = queue.units.len().saturating_sub(queue.completed.load(Ordering::Acquire));
+    if missing > 0 {
+        let reasons: Vec<String> = results.iter().filter_map(|d| d.failed.clone()).collect();
+        return Err(RenderError::AllDevicesFailed { missing, total: queue.units.len(), reasons: reasons.join("; ") });
+    }
+    let warnings = results
+        .iter()
+        .filter_map(|d| d.failed.as_ref().map(|f| format!("{f}; its unfinished work was rendered by the other devices")))
+        .collect();
+    let Output { film, owner } = output.into_inner().unwrap();
+    let stats = RenderStats {
+        seconds,
+        samples: npx as u64 * opts.samples as u64,
+        pinned: plans.iter().any(|p| !p.cores.is_empty()),
+        units: queue.units.len(),
+        units_repeated: queue.times_done.iter().filter(|t| t.load(Ordering::Relaxed) != 1).count(),
+        devices: results,
+        warnings,
     };
+    Ok(Rendered { film, owner: owner.into_iter().map(|o| o.0).collect(), stats })
+}
+
+/// What every controller shares.
+struct Ctx<'a, 'k> {
+    device: usize,
+    kg: &'a KernelGlobals<'k>,
+    queue: &'a WorkQueue,
+    output: &'a Mutex<Output>,
+    progress: &'a Progress,
+}
+
+impl Ctx<'_, '_> {
+    fn finish(&self, st: &mut DeviceStats, i: usize, px: &[PixelAccum]) {
+        let unit = &self.queue.units[i];
+        self.output.lock().unwrap().merge(self.device, unit, px);
+        self.queue.complete(i);
+        st.tiles += 1;
+        st.pixels += unit.tile.pixels();
+        st.samples += unit.samples();
+        self.progress.add(self.device, unit.samples());
+    }
+}
+
+fn stats_for(plan: &ControllerPlan) -> DeviceStats {
+    DeviceStats { name: plan.name.clone(), threads: plan.threads, cores: plan.cores.clone(), ..Default::default() }
+}
+
+fn pin_to(cores: &[usize], i: usize) {
+    if let Some(&id) = cores.get(i) {
+        core_affinity::set_for_current(core_affinity::CoreId { id });
+    }
+}
+
+/// A `cpu` thread: whole units, one at a time.
+fn cpu_controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan) -> DeviceStats {
+    pin_to(&plan.cores, 0);
+    let mut st = stats_for(plan);
+    while let Some(i) = ctx.queue.take() {
+        let u = ctx.queue.units[i];
+        let t0 = Instant::now();
+        let px = render_tile(ctx.kg, &u.tile, u.start, u.end);
+        st.busy_seconds += t0.elapsed().as_secs_f64();
+        ctx.finish(&mut st, i, &px);
+    }
+    ctx.queue.live.fetch_sub(1, Ordering::AcqRel);
+    st
+}
+
+/// An `omp` group: member 0 takes a unit for the group; all members take
+/// its sub-tiles dynamically, one at a time, with a barrier at the end of
+/// the unit (the end of the paper's `#pragma omp parallel for`).
+fn omp_controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, subtile: (u32, u32)) -> DeviceStats {
+    const DONE: usize = usize::MAX;
+    let threads = plan.threads.max(1) as usize;
+    let barrier = Barrier::new(threads);
+    let current = AtomicUsize::new(DONE);
+    let next_sub = AtomicUsize::new(0);
+    let stats = Mutex::new(stats_for(plan));
+    let busy: Vec<f64> = std::thread::scope(|scope| {
+        let members: Vec<_> = (0..threads)
+            .map(|t| {
+                let (barrier, current, next_sub, stats) = (&barrier, &current, &next_sub, &stats);
+                scope.spawn(move || {
+                    pin_to(&plan.cores, t);
+                    let mut busy = 0.0;
+                    loop {
+                        if t == 0 {
+                            next_sub.store(0, Ordering::Relaxed);
+                            current.store(ctx.queue.take().unwrap_or(DONE), Ordering::Relaxed);
+                        }
+                        barrier.wait();
+                        let i = current.load(Ordering::Relaxed);
+                        if i == DONE {
+                            break;
+                        }
+                        let unit = ctx.queue.units[i];
+                        let subs = unit.tile.split(subtile.0, subtile.1);
+                        loop {
+                            let s = next_sub.fetch_add(1, Ordering::Relaxed);
+                            let Some(sub) = subs.get(s) else { break };
+                            let t0 = Instant::now();
+                            let px = render_tile(ctx.kg, sub, unit.start, unit.end);
+                            busy += t0.elapsed().as_secs_f64();
+                            ctx.output.lock().unwrap().merge(ctx.device, &Unit { tile: *sub, ..unit }, &px);
+                            ctx.progress.add(ctx.device, sub.pixels() * (unit.end - unit.start) as u64);
+                        }
+                        // Everyone is done with this unit before the controller moves on.
+                        barrier.wait();
+                        if t == 0 {
+                            ctx.queue.complete(i);
+                            let mut st = stats.lock().unwrap();
+                            st.tiles += 1;
+                            st.pixels += unit.tile.pixels();
+                            st.samples += unit.samples();
+                        }
+                    }
+                    busy
+                })
+            })
+            .collect();
+        members.into_iter().map(|m| m.join().expect("render thread panicked")).collect()
+    });
+    ctx.queue.live.fetch_sub(1, Ordering::AcqRel);
+    let mut st = stats.into_inner().unwrap();
+    st.busy_seconds = busy.iter().sum::<f64>() / threads as f64;
+    st
+}
+
+/// A coprocessor's controller: start it, copy the arena once, then keep
+/// [`MIC_QUEUE_DEPTH`] units in flight. If the coprocessor fails, its units
+/// in flight go back to the queue and the device stops.
+fn mic_controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, opts: &RenderOptions, arena: &[u8]) -> DeviceStats {
+    let config = CoprocessorConfig {
+        program: opts.coprocessor.program.clone().unwrap_or_else(|| CoprocessorConfig::default().program),
+        cores: plan.cores.clone(),
+        threads: plan.threads as usize,
+        name: plan.name.clone(),
+    };
+    let mut st = stats_for(plan);
     let mut in_flight: VecDeque<(Ticket, usize)> = VecDeque::new();
-    let collect =
-        |cop: &mut Coprocessor, st: &mut DeviceStats, (ticket, i): (Ticket, usize)| -> Result<(), OffloadError> {
-            let (tile, s0, s1) = items[i];
-            let px = cop.wait(ticket)?;
-            film.lock().unwrap().merge_tile(&tile, &px);
-            let samples = tile.pixels() * (s1 - s0) as u64;
-            st.tiles += 1;
-            st.pixels += tile.pixels();
-            st.samples += samples;
-            progress.samples_done.fetch_add(samples, Ordering::Relaxed);
-            Ok(())
+    let mut cop_slot: Option<Coprocessor> = None;
+    let result = (|| -> Result<(), OffloadError> {
+        let cop = cop_slot.insert(Coprocessor::spawn(&config)?);
+        cop.alloc_kg(arena)?;
+        let collect = |cop: &mut Coprocessor, st: &mut DeviceStats, (ticket, i): (Ticket, usize)| {
+            cop.wait(ticket).map(|px| ctx.finish(st, i, &px))
         };
-    loop {
-        while in_flight.len() < MIC_QUEUE_DEPTH {
-            let i = next.fetch_add(1, Ordering::Relaxed);
-            let Some(&(tile, s0, s1)) = items.get(i) else { break };
-            // The same tile of a later pass waits for the earlier one.
-            while in_flight.iter().any(|&(_, j)| tiles_overlap(&items[j].0, &tile)) {
-                let oldest = in_flight.pop_front().unwrap();
-                collect(&mut cop, &mut st, oldest)?;
-            }
-            in_flight.push_back((cop.path_trace(tile, s0, s1)?, i));
-        }
-        let Some(oldest) = in_flight.pop_front() else { break };
-        collect(&mut cop, &mut st, oldest)?;
-    }
-    cop.free_kg()?;
-    let counters = cop.counters();
-    st.busy_seconds = counters.busy_seconds;
-    st.offload = Some(counters);
-    Ok(st)
-}
-
-fn tiles_overlap(a: &Tile, b: &Tile) -> bool {
-    a.x < b.x + b.w && b.x < a.x + a.w && a.y < b.y + b.h && b.y < a.y + a.h
-}
-
-/// Render with the host's own threads (`cpu` and `omp` devices).
-fn render_host(kg: &KernelGlobals<'_>, opts: &RenderOptions, progress: &Progress) -> (Film, RenderStats) {
-    let cam = &kg.camera[0];
-    let frame = Tile { x: 0, y: 0, w: cam.width, h: cam.height };
-    let tiles = frame.split(opts.tile.0, opts.tile.1);
-    let cores = core_affinity::get_core_ids().unwrap_or_default();
-    let pinned = opts.pin && cores.len() >= opts.device.threads() as usize;
-    let film = Mutex::new(Film::new(cam.width, cam.height));
-    let start = Instant::now();
-    let mut devices = Vec::new();
-    for (s0, s1) in pass_ranges(opts.samples, opts.passes) {
-        let next = AtomicUsize::new(0);
-        let pass_stats: Vec<DeviceStats> = match opts.device {
-            DeviceSpec::Cpu { threads } => std::thread::scope(|scope| {
-                let workers: Vec<_> = (0..threads)
-                    .map(|t| {
-                        let (tiles, next, film, cores) = (&tiles, &next, &film, &cores);
-                        scope.spawn(move || {
-                            if pinned {
-                                core_affinity::set_for_current(cores[t as usize]);
-                            }
-                            let mut st = DeviceStats {
-                                name: format!("cpu{t}"),
-                                threads: 1,
-                                cores: if pinned { vec![cores[t as usize].id] } else { Vec::new() },
-                                ..Default::default()
-                            };
-                            loop {
-                                let i = next.fetch_add(1, Ordering::Relaxed);
-                                let Some(tile) = tiles.get(i) else { break };
-                                let t0 = Instant::now();
-                                let px = render_tile(kg, tile, s0, s1);
-                                film.lock().unwrap().merge_tile(tile, &px);
-                                st.busy_seconds += t0.elapsed().as_secs_f64();
-                                st.tiles += 1;
-                                st.pixels += tile.pixels();
-                                st.samples += tile.pixels() * (s1 - s0) as u64;
-                                progress.samples_done.fetch_add(tile.pixels() * (s1 - s0) as u64, Ordering::Relaxed);
-                            }
-                            st
-                        })
-                    })
-                    .collect();
-                workers.into_iter().map(|w| w.join().expect("render thread panicked")).collect()
-            }),
-            DeviceSpec::Mic { .. } => unreachable!("mic devices are rendered by render_mic"),
-            DeviceSpec::Omp { threads, controllers } => std::thread::scope(|scope| {
-                let groups: Vec<_> = (0..controllers)
-                    .map(|g| {
-                        let ctx = OmpGroup::new(threads);
-                        let (tiles, next, film, cores) = (&tiles, &next, &film, &cores);
-                        scope.spawn(move || {
-                            std::thread::scope(|inner| {
-                                let ctx = &ctx;
-                                let members: Vec<_> = (0..threads)
-                                    .map(|t| {
-                                        inner.spawn(move || {
-                                            if pinned {
-                                                core_affinity::set_for_current(cores[(g * threads + t) as usize]);
-                                            }
-                                            ctx.run(t, kg, tiles, next, film, opts.subtile, (s0, s1), progress)
-                                        })
-                                    })
-                                    .collect();
-                                let busy: Vec<f64> =
-                                    members.into_iter().map(|m| m.join().expect("render thread panicked")).collect();
-                                let (tiles_done, pixels) = *ctx.done.lock().unwrap();
-                                DeviceStats {
-                                    name: format!("omp{g}"),
-                                    threads,
-                                    cores: if pinned {
-                                        (0..threads).map(|t| cores[(g * threads + t) as usize].id).collect()
-                                    } else {
-                                        Vec::new()
-                                    },
-                                    offload: None,
-                                    tiles: tiles_done,
-                                    pixels,
-                                    samples: pixels * (s1 - s0) as u64,
-                                    busy_seconds: busy.iter().sum::<f64>() / threads as f64,
-                                }
-                            })
-                        })
-                    })
-                    .collect();
-                groups.into_iter().map(|g| g.join().expect("render controller panicked")).collect()
-            }),
-        };
-        if devices.is_empty() {
-            devices = pass_stats;
-        } else {
-            for (d, p) in devices.iter_mut().zip(pass_stats) {
-                d.tiles += p.tiles;
-                d.pixels += p.pixels;
-                d.samples += p.samples;
-                d.busy_seconds += p.busy_seconds;
-            }
-        }
-    }
-    let seconds = start.elapsed().as_secs_f64();
-    let film = film.into_inner().unwrap();
-    let samples = film.pixels.len() as u64 * opts.samples as u64;
-    (film, RenderStats { seconds, samples, devices, pinned })
-}
-
-/// One `omp` controller: its threads render one tile at a time, taking the
-/// tile's sub-tiles dynamically, one at a time, with a barrier between tiles
-/// (the end of the paper's `#pragma omp parallel for`).
-struct OmpGroup {
-    barrier: Barrier,
-    tile: AtomicUsize,
-    subtile: AtomicUsize,
-    /// Tiles and pixels finished by this controller.
-    done: Mutex<(u64, u64)>,
-}
-
-impl OmpGroup {
-    fn new(threads: u32) -> OmpGroup {
-        OmpGroup {
-            barrier: Barrier::new(threads as usize),
-            tile: AtomicUsize::new(0),
-            subtile: AtomicUsize::new(0),
-            done: Mutex::new((0, 0)),
-        }
-    }
-
-    /// The loop of member `t`; returns its busy seconds.
-    #[allow(clippy::too_many_arguments)]
-    fn run(
-        &self,
-        t: u32,
-        kg: &KernelGlobals<'_>,
-        tiles: &[Tile],
-        next: &AtomicUsize,
-        film: &Mutex<Film>,
-        subtile: (u32, u32),
-        (s0, s1): (u32, u32),
-        progress: &Progress,
-    ) -> f64 {
-        let mut busy = 0.0;
+        let exhausted = AtomicBool::new(false);
         loop {
-            // Member 0 is the controller: it takes the next tile for the group.
-            if t == 0 {
-                self.subtile.store(0, Ordering::Relaxed);
-                self.tile.store(next.fetch_add(1, Ordering::Relaxed), Ordering::Relaxed);
+            while in_flight.len() < MIC_QUEUE_DEPTH && !exhausted.load(Ordering::Relaxed) {
+                // Only wait for work when nothing of ours is in flight.
+                let taken = if in_flight.is_empty() { ctx.queue.take() } else { ctx.queue.try_take() };
+                let Some(i) = taken else {
+                    if in_flight.is_empty() {
+                        exhausted.store(true, Ordering::Relaxed);
+                    }
+                    break;
+                };
+                let unit = ctx.queue.units[i];
+                // A unit overlapping one in flight (the same tile, other samples) waits for it.
+                while let Some(pos) = in_flight.iter().position(|&(_, j)| ctx.queue.units[j].tile.overlaps(&unit.tile)) {
+                    let (t, j) = in_flight.remove(pos).unwrap();
+                    if let Err(e) = collect(cop, &mut st, (t, j)) {
+                        in_flight.push_back((t, j));
+                        ctx.queue.give_back([i]);
+                        return Err(e);
+                    }
+                }
+                match cop.path_trace(unit.tile, unit.start, unit.end) {
+                    Ok(t) => in_flight.push_back((t, i)),
+                    Err(e) => {
+                        ctx.queue.give_back([i]);
+                        return Err(e);
+                    }
+                }
             }
-            self.barrier.wait();
-            let Some(tile) = tiles.get(self.tile.load(Ordering::Relaxed)) else {
-                break;
+            let Some(oldest) = in_flight.pop_front() else {
+                if exhausted.load(Ordering::Relaxed) {
+                    break;
+                }
+                continue;
             };
-            let subtiles = tile.split(subtile.0, subtile.1);
-            loop {
-                let i = self.subtile.fetch_add(1, Ordering::Relaxed);
-                let Some(sub) = subtiles.get(i) else { break };
-                let t0 = Instant::now();
-                let px = render_tile(kg, sub, s0, s1);
-                film.lock().unwrap().merge_tile(sub, &px);
-                busy += t0.elapsed().as_secs_f64();
-                progress.samples_done.fetch_add(sub.pixels() * (s1 - s0) as u64, Ordering::Relaxed);
+            if let Err(e) = collect(cop, &mut st, oldest) {
+                in_flight.push_front(oldest);
+                return Err(e);
             }
-            if t == 0 {
-                let mut d = self.done.lock().unwrap();
-                d.0 += 1;
-                d.1 += tile.pixels();
-            }
-            // Everyone is done with this tile before the controller moves on.
-            self.barrier.wait();
         }
-        busy
+        cop.free_kg()
+    })();
+    if let Err(e) = result {
+        // Everything this device still held goes back to the others.
+        ctx.queue.give_back(in_flight.drain(..).map(|(_, i)| i));
+        st.failed = Some(e.to_string());
     }
+    if let Some(cop) = &cop_slot {
+        let counters = cop.counters();
+        st.busy_seconds = counters.busy_seconds;
+        st.offload = Some(counters);
+    }
+    ctx.queue.live.fetch_sub(1, Ordering::AcqRel);
+    st
 }
 
 #[cfg(test)]
@@ -508,5 +828,79 @@ mod tests {
         assert_eq!(pass_ranges(10, 4), vec![(0, 2), (2, 5), (5, 7), (7, 10)]);
         assert_eq!(pass_ranges(3, 8), vec![(0, 1), (1, 2), (2, 3)]);
         assert_eq!(pass_ranges(5, 0), vec![(0, 5)]);
+    }
+
+    /// Every (pixel, sample) of the frame is in exactly one unit, for every
+    /// tile order, tile size and controller count.
+    #[test]
+    fn units_cover_every_pixel_sample_once() {
+        let frame = Tile { x: 0, y: 0, w: 45, h: 30 };
+        for order in [TileOrder::CentreOut, TileOrder::Scanline, TileOrder::Hilbert] {
+            for (tile, samples, passes, slots) in [(16, 8, 1, 3), (64, 3, 1, 16), (1024, 2, 2, 5), (7, 1, 1, 2), (45, 9, 3, 1)] {
+                let mut opts = RenderOptions::new("cpu:1".parse().unwrap(), samples);
+                (opts.tile, opts.passes, opts.tile_order) = ((tile, tile), passes, order);
+                let units = plan_units(&frame, &opts, slots);
+                let mut count = vec![0u32; (45 * 30 * samples) as usize];
+                for u in &units {
+                    for y in u.tile.y..u.tile.y + u.tile.h {
+                        for x in u.tile.x..u.tile.x + u.tile.w {
+                            for s in u.start..u.end {
+                                count[((y * 45 + x) * samples + s) as usize] += 1;
+                            }
+                        }
+                    }
+                }
+                assert!(count.iter().all(|&c| c == 1), "{order:?} tile {tile} spp {samples} slots {slots}");
+                if slots > 1 {
+                    assert!(units.len() >= 4 * slots || units.iter().all(|u| u.quarter().is_none()), "tail not cut");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn big_tiles_are_cut_so_no_core_idles() {
+        // The paper's CPU16 with 1024x1024 tiles on 2048x2048: 4 tiles for 16 threads.
+        let frame = Tile { x: 0, y: 0, w: 2048, h: 2048 };
+        let opts = RenderOptions { tile: (1024, 1024), ..RenderOptions::new("cpu:16".parse().unwrap(), 256) };
+        let units = plan_units(&frame, &opts, 16);
+        assert!(units.len() >= 64, "{} units", units.len());
+        let biggest = units.iter().map(Unit::samples).max().unwrap();
+        assert!(biggest * 16 <= total(&units), "a unit holds more than 1/16 of the frame");
+    }
+
+    #[test]
+    fn cores_are_assigned_explicitly() {
+        let cop = CoprocessorOptions::default();
+        let machine: Vec<usize> = (0..16).collect();
+        let plans = plan_controllers(&"omp:15+mic".parse().unwrap(), Pin::Auto, &cop, &machine).unwrap();
+        assert_eq!(plans.len(), 2);
+        assert_eq!(plans[0].cores, (0..15).collect::<Vec<_>>());
+        assert_eq!((plans[1].kind, plans[1].cores.clone(), plans[1].threads), (ControllerKind::Mic, vec![15], 4));
+        let plans = plan_controllers(&"omp:8x2+mic".parse().unwrap(), Pin::Auto, &cop, &machine).unwrap();
+        assert_eq!(plans.iter().map(|p| p.name.as_str()).collect::<Vec<_>>(), ["omp0", "omp1", "mic0"]);
+        assert_eq!(plans[1].cores, (8..16).collect::<Vec<_>>());
+        assert!(plans[2].cores.is_empty(), "no core is left for the coprocessor: it is not pinned");
+        let plans = plan_controllers(&"omp:8x2+mic".parse().unwrap(), Pin::Off, &cop, &machine).unwrap();
+        assert!(plans.iter().all(|p| p.cores.is_empty()));
+        let e = plan_controllers(&"cpu:17".parse().unwrap(), Pin::On, &cop, &machine).unwrap_err();
+        assert!(e.to_string().contains("needs 17 cores to pin every host thread and coprocessor, but this machine has 16"), "{e}");
+        let e = plan_controllers(&"omp:8x2+mic".parse().unwrap(), Pin::On, &cop, &machine).unwrap_err();
+        assert!(e.to_string().contains("needs 17 cores"), "{e}");
+        let plans = plan_controllers(&"mic:2".parse().unwrap(), Pin::Auto, &cop, &machine).unwrap();
+        assert_eq!((plans[0].cores.len(), plans[1].cores[0], plans[1].threads), (8, 8, 32));
+    }
+
+    #[test]
+    fn hilbert_order_visits_neighbours() {
+        let frame = Tile { x: 0, y: 0, w: 64, h: 64 };
+        let tiles = ordered_tiles(&frame, (8, 8), TileOrder::Hilbert);
+        assert_eq!(tiles.len(), 64);
+        for pair in tiles.windows(2) {
+            let d = pair[0].x.abs_diff(pair[1].x) + pair[0].y.abs_diff(pair[1].y);
+            assert_eq!(d, 8, "{:?} -> {:?} are not neighbours", pair[0], pair[1]);
+        }
+        let centre = ordered_tiles(&frame, (8, 8), TileOrder::CentreOut);
+        assert!(centre[0].x >= 24 && centre[0].x <= 32 && centre[0].y >= 24 && centre[0].y <= 32);
     }
 }

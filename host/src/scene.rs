@@ -16,6 +16,38 @@ pub struct Scene {
     pub textures: Vec<Texture>,
     pub camera: Camera,
     pub environment: Environment,
+    /// Punctual lights (besides emissive surfaces and the environment).
+    pub lights: Vec<Light>,
+}
+
+/// A punctual light in glTF's KHR_lights_punctual terms. Photometric units
+/// map onto the renderer's radiance units one to one: a candela is one W/sr,
+/// a lux one W/m^2 (so a point light of intensity I at distance d gives
+/// irradiance I / d^2 on a surface facing it).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Light {
+    pub name: String,
+    pub kind: LightKind,
+    /// Linear RGB colour, multiplies `intensity`.
+    pub color: Vec3,
+    /// Candela (lm/sr) for point and spot lights, lux (lm/m^2) for directional ones.
+    pub intensity: f32,
+    /// World-space position, metres (unused for directional lights).
+    pub position: Vec3,
+    /// World-space direction the light points to (spot and directional;
+    /// normalised when built).
+    pub direction: Vec3,
+}
+
+/// The kind of a [`Light`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LightKind {
+    Point,
+    /// Cone half-angles from the spot direction, radians: full intensity
+    /// inside `inner_cone_angle`, none outside `outer_cone_angle`, glTF's
+    /// falloff between (see `phitrace_shared::kernel::light::spot_falloff`).
+    Spot { inner_cone_angle: f32, outer_cone_angle: f32 },
+    Directional,
 }
 
 /// A world-space triangle mesh with one material.
@@ -137,6 +169,19 @@ pub enum Environment {
 impl Default for Environment {
     fn default() -> Self {
         Environment::Color(Vec3::ZERO)
+    }
+}
+
+/// `n` as a unit vector, or zero: `n` itself when it already has unit
+/// length within f32 rounding (|n|^2 within 1e-5 of 1), else
+/// `n.normalize_or_zero()`. Unlike `normalize`, this is idempotent, so a
+/// normal normalised here, written out and read back is normalised again to
+/// the same bits (importers and the build both use it).
+pub fn unit_normal(n: Vec3) -> Vec3 {
+    if (n.length_squared() - 1.0).abs() <= 1e-5 {
+        n
+    } else {
+        n.normalize_or_zero()
     }
 }
 

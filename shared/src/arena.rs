@@ -405,6 +405,7 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
                     return Err(invalid(S::Lights, i, "environment light not named by the environment"));
                 }
             }
+            light_kind::POINT | light_kind::SPOT | light_kind::DIRECTIONAL => validate_punctual(i, l)?,
             k => return Err(oob(S::Lights, i, "kind", k as u64, light_kind::COUNT as usize)),
         }
         if !(l.pmf.is_finite() && l.pmf > 0.0 && l.pmf <= 1.0) {
@@ -553,6 +554,43 @@ fn validate_bvh(nodes: &[CwBvhNode], tris: usize) -> Result<(), ArenaError> {
     Ok(())
 }
 
+/// A point, spot or directional light: finite position, unit direction,
+/// finite non-negative intensity, a well-formed cone.
+fn validate_punctual(i: usize, l: &KLight) -> Result<(), ArenaError> {
+    use SectionId as S;
+    if l.index != 0 {
+        return Err(oob(S::Lights, i, "index", l.index as u64, 1));
+    }
+    if !l.position.iter().all(|c| c.is_finite()) {
+        return Err(invalid(S::Lights, i, "punctual light position is not finite"));
+    }
+    if !l.direction.iter().all(|c| c.is_finite()) {
+        return Err(invalid(S::Lights, i, "punctual light direction is not finite"));
+    }
+    if !l.intensity.iter().all(|c| c.is_finite()) {
+        return Err(invalid(S::Lights, i, "punctual light intensity is not finite"));
+    }
+    if l.intensity.iter().any(|&c| c < 0.0) {
+        return Err(invalid(S::Lights, i, "punctual light intensity is negative"));
+    }
+    if l.kind != light_kind::POINT {
+        let len2: f32 = l.direction.iter().map(|c| c * c).sum();
+        if (len2 - 1.0).abs() > 1e-3 {
+            return Err(invalid(S::Lights, i, "spot or directional light direction is not a unit vector"));
+        }
+    }
+    if l.kind == light_kind::SPOT {
+        let in_range = |c: f32| c.is_finite() && (-1.0..=1.0).contains(&c);
+        if !(in_range(l.cos_inner) && in_range(l.cos_outer)) {
+            return Err(invalid(S::Lights, i, "spot light cone cosines must be finite and in [-1, 1]"));
+        }
+        if l.cos_outer > l.cos_inner {
+            return Err(invalid(S::Lights, i, "spot light outer cone is narrower than its inner cone"));
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -612,11 +650,28 @@ mod tests {
         for (slot, &orig) in kd.prim_order.iter().enumerate() {
             if orig >= 2 {
                 kd.tri_lights[slot] = kd.lights.len() as u32;
-                kd.lights.push(KLight { kind: light_kind::TRIANGLE, index: slot as u32, pmf: 0.25, pad: 0 });
+                kd.lights.push(KLight { kind: light_kind::TRIANGLE, index: slot as u32, pmf: 0.25, ..Default::default() });
             }
         }
-        kd.lights.push(KLight { kind: light_kind::ENVIRONMENT, index: 0, pmf: 0.5, pad: 0 });
-        kd.light_cdf = vec![0.0, 0.25, 0.5, 1.0];
+        kd.lights.push(KLight { kind: light_kind::ENVIRONMENT, index: 0, pmf: 0.25, ..Default::default() });
+        kd.lights.push(KLight {
+            kind: light_kind::SPOT,
+            pmf: 0.125,
+            cos_outer: 0.5,
+            position: [0.0, 2.0, 0.0],
+            cos_inner: 0.75,
+            direction: [0.0, -1.0, 0.0],
+            intensity: [3.0, 2.0, 1.0],
+            ..Default::default()
+        });
+        kd.lights.push(KLight {
+            kind: light_kind::DIRECTIONAL,
+            pmf: 0.125,
+            direction: [0.0, -0.6, -0.8],
+            intensity: [1.0; 3],
+            ..Default::default()
+        });
+        kd.light_cdf = vec![0.0, 0.25, 0.5, 0.75, 0.875, 1.0];
         kd.environment = vec![KEnvironment {
             color: [1.0; 4],
             texture: 1,
@@ -766,6 +821,8 @@ mod tests {
         oob(refuse(|kd| kd.prim_order[0] = 4), S::PrimOrder, "triangle");
         oob(refuse(|kd| kd.lights[0].index = 4), S::Lights, "index");
         oob(refuse(|kd| kd.lights[0].kind = 7), S::Lights, "kind");
+        oob(refuse(|kd| kd.lights[3].kind = light_kind::COUNT), S::Lights, "kind");
+        oob(refuse(|kd| kd.lights[3].index = 1), S::Lights, "index");
         oob(refuse(|kd| kd.environment[0].texture = 2), S::Environment, "texture");
         oob(refuse(|kd| kd.integrator[0].max_bounces = 3), S::Integrator, "max_bounces");
         oob(refuse(|kd| kd.bvh_nodes[0].primitive_base_idx = 3), S::BvhNodes, "primitive_base_idx");
@@ -778,6 +835,25 @@ mod tests {
             ArenaError::IndexOutOfRange { section: S::TriLights, .. } | ArenaError::Invalid { .. }
         ));
         assert!(matches!(refuse(|kd| kd.light_cdf[1] = 0.9), ArenaError::Invalid { section: S::LightCdf, .. }));
+        // Punctual lights: each defect its own message.
+        let light_invalid = |e: ArenaError, element: usize, text: &str| match e {
+            ArenaError::Invalid { section: S::Lights, element: el, what } => {
+                assert!(el == element && what.contains(text), "got lights[{el}]: {what}")
+            }
+            other => panic!("expected lights[{element}] invalid ({text}), got {other}"),
+        };
+        light_invalid(refuse(|kd| kd.lights[3].position[1] = f32::INFINITY), 3, "position is not finite");
+        light_invalid(refuse(|kd| kd.lights[4].direction[0] = f32::NAN), 4, "direction is not finite");
+        light_invalid(refuse(|kd| kd.lights[4].direction = [0.0, -2.0, 0.0]), 4, "not a unit vector");
+        light_invalid(refuse(|kd| kd.lights[3].intensity[2] = f32::NAN), 3, "intensity is not finite");
+        light_invalid(refuse(|kd| kd.lights[4].intensity[0] = -1.0), 4, "intensity is negative");
+        light_invalid(refuse(|kd| kd.lights[3].cos_outer = 0.9), 3, "outer cone is narrower");
+        light_invalid(refuse(|kd| kd.lights[3].cos_inner = 1.5), 3, "cone cosines");
+        // A point light needs no direction; a spot turned into one is fine.
+        let mut kd = fixture();
+        kd.lights[3].kind = light_kind::POINT;
+        kd.lights[3].direction = [0.0; 3];
+        decode(encode(&kd.view()).as_bytes()).expect("a point light decodes");
         assert!(matches!(
             refuse(|kd| kd.env_conditional_cdf[2] = 2.0),
             ArenaError::Invalid { section: S::EnvConditionalCdf, .. }

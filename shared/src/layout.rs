@@ -141,18 +141,52 @@ pub mod light_kind {
     pub const TRIANGLE: u32 = 0;
     /// The environment (the `environment` section).
     pub const ENVIRONMENT: u32 = 1;
-    pub const COUNT: u32 = 2;
+    /// A point light at `position` radiating `intensity` (W/sr) uniformly.
+    pub const POINT: u32 = 2;
+    /// A spot light: a point light whose intensity falls off from `cos_inner`
+    /// to `cos_outer` about `direction`.
+    pub const SPOT: u32 = 3;
+    /// A directional light: irradiance `intensity` (W/m^2) on a surface
+    /// facing it, arriving along `direction`.
+    pub const DIRECTIONAL: u32 = 4;
+    pub const COUNT: u32 = 5;
+
+    /// Point, spot and directional lights: a delta in position or direction,
+    /// sampled by next-event estimation only (no ray ever hits one).
+    #[inline]
+    pub const fn is_punctual(kind: u32) -> bool {
+        matches!(kind, POINT | SPOT | DIRECTIONAL)
+    }
 }
 
 /// One light for next-event estimation; lights are picked by `light_cdf`.
+///
+/// Punctual lights follow glTF's KHR_lights_punctual with one candela taken
+/// as one W/sr and one lux as one W/m^2 of the renderer's radiance units: a
+/// point light of intensity I lights a surface at distance d facing it with
+/// irradiance I / d^2, a directional light of intensity E with irradiance E.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct KLight {
     pub kind: u32,
+    /// `TRIANGLE`: index into `triangles`; every other kind: 0.
     pub index: u32,
     /// Probability of picking this light (the width of its `light_cdf` bin).
     pub pmf: f32,
-    pub pad: u32,
+    /// `SPOT`: cosine of the outer cone angle (no light outside it).
+    pub cos_outer: f32,
+    /// `POINT`, `SPOT`: world-space position.
+    pub position: [f32; 3],
+    /// `SPOT`: cosine of the inner cone angle (full intensity inside it);
+    /// `cos_inner >= cos_outer`.
+    pub cos_inner: f32,
+    /// `SPOT`, `DIRECTIONAL`: unit world-space direction the light travels in.
+    pub direction: [f32; 3],
+    pub pad0: u32,
+    /// Punctual lights: linear RGB colour times intensity, W/sr for `POINT`
+    /// and `SPOT`, W/m^2 for `DIRECTIONAL`.
+    pub intensity: [f32; 3],
+    pub pad1: u32,
 }
 
 /// The world seen by rays leaving the scene.
@@ -182,7 +216,7 @@ const _: () = {
     assert!(core::mem::size_of::<KTriVerts>() == 16);
     assert!(core::mem::size_of::<KMaterial>() == 64);
     assert!(core::mem::size_of::<KTexture>() == 32);
-    assert!(core::mem::size_of::<KLight>() == 16);
+    assert!(core::mem::size_of::<KLight>() == 64);
     assert!(core::mem::size_of::<KEnvironment>() == 48);
     assert!(core::mem::size_of::<CwBvhNode>() == 80);
 };

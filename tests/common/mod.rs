@@ -15,7 +15,7 @@ pub fn options(device: &str, samples: u32, tile: u32) -> RenderOptions {
     RenderOptions {
         tile: (tile, tile),
         subtile: (8, 8),
-        pin: false,
+        pin: phitrace::render::Pin::Off,
         coprocessor: CoprocessorOptions { program: Some(env!("CARGO_BIN_EXE_phitrace").into()), ..Default::default() },
         ..RenderOptions::new(device.parse::<DeviceSpec>().unwrap(), samples)
     }

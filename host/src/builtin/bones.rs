@@ -89,6 +89,7 @@ pub fn bones(detail: f32) -> Scene {
             focus_distance: position.distance(look_at),
         },
         environment: Environment::Color(Vec3::new(0.34, 0.38, 0.46)),
+        lights: Vec::new(),
     }
 }
 

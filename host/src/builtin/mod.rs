@@ -143,6 +143,7 @@ pub fn cornell() -> Scene {
         textures: vec![],
         camera,
         environment: Environment::Color(Vec3::ZERO),
+        lights: Vec::new(),
     }
 }
 
@@ -160,6 +161,7 @@ pub fn furnace() -> Scene {
         textures: vec![],
         camera,
         environment: Environment::Color(Vec3::ONE),
+        lights: Vec::new(),
     }
 }
 
@@ -189,5 +191,6 @@ pub fn plane() -> Scene {
         textures: vec![],
         camera,
         environment: Environment::Color(Vec3::ONE),
+        lights: Vec::new(),
     }
 }

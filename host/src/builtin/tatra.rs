@@ -121,6 +121,7 @@ pub fn tatra(detail: f32) -> Scene {
         textures,
         camera,
         environment: Environment::Map { texture: SKY_TEXTURE, strength: 1.0, rotation_deg: 0.0 },
+        lights: Vec::new(),
     }
 }
 

@@ -29,7 +29,7 @@ use super::image::{decode_ldr, sniff, Limits, Rgba8Image};
 use super::{
     smooth_normals, Folder, ImportError, ImportOptions, ImportReport, PunctualLight, PunctualLightKind, TriangleBudget,
 };
-use crate::scene::{Camera, Material, MaterialKind, Mesh, Scene};
+use crate::scene::{unit_normal, Camera, Material, MaterialKind, Mesh, Scene};
 use glam::{Mat3, Mat4, Quat, Vec2, Vec3};
 use gltf::json;
 use json::validation::Checked;
@@ -753,13 +753,18 @@ impl<'a> Ctx<'a> {
             ),
             PunctualLightKind::Directional => ("directional".to_string(), "lux"),
         };
-        self.report.ignore(format!(
-            "light '{name}' ({what}, {} {unit}, colour {:?}, at {:?} towards {:?}): punctual lights are not supported by the kernel yet (kept in the report's lights)",
+        self.report.import(format!(
+            "light '{name}' ({what}, {} {unit}, colour {:?}, at {:?} towards {:?})",
             p.intensity,
             p.color.to_array(),
             p.position.to_array(),
             p.direction.to_array()
         ));
+        if let Some(range) = p.range {
+            self.report.ignore(format!(
+                "light '{name}': range {range} m ignored, the light follows the inverse-square law to any distance"
+            ));
+        }
         self.report.lights.push(p);
     }
 
@@ -786,12 +791,18 @@ impl<'a> Ctx<'a> {
             let Some(prim) = prim else { continue };
             self.triangles.take(prim.indices.len(), self.path)?;
             let name = if k > 1 { format!("{} (instance {k})", prim.name) } else { prim.name.clone() };
+            // An identity transform copies the data as it is (no rounding,
+            // and -0.0 stays -0.0), so that a scene written by `export`
+            // reads back bit for bit.
+            let identity = world == Mat4::IDENTITY;
             let normals = prim
                 .normals
                 .iter()
-                .map(|n| {
-                    let t = normal_matrix * *n;
-                    let t = t.normalize_or_zero();
+                .map(|&n| {
+                    if identity {
+                        return n;
+                    }
+                    let t = unit_normal(normal_matrix * n);
                     if t == Vec3::ZERO {
                         Vec3::Y
                     } else {
@@ -799,9 +810,11 @@ impl<'a> Ctx<'a> {
                     }
                 })
                 .collect();
+            let positions =
+                if identity { prim.positions.clone() } else { prim.positions.iter().map(|p| world.transform_point3(*p)).collect() };
             self.scene.meshes.push(Mesh {
                 name,
-                positions: prim.positions.iter().map(|p| world.transform_point3(*p)).collect(),
+                positions,
                 normals: Some(normals),
                 uvs: prim.uvs.clone(),
                 indices: if flip {
@@ -910,7 +923,7 @@ impl<'a> Ctx<'a> {
                     ));
                     smooth_normals(&positions, &indices)
                 } else {
-                    v.into_iter().map(|n| n.normalize()).collect()
+                    v.into_iter().map(unit_normal).collect()
                 }
             }
             None => {

@@ -23,7 +23,7 @@ mod gltf;
 pub mod image;
 mod obj;
 
-use crate::scene::{Camera, Mesh, Scene, Texture};
+use crate::scene::{Camera, Light, LightKind, Mesh, Scene, Texture};
 use glam::Vec3;
 use std::path::{Component, Path, PathBuf};
 use thiserror::Error;
@@ -75,8 +75,8 @@ pub struct ImportReport {
     /// One line per item not imported (or imported approximately), with the
     /// reason, e.g. "mesh 'x' primitive 2: mode LINES is not triangles".
     pub ignored: Vec<String>,
-    /// KHR_lights_punctual lights found in the scene, in world space. The
-    /// kernel has no punctual lights yet: they are listed in `ignored` too.
+    /// KHR_lights_punctual lights found in the scene, in world space; they
+    /// are also in [`Scene::lights`] (and listed in `imported`).
     pub lights: Vec<PunctualLight>,
     /// The imported camera's `aspectRatio` (width / height), where the file
     /// gives one. Informative: the image size decides the real aspect.
@@ -114,6 +114,28 @@ pub struct PunctualLight {
     /// Distance beyond which the light has no effect, metres; `None` is
     /// infinite.
     pub range: Option<f32>,
+}
+
+impl PunctualLight {
+    /// The scene's form of this light (the range is dropped: the renderer's
+    /// lights follow the inverse-square law to any distance).
+    pub fn to_scene_light(&self) -> Light {
+        let kind = match self.kind {
+            PunctualLightKind::Point => LightKind::Point,
+            PunctualLightKind::Spot { inner_cone_angle, outer_cone_angle } => {
+                LightKind::Spot { inner_cone_angle, outer_cone_angle }
+            }
+            PunctualLightKind::Directional => LightKind::Directional,
+        };
+        Light {
+            name: self.name.clone(),
+            kind,
+            color: self.color,
+            intensity: self.intensity,
+            position: self.position,
+            direction: self.direction,
+        }
+    }
 }
 
 /// The kind of a [`PunctualLight`].
@@ -189,6 +211,7 @@ pub fn load(path: &Path, opts: &ImportOptions) -> Result<(Scene, ImportReport), 
     if scene.name.is_empty() {
         scene.name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     }
+    scene.lights.extend(report.lights.iter().map(PunctualLight::to_scene_light));
     finish(path, &mut scene, &mut report)?;
     Ok((scene, report))
 }

@@ -118,7 +118,8 @@ pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, pixel
                     let origin = offset_ray_origin(sp.p, ng);
                     let tmax = if ls.dist.is_finite() { ls.dist * (1.0 - 1e-4) } else { f32::INFINITY };
                     if !occluded(kg, origin, ls.wi, tmax) {
-                        let w = power_heuristic(1.0, ls.pdf, 1.0, bsdf_pdf);
+                        // A delta light cannot be hit by a BSDF ray: full weight.
+                        let w = if ls.delta { 1.0 } else { power_heuristic(1.0, ls.pdf, 1.0, bsdf_pdf) };
                         radiance += throughput * f * ls.radiance * (w / ls.pdf);
                     }
                 }

@@ -1,6 +1,12 @@
-//! Lights for next-event estimation: emissive triangles and the environment
+//! Lights for next-event estimation: emissive triangles, the environment
 //! (a constant colour, or an equirectangular map importance-sampled from a
-//! piecewise-constant 2D table), picked by a power-proportional CDF.
+//! piecewise-constant 2D table) and punctual lights (point, spot,
+//! directional; glTF KHR_lights_punctual), picked by a power-proportional CDF.
+//!
+//! Punctual lights are deltas: sampling one gives its only direction with a
+//! discrete probability (the selection pmf), no BSDF-sampled ray can hit one,
+//! so next-event estimation gives them MIS weight 1. Units: one candela is one
+//! W/sr, one lux one W/m^2 (see [`crate::layout::KLight`]).
 
 use super::texture::{eval_texture, WrapV};
 use crate::layout::{light_kind, material_flags, KernelGlobals, NONE};
@@ -15,8 +21,29 @@ pub struct LightSample {
     /// Distance to the sampled point; infinite for the environment.
     pub dist: f32,
     pub radiance: Vec3,
-    /// Solid-angle density, including the probability of picking the light.
+    /// Solid-angle density, including the probability of picking the light;
+    /// for a delta light, the probability of picking it.
     pub pdf: f32,
+    /// A punctual light: `radiance` is the irradiance it gives at normal
+    /// incidence and the sample takes MIS weight 1.
+    pub delta: bool,
+}
+
+/// glTF's spot falloff (the KHR_lights_punctual reference implementation):
+/// with `t` linear in the cosine of the angle to the axis, 0 at the outer
+/// cone and 1 at the inner one, the intensity is scaled by `t^2`; exactly 1
+/// inside the inner cone, exactly 0 outside the outer one (a step when the
+/// two cones are equal).
+#[inline]
+pub fn spot_falloff(cos_angle: f32, cos_inner: f32, cos_outer: f32) -> f32 {
+    if cos_angle >= cos_inner {
+        1.0
+    } else if cos_angle <= cos_outer {
+        0.0
+    } else {
+        let t = ((cos_angle - cos_outer) / (cos_inner - cos_outer)).clamp(0.0, 1.0);
+        t * t
+    }
 }
 
 /// Radiance emitted by material `m` at texture coordinate `uv`, seen from the
@@ -153,7 +180,34 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
                 return None;
             }
             let pdf = pmf * dist2 / (area * cos_light.abs());
-            Some(LightSample { wi, dist, radiance, pdf })
+            Some(LightSample { wi, dist, radiance, pdf, delta: false })
+        }
+        light_kind::POINT | light_kind::SPOT => {
+            let to_light = Vec3A::from_array(light.position) - p;
+            let dist2 = to_light.length_squared();
+            if !(dist2 > 0.0) || pmf <= 0.0 {
+                return None;
+            }
+            let dist = dist2.sqrt();
+            let wi = to_light / dist;
+            let mut intensity = Vec3::from_array(light.intensity);
+            if light.kind == light_kind::SPOT {
+                let cos_angle = -Vec3A::from_array(light.direction).dot(wi);
+                intensity *= spot_falloff(cos_angle, light.cos_inner, light.cos_outer);
+            }
+            let radiance = intensity / dist2;
+            if radiance == Vec3::ZERO || !radiance.is_finite() {
+                return None;
+            }
+            Some(LightSample { wi, dist, radiance, pdf: pmf, delta: true })
+        }
+        light_kind::DIRECTIONAL => {
+            let radiance = Vec3::from_array(light.intensity);
+            if radiance == Vec3::ZERO || pmf <= 0.0 {
+                return None;
+            }
+            let wi = -Vec3A::from_array(light.direction);
+            Some(LightSample { wi, dist: f32::INFINITY, radiance, pdf: pmf, delta: true })
         }
         _ => {
             let env = &kg.environment[0];
@@ -173,7 +227,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
             if pdf.is_nan() || pdf <= 0.0 {
                 return None;
             }
-            Some(LightSample { wi, dist: f32::INFINITY, radiance: env_radiance(kg, wi), pdf: pmf * pdf })
+            Some(LightSample { wi, dist: f32::INFINITY, radiance: env_radiance(kg, wi), pdf: pmf * pdf, delta: false })
         }
     }
 }
