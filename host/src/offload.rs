@@ -247,6 +247,10 @@ impl Coprocessor {
                         );
                     }
                 }
+                // A peer that dies with our messages unread resets the connection.
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => {
+                    return Err(self.died(format!(" while {during}")));
+                }
                 Err(e) => return Err(self.protocol(format!("reading from the coprocessor: {e}"))),
             }
         }
