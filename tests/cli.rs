@@ -131,7 +131,10 @@ fn bad_input_gives_a_clear_error_and_leaves_no_file() {
     let tiff = dir.path().join("x.tiff");
     let cases: &[(&[&str], &str)] = &[
         (&["render", "builtin:nope", "-o", o], "unknown built-in scene 'nope'"),
-        (&["render", "scene.glb", "-o", o], "only built-in scenes"),
+        (&["render", "scene.glb", "-o", o], "scene.glb: No such file"),
+        (&["render", "builtin:cornell", "--look-at", "1,2", "-o", o], "is not three numbers"),
+        (&["render", "builtin:cornell", "--env-strength", "-2", "-o", o], "--env-strength -2 must be >= 0"),
+        (&["render", "builtin:cornell", "--fov", "NaN", "-o", o], "--fov NaN is not a finite number"),
         (&["render", "builtin:cornell", "--res", "0x10", "-o", o], "sizes must be at least 1"),
         (&["render", "builtin:cornell", "--res", "100000x100000", "-o", o], "resolution 100000x100000 is too large"),
         (&["render", "builtin:cornell", "--res", "axb", "-o", o], "is not a size"),

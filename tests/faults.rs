@@ -22,7 +22,8 @@ fn coprocessors() -> Vec<u32> {
         .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
         .filter(|pid| {
             let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-            let ppid = stat.rsplit(')').next().and_then(|r| r.split_whitespace().nth(1)).and_then(|p| p.parse::<u32>().ok());
+            let ppid =
+                stat.rsplit(')').next().and_then(|r| r.split_whitespace().nth(1)).and_then(|p| p.parse::<u32>().ok());
             let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
             ppid == Some(me) && String::from_utf8_lossy(&cmd).contains("coprocessor")
         })
@@ -79,10 +80,13 @@ fn a_spec_whose_only_device_dies_fails_without_output() {
     let parent = child.id();
     let deadline = Instant::now() + Duration::from_secs(30);
     let cop = loop {
-        let found = std::fs::read_dir("/proc").unwrap().filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok()).find(|pid| {
-            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-            stat.rsplit(')').next().and_then(|r| r.split_whitespace().nth(1)) == Some(&parent.to_string())
-        });
+        let found = std::fs::read_dir("/proc")
+            .unwrap()
+            .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
+            .find(|pid| {
+                let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+                stat.rsplit(')').next().and_then(|r| r.split_whitespace().nth(1)) == Some(&parent.to_string())
+            });
         if let Some(pid) = found {
             break pid;
         }

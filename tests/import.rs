@@ -516,7 +516,9 @@ fn punctual_lights_are_reported_with_their_units() {
     assert_eq!(report.lights.len(), 3);
     assert_eq!(scene.lights.len(), 3);
     assert_eq!(scene.lights[0].intensity, 20.0);
-    assert!(matches!(scene.lights[2].kind, phitrace::scene::LightKind::Spot { inner_cone_angle, .. } if inner_cone_angle == 0.1));
+    assert!(
+        matches!(scene.lights[2].kind, phitrace::scene::LightKind::Spot { inner_cone_angle, .. } if inner_cone_angle == 0.1)
+    );
     let bulb = &report.lights[0];
     assert_eq!(bulb.kind, PunctualLightKind::Point);
     assert_eq!(bulb.intensity, 20.0);

@@ -231,11 +231,8 @@ fn punctual_light(l: &Light, radius: f32) -> Result<Option<(KLight, f32)>, Build
     if !l.position.is_finite() {
         return Err(err(format!("position {} is not finite", l.position)));
     }
-    let mut k = KLight {
-        position: l.position.to_array(),
-        intensity: (l.color * l.intensity).to_array(),
-        ..Default::default()
-    };
+    let mut k =
+        KLight { position: l.position.to_array(), intensity: (l.color * l.intensity).to_array(), ..Default::default() };
     let directed = !matches!(l.kind, LightKind::Point);
     if directed {
         let d = l.direction.normalize_or_zero();

@@ -4,9 +4,11 @@
 pub mod build;
 pub mod builtin;
 pub mod device;
+pub mod export;
 pub mod import;
 pub mod offload;
 pub mod output;
 pub mod render;
 pub mod scene;
+pub mod scene_file;
 pub mod sobol_table;

@@ -2,13 +2,13 @@
 
 use clap::{Args, Parser, Subcommand};
 use phitrace::build::{build, BuildStats, KernelSettings};
-use phitrace::builtin;
 use phitrace::device::{Device, DeviceSpec};
 use phitrace::output::{check_writable, write_image, write_text};
 use phitrace::render::{
     plan_controllers, render_full, CoprocessorOptions, Pin, Progress, RenderOptions, RenderStats, TileOrder,
 };
 use phitrace::scene::Scene;
+use phitrace::scene_file::{self, CameraSpec, EnvironmentSpec, RenderSpec, SceneSpec};
 use phitrace_shared::arena::{decode, encode, section_table};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -28,6 +28,8 @@ enum Command {
     Render(RenderArgs),
     /// List what a scene holds: triangles, lights, textures, arena bytes per section.
     Info(InfoArgs),
+    /// Write a scene as glTF 2.0 binary, with its environment map and a scene file beside it.
+    Export(ExportArgs),
     /// The coprocessor side of the offload runtime (started by the host).
     #[command(hide = true)]
     Coprocessor(CoprocessorArgs),
@@ -35,8 +37,33 @@ enum Command {
 
 #[derive(Args)]
 struct SceneArgs {
-    /// The scene: builtin:cornell, builtin:tatra, builtin:bones, builtin:furnace, builtin:plane.
+    /// The scene: builtin:NAME (cornell, tatra, bones, furnace, plane), a .glb, .gltf or .obj file,
+    /// or a .toml scene file (docs/scene-files.md; the options below override it).
     scene: String,
+    /// The glTF camera to use: its index, its name or its node's name.
+    #[arg(long, value_name = "NAME|INDEX")]
+    camera: Option<String>,
+    /// Camera position, x,y,z.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_triple, allow_hyphen_values = true)]
+    look_from: Option<glam::Vec3>,
+    /// Point the camera looks at, x,y,z.
+    #[arg(long, value_name = "X,Y,Z", value_parser = parse_triple, allow_hyphen_values = true)]
+    look_at: Option<glam::Vec3>,
+    /// Vertical field of view, degrees.
+    #[arg(long, value_name = "DEG")]
+    fov: Option<f32>,
+    /// Environment map, .hdr or .exr (equirectangular).
+    #[arg(long, value_name = "FILE")]
+    env: Option<PathBuf>,
+    /// Multiplier of the environment (map or colour).
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
+    env_strength: Option<f32>,
+    /// Rotation of the environment map about +y, degrees.
+    #[arg(long, value_name = "DEG", allow_hyphen_values = true)]
+    env_rotate: Option<f32>,
+    /// Constant environment colour, r,g,b (linear).
+    #[arg(long, value_name = "R,G,B", value_parser = parse_triple, allow_hyphen_values = true)]
+    env_color: Option<glam::Vec3>,
     /// Scale of the procedural meshes (1.0 = the paper's triangle counts).
     #[arg(long, default_value_t = 1.0)]
     detail: f32,
@@ -147,24 +174,142 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
 /// Largest frame accepted: 2^28 pixels (about 12 GiB of film and output).
 const MAX_PIXELS: u64 = 1 << 28;
 
-fn load_scene(args: &SceneArgs) -> Result<Scene, String> {
-    let Some(name) = args.scene.strip_prefix("builtin:") else {
-        return Err(format!(
-            "scene '{}': only built-in scenes are supported so far; use builtin:NAME with NAME one of {}",
-            args.scene,
-            builtin::NAMES.join(", ")
-        ));
-    };
-    if !(args.detail.is_finite() && args.detail > 0.0 && args.detail <= 4.0) {
-        return Err(format!("--detail {} must be in (0, 4]", args.detail));
+/// `x,y,z`: three finite numbers.
+fn parse_triple(s: &str) -> Result<glam::Vec3, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let bad = || format!("'{s}' is not three numbers x,y,z");
+    if parts.len() != 3 {
+        return Err(bad());
     }
-    builtin::builtin(name, args.detail).ok_or_else(|| {
-        format!("unknown built-in scene '{name}'; the built-in scenes are {}", builtin::NAMES.join(", "))
-    })
+    let mut v = [0.0f32; 3];
+    for (out, p) in v.iter_mut().zip(&parts) {
+        *out = p.parse::<f32>().map_err(|_| bad())?;
+        if !out.is_finite() {
+            return Err(format!("'{s}': {p} is not a finite number"));
+        }
+    }
+    Ok(glam::Vec3::from_array(v))
 }
 
+/// Whether option `id` of the running subcommand was given on the command
+/// line rather than defaulted (clap's value source), so that a scene file's
+/// setting is overridden only by an explicit option.
+fn given_on_command_line(id: &str) -> bool {
+    use clap::{parser::ValueSource, CommandFactory};
+    let Ok(m) = Cli::command().try_get_matches_from(std::env::args_os()) else {
+        return true;
+    };
+    m.subcommand()
+        .is_none_or(|(_, sub)| sub.try_get_raw(id).is_err() || sub.value_source(id) == Some(ValueSource::CommandLine))
+}
+
+/// The scene file (if `args.scene` is one) with the command-line options on top.
+fn scene_spec(args: &SceneArgs) -> Result<SceneSpec, String> {
+    let file = scene_file::is_scene_file(&args.scene);
+    let base = if file {
+        scene_file::read(std::path::Path::new(&args.scene))?
+    } else {
+        SceneSpec { model: Some(args.scene.clone()), ..Default::default() }
+    };
+    let detail_given = !file && args.scene.starts_with("builtin:") || given_on_command_line("detail");
+    if detail_given && !(args.detail.is_finite() && args.detail > 0.0 && args.detail <= 4.0) {
+        return Err(format!("--detail {} must be in (0, 4]", args.detail));
+    }
+    if args.env.is_some() && args.env_color.is_some() {
+        return Err("--env and --env-color both set the environment; give one".into());
+    }
+    let checks = [("--fov", args.fov), ("--env-strength", args.env_strength), ("--env-rotate", args.env_rotate)];
+    for (name, v) in checks {
+        if v.is_some_and(|v| !v.is_finite()) {
+            return Err(format!("{name} {} is not a finite number", v.unwrap_or_default()));
+        }
+    }
+    if let Some(f) = args.fov {
+        if !(f > 0.0 && f < 180.0) {
+            return Err(format!("--fov {f} must be in (0, 180) degrees"));
+        }
+    }
+    if let Some(s) = args.env_strength {
+        if s < 0.0 {
+            return Err(format!("--env-strength {s} must be >= 0"));
+        }
+    }
+    if let Some(c) = args.env_color {
+        if c.min_element() < 0.0 {
+            return Err(format!("--env-color {c} must not be negative"));
+        }
+    }
+    let given = |id: &str, ok: bool| ok && (!file || given_on_command_line(id));
+    let cli = SceneSpec {
+        model: None,
+        detail: detail_given.then_some(args.detail),
+        camera: CameraSpec {
+            select: args.camera.clone(),
+            look_from: args.look_from,
+            look_at: args.look_at,
+            fov_deg: args.fov,
+            ..Default::default()
+        },
+        environment: EnvironmentSpec {
+            file: args.env.clone(),
+            color: args.env_color,
+            strength: args.env_strength,
+            rotation_deg: args.env_rotate,
+        },
+        render: RenderSpec {
+            resolution: given("res", true).then_some(args.res),
+            bounces: given("bounces", true).then_some(args.bounces),
+            seed: given("seed", true).then_some(args.seed),
+            ..Default::default()
+        },
+    };
+    let spec = base.overridden_by(cli);
+    spec.validate().map_err(|e| format!("scene '{}': {e}", args.scene))?;
+    Ok(spec)
+}
+
+/// Load the scene with what the importer reported; warnings (things not
+/// imported, a default camera) go to stderr.
+fn load_scene_report(args: &SceneArgs) -> Result<(scene_file::Loaded, SceneSpec), String> {
+    let spec = scene_spec(args)?;
+    let loaded = scene_file::load(&spec).map_err(|e| format!("scene '{}': {e}", args.scene))?;
+    if let Some(r) = &loaded.report {
+        for line in &r.ignored {
+            eprintln!("warning: {line}");
+        }
+    }
+    for w in &loaded.warnings {
+        eprintln!("warning: {w}");
+    }
+    Ok((loaded, spec))
+}
+
+/// Render settings from a scene file's `[render]` table that belong to
+/// `RenderArgs` (samples, tile): `None` where the file does not set them.
+/// The command line's `--samples` and `--tile` should win over these.
+#[allow(dead_code)] // for run_render: see load_scene_file
+#[derive(Clone, Copy, Debug, Default)]
+struct SceneFileSettings {
+    samples: Option<u32>,
+    tile: Option<(u32, u32)>,
+}
+
+/// [`load_scene`] plus the scene file's samples and tile.
+#[allow(dead_code)] // to be called by run_render in place of load_scene
+fn load_scene_file(args: &SceneArgs) -> Result<(Scene, SceneFileSettings), String> {
+    let (loaded, spec) = load_scene_report(args)?;
+    Ok((loaded.scene, SceneFileSettings { samples: spec.render.samples, tile: spec.render.tile }))
+}
+
+fn load_scene(args: &SceneArgs) -> Result<Scene, String> {
+    load_scene_report(args).map(|(l, _)| l.scene)
+}
+
+/// Image size, bounces and seed: the command line's when given there, else
+/// the scene file's, else the defaults.
 fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
-    let (w, h) = args.res;
+    let render = if scene_file::is_scene_file(&args.scene) { scene_spec(args)?.render } else { RenderSpec::default() };
+    let (w, h) = render.resolution.unwrap_or(args.res);
     let pixels = w as u64 * h as u64;
     if pixels > MAX_PIXELS {
         let gib = pixels as f64 * 48.0 / (1u64 << 30) as f64;
@@ -172,7 +317,55 @@ fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
             "resolution {w}x{h} is too large: its film and image need {gib:.0} GiB (at most {MAX_PIXELS} pixels)"
         ));
     }
-    Ok(KernelSettings { width: w, height: h, max_bounces: args.bounces, seed: args.seed, ..Default::default() })
+    Ok(KernelSettings {
+        width: w,
+        height: h,
+        max_bounces: render.bounces.unwrap_or(args.bounces),
+        seed: render.seed.unwrap_or(args.seed),
+        ..Default::default()
+    })
+}
+
+#[derive(Args)]
+struct ExportArgs {
+    /// The scene to write: builtin:NAME, or any scene `render` accepts.
+    scene: String,
+    /// Output .glb; the environment map goes to <stem>-env.exr and a scene file to <stem>.toml beside it.
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Scale of the procedural meshes of a built-in scene.
+    #[arg(long, default_value_t = 1.0)]
+    detail: f32,
+    /// Render resolution recorded in the scene file and the camera's aspect ratio, WIDTHxHEIGHT.
+    #[arg(long, value_parser = parse_size)]
+    res: Option<(u32, u32)>,
+}
+
+fn run_export(args: ExportArgs) -> Result<(), String> {
+    if !(args.detail.is_finite() && args.detail > 0.0 && args.detail <= 4.0) {
+        return Err(format!("--detail {} must be in (0, 4]", args.detail));
+    }
+    let spec = if scene_file::is_scene_file(&args.scene) {
+        scene_file::read(std::path::Path::new(&args.scene))?
+    } else {
+        SceneSpec { model: Some(args.scene.clone()), detail: Some(args.detail), ..Default::default() }
+    };
+    let loaded = scene_file::load(&spec).map_err(|e| format!("scene '{}': {e}", args.scene))?;
+    for line in loaded.report.iter().flat_map(|r| &r.ignored) {
+        eprintln!("warning: {line}");
+    }
+    let opts = phitrace::export::ExportOptions {
+        resolution: args.res.or(spec.render.resolution),
+        source: Some(args.scene.clone()),
+    };
+    let report = phitrace::export::export(&loaded.scene, &args.output, &opts).map_err(|e| e.to_string())?;
+    for n in &report.notes {
+        eprintln!("warning: {n}");
+    }
+    for f in &report.files {
+        println!("wrote {}", f.display());
+    }
+    Ok(())
 }
 
 fn run_render(args: RenderArgs) -> Result<(), String> {
@@ -195,7 +388,11 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
         passes: args.passes,
         tile_order: args.tile_order,
         pin: args.pin,
-        coprocessor: CoprocessorOptions { program: None, cores: args.coprocessor_cores, threads: args.coprocessor_threads },
+        coprocessor: CoprocessorOptions {
+            program: None,
+            cores: args.coprocessor_cores,
+            threads: args.coprocessor_threads,
+        },
         balance_tail: !args.no_balance,
     };
     let plans = plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine).map_err(|e| e.to_string())?;
@@ -447,7 +644,8 @@ impl Summary<'_> {
 }
 
 fn run_info(args: InfoArgs) -> Result<(), String> {
-    let scene = load_scene(&args.scene)?;
+    let (loaded, _) = load_scene_report(&args.scene)?;
+    let scene = loaded.scene;
     let settings = kernel_settings(&args.scene)?;
     let (kd, stats) = build(&scene, &settings).map_err(|e| format!("scene '{}': {e}", scene.name))?;
     let arena = encode(&kd.view());
@@ -456,8 +654,10 @@ fn run_info(args: InfoArgs) -> Result<(), String> {
     println!("triangles  {}", stats.triangles);
     println!("materials  {}", scene.materials.len());
     println!("textures   {}", scene.textures.len());
+    let punctual =
+        if stats.punctual_lights > 0 { format!(", {} punctual", stats.punctual_lights) } else { String::new() };
     println!(
-        "lights     {} ({} emissive triangles{})",
+        "lights     {} ({} emissive triangles{}{punctual})",
         kd.lights.len(),
         stats.emissive_triangles,
         if kd.environment[0].light != u32::MAX { ", environment" } else { "" }
@@ -467,6 +667,16 @@ fn run_info(args: InfoArgs) -> Result<(), String> {
     for s in section_table(arena.as_bytes()).map_err(|e| e.to_string())? {
         println!("  {:<20} {:>10} elements {:>12} bytes", s.id.name(), s.count, s.len);
     }
+    if let Some(r) = &loaded.report {
+        println!("imported   {} items", r.imported.len());
+        for line in &r.imported {
+            println!("  {line}");
+        }
+        println!("ignored    {} items", r.ignored.len());
+        for line in &r.ignored {
+            println!("  {line}");
+        }
+    }
     Ok(())
 }
 
@@ -475,6 +685,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Render(args) => run_render(args),
         Command::Info(args) => run_info(args),
+        Command::Export(args) => run_export(args),
         Command::Coprocessor(args) => run_coprocessor(args),
     };
     match result {

@@ -298,7 +298,12 @@ pub fn plan_controllers(
         match *part {
             Device::Cpu { threads } => {
                 for _ in 0..threads {
-                    plans.push(ControllerPlan { name: format!("cpu{cpu}"), kind: ControllerKind::Cpu, threads: 1, cores: take(1, pinned) });
+                    plans.push(ControllerPlan {
+                        name: format!("cpu{cpu}"),
+                        kind: ControllerKind::Cpu,
+                        threads: 1,
+                        cores: take(1, pinned),
+                    });
                     cpu += 1;
                 }
             }
@@ -430,7 +435,14 @@ struct WorkQueue {
 impl WorkQueue {
     fn new(units: Vec<Unit>, controllers: usize) -> WorkQueue {
         let times_done = units.iter().map(|_| AtomicU32::new(0)).collect();
-        WorkQueue { units, next: AtomicUsize::new(0), retry: Mutex::new(Vec::new()), completed: AtomicUsize::new(0), times_done, live: AtomicUsize::new(controllers) }
+        WorkQueue {
+            units,
+            next: AtomicUsize::new(0),
+            retry: Mutex::new(Vec::new()),
+            completed: AtomicUsize::new(0),
+            times_done,
+            live: AtomicUsize::new(controllers),
+        }
     }
 
     fn try_take(&self) -> Option<usize> {
@@ -458,6 +470,11 @@ impl WorkQueue {
     fn complete(&self, i: usize) {
         self.times_done[i].fetch_add(1, Ordering::Relaxed);
         self.completed.fetch_add(1, Ordering::Release);
+    }
+
+    /// Units not taken by anyone yet (a hint: others may be taking them now).
+    fn remaining(&self) -> usize {
+        self.units.len().saturating_sub(self.next.load(Ordering::Relaxed)) + self.retry.lock().unwrap().len()
     }
 
     fn give_back(&self, units: impl IntoIterator<Item = usize>) {
@@ -606,7 +623,9 @@ pub fn render_full(arena: &[u8], opts: &RenderOptions, progress: &Progress) -> R
     }
     let warnings = results
         .iter()
-        .filter_map(|d| d.failed.as_ref().map(|f| format!("{f}; its unfinished work was rendered by the other devices")))
+        .filter_map(|d| {
+            d.failed.as_ref().map(|f| format!("{f}; its unfinished work was rendered by the other devices"))
+        })
         .collect();
     let Output { film, owner } = output.into_inner().unwrap();
     let stats = RenderStats {
@@ -695,7 +714,7 @@ fn omp_controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, subtile: (u32, u32))
                             break;
                         }
                         let unit = ctx.queue.units[i];
-                        let subs = unit.tile.split(subtile.0, subtile.1);
+                        let subs = adaptive_subtiles(&unit.tile, subtile, threads);
                         loop {
                             let s = next_sub.fetch_add(1, Ordering::Relaxed);
                             let Some(sub) = subs.get(s) else { break };
@@ -727,6 +746,23 @@ fn omp_controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, subtile: (u32, u32))
     st
 }
 
+/// The sub-tiles of `tile`: `subtile` sized, or smaller when that gives
+/// fewer than four per thread (a small tile would otherwise leave threads
+/// idle at the barrier; a large one keeps the requested size).
+pub fn adaptive_subtiles(tile: &Tile, subtile: (u32, u32), threads: usize) -> Vec<Tile> {
+    let (mut w, mut h) = (subtile.0.max(1), subtile.1.max(1));
+    let want = 4 * threads.max(1) as u64;
+    let count = |w: u32, h: u32| tile.w.div_ceil(w) as u64 * tile.h.div_ceil(h) as u64;
+    while count(w, h) < want && (w > 1 || h > 1) {
+        if w >= h && w > 1 {
+            w = w.div_ceil(2);
+        } else {
+            h = h.div_ceil(2);
+        }
+    }
+    tile.split(w, h)
+}
+
 /// A coprocessor's controller: start it, copy the arena once, then keep
 /// [`MIC_QUEUE_DEPTH`] units in flight. If the coprocessor fails, its units
 /// in flight go back to the queue and the device stops.
@@ -748,7 +784,11 @@ fn mic_controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, opts: &RenderOptions
         };
         let exhausted = AtomicBool::new(false);
         loop {
-            while in_flight.len() < MIC_QUEUE_DEPTH && !exhausted.load(Ordering::Relaxed) {
+            // Near the end, hold one unit at a time: a unit queued behind
+            // others on the coprocessor would keep idle devices waiting.
+            let controllers = ctx.queue.live.load(Ordering::Relaxed).max(1);
+            let depth = if ctx.queue.remaining() >= controllers * MIC_QUEUE_DEPTH { MIC_QUEUE_DEPTH } else { 1 };
+            while in_flight.len() < depth && !exhausted.load(Ordering::Relaxed) {
                 // Only wait for work when nothing of ours is in flight.
                 let taken = if in_flight.is_empty() { ctx.queue.take() } else { ctx.queue.try_take() };
                 let Some(i) = taken else {
@@ -759,7 +799,8 @@ fn mic_controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, opts: &RenderOptions
                 };
                 let unit = ctx.queue.units[i];
                 // A unit overlapping one in flight (the same tile, other samples) waits for it.
-                while let Some(pos) = in_flight.iter().position(|&(_, j)| ctx.queue.units[j].tile.overlaps(&unit.tile)) {
+                while let Some(pos) = in_flight.iter().position(|&(_, j)| ctx.queue.units[j].tile.overlaps(&unit.tile))
+                {
                     let (t, j) = in_flight.remove(pos).unwrap();
                     if let Err(e) = collect(cop, &mut st, (t, j)) {
                         in_flight.push_back((t, j));
@@ -836,7 +877,9 @@ mod tests {
     fn units_cover_every_pixel_sample_once() {
         let frame = Tile { x: 0, y: 0, w: 45, h: 30 };
         for order in [TileOrder::CentreOut, TileOrder::Scanline, TileOrder::Hilbert] {
-            for (tile, samples, passes, slots) in [(16, 8, 1, 3), (64, 3, 1, 16), (1024, 2, 2, 5), (7, 1, 1, 2), (45, 9, 3, 1)] {
+            for (tile, samples, passes, slots) in
+                [(16, 8, 1, 3), (64, 3, 1, 16), (1024, 2, 2, 5), (7, 1, 1, 2), (45, 9, 3, 1)]
+            {
                 let mut opts = RenderOptions::new("cpu:1".parse().unwrap(), samples);
                 (opts.tile, opts.passes, opts.tile_order) = ((tile, tile), passes, order);
                 let units = plan_units(&frame, &opts, slots);
@@ -884,11 +927,23 @@ mod tests {
         let plans = plan_controllers(&"omp:8x2+mic".parse().unwrap(), Pin::Off, &cop, &machine).unwrap();
         assert!(plans.iter().all(|p| p.cores.is_empty()));
         let e = plan_controllers(&"cpu:17".parse().unwrap(), Pin::On, &cop, &machine).unwrap_err();
-        assert!(e.to_string().contains("needs 17 cores to pin every host thread and coprocessor, but this machine has 16"), "{e}");
+        assert!(
+            e.to_string().contains("needs 17 cores to pin every host thread and coprocessor, but this machine has 16"),
+            "{e}"
+        );
         let e = plan_controllers(&"omp:8x2+mic".parse().unwrap(), Pin::On, &cop, &machine).unwrap_err();
         assert!(e.to_string().contains("needs 17 cores"), "{e}");
         let plans = plan_controllers(&"mic:2".parse().unwrap(), Pin::Auto, &cop, &machine).unwrap();
         assert_eq!((plans[0].cores.len(), plans[1].cores[0], plans[1].threads), (8, 8, 32));
+    }
+
+    #[test]
+    fn small_tiles_get_finer_subtiles() {
+        let t = Tile { x: 0, y: 0, w: 16, h: 16 };
+        assert!(adaptive_subtiles(&t, (32, 32), 2).len() >= 8);
+        assert_eq!(adaptive_subtiles(&Tile { x: 0, y: 0, w: 256, h: 256 }, (32, 32), 2).len(), 64);
+        let one = Tile { x: 3, y: 4, w: 1, h: 1 };
+        assert_eq!(adaptive_subtiles(&one, (32, 32), 16), vec![one]);
     }
 
     #[test]

@@ -46,7 +46,10 @@ pub enum LightKind {
     /// Cone half-angles from the spot direction, radians: full intensity
     /// inside `inner_cone_angle`, none outside `outer_cone_angle`, glTF's
     /// falloff between (see `phitrace_shared::kernel::light::spot_falloff`).
-    Spot { inner_cone_angle: f32, outer_cone_angle: f32 },
+    Spot {
+        inner_cone_angle: f32,
+        outer_cone_angle: f32,
+    },
     Directional,
 }
 

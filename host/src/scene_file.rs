@@ -84,7 +84,8 @@ impl SceneSpec {
         let (e, te) = (self.environment, top.environment);
         let (r, tr) = (self.render, top.render);
         // A colour on top replaces a map below and the other way round.
-        let (file, color) = if te.file.is_some() || te.color.is_some() { (te.file, te.color) } else { (e.file, e.color) };
+        let (file, color) =
+            if te.file.is_some() || te.color.is_some() { (te.file, te.color) } else { (e.file, e.color) };
         SceneSpec {
             model: top.model.or(self.model),
             detail: top.detail.or(self.detail),

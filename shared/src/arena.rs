@@ -650,7 +650,12 @@ mod tests {
         for (slot, &orig) in kd.prim_order.iter().enumerate() {
             if orig >= 2 {
                 kd.tri_lights[slot] = kd.lights.len() as u32;
-                kd.lights.push(KLight { kind: light_kind::TRIANGLE, index: slot as u32, pmf: 0.25, ..Default::default() });
+                kd.lights.push(KLight {
+                    kind: light_kind::TRIANGLE,
+                    index: slot as u32,
+                    pmf: 0.25,
+                    ..Default::default()
+                });
             }
         }
         kd.lights.push(KLight { kind: light_kind::ENVIRONMENT, index: 0, pmf: 0.25, ..Default::default() });

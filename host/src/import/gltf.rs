@@ -810,8 +810,11 @@ impl<'a> Ctx<'a> {
                     }
                 })
                 .collect();
-            let positions =
-                if identity { prim.positions.clone() } else { prim.positions.iter().map(|p| world.transform_point3(*p)).collect() };
+            let positions = if identity {
+                prim.positions.clone()
+            } else {
+                prim.positions.iter().map(|p| world.transform_point3(*p)).collect()
+            };
             self.scene.meshes.push(Mesh {
                 name,
                 positions,

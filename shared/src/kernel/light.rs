@@ -185,7 +185,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
         light_kind::POINT | light_kind::SPOT => {
             let to_light = Vec3A::from_array(light.position) - p;
             let dist2 = to_light.length_squared();
-            if !(dist2 > 0.0) || pmf <= 0.0 {
+            if dist2.is_nan() || dist2 <= 0.0 || pmf <= 0.0 {
                 return None;
             }
             let dist = dist2.sqrt();

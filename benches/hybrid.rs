@@ -1,0 +1,65 @@
+//! Hybrid scheduling: `cargo bench --bench hybrid`.
+//!
+//! - Efficiency: `omp:H+mic` (H host threads, the coprocessor on the cores
+//!   left) against the ideal `1 / (1/T_host + 1/T_cop)` from the single-device
+//!   times of the same run, at every tile size. The paper's OMP15MIC reaches
+//!   about 0.93 of its ideal.
+//! - Tile-size sensitivity: for each spec, the slowest tile size from 16x16
+//!   to the full frame against the fastest (the paper's OMP16 is 14x).
+//!
+//! `--quick` (after `--`) renders a smaller frame once per point.
+
+use phitrace::build::{build, KernelSettings};
+use phitrace::builtin;
+use phitrace::render::{render, CoprocessorOptions, Progress, RenderOptions};
+use phitrace_shared::encode;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let (res, spp, runs) = if quick { (96, 8, 1) } else { (192, 32, 3) };
+    let cores = core_affinity::get_core_ids().map_or(1, |c| c.len()).max(1);
+    let host = cores.saturating_sub(1).max(1);
+    println!("machine: {cores} logical CPUs; cornell {res}x{res}, {spp} spp, 8 bounces; median of {runs}");
+    let (kd, _) =
+        build(&builtin::cornell(), &KernelSettings { width: res, height: res, ..Default::default() }).unwrap();
+    let arena = encode(&kd.view());
+    let program = std::path::PathBuf::from(env!("CARGO_BIN_EXE_phitrace"));
+    let time = |spec: &str, tile: u32| -> f64 {
+        let mut opts = RenderOptions::new(spec.parse().unwrap(), spp);
+        opts.tile = (tile, tile);
+        opts.coprocessor =
+            CoprocessorOptions { program: Some(program.clone()), cores: Some(cores - host), threads: None };
+        median((0..runs).map(|_| render(arena.as_bytes(), &opts, &Progress::default()).unwrap().1.seconds).collect())
+    };
+    let tiles = [16, 32, 64, 128, res];
+    let host_spec = format!("omp:{host}");
+    let hybrid_spec = format!("omp:{host}+mic");
+    println!("\nhybrid efficiency ({hybrid_spec}; the coprocessor on {} core(s), 4 threads each):", cores - host);
+    println!("| tile | {host_spec} s | mic s | {hybrid_spec} s | ideal s | efficiency |");
+    println!("|---|---|---|---|---|---|");
+    for &t in &tiles {
+        let (th, tc, tx) = (time(&host_spec, t), time("mic", t), time(&hybrid_spec, t));
+        let ideal = 1.0 / (1.0 / th + 1.0 / tc);
+        println!("| {t} | {th:.3} | {tc:.3} | {tx:.3} | {ideal:.3} | {:.3} |", ideal / tx);
+    }
+    println!("\ntile-size sensitivity (slowest / fastest over tiles {tiles:?}):");
+    println!("| spec | times s | slowest / fastest |");
+    println!("|---|---|---|");
+    for spec in [
+        format!("cpu:{cores}"),
+        format!("omp:{cores}"),
+        "mic".to_string(),
+        hybrid_spec.clone(),
+        format!("cpu:{host}+mic"),
+    ] {
+        let times: Vec<f64> = tiles.iter().map(|&t| time(&spec, t)).collect();
+        let (lo, hi) = times.iter().fold((f64::MAX, 0.0f64), |(lo, hi), &t| (lo.min(t), hi.max(t)));
+        let list: Vec<String> = times.iter().map(|t| format!("{t:.3}")).collect();
+        println!("| {spec} | {} | {:.2} |", list.join(", "), hi / lo);
+    }
+}

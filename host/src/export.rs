@@ -1,0 +1,530 @@
+//! Export a [`Scene`] as glTF 2.0 binary (`.glb`), with a scene file beside
+//! it that reproduces the scene exactly when imported.
+//!
+//! What goes where:
+//! - `<stem>.glb`: one mesh (one primitive, one node, no transform) per
+//!   [`Mesh`], in scene order, with POSITION, NORMAL, TEXCOORD_0 (where the
+//!   mesh has texture coordinates) and u32 indices, every float written as
+//!   the scene's f32. Flat-shaded meshes (`normals: None`) get three
+//!   vertices per triangle carrying the face normal, as the build makes them.
+//!   Materials as pbrMetallicRoughness (conductor: metallic 1, otherwise 0),
+//!   emissiveFactor with KHR_materials_emissive_strength when the emission
+//!   exceeds 1 (the strength a power of two, so factor * strength is exact),
+//!   KHR_materials_transmission and KHR_materials_ior for glass, doubleSided
+//!   for two-sided emission. 8-bit textures as PNG in the BIN chunk. The
+//!   camera (perspective, node transform) and punctual lights
+//!   (KHR_lights_punctual).
+//! - `<stem>-env.exr`: an environment map, lossless f32 RGBA (glTF has no
+//!   float textures).
+//! - `<stem>.toml`: a scene file (`docs/scene-files.md`) naming the glb and
+//!   the environment (map, strength, rotation, or constant colour) and the
+//!   camera's exact values (a node transform does not round-trip a camera
+//!   bit for bit). Importing it renders the scene bit for bit as it was.
+
+use crate::output::write_image;
+use crate::scene::{unit_normal, Environment, LightKind, MaterialKind, Mesh, Scene, TextureData};
+use glam::{Mat3, Quat, Vec2, Vec3};
+use phitrace_shared::kernel::camera::camera_frame;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+#[derive(Clone, Debug, Default)]
+pub struct ExportOptions {
+    /// The render resolution recorded in the scene file and the camera's
+    /// aspect ratio (1 when `None`).
+    pub resolution: Option<(u32, u32)>,
+    /// Recorded in the scene file's header comment, e.g. "builtin:cornell".
+    pub source: Option<String>,
+}
+
+/// What was written, and what could not be expressed.
+#[derive(Clone, Debug, Default)]
+pub struct ExportReport {
+    pub files: Vec<PathBuf>,
+    /// Parts of the scene glTF cannot hold exactly, one line each.
+    pub notes: Vec<String>,
+}
+
+#[derive(Debug, Error)]
+pub enum ExportError {
+    #[error("export: '{}' must end in .glb", .0.display())]
+    NotGlb(PathBuf),
+    #[error("export: cannot write '{}': {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("export: {0}")]
+    Scene(String),
+}
+
+/// Write `scene` as `glb` plus its environment map and scene file.
+pub fn export(scene: &Scene, glb: &Path, opts: &ExportOptions) -> Result<ExportReport, ExportError> {
+    if !glb.extension().is_some_and(|e| e.eq_ignore_ascii_case("glb")) {
+        return Err(ExportError::NotGlb(glb.to_path_buf()));
+    }
+    let stem = glb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+    let dir = glb.parent().unwrap_or(Path::new(""));
+    let mut report = ExportReport::default();
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ExportError::Io { path, source }
+    };
+
+    // The environment map first: the scene file names it.
+    let mut env_file = None;
+    if let Environment::Map { texture, .. } = &scene.environment {
+        let t = scene
+            .textures
+            .get(*texture as usize)
+            .ok_or_else(|| ExportError::Scene(format!("the environment uses texture {texture}, which is missing")))?;
+        let pixels: Vec<[f32; 4]> = match &t.data {
+            TextureData::RgbaF32(p) => p.clone(),
+            TextureData::Rgba8 { texels, srgb } => {
+                report.notes.push(format!("environment texture '{}' is 8-bit; written as float", t.name));
+                texels
+                    .iter()
+                    .map(|p| {
+                        let d = |c: u8| {
+                            if *srgb {
+                                phitrace_shared::kernel::texture::srgb_to_linear(c)
+                            } else {
+                                c as f32 / 255.0
+                            }
+                        };
+                        [d(p[0]), d(p[1]), d(p[2]), p[3] as f32 / 255.0]
+                    })
+                    .collect()
+            }
+        };
+        if pixels.len() != t.width as usize * t.height as usize {
+            return Err(ExportError::Scene(format!("texture '{}' has the wrong number of texels", t.name)));
+        }
+        let name = format!("{stem}-env.exr");
+        let path = dir.join(&name);
+        write_image(&path, t.width, t.height, &pixels).map_err(|e| ExportError::Scene(e.to_string()))?;
+        report.files.push(path);
+        env_file = Some(name);
+    }
+
+    let bytes = glb_bytes(scene, opts, &mut report)?;
+    std::fs::write(glb, bytes).map_err(io(glb))?;
+    report.files.insert(0, glb.to_path_buf());
+
+    let toml_path = dir.join(format!("{stem}.toml"));
+    let glb_name = glb.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    std::fs::write(&toml_path, scene_file_text(scene, &glb_name, env_file.as_deref(), opts)).map_err(io(&toml_path))?;
+    report.files.push(toml_path);
+    Ok(report)
+}
+
+/// An f32 written so that parsing it as f64 and rounding to f32 gives the
+/// same bits back (the f64 shortest form of the f32's exact value).
+fn num(x: f32) -> String {
+    let s = format!("{:?}", x as f64);
+    if x.is_finite() {
+        s
+    } else {
+        "0.0".into()
+    }
+}
+
+fn vec3(v: Vec3) -> String {
+    format!("[{}, {}, {}]", num(v.x), num(v.y), num(v.z))
+}
+
+/// A JSON string literal.
+fn json_str(s: &str) -> String {
+    let mut out = String::with_capacity(s.len() + 2);
+    out.push('"');
+    for c in s.chars() {
+        match c {
+            '"' => out.push_str("\\\""),
+            '\\' => out.push_str("\\\\"),
+            c if (c as u32) < 0x20 => {
+                let _ = write!(out, "\\u{:04x}", c as u32);
+            }
+            c => out.push(c),
+        }
+    }
+    out.push('"');
+    out
+}
+
+/// A TOML basic string: JSON's escapes are valid TOML.
+fn toml_str(s: &str) -> String {
+    json_str(s)
+}
+
+fn scene_file_text(scene: &Scene, glb: &str, env: Option<&str>, opts: &ExportOptions) -> String {
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "# Written by `phitrace export`{}: importing this file reproduces the scene exactly.",
+        opts.source.as_deref().map(|s| format!(" from {s}")).unwrap_or_default()
+    );
+    let _ = writeln!(t, "# Format: docs/scene-files.md");
+    let _ = writeln!(t, "model = {}\n", toml_str(glb));
+    let c = &scene.camera;
+    let _ = writeln!(t, "[camera]");
+    let _ = writeln!(t, "look_from = {}", vec3(c.position));
+    let _ = writeln!(t, "look_at = {}", vec3(c.look_at));
+    let _ = writeln!(t, "up = {}", vec3(c.up));
+    let _ = writeln!(t, "fov = {}", num(c.vfov_deg));
+    let _ = writeln!(t, "aperture = {}", num(c.aperture_radius));
+    if c.focus_distance.is_finite() && c.focus_distance > 0.0 {
+        let _ = writeln!(t, "focus_distance = {}", num(c.focus_distance));
+    }
+    let _ = writeln!(t, "\n[environment]");
+    match (&scene.environment, env) {
+        (&Environment::Map { strength, rotation_deg, .. }, Some(file)) => {
+            let _ = writeln!(t, "file = {}", toml_str(file));
+            let _ = writeln!(t, "strength = {}", num(strength));
+            let _ = writeln!(t, "rotation = {}", num(rotation_deg));
+        }
+        (Environment::Color(col), _) => {
+            let _ = writeln!(t, "color = {}", vec3(*col));
+        }
+        _ => {}
+    }
+    if let Some((w, h)) = opts.resolution {
+        let _ = writeln!(t, "\n[render]\nresolution = [{w}, {h}]");
+    }
+    t
+}
+
+/// Accumulates the BIN chunk and the JSON arrays that index it.
+#[derive(Default)]
+struct Bin {
+    data: Vec<u8>,
+    views: Vec<String>,
+    accessors: Vec<String>,
+}
+
+impl Bin {
+    /// Append `bytes` 4-byte aligned as a buffer view; its index.
+    fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
+        while self.data.len() % 4 != 0 {
+            self.data.push(0);
+        }
+        let offset = self.data.len();
+        self.data.extend_from_slice(bytes);
+        let target = target.map(|t| format!(",\"target\":{t}")).unwrap_or_default();
+        self.views.push(format!("{{\"buffer\":0,\"byteOffset\":{offset},\"byteLength\":{}{target}}}", bytes.len()));
+        self.views.len() - 1
+    }
+
+    fn floats(&mut self, values: &[f32], dims: usize, minmax: bool) -> usize {
+        let view = self.view(bytemuck::cast_slice(values), Some(34962));
+        let ty = match dims {
+            2 => "VEC2",
+            _ => "VEC3",
+        };
+        let mut extra = String::new();
+        if minmax {
+            let mut lo = vec![f32::INFINITY; dims];
+            let mut hi = vec![f32::NEG_INFINITY; dims];
+            for v in values.chunks_exact(dims) {
+                for i in 0..dims {
+                    lo[i] = lo[i].min(v[i]);
+                    hi[i] = hi[i].max(v[i]);
+                }
+            }
+            let list = |v: &[f32]| v.iter().map(|&x| num(x)).collect::<Vec<_>>().join(",");
+            extra = format!(",\"min\":[{}],\"max\":[{}]", list(&lo), list(&hi));
+        }
+        self.accessors.push(format!(
+            "{{\"bufferView\":{view},\"componentType\":5126,\"count\":{},\"type\":\"{ty}\"{extra}}}",
+            values.len() / dims
+        ));
+        self.accessors.len() - 1
+    }
+
+    fn indices(&mut self, values: &[u32]) -> usize {
+        let view = self.view(bytemuck::cast_slice(values), Some(34963));
+        self.accessors.push(format!(
+            "{{\"bufferView\":{view},\"componentType\":5125,\"count\":{},\"type\":\"SCALAR\"}}",
+            values.len()
+        ));
+        self.accessors.len() - 1
+    }
+}
+
+/// One mesh's vertex streams as written: shared vertices as they are, or
+/// three per triangle with the face normal for a flat mesh.
+fn mesh_streams(mesh: &Mesh) -> (Vec<Vec3>, Vec<Vec3>, Option<Vec<Vec2>>, Vec<u32>) {
+    match &mesh.normals {
+        Some(n) => (
+            mesh.positions.clone(),
+            n.iter().map(|&v| unit_normal(v)).collect(),
+            mesh.uvs.clone(),
+            mesh.indices.iter().flatten().copied().collect(),
+        ),
+        None => {
+            let mut p = Vec::with_capacity(3 * mesh.indices.len());
+            let mut n = Vec::with_capacity(3 * mesh.indices.len());
+            let mut uv = mesh.uvs.as_ref().map(|_| Vec::with_capacity(3 * mesh.indices.len()));
+            for idx in &mesh.indices {
+                let [a, b, c] = idx.map(|i| mesh.positions[i as usize]);
+                // Exactly as the build computes a flat triangle's normal.
+                let face = unit_normal((b - a).cross(c - a));
+                for &i in idx {
+                    p.push(mesh.positions[i as usize]);
+                    n.push(face);
+                    if let (Some(out), Some(src)) = (uv.as_mut(), mesh.uvs.as_ref()) {
+                        out.push(src[i as usize]);
+                    }
+                }
+            }
+            let count = p.len() as u32;
+            (p, n, uv, (0..count).collect())
+        }
+    }
+}
+
+fn png_bytes(width: u32, height: u32, texels: &[[u8; 4]]) -> Result<Vec<u8>, ExportError> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, width, height);
+        enc.set_color(png::ColorType::Rgba);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut w = enc.write_header().map_err(|e| ExportError::Scene(format!("PNG: {e}")))?;
+        w.write_image_data(bytemuck::cast_slice(texels)).map_err(|e| ExportError::Scene(format!("PNG: {e}")))?;
+        w.finish().map_err(|e| ExportError::Scene(format!("PNG: {e}")))?;
+    }
+    Ok(out)
+}
+
+fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> Result<Vec<u8>, ExportError> {
+    let mut bin = Bin::default();
+    let mut ext_used: Vec<&str> = Vec::new();
+    let use_ext = |e: &'static str, list: &mut Vec<&'static str>| {
+        if !list.contains(&e) {
+            list.push(e);
+        }
+    };
+
+    // Textures: one glTF image and texture per 8-bit scene texture used by a material.
+    let mut images = Vec::new();
+    let mut textures = Vec::new();
+    let mut texture_of = vec![None; scene.textures.len()];
+    let mut texture_ref = |t: Option<u32>,
+                           slot: &str,
+                           material: &str,
+                           report: &mut ExportReport|
+     -> Result<Option<usize>, ExportError> {
+        let Some(t) = t else { return Ok(None) };
+        let tex = scene
+            .textures
+            .get(t as usize)
+            .ok_or_else(|| ExportError::Scene(format!("material '{material}' uses missing texture {t}")))?;
+        if let Some(i) = texture_of[t as usize] {
+            return Ok(Some(i));
+        }
+        let TextureData::Rgba8 { texels, srgb } = &tex.data else {
+            report.notes.push(format!(
+                "material '{material}': {slot} '{}' is a float texture, which glTF cannot hold; left out",
+                tex.name
+            ));
+            return Ok(None);
+        };
+        if !srgb {
+            report.notes.push(format!(
+                "material '{material}': {slot} '{}' is linear 8-bit; glTF colour textures are sRGB, so it reads back brighter",
+                tex.name
+            ));
+        }
+        let png = png_bytes(tex.width, tex.height, texels)?;
+        let view = bin.view(&png, None);
+        images.push(format!("{{\"name\":{},\"mimeType\":\"image/png\",\"bufferView\":{view}}}", json_str(&tex.name)));
+        textures.push(format!("{{\"source\":{},\"sampler\":0}}", images.len() - 1));
+        texture_of[t as usize] = Some(textures.len() - 1);
+        Ok(Some(textures.len() - 1))
+    };
+
+    let mut materials = Vec::new();
+    for m in &scene.materials {
+        let mut pbr = format!(
+            "\"baseColorFactor\":[{},{},{},1.0],\"metallicFactor\":{},\"roughnessFactor\":{}",
+            num(m.base_color.x),
+            num(m.base_color.y),
+            num(m.base_color.z),
+            if m.kind == MaterialKind::Conductor { "1.0" } else { "0.0" },
+            num(m.roughness)
+        );
+        if let Some(i) = texture_ref(m.base_color_texture, "baseColorTexture", &m.name, report)? {
+            let _ = write!(pbr, ",\"baseColorTexture\":{{\"index\":{i}}}");
+        }
+        let mut s = format!("{{\"name\":{},\"pbrMetallicRoughness\":{{{pbr}}}", json_str(&m.name));
+        let mut exts = Vec::new();
+        let peak = m.emission.max_element();
+        if peak > 0.0 && m.emission.is_finite() {
+            // A power-of-two strength keeps factor * strength exact.
+            let strength = if peak > 1.0 { 2f32.powi(peak.log2().ceil() as i32) } else { 1.0 };
+            let strength = if m.emission.max_element() / strength > 1.0 { strength * 2.0 } else { strength };
+            let f = m.emission / strength;
+            let _ = write!(s, ",\"emissiveFactor\":{}", vec3(f));
+            if strength > 1.0 {
+                exts.push(format!("\"KHR_materials_emissive_strength\":{{\"emissiveStrength\":{}}}", num(strength)));
+                use_ext("KHR_materials_emissive_strength", &mut ext_used);
+            }
+        }
+        if let Some(i) = texture_ref(m.emission_texture, "emissiveTexture", &m.name, report)? {
+            let _ = write!(s, ",\"emissiveTexture\":{{\"index\":{i}}}");
+        }
+        if m.kind == MaterialKind::Dielectric {
+            exts.push("\"KHR_materials_transmission\":{\"transmissionFactor\":1.0}".into());
+            exts.push(format!("\"KHR_materials_ior\":{{\"ior\":{}}}", num(m.ior)));
+            use_ext("KHR_materials_transmission", &mut ext_used);
+            use_ext("KHR_materials_ior", &mut ext_used);
+        }
+        if m.emission_two_sided {
+            s.push_str(",\"doubleSided\":true");
+        }
+        if !exts.is_empty() {
+            let _ = write!(s, ",\"extensions\":{{{}}}", exts.join(","));
+        }
+        s.push('}');
+        materials.push(s);
+    }
+
+    // Meshes, one node each, in scene order (the importer keeps it, so the
+    // triangles and the BVH come out the same).
+    let mut meshes = Vec::new();
+    let mut nodes = Vec::new();
+    for mesh in &scene.meshes {
+        if mesh.indices.is_empty() || mesh.positions.is_empty() {
+            report.notes.push(format!("mesh '{}' is empty; left out", mesh.name));
+            continue;
+        }
+        if mesh.material as usize >= scene.materials.len() {
+            return Err(ExportError::Scene(format!("mesh '{}' uses missing material {}", mesh.name, mesh.material)));
+        }
+        if mesh.indices.iter().flatten().any(|&i| i as usize >= mesh.positions.len()) {
+            return Err(ExportError::Scene(format!("mesh '{}' has an index beyond its vertices", mesh.name)));
+        }
+        let (p, n, uv, idx) = mesh_streams(mesh);
+        let pa = bin.floats(bytemuck::cast_slice(&p), 3, true);
+        let na = bin.floats(bytemuck::cast_slice(&n), 3, false);
+        let mut attrs = format!("\"POSITION\":{pa},\"NORMAL\":{na}");
+        if let Some(uv) = &uv {
+            let ta = bin.floats(bytemuck::cast_slice(uv), 2, false);
+            let _ = write!(attrs, ",\"TEXCOORD_0\":{ta}");
+        }
+        let ia = bin.indices(&idx);
+        meshes.push(format!(
+            "{{\"name\":{},\"primitives\":[{{\"attributes\":{{{attrs}}},\"indices\":{ia},\"material\":{},\"mode\":4}}]}}",
+            json_str(&mesh.name),
+            mesh.material
+        ));
+        nodes.push(format!("{{\"name\":{},\"mesh\":{}}}", json_str(&mesh.name), meshes.len() - 1));
+    }
+
+    // The camera: looks down its node's -z with +y up.
+    let c = &scene.camera;
+    let (forward, right, up) = camera_frame(c.position, c.look_at, c.up);
+    let rotation = Quat::from_mat3(&Mat3::from_cols(right, up, -forward)).normalize();
+    let aspect = opts.resolution.map_or(1.0, |(w, h)| w as f32 / h as f32);
+    let cameras = [format!(
+        "{{\"name\":\"camera\",\"type\":\"perspective\",\"perspective\":{{\"yfov\":{},\"aspectRatio\":{},\"znear\":0.001}}}}",
+        num(c.vfov_deg.to_radians()),
+        num(aspect)
+    )];
+    let quat = |q: Quat| format!("[{},{},{},{}]", num(q.x), num(q.y), num(q.z), num(q.w));
+    nodes.push(format!(
+        "{{\"name\":\"camera\",\"camera\":0,\"translation\":{},\"rotation\":{}}}",
+        vec3(c.position),
+        quat(rotation)
+    ));
+    if c.aperture_radius > 0.0 {
+        report
+            .notes
+            .push("the camera's aperture and focus distance are in the scene file only (glTF has no thin lens)".into());
+    }
+
+    // Punctual lights.
+    let mut lights = Vec::new();
+    for l in &scene.lights {
+        let (ty, spot) = match l.kind {
+            LightKind::Point => ("point", String::new()),
+            LightKind::Directional => ("directional", String::new()),
+            LightKind::Spot { inner_cone_angle, outer_cone_angle } => (
+                "spot",
+                format!(
+                    ",\"spot\":{{\"innerConeAngle\":{},\"outerConeAngle\":{}}}",
+                    num(inner_cone_angle),
+                    num(outer_cone_angle)
+                ),
+            ),
+        };
+        lights.push(format!(
+            "{{\"name\":{},\"type\":\"{ty}\",\"color\":{},\"intensity\":{}{spot}}}",
+            json_str(&l.name),
+            vec3(l.color),
+            num(l.intensity)
+        ));
+        let d = l.direction.normalize_or_zero();
+        let rot = if d == Vec3::ZERO { Quat::IDENTITY } else { Quat::from_rotation_arc(-Vec3::Z, d) };
+        nodes.push(format!(
+            "{{\"name\":{},\"translation\":{},\"rotation\":{},\"extensions\":{{\"KHR_lights_punctual\":{{\"light\":{}}}}}}}",
+            json_str(&l.name),
+            vec3(l.position),
+            quat(rot),
+            lights.len() - 1
+        ));
+    }
+    if !lights.is_empty() {
+        use_ext("KHR_lights_punctual", &mut ext_used);
+    }
+
+    while bin.data.len() % 4 != 0 {
+        bin.data.push(0);
+    }
+    let mut json = String::new();
+    let _ = write!(json, "{{\"asset\":{{\"version\":\"2.0\",\"generator\":\"phitrace export\"}}");
+    if !ext_used.is_empty() {
+        let list: Vec<String> = ext_used.iter().map(|e| format!("\"{e}\"")).collect();
+        let _ = write!(json, ",\"extensionsUsed\":[{}]", list.join(","));
+    }
+    let all: Vec<String> = (0..nodes.len()).map(|i| i.to_string()).collect();
+    let _ =
+        write!(json, ",\"scene\":0,\"scenes\":[{{\"name\":{},\"nodes\":[{}]}}]", json_str(&scene.name), all.join(","));
+    let _ = write!(json, ",\"nodes\":[{}]", nodes.join(","));
+    let _ = write!(json, ",\"meshes\":[{}]", meshes.join(","));
+    if !materials.is_empty() {
+        let _ = write!(json, ",\"materials\":[{}]", materials.join(","));
+    }
+    if !textures.is_empty() {
+        let _ = write!(json, ",\"samplers\":[{{\"wrapS\":10497,\"wrapT\":10497}}]");
+        let _ = write!(json, ",\"textures\":[{}],\"images\":[{}]", textures.join(","), images.join(","));
+    }
+    let _ = write!(json, ",\"cameras\":[{}]", cameras.join(","));
+    if !lights.is_empty() {
+        let _ = write!(json, ",\"extensions\":{{\"KHR_lights_punctual\":{{\"lights\":[{}]}}}}", lights.join(","));
+    }
+    if !bin.data.is_empty() {
+        let _ = write!(json, ",\"buffers\":[{{\"byteLength\":{}}}]", bin.data.len());
+        let _ = write!(json, ",\"bufferViews\":[{}]", bin.views.join(","));
+        let _ = write!(json, ",\"accessors\":[{}]", bin.accessors.join(","));
+    }
+    json.push('}');
+    let mut json = json.into_bytes();
+    while json.len() % 4 != 0 {
+        json.push(b' ');
+    }
+
+    let total = 12 + 8 + json.len() + if bin.data.is_empty() { 0 } else { 8 + bin.data.len() };
+    let total = u32::try_from(total)
+        .map_err(|_| ExportError::Scene("the scene is larger than a .glb can hold (4 GiB)".into()))?;
+    let mut out = Vec::with_capacity(total as usize);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&total.to_le_bytes());
+    out.extend_from_slice(&(json.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&json);
+    if !bin.data.is_empty() {
+        out.extend_from_slice(&(bin.data.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"BIN\0");
+        out.extend_from_slice(&bin.data);
+    }
+    Ok(out)
+}

@@ -1,0 +1,108 @@
+//! `export`: a built-in scene written as glTF binary plus its scene file
+//! renders, once imported, bit for bit as the built-in scene does.
+
+mod common;
+
+use common::{options, render_scene, settings};
+use phitrace::export::{export, ExportOptions};
+use phitrace::scene::Scene;
+use phitrace::scene_file;
+
+fn round_trip(name: &str, detail: f32) -> (Scene, Scene, tempfile::TempDir) {
+    let builtin = phitrace::builtin::builtin(name, detail).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join(format!("{name}.glb"));
+    let opts = ExportOptions { resolution: Some((32, 24)), source: Some(format!("builtin:{name}")) };
+    let report = export(&builtin, &glb, &opts).expect("export succeeds");
+    assert!(report.notes.is_empty(), "{:?}", report.notes);
+    let toml = dir.path().join(format!("{name}.toml"));
+    assert!(report.files.contains(&glb) && report.files.contains(&toml), "{:?}", report.files);
+    let spec = scene_file::read(&toml).expect("the scene file parses");
+    assert_eq!(spec.render.resolution, Some((32, 24)));
+    let loaded = scene_file::load(&spec).expect("the exported scene imports");
+    assert!(loaded.warnings.is_empty(), "{:?}", loaded.warnings);
+    (builtin, loaded.scene, dir)
+}
+
+fn assert_same_render(name: &str, a: &Scene, b: &Scene) {
+    let s = settings(32, 24, 4);
+    let opts = options("cpu:2", 4, 16);
+    let fa = render_scene(a, &s, &opts);
+    let fb = render_scene(b, &s, &opts);
+    assert_eq!(fa.pixels.len(), fb.pixels.len());
+    let differ = fa.pixels.iter().zip(&fb.pixels).filter(|(x, y)| x != y).count();
+    assert_eq!(differ, 0, "{name}: {differ} of {} pixels differ", fa.pixels.len());
+    // Not trivially black.
+    assert!(fa.to_rgba().iter().any(|p| p[0] > 0.0), "{name} renders black");
+}
+
+#[test]
+fn exported_cornell_renders_bit_identically() {
+    let (builtin, imported, dir) = round_trip("cornell", 0.003);
+    assert_eq!(builtin.triangle_count(), imported.triangle_count());
+    assert!(!dir.path().join("cornell-env.exr").exists(), "a constant environment needs no map");
+    assert_same_render("cornell", &builtin, &imported);
+}
+
+#[test]
+fn exported_tatra_renders_bit_identically() {
+    let (builtin, imported, dir) = round_trip("tatra", 0.003);
+    assert_eq!(builtin.triangle_count(), imported.triangle_count());
+    assert!(dir.path().join("tatra-env.exr").exists());
+    assert_same_render("tatra", &builtin, &imported);
+}
+
+#[test]
+fn exported_glb_imports_on_its_own() {
+    // Without the scene file: geometry, materials and the camera from the glb.
+    let builtin = phitrace::builtin::builtin("cornell", 1.0).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("box.glb");
+    export(&builtin, &glb, &ExportOptions::default()).unwrap();
+    let (scene, report) = phitrace::import::load(&glb, &Default::default()).unwrap();
+    assert!(!report.default_camera);
+    assert_eq!(report.camera_aspect_ratio, Some(1.0));
+    assert_eq!(scene.triangle_count(), builtin.triangle_count());
+    assert!((scene.camera.position - builtin.camera.position).length() < 1e-5);
+    assert!((scene.camera.vfov_deg - builtin.camera.vfov_deg).abs() < 1e-3);
+    let light = scene.materials.iter().find(|m| m.name == "light").unwrap();
+    assert_eq!(light.emission, builtin.materials[3].emission);
+    assert!(report.ignored.is_empty(), "{:?}", report.ignored);
+}
+
+#[test]
+fn punctual_lights_round_trip_through_the_glb() {
+    use glam::Vec3;
+    use phitrace::scene::{Light, LightKind};
+    let mut scene = phitrace::builtin::builtin("plane", 1.0).unwrap();
+    scene.lights = vec![
+        Light {
+            name: "spot".into(),
+            kind: LightKind::Spot { inner_cone_angle: 0.25, outer_cone_angle: 0.5 },
+            color: Vec3::new(1.0, 0.5, 0.25),
+            intensity: 30.0,
+            position: Vec3::new(1.0, 3.0, -2.0),
+            direction: Vec3::new(0.0, -1.0, 0.0),
+        },
+        Light {
+            name: "sun".into(),
+            kind: LightKind::Directional,
+            color: Vec3::ONE,
+            intensity: 2.0,
+            position: Vec3::ZERO,
+            direction: Vec3::new(0.6, -0.8, 0.0),
+        },
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("lit.glb");
+    export(&scene, &glb, &ExportOptions::default()).unwrap();
+    let (back, _) = phitrace::import::load(&glb, &Default::default()).unwrap();
+    assert_eq!(back.lights.len(), 2);
+    for (a, b) in scene.lights.iter().zip(&back.lights) {
+        assert_eq!(
+            (&a.name, a.kind, a.color, a.intensity, a.position),
+            (&b.name, b.kind, b.color, b.intensity, b.position)
+        );
+        assert!((a.direction.normalize() - b.direction).length() < 1e-6, "{} vs {}", a.direction, b.direction);
+    }
+}
