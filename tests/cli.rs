@@ -184,3 +184,37 @@ fn mic_device_from_the_command_line_matches_omp_bit_for_bit() {
     }
     assert_eq!(std::fs::read(&mic).unwrap(), std::fs::read(&omp).unwrap());
 }
+
+#[test]
+fn scene_file_render_settings_apply_unless_given_on_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = dir.path().join("scene.toml");
+    std::fs::write(&toml, "model = \"builtin:cornell\"\n[render]\nresolution = [20, 10]\nsamples = 3\ntile = 8\n")
+        .unwrap();
+    let stats = dir.path().join("s.json");
+    let out = dir.path().join("o.exr");
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "render",
+            toml.to_str().unwrap(),
+            "-q",
+            "-o",
+            out.to_str().unwrap(),
+            "--stats",
+            stats.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = phitrace(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        std::fs::read_to_string(&stats).unwrap()
+    };
+    let json = run(&[]);
+    assert!(
+        json.contains("\"samples_per_pixel\": 3")
+            && json.contains("\"tile\": [8, 8]")
+            && json.contains("\"width\": 20"),
+        "{json}"
+    );
+    let json = run(&["--samples", "5", "--tile", "4"]);
+    assert!(json.contains("\"samples_per_pixel\": 5") && json.contains("\"tile\": [4, 4]"), "{json}");
+}

@@ -287,22 +287,16 @@ fn load_scene_report(args: &SceneArgs) -> Result<(scene_file::Loaded, SceneSpec)
 /// Render settings from a scene file's `[render]` table that belong to
 /// `RenderArgs` (samples, tile): `None` where the file does not set them.
 /// The command line's `--samples` and `--tile` should win over these.
-#[allow(dead_code)] // for run_render: see load_scene_file
 #[derive(Clone, Copy, Debug, Default)]
 struct SceneFileSettings {
     samples: Option<u32>,
     tile: Option<(u32, u32)>,
 }
 
-/// [`load_scene`] plus the scene file's samples and tile.
-#[allow(dead_code)] // to be called by run_render in place of load_scene
+/// Load the scene (built-in, glTF, OBJ or a scene file), with the scene file's samples and tile.
 fn load_scene_file(args: &SceneArgs) -> Result<(Scene, SceneFileSettings), String> {
     let (loaded, spec) = load_scene_report(args)?;
     Ok((loaded.scene, SceneFileSettings { samples: spec.render.samples, tile: spec.render.tile }))
-}
-
-fn load_scene(args: &SceneArgs) -> Result<Scene, String> {
-    load_scene_report(args).map(|(l, _)| l.scene)
 }
 
 /// Image size, bounces and seed: the command line's when given there, else
@@ -369,21 +363,31 @@ fn run_export(args: ExportArgs) -> Result<(), String> {
 }
 
 fn run_render(args: RenderArgs) -> Result<(), String> {
-    if args.samples == 0 {
-        return Err("--samples must be at least 1".into());
-    }
-    if args.samples > 1 << 20 {
-        return Err(format!("--samples {} is more than the {} a pixel can accumulate", args.samples, 1 << 20));
-    }
+    check_samples(args.samples)?;
     let machine: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
     let device: DeviceSpec = match &args.device {
         Some(s) => s.parse().map_err(|e| format!("{e}"))?,
         None => DeviceSpec::single(Device::Omp { threads: machine.len().max(1) as u32, controllers: 1 }),
     };
+    let settings = kernel_settings(&args.scene)?;
+    check_writable(&args.output).map_err(|e| e.to_string())?;
+    for path in [&args.stats, &args.tile_map].into_iter().flatten() {
+        check_writable_text(path)?;
+    }
+    if let Some(map) = &args.tile_map {
+        if phitrace::output::ImageFormat::from_path(map).ok() != Some(phitrace::output::ImageFormat::Png) {
+            return Err(format!("--tile-map '{}': the tile map is a PNG image", map.display()));
+        }
+    }
+    // A scene file may set samples and tile size; the command line wins.
+    let (scene, file) = load_scene_file(&args.scene)?;
+    let samples = if given_on_command_line("samples") { args.samples } else { file.samples.unwrap_or(args.samples) };
+    let tile = if given_on_command_line("tile") { args.tile } else { file.tile.unwrap_or(args.tile) };
+    check_samples(samples)?;
     let opts = RenderOptions {
         device: device.clone(),
-        samples: args.samples,
-        tile: args.tile,
+        samples,
+        tile,
         subtile: args.subtile,
         passes: args.passes,
         tile_order: args.tile_order,
@@ -396,17 +400,6 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
         balance_tail: !args.no_balance,
     };
     let plans = plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine).map_err(|e| e.to_string())?;
-    let settings = kernel_settings(&args.scene)?;
-    check_writable(&args.output).map_err(|e| e.to_string())?;
-    for path in [&args.stats, &args.tile_map].into_iter().flatten() {
-        check_writable_text(path)?;
-    }
-    if let Some(map) = &args.tile_map {
-        if phitrace::output::ImageFormat::from_path(map).ok() != Some(phitrace::output::ImageFormat::Png) {
-            return Err(format!("--tile-map '{}': the tile map is a PNG image", map.display()));
-        }
-    }
-    let scene = load_scene(&args.scene)?;
     let (kd, build_stats) = build(&scene, &settings).map_err(|e| format!("scene '{}': {e}", scene.name))?;
     let encode_start = Instant::now();
     let arena = encode(&kd.view());
@@ -425,7 +418,7 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
     }
 
     let progress = Progress::for_controllers(plans.len());
-    let total = settings.width as u64 * settings.height as u64 * args.samples as u64;
+    let total = settings.width as u64 * settings.height as u64 * samples as u64;
     let bars = (!args.quiet).then(|| {
         let multi = indicatif::MultiProgress::new();
         let style = |t: &str| indicatif::ProgressStyle::with_template(t).unwrap().progress_chars("=> ");
@@ -476,6 +469,8 @@ fn run_render(args: RenderArgs) -> Result<(), String> {
     let summary = Summary {
         scene: &scene,
         args: &args,
+        settings: &settings,
+        opts: &opts,
         device: &device,
         build: build_stats,
         arena_bytes: arena.len(),
@@ -512,6 +507,16 @@ fn device_colour(device: u16) -> [f32; 4] {
     [c[0] * k, c[1] * k, c[2] * k, 1.0]
 }
 
+fn check_samples(samples: u32) -> Result<(), String> {
+    if samples == 0 {
+        return Err("--samples must be at least 1".into());
+    }
+    if samples > 1 << 20 {
+        return Err(format!("--samples {samples} is more than the {} a pixel can accumulate", 1 << 20));
+    }
+    Ok(())
+}
+
 fn check_writable_text(path: &std::path::Path) -> Result<(), String> {
     let probe = path.with_file_name(format!(
         ".{}.probe-{}",
@@ -526,6 +531,8 @@ fn check_writable_text(path: &std::path::Path) -> Result<(), String> {
 struct Summary<'a> {
     scene: &'a Scene,
     args: &'a RenderArgs,
+    settings: &'a phitrace::build::KernelSettings,
+    opts: &'a RenderOptions,
     device: &'a DeviceSpec,
     build: BuildStats,
     arena_bytes: usize,
@@ -546,10 +553,10 @@ impl Summary<'_> {
             self.device,
             self.device.paper_name(),
             if r.pinned { ", pinned" } else { "" },
-            self.args.scene.res.0,
-            self.args.scene.res.1,
-            self.args.samples,
-            self.args.scene.bounces,
+            self.settings.width,
+            self.settings.height,
+            self.opts.samples,
+            self.settings.max_bounces,
             r.units,
             r.seconds,
             r.msamples_per_second(),
@@ -618,14 +625,14 @@ impl Summary<'_> {
             "{{\n  \"scene\": \"{}\",\n  \"triangles\": {},\n  \"width\": {},\n  \"height\": {},\n  \"samples_per_pixel\": {},\n  \"bounces\": {},\n  \"device\": \"{}\",\n  \"paper_name\": \"{}\",\n  \"tile\": [{}, {}],\n  \"subtile\": [{}, {}],\n  \"bvh_seconds\": {:.6},\n  \"build_seconds\": {:.6},\n  \"arena_bytes\": {},\n  \"encode_seconds\": {:.6},\n  \"render_seconds\": {:.6},\n  \"samples\": {},\n  \"units\": {},\n  \"units_repeated\": {},\n  \"msamples_per_second\": {:.6},\n  \"warnings\": [{}],\n  \"devices\": [\n{}\n  ]\n}}\n",
             esc(&self.scene.name),
             self.build.triangles,
-            self.args.scene.res.0,
-            self.args.scene.res.1,
-            self.args.samples,
-            self.args.scene.bounces,
+            self.settings.width,
+            self.settings.height,
+            self.opts.samples,
+            self.settings.max_bounces,
             self.device,
             self.device.paper_name(),
-            self.args.tile.0,
-            self.args.tile.1,
+            self.opts.tile.0,
+            self.opts.tile.1,
             self.args.subtile.0,
             self.args.subtile.1,
             self.build.bvh_seconds,
