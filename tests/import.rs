@@ -476,8 +476,27 @@ fn gltf_and_obj_of_the_same_scene_agree() {
         kinds,
         [MaterialKind::Diffuse, MaterialKind::Conductor, MaterialKind::Dielectric, MaterialKind::Diffuse]
     );
-    phitrace::build::build(&g, &Default::default()).unwrap();
-    phitrace::build::build(&o, &Default::default()).unwrap();
+    // Rendered with the same camera and sky, the two give the same image:
+    // geometry agrees to 1e-6, so every pixel must agree to 1e-3 of the
+    // image's peak (in practice the films are identical).
+    let render = |mut s: Scene| {
+        s.camera = phitrace::scene::Camera {
+            position: Vec3::new(0.3, 2.5, 3.0),
+            look_at: Vec3::new(0.2, 0.8, 0.0),
+            ..Default::default()
+        };
+        s.environment = phitrace::scene::Environment::Color(Vec3::splat(0.3));
+        let settings = phitrace::build::KernelSettings { width: 24, height: 24, max_bounces: 4, ..Default::default() };
+        let (kd, _) = phitrace::build::build(&s, &settings).unwrap();
+        let arena = phitrace_shared::encode(&kd.view());
+        let opts = phitrace::render::RenderOptions::new("cpu:2".parse().unwrap(), 16);
+        phitrace::render::render(arena.as_bytes(), &opts, &Default::default()).unwrap().0.to_rgba()
+    };
+    let (ig, io) = (render(g), render(o));
+    let peak = ig.iter().flat_map(|p| p[..3].iter().copied()).fold(0.0f32, f32::max);
+    assert!(peak > 0.0);
+    let worst = ig.iter().zip(&io).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs())).fold(0.0f32, f32::max);
+    assert!(worst <= 1e-3 * peak, "glTF and OBJ renders differ by {worst} (peak {peak})");
 }
 
 #[test]
