@@ -8,6 +8,7 @@ pub mod export;
 pub mod import;
 pub mod offload;
 pub mod output;
+pub mod paper;
 pub mod render;
 pub mod scene;
 pub mod scene_file;

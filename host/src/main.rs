@@ -33,6 +33,47 @@ enum Command {
     /// The coprocessor side of the offload runtime (started by the host).
     #[command(hide = true)]
     Coprocessor(CoprocessorArgs),
+    /// Reproduce the paper's Tables 1 to 4 on this machine: CSV, Markdown, plots and summary.md.
+    Bench(BenchArgs),
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// tiny (seconds, for tests), small (minutes on 2 cores) or paper (2048x2048, 256 spp, detail 1: hours).
+    #[arg(long, default_value = "small")]
+    scale: phitrace::paper::Scale,
+    /// Directory for the CSVs, Markdown tables, plots and summary.md.
+    #[arg(long, default_value = "target/paper")]
+    out: PathBuf,
+    /// Runs per point (default: the scale's).
+    #[arg(long)]
+    runs: Option<usize>,
+    /// Leave out the memory table and the micro benchmarks.
+    #[arg(long)]
+    no_micro: bool,
+    /// Internal: build SCENE:DETAIL in this process and print its memory figures.
+    #[arg(long, hide = true, value_name = "SCENE:DETAIL")]
+    memory_probe: Option<String>,
+}
+
+/// `phitrace bench`: the coprocessors are this executable.
+fn run_bench(args: BenchArgs) -> Result<(), String> {
+    if let Some(what) = args.memory_probe {
+        println!("{}", phitrace::paper::memory_probe(&what).map_err(|e| e.to_string())?);
+        return Ok(());
+    }
+    let opts = phitrace::paper::PaperOptions {
+        scale: args.scale,
+        out: args.out,
+        program: None,
+        runs: args.runs,
+        skip_micro: args.no_micro,
+    };
+    let report = phitrace::paper::run(&opts).map_err(|e| e.to_string())?;
+    for f in &report.files {
+        println!("{}", f.display());
+    }
+    Ok(())
 }
 
 #[derive(Args)]
@@ -694,6 +735,7 @@ fn main() -> ExitCode {
         Command::Info(args) => run_info(args),
         Command::Export(args) => run_export(args),
         Command::Coprocessor(args) => run_coprocessor(args),
+        Command::Bench(args) => run_bench(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
