@@ -377,9 +377,9 @@ pub fn pass_ranges(samples: u32, passes: u32) -> Vec<(u32, u32)> {
 }
 
 /// The work units of a frame for `slots` controllers: every tile of every
-/// pass in tile order; with `balance_tail`, the last units are quartered
-/// (by samples, else by pixels) until the final stretch holds at least four
-/// small units per controller.
+/// pass in tile order; with `balance_tail`, the last `4 * slots` units are
+/// quartered (by samples, else by pixels) until each holds at most
+/// 1/(16 * slots) of the frame's samples.
 pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize) -> Vec<Unit> {
     let tiles = ordered_tiles(frame, opts.tile, opts.tile_order);
     let mut units: Vec<Unit> = pass_ranges(opts.samples, opts.passes)
@@ -389,10 +389,10 @@ pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize) -> Vec<Unit>
     if !opts.balance_tail || slots <= 1 && units.len() > 1 {
         return units;
     }
-    let tail = 2 * slots;
+    let tail = 4 * slots;
     for _ in 0..8 {
         let cut = units.len().saturating_sub(tail);
-        if units.len() >= 4 * slots && units[cut..].iter().all(|u| u.samples() * 4 * slots as u64 <= total(&units)) {
+        if units.len() >= 4 * slots && units[cut..].iter().all(|u| u.samples() * 16 * slots as u64 <= total(&units)) {
             break;
         }
         let mut finer = Vec::with_capacity(tail * 4);
@@ -787,7 +787,7 @@ fn mic_controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, opts: &RenderOptions
             // Near the end, hold one unit at a time: a unit queued behind
             // others on the coprocessor would keep idle devices waiting.
             let controllers = ctx.queue.live.load(Ordering::Relaxed).max(1);
-            let depth = if ctx.queue.remaining() >= controllers * MIC_QUEUE_DEPTH { MIC_QUEUE_DEPTH } else { 1 };
+            let depth = if ctx.queue.remaining() >= 2 * controllers * MIC_QUEUE_DEPTH { MIC_QUEUE_DEPTH } else { 1 };
             while in_flight.len() < depth && !exhausted.load(Ordering::Relaxed) {
                 // Only wait for work when nothing of ours is in flight.
                 let taken = if in_flight.is_empty() { ctx.queue.take() } else { ctx.queue.try_take() };
