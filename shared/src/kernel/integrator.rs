@@ -13,19 +13,52 @@ use crate::layout::{material_kind, KernelGlobals, NONE};
 use crate::sampling::{power_heuristic, Frame};
 use crate::sobol;
 use glam::{Vec2, Vec3, Vec3A};
+use std::cell::Cell;
 
 /// Random numbers of one pixel sample: dimension `d` of Sobol point `index`,
 /// rotated by the pixel's hash.
 struct SampleDims<'a> {
     directions: &'a [u32],
-    pixel_hash: u32,
+    shifts: &'a PixelShifts,
     index: u32,
+}
+
+/// Dimensions whose Cranley-Patterson shift is cached per pixel (15 bounces).
+const CACHED_DIMS: usize = 128;
+
+/// A pixel's Cranley-Patterson shifts, computed on first use and kept for
+/// all its samples (the shift depends on the pixel and dimension only, so
+/// the values are exactly those of `sobol::dimension_shift`).
+pub struct PixelShifts {
+    pixel_hash: u32,
+    known: Cell<u128>,
+    cached: [Cell<u32>; CACHED_DIMS],
+}
+
+impl PixelShifts {
+    pub fn new(pixel_hash: u32) -> PixelShifts {
+        PixelShifts { pixel_hash, known: Cell::new(0), cached: std::array::from_fn(|_| Cell::new(0)) }
+    }
+
+    #[inline]
+    fn get(&self, dim: u32) -> u32 {
+        let d = dim as usize;
+        if d >= CACHED_DIMS {
+            return sobol::dimension_shift(self.pixel_hash, dim);
+        }
+        let bit = 1u128 << d;
+        if self.known.get() & bit == 0 {
+            self.cached[d].set(sobol::dimension_shift(self.pixel_hash, dim));
+            self.known.set(self.known.get() | bit);
+        }
+        self.cached[d].get()
+    }
 }
 
 impl SampleDims<'_> {
     #[inline]
     fn get(&self, dim: u32) -> f32 {
-        sobol::sample(self.directions, self.pixel_hash, self.index, dim)
+        sobol::to_unit(sobol::sobol(self.directions, self.index, dim).wrapping_add(self.shifts.get(dim)))
     }
     #[inline]
     fn get2(&self, dim: u32) -> Vec2 {
@@ -36,9 +69,9 @@ impl SampleDims<'_> {
 /// Accumulate samples `start..end` of pixel (x, y) into `acc`. The result
 /// depends only on the KernelGlobals, the pixel and the sample indices.
 pub fn path_trace(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
-    let pixel_hash = sobol::pixel_hash(x, y, kg.integrator[0].seed);
+    let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
     for s in start..end {
-        acc.add_sample(sample_radiance(kg, x, y, s, pixel_hash).to_array());
+        acc.add_sample(sample_radiance(kg, x, y, s, &shifts).to_array());
     }
 }
 
@@ -48,9 +81,9 @@ fn max_component(v: Vec3) -> f32 {
 }
 
 /// Radiance of sample `index` of pixel (x, y).
-pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, pixel_hash: u32) -> Vec3 {
+pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shifts: &PixelShifts) -> Vec3 {
     let integ = &kg.integrator[0];
-    let dims = SampleDims { directions: kg.sobol_directions, pixel_hash, index };
+    let dims = SampleDims { directions: kg.sobol_directions, shifts, index };
     let (mut o, mut d) = camera_ray(&kg.camera[0], x, y, dims.get2(sobol::FILTER_U), dims.get2(sobol::LENS_U));
     let mut radiance = Vec3::ZERO;
     let mut throughput = Vec3::ONE;
