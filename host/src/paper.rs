@@ -905,6 +905,60 @@ fn scene_bounds(kg: &KernelGlobals<'_>) -> (Vec3A, Vec3A) {
     (lo, hi)
 }
 
+/// Ray throughput of one kind of ray, one thread, median of the runs.
+pub struct RayRate {
+    pub label: &'static str,
+    /// Closest-hit Mrays/s.
+    pub closest: f64,
+    /// Shadow (any-hit) Mrays/s, rays of a tenth of the scene diagonal.
+    pub shadow: f64,
+}
+
+/// Closest-hit and shadow Mrays/s for `n` coherent camera rays (spread over
+/// the image) and `n` incoherent random rays (origins in the scene box,
+/// random directions), one thread, median of `runs`.
+pub fn ray_throughput(kg: &KernelGlobals<'_>, n: usize, runs: usize) -> [RayRate; 2] {
+    let cam = &kg.camera[0];
+    let side = (n as f64).sqrt().ceil() as usize;
+    let coherent: Vec<(Vec3A, Vec3A)> = (0..n)
+        .map(|i| {
+            let (x, y) =
+                ((i % side) as u32 * cam.width / side as u32, (i / side % side) as u32 * cam.height / side as u32);
+            camera_ray(cam, x.min(cam.width - 1), y.min(cam.height - 1), Vec2::splat(0.5), Vec2::ZERO)
+        })
+        .collect();
+    let (lo, hi) = scene_bounds(kg);
+    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    let incoherent: Vec<(Vec3A, Vec3A)> = (0..n)
+        .map(|_| {
+            let o = lo + (hi - lo) * Vec3A::new(rng.next(), rng.next(), rng.next());
+            let d = Vec3A::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5).normalize_or(Vec3A::Y);
+            (o, d)
+        })
+        .collect();
+    let shadow_len = 0.1 * (hi - lo).length();
+    let rate = |rays: &[(Vec3A, Vec3A)], shadow: bool| {
+        median(
+            (0..runs.max(1))
+                .map(|_| {
+                    let t = Instant::now();
+                    let count = if shadow {
+                        rays.iter().filter(|(o, d)| occluded(kg, *o, *d, shadow_len)).count()
+                    } else {
+                        rays.iter().filter(|(o, d)| intersect_closest(kg, *o, *d, f32::INFINITY).is_some()).count()
+                    };
+                    std::hint::black_box(count);
+                    n as f64 / t.elapsed().as_secs_f64() / 1e6
+                })
+                .collect(),
+        )
+    };
+    [
+        RayRate { label: "coherent camera rays", closest: rate(&coherent, false), shadow: rate(&coherent, true) },
+        RayRate { label: "incoherent random rays", closest: rate(&incoherent, false), shadow: rate(&incoherent, true) },
+    ]
+}
+
 fn micro_rows(
     runner: &Runner,
     p: &ScaleParams,
@@ -941,54 +995,13 @@ fn micro_rows(
 
     // BVH: closest hit and shadow rays on the tatra mesh, one thread.
     let kg = decode(tatra).map_err(|e| err("bvh")(&e))?;
-    let cam = &kg.camera[0];
-    let n = p.micro_rays;
-    let side = (n as f64).sqrt().ceil() as usize;
-    let coherent: Vec<(Vec3A, Vec3A)> = (0..n)
-        .map(|i| {
-            let (x, y) =
-                ((i % side) as u32 * cam.width / side as u32, (i / side % side) as u32 * cam.height / side as u32);
-            camera_ray(cam, x.min(cam.width - 1), y.min(cam.height - 1), Vec2::splat(0.5), Vec2::ZERO)
-        })
-        .collect();
-    let (lo, hi) = scene_bounds(&kg);
-    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
-    let incoherent: Vec<(Vec3A, Vec3A)> = (0..n)
-        .map(|_| {
-            let o = lo + (hi - lo) * Vec3A::new(rng.next(), rng.next(), rng.next());
-            let d = Vec3A::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5).normalize_or(Vec3A::Y);
-            (o, d)
-        })
-        .collect();
-    let shadow_len = 0.1 * (hi - lo).length();
-    for (label, rays) in [("coherent camera rays", &coherent), ("incoherent random rays", &incoherent)] {
-        let closest = median(
-            (0..reps)
-                .map(|_| {
-                    let t = Instant::now();
-                    let hits =
-                        rays.iter().filter(|(o, d)| intersect_closest(&kg, *o, *d, f32::INFINITY).is_some()).count();
-                    std::hint::black_box(hits);
-                    n as f64 / t.elapsed().as_secs_f64() / 1e6
-                })
-                .collect(),
-        );
-        let shadow = median(
-            (0..reps)
-                .map(|_| {
-                    let t = Instant::now();
-                    let blocked = rays.iter().filter(|(o, d)| occluded(&kg, *o, *d, shadow_len)).count();
-                    std::hint::black_box(blocked);
-                    n as f64 / t.elapsed().as_secs_f64() / 1e6
-                })
-                .collect(),
-        );
+    for r in ray_throughput(&kg, p.micro_rays, reps) {
         rows.push(MicroRow {
-            name: format!("BVH closest hit, {label}, tatra, 1 thread"),
-            figure: closest,
+            name: format!("BVH closest hit, {}, tatra, 1 thread", r.label),
+            figure: r.closest,
             unit: "Mrays/s".into(),
             reference_name: "shadow (any hit, 10% of the diagonal), same rays".into(),
-            reference: shadow,
+            reference: r.shadow,
         });
     }
 
