@@ -7,24 +7,26 @@
 //! - Tile-size sensitivity: for each spec, the slowest tile size from 16x16
 //!   to the full frame against the fastest (the paper's OMP16 is 14x).
 //!
-//! `--quick` (after `--`) renders a smaller frame once per point.
+//! Each point is the fastest of 5 runs. `--quick` (after `--`) renders a
+//! smaller frame once per point.
 
 use phitrace::build::{build, KernelSettings};
 use phitrace::builtin;
 use phitrace::render::{render, CoprocessorOptions, Progress, RenderOptions};
 use phitrace_shared::encode;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    v[v.len() / 2]
+/// The fastest of the runs: on a shared virtual machine, interference only
+/// ever adds time, so the minimum is the steadiest estimate.
+fn fastest(v: Vec<f64>) -> f64 {
+    v.into_iter().fold(f64::INFINITY, f64::min)
 }
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
-    let (res, spp, runs) = if quick { (96, 8, 1) } else { (192, 32, 3) };
+    let (res, spp, runs) = if quick { (96, 8, 1) } else { (192, 32, 5) };
     let cores = core_affinity::get_core_ids().map_or(1, |c| c.len()).max(1);
     let host = cores.saturating_sub(1).max(1);
-    println!("machine: {cores} logical CPUs; cornell {res}x{res}, {spp} spp, 8 bounces; median of {runs}");
+    println!("machine: {cores} logical CPUs; cornell {res}x{res}, {spp} spp, 8 bounces; fastest of {runs}");
     let (kd, _) =
         build(&builtin::cornell(), &KernelSettings { width: res, height: res, ..Default::default() }).unwrap();
     let arena = encode(&kd.view());
@@ -34,7 +36,7 @@ fn main() {
         opts.tile = (tile, tile);
         opts.coprocessor =
             CoprocessorOptions { program: Some(program.clone()), cores: Some(cores - host), threads: None };
-        median((0..runs).map(|_| render(arena.as_bytes(), &opts, &Progress::default()).unwrap().1.seconds).collect())
+        fastest((0..runs).map(|_| render(arena.as_bytes(), &opts, &Progress::default()).unwrap().1.seconds).collect())
     };
     let tiles = [16, 32, 64, 128, res];
     let host_spec = format!("omp:{host}");
