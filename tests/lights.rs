@@ -9,37 +9,25 @@ mod common;
 
 use common::{options, render_scene, settings};
 use glam::Vec3;
-use phitrace::scene::{Camera, Environment, Light, LightKind, Material, Mesh, Scene};
+use phitrace::scene::{Camera, Environment, Light, LightKind, Material, Scene};
 use std::f32::consts::{FRAC_1_PI, PI};
 
-/// A 2000 m square plane at y = 0 facing +y, camera `height` above
+/// The built-in 2000 m plane (y = 0, facing +y), white, black sky, camera `height` above
 /// (`at`, 0) looking straight down with a narrow field of view.
 fn plane_scene(lights: Vec<Light>, at: (f32, f32), height: f32) -> Scene {
-    let s = 1000.0;
-    let plane = Mesh {
-        name: "plane".into(),
-        positions: vec![Vec3::new(-s, 0.0, -s), Vec3::new(-s, 0.0, s), Vec3::new(s, 0.0, s), Vec3::new(s, 0.0, -s)],
-        normals: Some(vec![Vec3::Y; 4]),
-        uvs: None,
-        indices: vec![[0, 1, 2], [0, 2, 3]],
-        material: 0,
-    };
-    let camera = Camera {
+    let mut scene = phitrace::builtin::plane();
+    scene.name = "lit plane".into();
+    scene.materials = vec![Material { name: "white".into(), base_color: Vec3::ONE, ..Default::default() }];
+    scene.camera = Camera {
         position: Vec3::new(at.0, height, at.1),
         look_at: Vec3::new(at.0, 0.0, at.1),
         up: Vec3::Z,
         vfov_deg: 0.01,
         ..Default::default()
     };
-    Scene {
-        name: "lit plane".into(),
-        meshes: vec![plane],
-        materials: vec![Material { name: "white".into(), base_color: Vec3::ONE, ..Default::default() }],
-        textures: vec![],
-        camera,
-        environment: Environment::Color(Vec3::ZERO),
-        lights,
-    }
+    scene.environment = Environment::Color(Vec3::ZERO);
+    scene.lights = lights;
+    scene
 }
 
 /// Every pixel's RGB of a 4x4, 16 spp render.

@@ -420,7 +420,7 @@ impl Coprocessor {
         if self.resident.is_none() {
             return Err(OffloadError::NotAllocated { name: self.name.clone() });
         }
-        if let Some(other) = self.in_flight.values().find(|t| overlaps(t, &tile)) {
+        if let Some(other) = self.in_flight.values().find(|t| t.overlaps(&tile)) {
             return Err(self.protocol(format!("tile {tile:?} overlaps tile {other:?}, which is still in flight")));
         }
         let t = self.next_ticket;
@@ -505,10 +505,6 @@ impl Coprocessor {
         self.send(frame, &[], "sending a raw command")?;
         self.recv_reply(Duration::from_secs(60), "waiting for a raw reply")
     }
-}
-
-fn overlaps(a: &Tile, b: &Tile) -> bool {
-    a.x < b.x + b.w && b.x < a.x + a.w && a.y < b.y + b.h && b.y < a.y + a.h
 }
 
 impl Drop for Coprocessor {

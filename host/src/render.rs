@@ -53,7 +53,8 @@ impl Tile {
         out
     }
 
-    fn overlaps(&self, b: &Tile) -> bool {
+    /// Whether the two rectangles share a pixel.
+    pub fn overlaps(&self, b: &Tile) -> bool {
         self.x < b.x + b.w && b.x < self.x + self.w && self.y < b.y + b.h && b.y < self.y + self.h
     }
 }
