@@ -1,14 +1,26 @@
 //! Closest-hit and any-hit traversal of the obvhs CWBVH stored in the arena.
 //!
-//! The node arrays are read in place; obvhs' `traverse!` macro needs only a
-//! value with a `nodes` field. Triangles are stored in BVH primitive order,
-//! so a leaf's primitive id is the triangle index.
+//! The nodes are obvhs' compressed wide BVH8 nodes (Ylitie et al., "Efficient
+//! Incoherent Ray Traversal on GPUs Through Compressed Wide BVHs", HPG 2017),
+//! read in place. The traversal loop and the node test are Phitrace's own,
+//! written for one ray on a CPU core:
+//!
+//! - the node test widens the quantised child planes with SSE2 integer
+//!   unpacks (one `cvtdq2ps` per four children instead of a scalar
+//!   conversion per plane), picks near and far planes once per ray from its
+//!   octant, and turns the eight-bit hit mask into traversal bits with one
+//!   step per child hit;
+//! - the traversal keeps node groups and leaf triangles as in the paper's
+//!   stack-based loop, with the leaf test passed in as a closure, so that
+//!   shadow rays stop at their first hit.
+//!
+//! Triangles are stored in BVH primitive order, so a leaf's primitive id is
+//! the triangle index. Arena validation bounds the tree depth by
+//! [`MAX_BVH_DEPTH`], the size of the traversal stack.
 
-use crate::layout::{KTriangle, KernelGlobals};
-use glam::{UVec2, Vec3A, Vec4};
-use obvhs::cwbvh::{node::CwBvhNode, Traversal};
-use obvhs::ray::Ray;
-use obvhs::traverse;
+use crate::arena::MAX_BVH_DEPTH;
+use crate::layout::{CwBvhNode, KTriangle, KernelGlobals};
+use glam::{Vec3A, Vec4};
 
 /// A ray-triangle intersection: distance and barycentrics of v1 and v2.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -17,10 +29,6 @@ pub struct Hit {
     pub prim: u32,
     pub u: f32,
     pub v: f32,
-}
-
-struct Nodes<'a> {
-    nodes: &'a [CwBvhNode],
 }
 
 /// Möller-Trumbore, two-sided; hits with t in (0, tmax).
@@ -49,26 +57,215 @@ fn intersect_triangle(tri: &KTriangle, o: Vec3A, d: Vec3A, tmax: f32) -> Option<
     (t > 0.0 && t < tmax).then_some((t, u, v))
 }
 
+/// `1 / x`, kept finite for zero and tiny components (as obvhs does), so
+/// that the slab test never multiplies infinity by zero.
+#[inline(always)]
+fn safe_inverse(x: f32) -> f32 {
+    if x.abs() <= f32::EPSILON {
+        x.signum() / f32::EPSILON
+    } else {
+        1.0 / x
+    }
+}
+
+/// What the node test needs of a ray, computed once per ray.
+#[derive(Clone, Copy, Debug)]
+struct NodeRay {
+    origin: Vec3A,
+    inv_dir: Vec3A,
+    /// Per axis: whether the direction is negative (the near plane is the
+    /// child's max plane).
+    neg: [bool; 3],
+    /// The ray octant, inverted, in every byte (obvhs' `oct_inv4`): child
+    /// slots are stored so that `slot ^ oct` visits children near to far.
+    oct_inv4: u32,
+}
+
+impl NodeRay {
+    #[inline(always)]
+    fn new(origin: Vec3A, dir: Vec3A) -> NodeRay {
+        let neg = [dir.x < 0.0, dir.y < 0.0, dir.z < 0.0];
+        let oct_inv4 = (if neg[0] { 0 } else { 0x0404_0404 })
+            | (if neg[1] { 0 } else { 0x0202_0202 })
+            | (if neg[2] { 0 } else { 0x0101_0101 });
+        NodeRay {
+            origin,
+            inv_dir: Vec3A::new(safe_inverse(dir.x), safe_inverse(dir.y), safe_inverse(dir.z)),
+            neg,
+            oct_inv4,
+        }
+    }
+}
+
+/// Per axis: `t = q * scale + offset` maps a quantised plane `q` of the node
+/// to the ray distance at which the ray crosses it.
+#[inline(always)]
+fn node_axes(node: &CwBvhNode, ray: &NodeRay) -> ([f32; 3], [f32; 3]) {
+    let extent = |e: u8| f32::from_bits(u32::from(e) << 23);
+    let p = Vec3A::from(node.p);
+    let scale = Vec3A::new(extent(node.e[0]), extent(node.e[1]), extent(node.e[2])) * ray.inv_dir;
+    let offset = (p - ray.origin) * ray.inv_dir;
+    (scale.to_array(), offset.to_array())
+}
+
+/// The near and far quantised planes of each axis for this ray's octant.
+#[inline(always)]
+fn near_far<'a>(node: &'a CwBvhNode, ray: &NodeRay) -> [(&'a [u8; 8], &'a [u8; 8]); 3] {
+    let pick = |neg: bool, lo, hi| if neg { (hi, lo) } else { (lo, hi) };
+    [
+        pick(ray.neg[0], &node.child_min_x, &node.child_max_x),
+        pick(ray.neg[1], &node.child_min_y, &node.child_max_y),
+        pick(ray.neg[2], &node.child_min_z, &node.child_max_z),
+    ]
+}
+
+/// Bit `i` set when the ray meets child slot `i`'s box within `(0, tmax]`.
+/// Empty slots may report a hit; their traversal bits are zero.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn child_hit_slots(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
+    use core::arch::x86_64::*;
+    let (scale, offset) = node_axes(node, ray);
+    let planes = near_far(node, ray);
+    // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU runs
+    // these instructions; none of them reads or writes memory.
+    unsafe {
+        // Eight quantised planes, widened to two vectors of four floats.
+        let widen = |q: &[u8; 8]| {
+            let zero = _mm_setzero_si128();
+            let words = _mm_unpacklo_epi8(_mm_cvtsi64_si128(i64::from_le_bytes(*q)), zero);
+            (_mm_cvtepi32_ps(_mm_unpacklo_epi16(words, zero)), _mm_cvtepi32_ps(_mm_unpackhi_epi16(words, zero)))
+        };
+        let mut t_near = [_mm_setzero_ps(); 2];
+        let mut t_far = [_mm_set1_ps(tmax); 2];
+        for axis in 0..3 {
+            let s = _mm_set1_ps(scale[axis]);
+            let o = _mm_set1_ps(offset[axis]);
+            let (near, far) = (widen(planes[axis].0), widen(planes[axis].1));
+            t_near[0] = _mm_max_ps(t_near[0], _mm_add_ps(_mm_mul_ps(near.0, s), o));
+            t_near[1] = _mm_max_ps(t_near[1], _mm_add_ps(_mm_mul_ps(near.1, s), o));
+            t_far[0] = _mm_min_ps(t_far[0], _mm_add_ps(_mm_mul_ps(far.0, s), o));
+            t_far[1] = _mm_min_ps(t_far[1], _mm_add_ps(_mm_mul_ps(far.1, s), o));
+        }
+        let lo = _mm_movemask_ps(_mm_cmple_ps(t_near[0], t_far[0])) as u32;
+        let hi = _mm_movemask_ps(_mm_cmple_ps(t_near[1], t_far[1])) as u32;
+        lo | (hi << 4)
+    }
+}
+
+/// The same test one child at a time: the reference for the SIMD version
+/// and the path on other targets. Same operations in the same order, so
+/// the two agree bit for bit.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline(always)]
+fn child_hit_slots_scalar(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
+    let (scale, offset) = node_axes(node, ray);
+    let planes = near_far(node, ray);
+    let mut slots = 0;
+    for child in 0..8 {
+        let mut t_near = 0.0f32;
+        let mut t_far = tmax;
+        for axis in 0..3 {
+            let near = f32::from(planes[axis].0[child]) * scale[axis] + offset[axis];
+            let far = f32::from(planes[axis].1[child]) * scale[axis] + offset[axis];
+            // `maxps`/`minps` semantics: the second operand when not greater.
+            t_near = if t_near > near { t_near } else { near };
+            t_far = if t_far < far { t_far } else { far };
+        }
+        slots |= u32::from(t_near <= t_far) << child;
+    }
+    slots
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+#[inline(always)]
+fn child_hit_slots(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
+    child_hit_slots_scalar(node, ray, tmax)
+}
+
+/// The traversal bits of the children whose slots are in `slots`: for an
+/// inner child one bit at `24 + (slot ^ octant)` (its visiting priority), for
+/// a leaf its triangles' bits below 24 (obvhs' `child_meta` encoding).
+#[inline(always)]
+fn hit_mask(node: &CwBvhNode, ray: &NodeRay, mut slots: u32) -> u32 {
+    let meta8 = u64::from_le_bytes(node.child_meta);
+    // Inner children have meta 001x_xxxx with x in 24..32: bits 3 and 4 both set.
+    let is_inner8 = (meta8 & (meta8 << 1)) & 0x1010_1010_1010_1010;
+    let inner_mask8 = (is_inner8 >> 4) * 0xff;
+    let oct_inv8 = u64::from(ray.oct_inv4) | (u64::from(ray.oct_inv4) << 32);
+    let bit_index8 = (meta8 ^ (oct_inv8 & inner_mask8)) & 0x1f1f_1f1f_1f1f_1f1f;
+    let child_bits8 = (meta8 >> 5) & 0x0707_0707_0707_0707;
+    let mut mask = 0;
+    while slots != 0 {
+        let shift = 8 * slots.trailing_zeros();
+        slots &= slots - 1;
+        let bits = ((child_bits8 >> shift) & 0xff) as u32;
+        let index = ((bit_index8 >> shift) & 0xff) as u32;
+        mask |= bits << index;
+    }
+    mask
+}
+
+/// Walk the BVH for `ray`, calling `leaf(prim, tmax)` for every triangle in
+/// a leaf the ray reaches within `tmax` (which `leaf` may shrink); stops
+/// early when `leaf` returns true.
+#[inline(always)]
+fn traverse(nodes: &[CwBvhNode], ray: &NodeRay, tmax: &mut f32, mut leaf: impl FnMut(u32, &mut f32) -> bool) {
+    if nodes.is_empty() {
+        return;
+    }
+    // A group is (first index, bits): node groups carry child bits in the top
+    // byte and the parent's inner-child mask below; triangle groups carry
+    // triangle bits. Each level pushes at most one group.
+    let mut stack = [(0u32, 0u32); MAX_BVH_DEPTH as usize];
+    let mut depth = 0;
+    // The root is child bit 31 of a virtual group at index 0.
+    let mut nodes_group = (0u32, 0x8000_0000u32);
+    let mut tris_group = (0u32, 0u32);
+    loop {
+        while tris_group.1 != 0 {
+            let bit = tris_group.1.trailing_zeros();
+            tris_group.1 &= tris_group.1 - 1;
+            if leaf(tris_group.0 + bit, tmax) {
+                return;
+            }
+        }
+        if nodes_group.1 & 0xff00_0000 == 0 {
+            if depth == 0 {
+                return;
+            }
+            depth -= 1;
+            nodes_group = stack[depth];
+        }
+        // The nearest remaining child of the group.
+        let bits = nodes_group.1;
+        let bit = 31 - bits.leading_zeros();
+        nodes_group.1 &= !(1 << bit);
+        if nodes_group.1 & 0xff00_0000 != 0 {
+            stack[depth] = nodes_group;
+            depth += 1;
+        }
+        let slot = (bit - 24) ^ (ray.oct_inv4 & 0xff);
+        let index = nodes_group.0 + (bits & !(u32::MAX << slot)).count_ones();
+        let node = &nodes[index as usize];
+        let mask = hit_mask(node, ray, child_hit_slots(node, ray, *tmax));
+        nodes_group = (node.child_base_idx, (mask & 0xff00_0000) | u32::from(node.imask));
+        tris_group = (node.primitive_base_idx, mask & 0x00ff_ffff);
+    }
+}
+
 /// The closest hit along o + t d for t in (0, tmax).
 #[inline]
 pub fn intersect_closest(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
-    if kg.bvh_nodes.is_empty() {
-        return None;
-    }
-    let bvh = Nodes { nodes: kg.bvh_nodes };
-    let mut ray = Ray::new(o, d, 0.0, tmax);
-    let mut state = Traversal::default();
-    state.reinit(ray.direction);
-    let mut node: &CwBvhNode;
+    let ray = NodeRay::new(o, d);
     let mut best = None;
-    traverse!(bvh, node, state, node.intersect_ray(&ray, state.oct_inv4), {
-        let prim = state.primitive_id;
-        if let Some(tri) = kg.triangles.get(prim as usize) {
-            if let Some((t, u, v)) = intersect_triangle(tri, o, d, ray.tmax) {
-                ray.tmax = t;
-                best = Some(Hit { t, prim, u, v });
-            }
+    let mut t_best = tmax;
+    traverse(kg.bvh_nodes, &ray, &mut t_best, |prim, tmax| {
+        if let Some((t, u, v)) = intersect_triangle(&kg.triangles[prim as usize], o, d, *tmax) {
+            *tmax = t;
+            best = Some(Hit { t, prim, u, v });
         }
+        false
     });
     best
 }
@@ -76,25 +273,133 @@ pub fn intersect_closest(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) 
 /// Whether anything blocks o + t d for t in (0, tmax).
 #[inline]
 pub fn occluded(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
-    if kg.bvh_nodes.is_empty() {
-        return false;
-    }
-    let bvh = Nodes { nodes: kg.bvh_nodes };
-    let ray = Ray::new(o, d, 0.0, tmax);
-    let mut state = Traversal::default();
-    state.reinit(ray.direction);
-    let mut node: &CwBvhNode;
+    let ray = NodeRay::new(o, d);
     let mut hit = false;
-    'traversal: {
-        traverse!(bvh, node, state, node.intersect_ray(&ray, state.oct_inv4), {
-            let prim = state.primitive_id as usize;
-            if let Some(tri) = kg.triangles.get(prim) {
-                if intersect_triangle(tri, o, d, tmax).is_some() {
-                    hit = true;
-                    break 'traversal;
+    let mut t_max = tmax;
+    traverse(kg.bvh_nodes, &ray, &mut t_max, |prim, tmax| {
+        hit = intersect_triangle(&kg.triangles[prim as usize], o, d, *tmax).is_some();
+        hit
+    });
+    hit
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
+
+    /// A deterministic stream of numbers in [0, 1).
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f32 {
+            self.0 ^= self.0 << 13;
+            self.0 ^= self.0 >> 7;
+            self.0 ^= self.0 << 17;
+            (self.0 >> 40) as f32 / (1u64 << 24) as f32
+        }
+        fn vec(&mut self, lo: f32, hi: f32) -> Vec3A {
+            Vec3A::new(self.next(), self.next(), self.next()) * (hi - lo) + Vec3A::splat(lo)
+        }
+    }
+
+    /// A soup of small triangles in [-1, 1]^3, a few big ones across it and
+    /// some axis-aligned ones (flat boxes), in BVH primitive order.
+    fn soup() -> (Vec<CwBvhNode>, Vec<KTriangle>) {
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        let mut tris = Vec::new();
+        for i in 0..3000 {
+            let size = if i % 500 == 0 { 1.5 } else { 0.08 };
+            let v0 = rng.vec(-1.0, 1.0);
+            let (mut v1, mut v2) = (v0 + rng.vec(-size, size), v0 + rng.vec(-size, size));
+            if i % 7 == 0 {
+                (v1.y, v2.y) = (v0.y, v0.y);
+            }
+            tris.push(Triangle { v0: v0.into(), v1: v1.into(), v2: v2.into() });
+        }
+        let cw = build_cwbvh_from_tris(&tris, BvhBuildParams::medium_build(), &mut Default::default());
+        let ktris = cw
+            .primitive_indices
+            .iter()
+            .map(|&i| {
+                let t = &tris[i as usize];
+                let w = |v: Vec3A| v.extend(0.0).to_array();
+                KTriangle { v0: w(t.v0), e1: w(t.v1 - t.v0), e2: w(t.v2 - t.v0) }
+            })
+            .collect();
+        (cw.nodes, ktris)
+    }
+
+    fn rays(n: usize) -> Vec<(Vec3A, Vec3A)> {
+        let mut rng = Rng(12345);
+        (0..n)
+            .map(|i| {
+                let o = rng.vec(-1.5, 1.5);
+                let mut d = rng.vec(-1.0, 1.0).normalize_or(Vec3A::X);
+                // Axis-parallel and zero direction components too.
+                match i % 5 {
+                    0 => d = Vec3A::new(d.x, 0.0, d.z).normalize_or(Vec3A::Z),
+                    1 => d = Vec3A::new(0.0, 0.0, d.z.signum()),
+                    _ => {}
+                }
+                (o, d)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn simd_node_test_agrees_with_scalar() {
+        let (nodes, _) = soup();
+        for (o, d) in rays(300) {
+            let ray = NodeRay::new(o, d);
+            for node in &nodes {
+                for tmax in [f32::INFINITY, 0.5, 1e-3] {
+                    assert_eq!(child_hit_slots(node, &ray, tmax), child_hit_slots_scalar(node, &ray, tmax));
                 }
             }
-        });
+        }
     }
-    hit
+
+    #[test]
+    fn traversal_finds_what_brute_force_finds() {
+        let (nodes, tris) = soup();
+        let (mut hits, mut blocked) = (0, 0);
+        for (o, d) in rays(4000) {
+            let ray = NodeRay::new(o, d);
+            // Closest hit: the same triangle at the same distance, to the bit.
+            let brute = tris
+                .iter()
+                .enumerate()
+                .filter_map(|(i, t)| intersect_triangle(t, o, d, f32::INFINITY).map(|h| (h.0, i as u32)))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let mut tmax = f32::INFINITY;
+            let mut found = None;
+            traverse(&nodes, &ray, &mut tmax, |prim, tmax| {
+                if let Some((t, _, _)) = intersect_triangle(&tris[prim as usize], o, d, *tmax) {
+                    *tmax = t;
+                    found = Some((t, prim));
+                }
+                false
+            });
+            assert_eq!(found.map(|f| f.0.to_bits()), brute.map(|b| b.0.to_bits()), "ray {o} {d}");
+            hits += found.is_some() as u32;
+            // Any hit within a shorter range: stops early, same answer.
+            let range = 0.7;
+            let brute_blocked = tris.iter().any(|t| intersect_triangle(t, o, d, range).is_some());
+            let mut tests = 0;
+            let mut t_max = range;
+            let mut any = false;
+            traverse(&nodes, &ray, &mut t_max, |prim, tmax| {
+                tests += 1;
+                any = intersect_triangle(&tris[prim as usize], o, d, *tmax).is_some();
+                any
+            });
+            assert_eq!(any, brute_blocked, "shadow ray {o} {d}");
+            blocked += any as u32;
+            assert!(tests < tris.len() / 4, "{tests} triangle tests for one shadow ray");
+        }
+        // The soup is dense enough that both answers occur often.
+        eprintln!("{hits} hits, {blocked} blocked");
+        assert!(hits > 500 && hits < 3500, "{hits} of 4000 rays hit");
+        assert!(blocked > 300 && blocked < 3500, "{blocked} of 4000 rays blocked");
+    }
 }
