@@ -894,7 +894,7 @@ mod tests {
     fn malformed_bvh_is_refused() {
         use SectionId as S;
         let kd = fixture();
-        assert!(kd.bvh_nodes.len() >= 1);
+        assert!(!kd.bvh_nodes.is_empty());
         // A leaf slot claiming primitives past the triangle array.
         let e = refuse(|kd| {
             let n = &mut kd.bvh_nodes[0];

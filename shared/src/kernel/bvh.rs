@@ -314,7 +314,7 @@ mod tests {
             if i % 7 == 0 {
                 (v1.y, v2.y) = (v0.y, v0.y);
             }
-            tris.push(Triangle { v0: v0.into(), v1: v1.into(), v2: v2.into() });
+            tris.push(Triangle { v0, v1, v2 });
         }
         let cw = build_cwbvh_from_tris(&tris, BvhBuildParams::medium_build(), &mut Default::default());
         let ktris = cw
