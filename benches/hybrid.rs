@@ -7,8 +7,10 @@
 //! - Tile-size sensitivity: for each spec, the slowest tile size from 16x16
 //!   to the full frame against the fastest (the paper's OMP16 is 14x).
 //!
-//! Each point is the fastest of 5 runs. `--quick` (after `--`) renders a
-//! smaller frame once per point.
+//! Each point is the fastest of 5 runs. The runs are interleaved: every
+//! round renders every spec at every tile size once, so that a slow spell of
+//! the machine hits all points alike instead of one spec's five runs.
+//! `--quick` (after `--`) renders a smaller frame in one round.
 
 use phitrace::build::{build, KernelSettings};
 use phitrace::builtin;
@@ -31,37 +33,49 @@ fn main() {
         build(&builtin::cornell(), &KernelSettings { width: res, height: res, ..Default::default() }).unwrap();
     let arena = encode(&kd.view());
     let program = std::path::PathBuf::from(env!("CARGO_BIN_EXE_phitrace"));
-    let time = |spec: &str, tile: u32| -> f64 {
+    let render_once = |spec: &str, tile: u32| -> f64 {
         let mut opts = RenderOptions::new(spec.parse().unwrap(), spp);
         opts.tile = (tile, tile);
         opts.coprocessor =
             CoprocessorOptions { program: Some(program.clone()), cores: Some(cores - host), threads: None };
-        fastest((0..runs).map(|_| render(arena.as_bytes(), &opts, &Progress::default()).unwrap().1.seconds).collect())
+        render(arena.as_bytes(), &opts, &Progress::default()).unwrap().1.seconds
     };
     let tiles = [16, 32, 64, 128, res];
     let host_spec = format!("omp:{host}");
     let hybrid_spec = format!("omp:{host}+mic");
+    let specs = [
+        host_spec.clone(),
+        format!("cpu:{cores}"),
+        format!("omp:{cores}"),
+        "mic".into(),
+        hybrid_spec.clone(),
+        format!("cpu:{host}+mic"),
+    ];
+    // times[spec][tile]: the fastest over the rounds.
+    let mut times = vec![vec![f64::INFINITY; tiles.len()]; specs.len()];
+    for round in 0..runs {
+        eprintln!("round {} of {runs}", round + 1);
+        for (ti, &t) in tiles.iter().enumerate() {
+            for (si, spec) in specs.iter().enumerate() {
+                times[si][ti] = fastest(vec![times[si][ti], render_once(spec, t)]);
+            }
+        }
+    }
+    let of = |spec: &str| &times[specs.iter().position(|s| s == spec).unwrap()];
     println!("\nhybrid efficiency ({hybrid_spec}; the coprocessor on {} core(s), 4 threads each):", cores - host);
     println!("| tile | {host_spec} s | mic s | {hybrid_spec} s | ideal s | efficiency |");
     println!("|---|---|---|---|---|---|");
-    for &t in &tiles {
-        let (th, tc, tx) = (time(&host_spec, t), time("mic", t), time(&hybrid_spec, t));
+    for (ti, &t) in tiles.iter().enumerate() {
+        let (th, tc, tx) = (of(&host_spec)[ti], of("mic")[ti], of(&hybrid_spec)[ti]);
         let ideal = 1.0 / (1.0 / th + 1.0 / tc);
         println!("| {t} | {th:.3} | {tc:.3} | {tx:.3} | {ideal:.3} | {:.3} |", ideal / tx);
     }
     println!("\ntile-size sensitivity (slowest / fastest over tiles {tiles:?}):");
     println!("| spec | times s | slowest / fastest |");
     println!("|---|---|---|");
-    for spec in [
-        format!("cpu:{cores}"),
-        format!("omp:{cores}"),
-        "mic".to_string(),
-        hybrid_spec.clone(),
-        format!("cpu:{host}+mic"),
-    ] {
-        let times: Vec<f64> = tiles.iter().map(|&t| time(&spec, t)).collect();
-        let (lo, hi) = times.iter().fold((f64::MAX, 0.0f64), |(lo, hi), &t| (lo.min(t), hi.max(t)));
-        let list: Vec<String> = times.iter().map(|t| format!("{t:.3}")).collect();
+    for (spec, row) in specs.iter().zip(&times).skip(1) {
+        let (lo, hi) = row.iter().fold((f64::MAX, 0.0f64), |(lo, hi), &t| (lo.min(t), hi.max(t)));
+        let list: Vec<String> = row.iter().map(|t| format!("{t:.3}")).collect();
         println!("| {spec} | {} | {:.2} |", list.join(", "), hi / lo);
     }
 }

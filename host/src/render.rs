@@ -335,6 +335,10 @@ pub fn plan_controllers(
     Ok(plans)
 }
 
+/// Tail units are split by pixels while the pieces keep at least this many
+/// pixels (16x16), then by samples.
+pub const MIN_SPLIT_PIXELS: u64 = 256;
+
 /// One piece of work: samples `start..end` of the pixels of `tile`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Unit {
@@ -348,15 +352,20 @@ impl Unit {
         self.tile.pixels() * (self.end - self.start) as u64
     }
 
-    /// Four smaller units covering this one: by samples when there are at
-    /// least four, else by pixels (quarters); `None` when it cannot shrink.
+    /// Four smaller units covering this one: by pixels (quarters) while each
+    /// quarter keeps at least [`MIN_SPLIT_PIXELS`], else by samples when
+    /// there are at least four, else by pixels; `None` when it cannot shrink.
+    /// Pixel quarters come first because they do not overlap (a coprocessor
+    /// keeps several in flight only when they do not) and keep each pixel's
+    /// samples in one kernel call (its per-pixel set-up is paid once).
     fn quarter(&self) -> Option<[Unit; 4]> {
+        let t = self.tile;
         let n = self.end - self.start;
-        if n >= 4 {
+        let by_pixels = t.w >= 2 && t.h >= 2 && u64::from(t.w / 2) * u64::from(t.h / 2) >= MIN_SPLIT_PIXELS;
+        if !by_pixels && n >= 4 {
             let r: [u32; 5] = std::array::from_fn(|i| self.start + n * i as u32 / 4);
             return Some(std::array::from_fn(|i| Unit { tile: self.tile, start: r[i], end: r[i + 1] }));
         }
-        let t = self.tile;
         if t.w < 2 || t.h < 2 {
             return None;
         }
@@ -379,7 +388,7 @@ pub fn pass_ranges(samples: u32, passes: u32) -> Vec<(u32, u32)> {
 
 /// The work units of a frame for `slots` controllers: every tile of every
 /// pass in tile order; with `balance_tail`, the last `4 * slots` units are
-/// quartered (by samples, else by pixels) until each holds at most
+/// quartered (see [`Unit::quarter`]) until each holds at most
 /// 1/(16 * slots) of the frame's samples.
 pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize) -> Vec<Unit> {
     let tiles = ordered_tiles(frame, opts.tile, opts.tile_order);
