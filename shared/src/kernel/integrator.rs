@@ -28,30 +28,30 @@ const CACHED_DIMS: usize = 128;
 
 /// A pixel's Cranley-Patterson shifts, computed on first use and kept for
 /// all its samples (the shift depends on the pixel and dimension only, so
-/// the values are exactly those of `sobol::dimension_shift`).
+/// the values are exactly those of `sobol::dimension_shift`). A cached
+/// entry is the shift with bit 32 set; 0 marks one not computed yet.
 pub struct PixelShifts {
     pixel_hash: u32,
-    known: Cell<u128>,
-    cached: [Cell<u32>; CACHED_DIMS],
+    cached: [Cell<u64>; CACHED_DIMS],
 }
 
 impl PixelShifts {
     pub fn new(pixel_hash: u32) -> PixelShifts {
-        PixelShifts { pixel_hash, known: Cell::new(0), cached: std::array::from_fn(|_| Cell::new(0)) }
+        PixelShifts { pixel_hash, cached: std::array::from_fn(|_| Cell::new(0)) }
     }
 
     #[inline]
     fn get(&self, dim: u32) -> u32 {
-        let d = dim as usize;
-        if d >= CACHED_DIMS {
+        let Some(entry) = self.cached.get(dim as usize) else {
             return sobol::dimension_shift(self.pixel_hash, dim);
+        };
+        let known = entry.get();
+        if known != 0 {
+            return known as u32;
         }
-        let bit = 1u128 << d;
-        if self.known.get() & bit == 0 {
-            self.cached[d].set(sobol::dimension_shift(self.pixel_hash, dim));
-            self.known.set(self.known.get() | bit);
-        }
-        self.cached[d].get()
+        let shift = sobol::dimension_shift(self.pixel_hash, dim);
+        entry.set(u64::from(shift) | 1 << 32);
+        shift
     }
 }
 
