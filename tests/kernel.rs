@@ -145,3 +145,41 @@ fn glass_furnace_renders_one() {
     eprintln!("glass furnace: {mean} +- {err}");
     assert!((mean - 1.0).abs() < 5.0 * err + 2e-3, "mean {mean} +- {err}");
 }
+
+/// Every instruction set the kernel is compiled for gives the same bits:
+/// the baseline and the x86-64-v3 kernel on a scene with textures, an HDR
+/// environment and glass, and on the Cornell box (area light, MIS).
+#[test]
+fn every_instruction_set_gives_the_same_bits() {
+    use phitrace_shared::arena::{decode, encode};
+    use phitrace_shared::film::PixelAccum;
+    use phitrace_shared::kernel::{path_trace_isa, Isa};
+    let mut isas = vec![Isa::Baseline];
+    #[cfg(target_arch = "x86_64")]
+    isas.push(Isa::X86_64V3);
+    isas.retain(|isa| isa.supported());
+    if isas.len() < 2 {
+        eprintln!("this CPU runs only the baseline kernel: nothing to compare");
+    }
+    for scene in [builtin::tatra::tatra(0.003), builtin::cornell()] {
+        let (kd, _) = phitrace::build::build(&scene, &settings(24, 24, 8)).unwrap();
+        let arena = encode(&kd.view());
+        let kg = decode(arena.as_bytes()).unwrap();
+        let image = |isa: Isa| -> Vec<PixelAccum> {
+            (0..24 * 24)
+                .map(|i| {
+                    let mut acc = PixelAccum::default();
+                    path_trace_isa(isa, &kg, i % 24, i / 24, 3, 11, &mut acc);
+                    acc
+                })
+                .collect()
+        };
+        let reference = image(Isa::Baseline);
+        assert!(reference.iter().any(|a| a.rgb != [0; 3]), "the image is black");
+        for &isa in &isas[1..] {
+            let other = image(isa);
+            let differ = reference.iter().zip(&other).filter(|(a, b)| a != b).count();
+            assert_eq!(differ, 0, "{isa:?}: {differ} pixels differ from the baseline kernel");
+        }
+    }
+}

@@ -85,7 +85,7 @@ impl Bsdf {
     /// `u_lobe`: 1D sample in `[0, 1)` for the reflect-vs-refract choice (only
     /// the dielectric uses it). `None` when no direction results (`wo` on the
     /// wrong side or grazing, the sample leaves the lobe's support).
-    #[inline]
+    #[inline(always)]
     pub fn sample(&self, wo: Vec3, u: Vec2, u_lobe: f32) -> Option<BsdfSample> {
         match *self {
             Bsdf::Diffuse { albedo } => {

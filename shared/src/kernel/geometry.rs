@@ -22,7 +22,7 @@ pub struct SurfacePoint {
 
 /// Fill in the surface at `hit` for a ray with direction `d`. `hit.prim` must
 /// come from traversal of the same KernelGlobals (validated indices).
-#[inline]
+#[inline(always)]
 pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoint {
     let prim = hit.prim as usize;
     let tri = &kg.triangles[prim];

@@ -56,22 +56,94 @@ impl PixelShifts {
 }
 
 impl SampleDims<'_> {
-    #[inline]
+    #[inline(always)]
     fn get(&self, dim: u32) -> f32 {
         sobol::to_unit(sobol::sobol(self.directions, self.index, dim).wrapping_add(self.shifts.get(dim)))
     }
-    #[inline]
+    #[inline(always)]
     fn get2(&self, dim: u32) -> Vec2 {
         Vec2::new(self.get(dim), self.get(dim + 1))
     }
 }
 
 /// Accumulate samples `start..end` of pixel (x, y) into `acc`. The result
-/// depends only on the KernelGlobals, the pixel and the sample indices.
+/// depends only on the KernelGlobals, the pixel and the sample indices: the
+/// kernel runs in the best instruction set of this CPU ([`Isa::best`]), and
+/// every instruction set gives the same bits.
 pub fn path_trace(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
+    path_trace_isa(Isa::best(), kg, x, y, start, end, acc);
+}
+
+/// The instruction sets the kernel is compiled for. The same Rust code is
+/// compiled once per set and chosen at run time; no set changes a result
+/// (there is no floating-point contraction or fast-math, and glam picks its
+/// code paths from the crate-wide target features, which stay the baseline).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Isa {
+    /// What the target guarantees (SSE2 on x86_64).
+    Baseline,
+    /// x86-64-v3: AVX2, FMA, BMI1/2, LZCNT, POPCNT (Haswell and later). The
+    /// gain is the three-operand VEX encoding and the bit instructions.
+    #[cfg(target_arch = "x86_64")]
+    X86_64V3,
+}
+
+impl Isa {
+    /// The fastest set this CPU runs (detected once).
+    pub fn best() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::sync::OnceLock;
+            static BEST: OnceLock<Isa> = OnceLock::new();
+            *BEST.get_or_init(|| if Isa::X86_64V3.supported() { Isa::X86_64V3 } else { Isa::Baseline })
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        Isa::Baseline
+    }
+
+    /// Whether this CPU runs the set.
+    pub fn supported(self) -> bool {
+        match self {
+            Isa::Baseline => true,
+            #[cfg(target_arch = "x86_64")]
+            Isa::X86_64V3 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+                    && std::arch::is_x86_feature_detected!("bmi1")
+                    && std::arch::is_x86_feature_detected!("bmi2")
+                    && std::arch::is_x86_feature_detected!("lzcnt")
+                    && std::arch::is_x86_feature_detected!("popcnt")
+            }
+        }
+    }
+}
+
+/// [`path_trace`] in a chosen instruction set; a set this CPU lacks falls
+/// back to the baseline.
+pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::X86_64V3 if isa.supported() => {
+            // SAFETY: the CPU has every feature the function is compiled
+            // for (checked by `supported` just above).
+            unsafe { path_trace_v3(kg, x, y, start, end, acc) }
+        }
+        _ => path_trace_samples(kg, x, y, start, end, acc),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+fn path_trace_v3(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
+    path_trace_samples(kg, x, y, start, end, acc);
+}
+
+/// The sample loop, inlined into each instruction set's entry.
+#[inline(always)]
+fn path_trace_samples(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
     let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
     for s in start..end {
-        acc.add_sample(sample_radiance(kg, x, y, s, &shifts).to_array());
+        acc.add_sample(radiance(kg, x, y, s, &shifts).to_array());
     }
 }
 
@@ -82,6 +154,11 @@ fn max_component(v: Vec3) -> f32 {
 
 /// Radiance of sample `index` of pixel (x, y).
 pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shifts: &PixelShifts) -> Vec3 {
+    radiance(kg, x, y, index, shifts)
+}
+
+#[inline(always)]
+fn radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shifts: &PixelShifts) -> Vec3 {
     let integ = &kg.integrator[0];
     let dims = SampleDims { directions: kg.sobol_directions, shifts, index };
     let (mut o, mut d) = camera_ray(&kg.camera[0], x, y, dims.get2(sobol::FILTER_U), dims.get2(sobol::LENS_U));

@@ -146,7 +146,7 @@ pub fn triangle_light_pdf(kg: &KernelGlobals<'_>, prim: u32, area: f32, dist: f3
 /// Pick a light with `u_pick` and a point or direction on it with `u`, as
 /// seen from `p`. `None` when nothing can be sampled or the sample carries no
 /// light (back side of a one-sided emitter, degenerate geometry).
-#[inline]
+#[inline(always)]
 pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> Option<LightSample> {
     if kg.lights.is_empty() {
         return None;
