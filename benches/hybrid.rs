@@ -7,7 +7,7 @@
 //! - Tile-size sensitivity: for each spec, the slowest tile size from 16x16
 //!   to the full frame against the fastest (the paper's OMP16 is 14x).
 //!
-//! Each point is the fastest of 5 runs. The runs are interleaved: every
+//! Each point is the fastest of 7 runs. The runs are interleaved: every
 //! round renders every spec at every tile size once, so that a slow spell of
 //! the machine hits all points alike instead of one spec's five runs.
 //! `--quick` (after `--`) renders a smaller frame in one round.
@@ -25,7 +25,7 @@ fn fastest(v: Vec<f64>) -> f64 {
 
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
-    let (res, spp, runs) = if quick { (96, 8, 1) } else { (192, 32, 5) };
+    let (res, spp, runs) = if quick { (96, 8, 1) } else { (192, 32, 7) };
     let cores = core_affinity::get_core_ids().map_or(1, |c| c.len()).max(1);
     let host = cores.saturating_sub(1).max(1);
     println!("machine: {cores} logical CPUs; cornell {res}x{res}, {spp} spp, 8 bounces; fastest of {runs}");
@@ -70,6 +70,15 @@ fn main() {
         let ideal = 1.0 / (1.0 / th + 1.0 / tc);
         println!("| {t} | {th:.3} | {tc:.3} | {tx:.3} | {ideal:.3} | {:.3} |", ideal / tx);
     }
+    // The machine's own scaling loss, for scale: all host cores against one.
+    let all = format!("cpu:{cores}");
+    println!("\nfor scale, {all} against {cores} x {host_spec} (the host's own scaling on this machine):");
+    let list: Vec<String> = tiles
+        .iter()
+        .enumerate()
+        .map(|(ti, _)| format!("{:.3}", of(&host_spec)[ti] / cores as f64 / of(&all)[ti]))
+        .collect();
+    println!("{}", list.join(", "));
     println!("\ntile-size sensitivity (slowest / fastest over tiles {tiles:?}):");
     println!("| spec | times s | slowest / fastest |");
     println!("|---|---|---|");

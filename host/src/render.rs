@@ -335,6 +335,13 @@ pub fn plan_controllers(
     Ok(plans)
 }
 
+/// Each of the last units holds at most 1/(`TAIL_SHARE` x controllers) of
+/// the frame. 16 left one device of `omp:1+mic` idle for up to 1/32 of the
+/// frame at the end (efficiency 0.96 at tiles 32 to 128); 64 keeps that
+/// below 1%, at a per-unit cost (a kernel call per pixel, a round trip per
+/// coprocessor unit) that stays far below a unit's work.
+pub const TAIL_SHARE: u64 = 64;
+
 /// Tail units are split by pixels while the pieces keep at least this many
 /// pixels (16x16), then by samples.
 pub const MIN_SPLIT_PIXELS: u64 = 256;
@@ -389,7 +396,8 @@ pub fn pass_ranges(samples: u32, passes: u32) -> Vec<(u32, u32)> {
 /// The work units of a frame for `slots` controllers: every tile of every
 /// pass in tile order; with `balance_tail`, the last `4 * slots` units are
 /// quartered (see [`Unit::quarter`]) until each holds at most
-/// 1/(16 * slots) of the frame's samples.
+/// 1/([`TAIL_SHARE`] * slots) of the frame's samples: at the end a device
+/// idles for at most one such unit while another finishes.
 pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize) -> Vec<Unit> {
     let tiles = ordered_tiles(frame, opts.tile, opts.tile_order);
     let mut units: Vec<Unit> = pass_ranges(opts.samples, opts.passes)
@@ -402,7 +410,9 @@ pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize) -> Vec<Unit>
     let tail = 4 * slots;
     for _ in 0..8 {
         let cut = units.len().saturating_sub(tail);
-        if units.len() >= 4 * slots && units[cut..].iter().all(|u| u.samples() * 16 * slots as u64 <= total(&units)) {
+        if units.len() >= 4 * slots
+            && units[cut..].iter().all(|u| u.samples() * TAIL_SHARE * slots as u64 <= total(&units))
+        {
             break;
         }
         let mut finer = Vec::with_capacity(tail * 4);
