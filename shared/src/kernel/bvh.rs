@@ -31,7 +31,10 @@ pub struct Hit {
     pub v: f32,
 }
 
-/// Möller-Trumbore, two-sided; hits with t in (0, tmax).
+/// Möller-Trumbore, two-sided; hits with t in (0, tmax). Every quantity is
+/// computed and the tests combined without branches: whether a ray passes
+/// a triangle's edges changes from test to test and would defeat the branch
+/// predictor (the values, and so the bits, are those of the early-exit form).
 #[inline(always)]
 fn intersect_triangle(tri: &KTriangle, o: Vec3A, d: Vec3A, tmax: f32) -> Option<(f32, f32, f32)> {
     let v0 = Vec3A::from_vec4(Vec4::from_array(tri.v0));
@@ -39,22 +42,14 @@ fn intersect_triangle(tri: &KTriangle, o: Vec3A, d: Vec3A, tmax: f32) -> Option<
     let e2 = Vec3A::from_vec4(Vec4::from_array(tri.e2));
     let p = d.cross(e2);
     let det = e1.dot(p);
-    if det.abs() < 1e-20 {
-        return None;
-    }
     let inv = 1.0 / det;
     let s = o - v0;
     let u = s.dot(p) * inv;
-    if !(0.0..=1.0).contains(&u) {
-        return None;
-    }
     let q = s.cross(e1);
     let v = d.dot(q) * inv;
-    if v < 0.0 || u + v > 1.0 {
-        return None;
-    }
     let t = e2.dot(q) * inv;
-    (t > 0.0 && t < tmax).then_some((t, u, v))
+    let inside = (det.abs() >= 1e-20) & (u >= 0.0) & (u <= 1.0) & (v >= 0.0) & (u + v <= 1.0);
+    (inside & (t > 0.0) & (t < tmax)).then_some((t, u, v))
 }
 
 /// `1 / x`, kept finite for zero and tiny components (as obvhs does), so
