@@ -36,6 +36,7 @@ use phitrace_coprocessor::channel::Channel;
 use phitrace_shared::kernel::bvh::{intersect_closest, occluded};
 use phitrace_shared::kernel::camera::camera_ray;
 use phitrace_shared::protocol::Frame;
+use phitrace_shared::sampling::XorShift64;
 use phitrace_shared::{decode, encode, ArenaBuf, KernelGlobals};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -878,17 +879,6 @@ fn memory_rows(runner: &Runner, p: &ScaleParams) -> Result<Vec<MemoryRow>, Paper
     Ok(rows)
 }
 
-/// A small xorshift generator for ray directions.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f32 {
-        self.0 ^= self.0 << 13;
-        self.0 ^= self.0 >> 7;
-        self.0 ^= self.0 << 17;
-        (self.0 >> 40) as f32 / (1u64 << 24) as f32
-    }
-}
-
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -928,11 +918,11 @@ pub fn ray_throughput(kg: &KernelGlobals<'_>, n: usize, runs: usize) -> [RayRate
         })
         .collect();
     let (lo, hi) = scene_bounds(kg);
-    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+    let mut rng = XorShift64(0x9e37_79b9_7f4a_7c15);
     let incoherent: Vec<(Vec3A, Vec3A)> = (0..n)
         .map(|_| {
-            let o = lo + (hi - lo) * Vec3A::new(rng.next(), rng.next(), rng.next());
-            let d = Vec3A::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5).normalize_or(Vec3A::Y);
+            let o = lo + (hi - lo) * Vec3A::new(rng.next_f32(), rng.next_f32(), rng.next_f32());
+            let d = Vec3A::new(rng.next_f32() - 0.5, rng.next_f32() - 0.5, rng.next_f32() - 0.5).normalize_or(Vec3A::Y);
             (o, d)
         })
         .collect();

@@ -16,6 +16,22 @@ use glam::{Vec2, Vec3};
 /// The largest `f32` strictly below 1 (`0x3f7f_ffff`).
 pub const ONE_MINUS_EPSILON: f32 = 1.0 - f32::EPSILON / 2.0;
 
+/// A small xorshift64 stream (Marsaglia, 2003) of `f32` in `[0, 1)`. Not
+/// used by the kernel, which is quasi-Monte Carlo, but by tests and
+/// benchmarks that need reproducible pseudo-random rays. The seed must be
+/// nonzero.
+#[derive(Clone, Debug)]
+pub struct XorShift64(pub u64);
+
+impl XorShift64 {
+    pub fn next_f32(&mut self) -> f32 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        (self.0 >> 40) as f32 / (1u64 << 24) as f32
+    }
+}
+
 /// Right-handed orthonormal basis: `t` (tangent), `b` (bitangent) and `n`
 /// (normal, the local `z` axis), with `t × b = n`.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -48,7 +48,7 @@ fn intersect_triangle(tri: &KTriangle, o: Vec3A, d: Vec3A, tmax: f32) -> Option<
     let q = s.cross(e1);
     let v = d.dot(q) * inv;
     let t = e2.dot(q) * inv;
-    let inside = (det.abs() >= 1e-20) & (u >= 0.0) & (u <= 1.0) & (v >= 0.0) & (u + v <= 1.0);
+    let inside = (det.abs() >= 1e-20) & (0.0..=1.0).contains(&u) & (v >= 0.0) & (u + v <= 1.0);
     (inside & (t > 0.0) & (t < tmax)).then_some((t, u, v))
 }
 
@@ -281,31 +281,23 @@ pub fn occluded(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sampling::XorShift64;
     use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
 
-    /// A deterministic stream of numbers in [0, 1).
-    struct Rng(u64);
-    impl Rng {
-        fn next(&mut self) -> f32 {
-            self.0 ^= self.0 << 13;
-            self.0 ^= self.0 >> 7;
-            self.0 ^= self.0 << 17;
-            (self.0 >> 40) as f32 / (1u64 << 24) as f32
-        }
-        fn vec(&mut self, lo: f32, hi: f32) -> Vec3A {
-            Vec3A::new(self.next(), self.next(), self.next()) * (hi - lo) + Vec3A::splat(lo)
-        }
+    /// A point in [lo, hi)^3.
+    fn point(rng: &mut XorShift64, lo: f32, hi: f32) -> Vec3A {
+        Vec3A::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * (hi - lo) + Vec3A::splat(lo)
     }
 
     /// A soup of small triangles in [-1, 1]^3, a few big ones across it and
     /// some axis-aligned ones (flat boxes), in BVH primitive order.
     fn soup() -> (Vec<CwBvhNode>, Vec<KTriangle>) {
-        let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
+        let mut rng = XorShift64(0x9e37_79b9_7f4a_7c15);
         let mut tris = Vec::new();
         for i in 0..3000 {
             let size = if i % 500 == 0 { 1.5 } else { 0.08 };
-            let v0 = rng.vec(-1.0, 1.0);
-            let (mut v1, mut v2) = (v0 + rng.vec(-size, size), v0 + rng.vec(-size, size));
+            let v0 = point(&mut rng, -1.0, 1.0);
+            let (mut v1, mut v2) = (v0 + point(&mut rng, -size, size), v0 + point(&mut rng, -size, size));
             if i % 7 == 0 {
                 (v1.y, v2.y) = (v0.y, v0.y);
             }
@@ -325,11 +317,11 @@ mod tests {
     }
 
     fn rays(n: usize) -> Vec<(Vec3A, Vec3A)> {
-        let mut rng = Rng(12345);
+        let mut rng = XorShift64(12345);
         (0..n)
             .map(|i| {
-                let o = rng.vec(-1.5, 1.5);
-                let mut d = rng.vec(-1.0, 1.0).normalize_or(Vec3A::X);
+                let o = point(&mut rng, -1.5, 1.5);
+                let mut d = point(&mut rng, -1.0, 1.0).normalize_or(Vec3A::X);
                 // Axis-parallel and zero direction components too.
                 match i % 5 {
                     0 => d = Vec3A::new(d.x, 0.0, d.z).normalize_or(Vec3A::Z),
