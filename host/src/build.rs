@@ -12,7 +12,8 @@ use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildP
 use phitrace_shared::kernel::camera::camera_frame;
 use phitrace_shared::kernel::texture::srgb_to_linear;
 use phitrace_shared::layout::*;
-use phitrace_shared::sampling::build_cdf;
+use phitrace_shared::sampling::{build_cdf, sin_cos_turns};
+use std::f32::consts::TAU;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -255,8 +256,8 @@ fn punctual_light(l: &Light, radius: f32) -> Result<Option<(KLight, f32)>, Build
                 )));
             }
             k.kind = light_kind::SPOT;
-            k.cos_inner = inner.cos();
-            k.cos_outer = outer.cos().min(k.cos_inner);
+            k.cos_inner = sin_cos_turns(inner / TAU).1;
+            k.cos_outer = sin_cos_turns(outer / TAU).1.min(k.cos_inner);
             2.0 * pi * (1.0 - k.cos_outer) * i
         }
         LightKind::Directional => {
@@ -437,7 +438,7 @@ fn build_environment(scene: &Scene, kd: &mut KernelData, averages: &[f32], radiu
                     "strength {strength} and rotation {rotation_deg} must be finite, strength >= 0"
                 )));
             }
-            let (s, c) = rotation_deg.to_radians().sin_cos();
+            let (s, c) = sin_cos_turns(rotation_deg / 360.0);
             env.color = [strength, strength, strength, 0.0];
             env.texture = texture;
             env.rotation_cos = c;
@@ -476,7 +477,7 @@ fn build_env_table(kd: &mut KernelData, texture: usize, w: usize, h: usize) {
     let mut conditional = Vec::with_capacity(h * (w + 1));
     let mut row = vec![0.0f32; w];
     for y in 0..h {
-        let sin_theta = (std::f32::consts::PI * (y as f32 + 0.5) / h as f32).sin();
+        let sin_theta = sin_cos_turns(0.5 * (y as f32 + 0.5) / h as f32).0;
         let rows = [y.saturating_sub(1), y, (y + 1).min(h - 1)];
         for (x, r) in row.iter_mut().enumerate() {
             let cols = [(x + w - 1) % w, x, (x + 1) % w];
@@ -519,7 +520,10 @@ fn build_camera(cam: &Camera, s: &KernelSettings) -> Result<KCamera, BuildError>
         forward: forward.extend(0.0).to_array(),
         right: right.extend(0.0).to_array(),
         up: up.extend(0.0).to_array(),
-        tan_half_fov_y: (cam.vfov_deg.to_radians() * 0.5).tan(),
+        tan_half_fov_y: {
+            let (s, c) = sin_cos_turns(cam.vfov_deg / 720.0);
+            s / c
+        },
         lens_radius: cam.aperture_radius,
         focus_distance: focus,
         width: s.width,

@@ -17,8 +17,8 @@
 // `!(x > 0.0)` is used on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-use crate::sampling::sample_cosine_hemisphere;
-use core::f32::consts::{FRAC_1_PI, PI};
+use crate::sampling::{sample_cosine_hemisphere, sin_cos_turns};
+use core::f32::consts::FRAC_1_PI;
 use glam::{Vec2, Vec3};
 
 /// Smallest GGX `alpha` used: smaller values (and NaN) are raised to this,
@@ -229,7 +229,7 @@ fn conductor_sample(f0: Vec3, alpha: f32, wo: Vec3, u: Vec2) -> Option<BsdfSampl
     // Uniform point on the spherical cap z in (-v.z, 1], plus v: a visible normal.
     let z = (1.0 - u.y) * (1.0 + v.z) - v.z;
     let sin_theta = (1.0 - z * z).clamp(0.0, 1.0).sqrt();
-    let (s, c) = (2.0 * PI * u.x).sin_cos();
+    let (s, c) = sin_cos_turns(u.x);
     let hs = Vec3::new(sin_theta * c + v.x, sin_theta * s + v.y, z + v.z);
     // Unstretch.
     let m = Vec3::new(hs.x * a, hs.y * a, hs.z).normalize_or_zero();
@@ -284,6 +284,7 @@ mod tests {
     use super::*;
     use crate::sampling::tests::{chi2_test, Pcg32};
     use crate::sampling::{sample_uniform_sphere, ONE_MINUS_EPSILON};
+    use core::f32::consts::PI;
 
     /// Chi-square tests in this module (Bonferroni correction): Diffuse and
     /// Conductor at alpha 0.05, 0.3 and 0.8, each at three incident angles.

@@ -10,7 +10,7 @@
 // `!(x > 0.0)` is used on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
-use core::f32::consts::{FRAC_1_PI, FRAC_PI_2, FRAC_PI_4, PI};
+use core::f32::consts::{FRAC_1_PI, FRAC_PI_2, FRAC_PI_4};
 use glam::{Vec2, Vec3};
 
 /// The largest `f32` strictly below 1 (`0x3f7f_ffff`).
@@ -71,6 +71,83 @@ impl Frame {
     }
 }
 
+/// `sin x` and `cos x` for `|x| <= π/4`, from their Taylor series up to
+/// `x^9` and `x^10` (truncation below 2e-9 there, under half an ulp of the
+/// result). The kernel computes its own sines so that an image does not
+/// depend on the system's libm, which picks different code on different
+/// CPUs; it is also shorter than a general `sin_cos`.
+#[inline]
+pub fn sin_cos_quarter(x: f32) -> (f32, f32) {
+    let x2 = x * x;
+    let s = x * (1.0 + x2 * (-1.0 / 6.0 + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0)))));
+    let c =
+        1.0 + x2 * (-0.5 + x2 * (1.0 / 24.0 + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40_320.0 + x2 * (-1.0 / 3_628_800.0)))));
+    (s, c)
+}
+
+/// `sin` and `cos` of `2π t` (`t` in turns). The reduction is exact: `4t`
+/// splits into the nearest whole quarter turn `k` and a remainder in
+/// `[-1/2, 1/2]` quarter turns, both without rounding.
+#[inline]
+pub fn sin_cos_turns(t: f32) -> (f32, f32) {
+    let q = 4.0 * t;
+    let k = q.round();
+    let (s, c) = sin_cos_quarter((q - k) * FRAC_PI_2);
+    match (k as i64).rem_euclid(4) {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
+/// `atan z` for `|z| <= tan(π/8)`, from its Taylor series up to `z^15`
+/// (truncation below 2e-8 there).
+#[inline]
+fn atan_eighth(z: f32) -> f32 {
+    let z2 = z * z;
+    let p = 1.0 / 13.0 + z2 * (-1.0 / 15.0);
+    let p = 1.0 / 9.0 + z2 * (-1.0 / 11.0 + z2 * p);
+    let p = 1.0 / 5.0 + z2 * (-1.0 / 7.0 + z2 * p);
+    z * (1.0 + z2 * (-1.0 / 3.0 + z2 * p))
+}
+
+/// `atan2(y, x)` in `(-π, π]`, without the system's libm (see
+/// [`sin_cos_quarter`]): the ratio of the smaller to the larger magnitude
+/// is in `[0, 1]`, and above `tan(π/8)` is moved below it by
+/// `atan r = π/4 + atan((r - 1) / (r + 1))`. `(0, 0)` gives 0.
+#[inline]
+pub fn atan2(y: f32, x: f32) -> f32 {
+    const TAN_PI_8: f32 = 0.414_213_57;
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let r = lo / hi;
+    let mut a = if r > TAN_PI_8 { FRAC_PI_4 + atan_eighth((r - 1.0) / (r + 1.0)) } else { atan_eighth(r) };
+    if ay > ax {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = core::f32::consts::PI - a;
+    }
+    if y < 0.0 {
+        -a
+    } else {
+        a
+    }
+}
+
+/// `acos x` for `x` in `[-1, 1]` (clamped), as `atan2(sqrt(1 - x^2), x)`
+/// with `1 - x^2` formed as `(1 - x)(1 + x)`, which keeps it accurate near
+/// the poles.
+#[inline]
+pub fn acos(x: f32) -> f32 {
+    let x = x.clamp(-1.0, 1.0);
+    atan2(((1.0 - x) * (1.0 + x)).sqrt(), x)
+}
+
 /// Uniform point on the unit disk by the concentric (Shirley-Chiu 1997)
 /// mapping, which keeps strata compact. Density `1/π` per unit area.
 #[inline]
@@ -79,10 +156,15 @@ pub fn sample_concentric_disk(u: Vec2) -> Vec2 {
     if o.x == 0.0 && o.y == 0.0 {
         return Vec2::ZERO;
     }
-    let (r, theta) =
-        if o.x.abs() > o.y.abs() { (o.x, FRAC_PI_4 * (o.y / o.x)) } else { (o.y, FRAC_PI_2 - FRAC_PI_4 * (o.x / o.y)) };
-    let (s, c) = theta.sin_cos();
-    Vec2::new(r * c, r * s)
+    if o.x.abs() > o.y.abs() {
+        // θ = π/4 (y/x), within [-π/4, π/4].
+        let (s, c) = sin_cos_quarter(FRAC_PI_4 * (o.y / o.x));
+        Vec2::new(o.x * c, o.x * s)
+    } else {
+        // θ = π/2 - a with a = π/4 (x/y): cos θ = sin a, sin θ = cos a.
+        let (s, c) = sin_cos_quarter(FRAC_PI_4 * (o.x / o.y));
+        Vec2::new(o.y * s, o.y * c)
+    }
 }
 
 /// Cosine-weighted direction on the `z >= 0` hemisphere (concentric disk
@@ -108,7 +190,7 @@ pub fn cosine_hemisphere_pdf(cos_theta: f32) -> f32 {
 pub fn sample_uniform_sphere(u: Vec2) -> Vec3 {
     let z = 1.0 - 2.0 * u.x;
     let r = (1.0 - z * z).max(0.0).sqrt();
-    let (s, c) = (2.0 * PI * u.y).sin_cos();
+    let (s, c) = sin_cos_turns(u.y);
     Vec3::new(r * c, r * s, z)
 }
 
@@ -228,6 +310,7 @@ pub fn build_cdf(weights: &[f32]) -> (Vec<f32>, f32) {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
+    use core::f32::consts::PI;
 
     /// PCG32 (O'Neill 2014, XSH RR), for deterministic tests.
     pub(crate) struct Pcg32 {
@@ -396,6 +479,70 @@ pub(crate) mod tests {
             r.chi2,
             r.dof
         );
+    }
+
+    /// The kernel's sines agree with f64 `sin`/`cos` to a few ulps over the
+    /// whole range each accepts, and turn by turn past it.
+    #[test]
+    fn own_sines_match_libm() {
+        let worst = |f: &dyn Fn(f32) -> ((f32, f32), (f64, f64)), lo: f32, hi: f32| {
+            let n = 200_000;
+            (0..=n)
+                .map(|i| {
+                    let x = lo + (hi - lo) * i as f32 / n as f32;
+                    let ((s, c), (es, ec)) = f(x);
+                    (f64::from(s) - es).abs().max((f64::from(c) - ec).abs())
+                })
+                .fold(0.0f64, f64::max)
+        };
+        let quarter = worst(
+            &|x| (sin_cos_quarter(x), (f64::from(x).sin(), f64::from(x).cos())),
+            -core::f32::consts::FRAC_PI_4,
+            core::f32::consts::FRAC_PI_4,
+        );
+        assert!(quarter < 2.5e-7, "sin_cos_quarter off by {quarter}");
+        let turns = worst(
+            &|t| {
+                let a = 2.0 * core::f64::consts::PI * f64::from(t);
+                (sin_cos_turns(t), (a.sin(), a.cos()))
+            },
+            -1.0,
+            2.0,
+        );
+        assert!(turns < 2.5e-7, "sin_cos_turns off by {turns}");
+        // Quarter turns land exactly on the axes.
+        assert_eq!(sin_cos_turns(0.0), (0.0, 1.0));
+        assert_eq!(sin_cos_turns(0.25), (1.0, -0.0));
+        assert_eq!(sin_cos_turns(0.5), (-0.0, -1.0));
+        assert_eq!(sin_cos_turns(0.75), (-1.0, 0.0));
+    }
+
+    #[test]
+    fn own_atan2_and_acos_match_libm() {
+        let n = 2000;
+        let mut worst = 0.0f64;
+        for i in 0..n {
+            // Points on a circle, and on the axes and diagonals exactly.
+            let a = 2.0 * core::f64::consts::PI * i as f64 / n as f64;
+            let (y, x) = (a.sin() as f32, a.cos() as f32);
+            for (y, x) in [(y, x), (3.0 * y, 3.0 * x), (y * 1e-3, x * 1e-3)] {
+                worst = worst.max((f64::from(atan2(y, x)) - f64::from(y).atan2(f64::from(x))).abs());
+            }
+        }
+        assert!(worst < 4e-7, "atan2 off by {worst}");
+        assert_eq!(atan2(0.0, 0.0), 0.0);
+        assert_eq!(atan2(0.0, 1.0), 0.0);
+        assert!((atan2(1.0, 0.0) - FRAC_PI_2).abs() < 1e-7);
+        assert!((atan2(0.0, -1.0) - PI).abs() < 1e-7);
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = -1.0 + 2.0 * i as f32 / 200_000.0;
+            worst = worst.max((f64::from(acos(x)) - f64::from(x).acos()).abs());
+        }
+        for x in [1.0f32, 1.0 - f32::EPSILON / 2.0, -1.0, -1.0 + f32::EPSILON] {
+            worst = worst.max((f64::from(acos(x)) - f64::from(x).acos()).abs());
+        }
+        assert!(worst < 4e-7, "acos off by {worst}");
     }
 
     #[test]

@@ -10,7 +10,9 @@
 
 use super::texture::{eval_texture, WrapV};
 use crate::layout::{light_kind, material_flags, KernelGlobals, NONE};
-use crate::sampling::{sample_cdf, sample_uniform_sphere, sample_uniform_triangle, uniform_sphere_pdf};
+use crate::sampling::{
+    acos, atan2, sample_cdf, sample_uniform_sphere, sample_uniform_triangle, sin_cos_turns, uniform_sphere_pdf,
+};
 use glam::{Vec2, Vec3, Vec3A, Vec4};
 use std::f32::consts::PI;
 
@@ -82,7 +84,7 @@ fn from_map(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3A {
 /// t = acos(y) / pi (row 0 looks straight up).
 #[inline]
 fn equirect_uv(d: Vec3A) -> Vec2 {
-    Vec2::new(0.5 + d.z.atan2(d.x) * (0.5 / PI), d.y.clamp(-1.0, 1.0).acos() * (1.0 / PI))
+    Vec2::new(0.5 + atan2(d.z, d.x) * (0.5 / PI), acos(d.y) * (1.0 / PI))
 }
 
 /// Radiance arriving from the environment along unit direction `d`.
@@ -219,8 +221,8 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
                 let (col, _, u_in) = sample_cdf(&kg.env_conditional_cdf[row * (w + 1)..(row + 1) * (w + 1)], u.x);
                 let tu = (col as f32 + u_in) / w as f32;
                 let tv = (row as f32 + v_in) / h as f32;
-                let (sin_t, cos_t) = (PI * tv).sin_cos();
-                let (sin_p, cos_p) = (2.0 * PI * (tu - 0.5)).sin_cos();
+                let (sin_t, cos_t) = sin_cos_turns(0.5 * tv);
+                let (sin_p, cos_p) = sin_cos_turns(tu - 0.5);
                 let wi = from_map(kg, Vec3A::new(sin_t * cos_p, cos_t, sin_t * sin_p));
                 (wi, env_direction_pdf(kg, wi))
             };
