@@ -891,6 +891,32 @@ mod tests {
         assert_eq!(pass_ranges(5, 0), vec![(0, 5)]);
     }
 
+    /// The last units are small enough that no device idles long at the end,
+    /// and where tiles allow they are pixel pieces with all the samples:
+    /// they do not overlap, so a coprocessor can hold several at once.
+    #[test]
+    fn tail_units_are_small_pixel_pieces() {
+        let frame = Tile { x: 0, y: 0, w: 192, h: 192 };
+        let slots = 2;
+        for tile in [16, 64, 128, 192] {
+            let mut opts = RenderOptions::new("cpu:1".parse().unwrap(), 32);
+            opts.tile = (tile, tile);
+            let units = plan_units(&frame, &opts, slots);
+            let total: u64 = units.iter().map(Unit::samples).sum();
+            let tail = &units[units.len() - 4 * slots..];
+            for u in tail {
+                assert!(u.samples() * TAIL_SHARE * slots as u64 <= total, "tile {tile}: {u:?} is too big");
+            }
+            if tile == 64 || tile == 128 {
+                for (i, a) in tail.iter().enumerate() {
+                    assert_eq!((a.start, a.end), (0, 32), "tile {tile}: {a:?} is split by samples");
+                    assert!(a.tile.pixels() >= MIN_SPLIT_PIXELS, "tile {tile}: {a:?} is smaller than needed");
+                    assert!(tail[i + 1..].iter().all(|b| !a.tile.overlaps(&b.tile)), "tile {tile}: tail units overlap");
+                }
+            }
+        }
+    }
+
     /// Every (pixel, sample) of the frame is in exactly one unit, for every
     /// tile order, tile size and controller count.
     #[test]
