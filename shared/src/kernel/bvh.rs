@@ -114,7 +114,7 @@ fn near_far<'a>(node: &'a CwBvhNode, ray: &NodeRay) -> [(&'a [u8; 8], &'a [u8; 8
     ]
 }
 
-/// Bit `i` set when the ray meets child slot `i`'s box within `(0, tmax]`.
+/// Bit `i` set when the ray meets child slot `i`'s box within `[0, tmax]`.
 /// Empty slots may report a hit; their traversal bits are zero.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
