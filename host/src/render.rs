@@ -395,7 +395,7 @@ pub fn pass_ranges(samples: u32, passes: u32) -> Vec<(u32, u32)> {
 
 /// The work units of a frame for `slots` controllers: every tile of every
 /// pass in tile order; with `balance_tail`, the last `4 * slots` units are
-/// quartered (see [`Unit::quarter`]) until each holds at most
+/// quartered (by pixels, then samples: see `Unit::quarter`) until each holds at most
 /// 1/([`TAIL_SHARE`] * slots) of the frame's samples: at the end a device
 /// idles for at most one such unit while another finishes.
 pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize) -> Vec<Unit> {

@@ -1,7 +1,7 @@
 //! KernelGlobals: every array the kernel reads, as plain `#[repr(C)]` data.
 //!
 //! The section list below is the single source of truth (like Cycles'
-//! `kernel/data_arrays.h`): the [`sections!`] macro turns it into the
+//! `kernel/data_arrays.h`): the `sections!` macro turns it into the
 //! [`SectionId`] enum, the borrowed [`KernelGlobals`] view the kernel reads,
 //! and the owned [`KernelData`] the host builds. Every element type is `Pod`,
 //! has no pointers (only `u32`/`u64` indices into other sections), and its

@@ -39,7 +39,7 @@ fn quads(name: &str, material: u32, corners: &[[f32; 3]]) -> Mesh {
     Mesh { name: name.into(), positions, normals: None, uvs: None, indices, material }
 }
 
-/// The Cornell box (https://www.graphics.cornell.edu/online/box/data.html):
+/// The Cornell box (<https://www.graphics.cornell.edu/online/box/data.html>):
 /// geometry in millimetres scaled by 0.01, Lambertian materials, a one-sided
 /// 130 x 105 mm ceiling light lowered to y = 548.3 mm, black world.
 pub fn cornell() -> Scene {

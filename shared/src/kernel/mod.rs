@@ -1,5 +1,5 @@
 //! The path-tracing kernel: one pixel, a range of samples, everything read
-//! from a [`KernelGlobals`] view. The host's devices and the coprocessor call
+//! from a [`KernelGlobals`](crate::layout::KernelGlobals) view. The host's devices and the coprocessor call
 //! the same [`path_trace`], so both sides have every feature.
 //!
 //! Submodules follow Cycles' kernel layout: `camera` (primary rays), `bvh`
