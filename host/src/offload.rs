@@ -221,6 +221,16 @@ impl Coprocessor {
         OffloadError::Died { name: self.name.clone(), during, status }
     }
 
+    /// Alive and with nothing in flight: what the arena calls need, since
+    /// tiles in flight read the arena they would replace.
+    fn check_idle(&self, what: &'static str) -> Result<(), OffloadError> {
+        self.check_alive()?;
+        if !self.in_flight.is_empty() {
+            return Err(OffloadError::Busy { name: self.name.clone(), pending: self.in_flight.len(), what });
+        }
+        Ok(())
+    }
+
     fn check_alive(&self) -> Result<(), OffloadError> {
         match &self.dead {
             Some(status) => {
@@ -300,14 +310,7 @@ impl Coprocessor {
     /// answers with the checksum of its copy, which is returned. An arena
     /// already resident is freed first.
     pub fn alloc_kg(&mut self, arena: &[u8]) -> Result<u32, OffloadError> {
-        self.check_alive()?;
-        if !self.in_flight.is_empty() {
-            return Err(OffloadError::Busy {
-                name: self.name.clone(),
-                pending: self.in_flight.len(),
-                what: "allocating",
-            });
-        }
+        self.check_idle("allocating")?;
         // An arena already resident is released on the coprocessor; its
         // segments are reused when the sizes match (their pages are already
         // faulted in, so the copy runs at memory speed).
@@ -368,14 +371,7 @@ impl Coprocessor {
     /// copying only that section; the coprocessor validates the whole arena
     /// again and returns its new checksum.
     pub fn update(&mut self, section: SectionId, bytes: &[u8]) -> Result<u32, OffloadError> {
-        self.check_alive()?;
-        if !self.in_flight.is_empty() {
-            return Err(OffloadError::Busy {
-                name: self.name.clone(),
-                pending: self.in_flight.len(),
-                what: "updating",
-            });
-        }
+        self.check_idle("updating")?;
         let name = self.name.clone();
         let Some(res) = self.resident.as_mut() else {
             return Err(OffloadError::NotAllocated { name });
@@ -478,10 +474,7 @@ impl Coprocessor {
 
     /// Release the arena and film segments on both sides (`free_if(1)`).
     pub fn free_kg(&mut self) -> Result<(), OffloadError> {
-        self.check_alive()?;
-        if !self.in_flight.is_empty() {
-            return Err(OffloadError::Busy { name: self.name.clone(), pending: self.in_flight.len(), what: "freeing" });
-        }
+        self.check_idle("freeing")?;
         if self.resident.is_none() {
             return Err(OffloadError::NotAllocated { name: self.name.clone() });
         }

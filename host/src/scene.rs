@@ -144,6 +144,21 @@ pub struct Camera {
     pub focus_distance: f32,
 }
 
+impl Camera {
+    /// A pinhole camera at `position` looking at `look_at`, +y up (the
+    /// focus distance, unused by a pinhole, is the distance to `look_at`).
+    pub fn pinhole(position: Vec3, look_at: Vec3, vfov_deg: f32) -> Camera {
+        Camera {
+            position,
+            look_at,
+            up: Vec3::Y,
+            vfov_deg,
+            aperture_radius: 0.0,
+            focus_distance: position.distance(look_at),
+        }
+    }
+}
+
 impl Default for Camera {
     fn default() -> Self {
         Camera {

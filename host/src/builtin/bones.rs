@@ -80,14 +80,7 @@ pub fn bones(detail: f32) -> Scene {
         meshes,
         materials,
         textures: Vec::new(),
-        camera: Camera {
-            position,
-            look_at,
-            up: Vec3::Y,
-            vfov_deg: 38.0,
-            aperture_radius: 0.0,
-            focus_distance: position.distance(look_at),
-        },
+        camera: Camera::pinhole(position, look_at, 38.0),
         environment: Environment::Color(Vec3::new(0.34, 0.38, 0.46)),
         lights: Vec::new(),
     }

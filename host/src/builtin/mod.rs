@@ -128,14 +128,7 @@ pub fn cornell() -> Scene {
             ],
         ),
     ];
-    let camera = Camera {
-        position: Vec3::new(2.78, 2.73, -8.0),
-        look_at: Vec3::new(2.78, 2.73, 0.0),
-        up: Vec3::Y,
-        vfov_deg: 39.3077,
-        aperture_radius: 0.0,
-        focus_distance: 8.0,
-    };
+    let camera = Camera::pinhole(Vec3::new(2.78, 2.73, -8.0), Vec3::new(2.78, 2.73, 0.0), 39.3077);
     Scene {
         name: "cornell".into(),
         meshes,

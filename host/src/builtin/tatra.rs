@@ -106,14 +106,7 @@ pub fn tatra(detail: f32) -> Scene {
 
     let position = Vec3::new(4.6, 1.6, 3.9);
     let look_at = Vec3::new(0.15, 0.62, 0.0);
-    let camera = Camera {
-        position,
-        look_at,
-        up: Vec3::Y,
-        vfov_deg: 38.0,
-        aperture_radius: 0.0,
-        focus_distance: position.distance(look_at),
-    };
+    let camera = Camera::pinhole(position, look_at, 38.0);
     Scene {
         name: "tatra".into(),
         meshes,

@@ -287,14 +287,7 @@ pub fn frame_bounding_box(meshes: &[Mesh], vfov_deg: f32) -> Camera {
     let radius = (0.5 * (hi - lo).length()).max(1e-3);
     let distance = 1.1 * radius / (0.5 * vfov_deg.to_radians()).sin();
     let dir = Vec3::new(0.0, 0.25, 1.0).normalize();
-    Camera {
-        position: centre + distance * dir,
-        look_at: centre,
-        up: Vec3::Y,
-        vfov_deg,
-        aperture_radius: 0.0,
-        focus_distance: distance,
-    }
+    Camera::pinhole(centre + distance * dir, centre, vfov_deg)
 }
 
 /// Smooth per-vertex normals: the area-weighted mean of the faces around each
