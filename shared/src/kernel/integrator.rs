@@ -143,7 +143,7 @@ fn path_trace_v3(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, a
 fn path_trace_samples(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
     let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
     for s in start..end {
-        acc.add_sample(radiance(kg, x, y, s, &shifts).to_array());
+        acc.add_sample(sample_radiance(kg, x, y, s, &shifts).to_array());
     }
 }
 
@@ -152,13 +152,10 @@ fn max_component(v: Vec3) -> f32 {
     v.x.max(v.y).max(v.z)
 }
 
-/// Radiance of sample `index` of pixel (x, y).
-pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shifts: &PixelShifts) -> Vec3 {
-    radiance(kg, x, y, index, shifts)
-}
-
+/// Radiance of sample `index` of pixel (x, y). Always inlined, so that it
+/// is compiled into each instruction set's entry.
 #[inline(always)]
-fn radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shifts: &PixelShifts) -> Vec3 {
+pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shifts: &PixelShifts) -> Vec3 {
     let integ = &kg.integrator[0];
     let dims = SampleDims { directions: kg.sobol_directions, shifts, index };
     let (mut o, mut d) = camera_ray(&kg.camera[0], x, y, dims.get2(sobol::FILTER_U), dims.get2(sobol::LENS_U));
