@@ -65,7 +65,7 @@ fn safe_inverse(x: f32) -> f32 {
 
 /// What the node test needs of a ray, computed once per ray.
 #[derive(Clone, Copy, Debug)]
-struct NodeRay {
+pub(crate) struct NodeRay {
     origin: Vec3A,
     inv_dir: Vec3A,
     /// Per axis: whether the direction is negative (the near plane is the
@@ -201,81 +201,295 @@ fn hit_mask(node: &CwBvhNode, ray: &NodeRay, mut slots: u32) -> u32 {
     mask
 }
 
+/// How a node is tested: the child slots the ray meets, turned into
+/// traversal bits ([`hit_mask`]). Every implementation gives the same bits;
+/// the kernel is instantiated once per implementation.
+pub(crate) trait NodeTest: Copy {
+    fn node_mask(self, node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32;
+}
+
+/// The baseline node test: SSE2 on x86_64 (four children per vector),
+/// scalar elsewhere.
+#[derive(Clone, Copy, Debug)]
+pub struct Baseline;
+
+impl NodeTest for Baseline {
+    #[inline(always)]
+    fn node_mask(self, node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
+        hit_mask(node, ray, child_hit_slots(node, ray, tmax))
+    }
+}
+
+/// The AVX2 node test: all eight children in one vector, and the traversal
+/// bits built in the vector too (a variable shift per child and an OR
+/// across lanes instead of a loop over the hit children). A value of this
+/// type exists only on a CPU with AVX2 ([`Avx2::detect`]).
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug)]
+pub struct Avx2(());
+
+#[cfg(target_arch = "x86_64")]
+impl Avx2 {
+    /// The token, when this CPU runs AVX2.
+    pub fn detect() -> Option<Avx2> {
+        std::arch::is_x86_feature_detected!("avx2").then_some(Avx2(()))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl NodeTest for Avx2 {
+    #[inline(always)]
+    fn node_mask(self, node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
+        // SAFETY: an `Avx2` value is only made by `Avx2::detect`, after the
+        // CPU reported AVX2, the one feature the function needs.
+        unsafe { node_mask_avx2(node, ray, tmax) }
+    }
+}
+
+/// [`hit_mask`] of [`child_hit_slots`] with eight lanes: the same
+/// operations per child in the same order (`vmaxps`/`vminps` and an
+/// ordered less-or-equal compare, as `maxps`/`minps`/`cmpleps`), so the
+/// same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn node_mask_avx2(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
+    use core::arch::x86_64::*;
+    let (scale, offset) = node_axes(node, ray);
+    let planes = near_far(node, ray);
+    // Eight bytes, zero-extended to eight 32-bit lanes.
+    let widen = |q: &[u8; 8]| _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(i64::from_le_bytes(*q)));
+    let mut t_near = _mm256_setzero_ps();
+    let mut t_far = _mm256_set1_ps(tmax);
+    for axis in 0..3 {
+        let s = _mm256_set1_ps(scale[axis]);
+        let o = _mm256_set1_ps(offset[axis]);
+        let near = _mm256_cvtepi32_ps(widen(planes[axis].0));
+        let far = _mm256_cvtepi32_ps(widen(planes[axis].1));
+        t_near = _mm256_max_ps(t_near, _mm256_add_ps(_mm256_mul_ps(near, s), o));
+        t_far = _mm256_min_ps(t_far, _mm256_add_ps(_mm256_mul_ps(far, s), o));
+    }
+    let hit = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LE_OS>(t_near, t_far));
+    // `hit_mask` per lane: inner children (meta bits 3 and 4 set) put one
+    // bit at (meta ^ octant) & 31, leaves their triangle bits (meta >> 5)
+    // at meta & 31.
+    let meta = widen(&node.child_meta);
+    let inner_tag = _mm256_set1_epi32(0x18);
+    let inner = _mm256_cmpeq_epi32(_mm256_and_si256(meta, inner_tag), inner_tag);
+    let octant = _mm256_set1_epi32((ray.oct_inv4 & 0xff) as i32);
+    let index = _mm256_and_si256(_mm256_xor_si256(meta, _mm256_and_si256(octant, inner)), _mm256_set1_epi32(0x1f));
+    let bits = _mm256_and_si256(_mm256_sllv_epi32(_mm256_srli_epi32::<5>(meta), index), hit);
+    let half = _mm_or_si128(_mm256_castsi256_si128(bits), _mm256_extracti128_si256::<1>(bits));
+    let quarter = _mm_or_si128(half, _mm_shuffle_epi32::<0b01_00_11_10>(half));
+    let one = _mm_or_si128(quarter, _mm_shuffle_epi32::<0b10_11_00_01>(quarter));
+    _mm_cvtsi128_si32(one) as u32
+}
+
+/// One ray's walk through the BVH, resumable a node at a time, so that two
+/// independent rays can be walked in turns ([`trace_pair`]).
+///
+/// A group is (first index, bits): node groups carry child bits in the top
+/// byte and the parent's inner-child mask below; triangle groups carry
+/// triangle bits. Each level pushes at most one group.
+struct Walk {
+    stack: [(u32, u32); MAX_BVH_DEPTH as usize],
+    depth: usize,
+    nodes_group: (u32, u32),
+    tris_group: (u32, u32),
+}
+
+impl Walk {
+    #[inline(always)]
+    fn new(nodes: &[CwBvhNode]) -> Walk {
+        Walk {
+            stack: [(0, 0); MAX_BVH_DEPTH as usize],
+            depth: 0,
+            // The root is child bit 31 of a virtual group at index 0.
+            nodes_group: (0, if nodes.is_empty() { 0 } else { 0x8000_0000 }),
+            tris_group: (0, 0),
+        }
+    }
+
+    /// Test the triangles of the leaves reached so far (calling
+    /// `leaf(prim, tmax)`, which may shrink `tmax`), then the nearest node
+    /// left. Returns false when the walk is over: nothing left, or `leaf`
+    /// returned true (an any-hit query is answered).
+    #[inline(always)]
+    fn step(
+        &mut self,
+        test: impl NodeTest,
+        nodes: &[CwBvhNode],
+        ray: &NodeRay,
+        tmax: &mut f32,
+        leaf: &mut impl FnMut(u32, &mut f32) -> bool,
+    ) -> bool {
+        while self.tris_group.1 != 0 {
+            let bit = self.tris_group.1.trailing_zeros();
+            self.tris_group.1 &= self.tris_group.1 - 1;
+            if leaf(self.tris_group.0 + bit, tmax) {
+                return false;
+            }
+        }
+        if self.nodes_group.1 & 0xff00_0000 == 0 {
+            if self.depth == 0 {
+                return false;
+            }
+            self.depth -= 1;
+            self.nodes_group = self.stack[self.depth];
+        }
+        // The nearest remaining child of the group.
+        let bits = self.nodes_group.1;
+        let bit = 31 - bits.leading_zeros();
+        self.nodes_group.1 &= !(1 << bit);
+        if self.nodes_group.1 & 0xff00_0000 != 0 {
+            self.stack[self.depth] = self.nodes_group;
+            self.depth += 1;
+        }
+        let slot = (bit - 24) ^ (ray.oct_inv4 & 0xff);
+        let index = self.nodes_group.0 + (bits & !(u32::MAX << slot)).count_ones();
+        let node = &nodes[index as usize];
+        let mask = test.node_mask(node, ray, *tmax);
+        self.nodes_group = (node.child_base_idx, (mask & 0xff00_0000) | u32::from(node.imask));
+        self.tris_group = (node.primitive_base_idx, mask & 0x00ff_ffff);
+        true
+    }
+}
+
 /// Walk the BVH for `ray`, calling `leaf(prim, tmax)` for every triangle in
 /// a leaf the ray reaches within `tmax` (which `leaf` may shrink); stops
 /// early when `leaf` returns true.
 #[inline(always)]
-fn traverse(nodes: &[CwBvhNode], ray: &NodeRay, tmax: &mut f32, mut leaf: impl FnMut(u32, &mut f32) -> bool) {
-    if nodes.is_empty() {
-        return;
+fn traverse(
+    test: impl NodeTest,
+    nodes: &[CwBvhNode],
+    ray: &NodeRay,
+    tmax: &mut f32,
+    mut leaf: impl FnMut(u32, &mut f32) -> bool,
+) {
+    let mut walk = Walk::new(nodes);
+    while walk.step(test, nodes, ray, tmax, &mut leaf) {}
+}
+
+/// The closest-hit leaf test: keeps the nearest hit in `best`.
+#[inline(always)]
+fn closest_leaf<'a>(
+    tris: &'a [KTriangle],
+    o: Vec3A,
+    d: Vec3A,
+    best: &'a mut Option<Hit>,
+) -> impl FnMut(u32, &mut f32) -> bool + 'a {
+    move |prim, tmax| {
+        if let Some((t, u, v)) = intersect_triangle(&tris[prim as usize], o, d, *tmax) {
+            *tmax = t;
+            *best = Some(Hit { t, prim, u, v });
+        }
+        false
     }
-    // A group is (first index, bits): node groups carry child bits in the top
-    // byte and the parent's inner-child mask below; triangle groups carry
-    // triangle bits. Each level pushes at most one group.
-    let mut stack = [(0u32, 0u32); MAX_BVH_DEPTH as usize];
-    let mut depth = 0;
-    // The root is child bit 31 of a virtual group at index 0.
-    let mut nodes_group = (0u32, 0x8000_0000u32);
-    let mut tris_group = (0u32, 0u32);
-    loop {
-        while tris_group.1 != 0 {
-            let bit = tris_group.1.trailing_zeros();
-            tris_group.1 &= tris_group.1 - 1;
-            if leaf(tris_group.0 + bit, tmax) {
-                return;
-            }
-        }
-        if nodes_group.1 & 0xff00_0000 == 0 {
-            if depth == 0 {
-                return;
-            }
-            depth -= 1;
-            nodes_group = stack[depth];
-        }
-        // The nearest remaining child of the group.
-        let bits = nodes_group.1;
-        let bit = 31 - bits.leading_zeros();
-        nodes_group.1 &= !(1 << bit);
-        if nodes_group.1 & 0xff00_0000 != 0 {
-            stack[depth] = nodes_group;
-            depth += 1;
-        }
-        let slot = (bit - 24) ^ (ray.oct_inv4 & 0xff);
-        let index = nodes_group.0 + (bits & !(u32::MAX << slot)).count_ones();
-        let node = &nodes[index as usize];
-        let mask = hit_mask(node, ray, child_hit_slots(node, ray, *tmax));
-        nodes_group = (node.child_base_idx, (mask & 0xff00_0000) | u32::from(node.imask));
-        tris_group = (node.primitive_base_idx, mask & 0x00ff_ffff);
+}
+
+/// The any-hit leaf test: stops at the first hit and records it in `hit`.
+#[inline(always)]
+fn any_leaf<'a>(
+    tris: &'a [KTriangle],
+    o: Vec3A,
+    d: Vec3A,
+    hit: &'a mut bool,
+) -> impl FnMut(u32, &mut f32) -> bool + 'a {
+    move |prim, tmax| {
+        *hit = intersect_triangle(&tris[prim as usize], o, d, *tmax).is_some();
+        *hit
     }
 }
 
 /// The closest hit along o + t d for t in (0, tmax).
 #[inline]
 pub fn intersect_closest(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
-    let ray = NodeRay::new(o, d);
-    let mut best = None;
-    let mut t_best = tmax;
-    traverse(kg.bvh_nodes, &ray, &mut t_best, |prim, tmax| {
-        if let Some((t, u, v)) = intersect_triangle(&kg.triangles[prim as usize], o, d, *tmax) {
-            *tmax = t;
-            best = Some(Hit { t, prim, u, v });
-        }
-        false
-    });
-    best
+    intersect_closest_with(Baseline, kg, o, d, tmax)
 }
 
 /// Whether anything blocks o + t d for t in (0, tmax).
 #[inline]
 pub fn occluded(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
-    let ray = NodeRay::new(o, d);
+    occluded_with(Baseline, kg, o, d, tmax)
+}
+
+/// [`intersect_closest`] with a chosen node test.
+#[inline(always)]
+pub(crate) fn intersect_closest_with(
+    test: impl NodeTest,
+    kg: &KernelGlobals<'_>,
+    o: Vec3A,
+    d: Vec3A,
+    tmax: f32,
+) -> Option<Hit> {
+    let mut best = None;
+    let mut t_best = tmax;
+    traverse(test, kg.bvh_nodes, &NodeRay::new(o, d), &mut t_best, closest_leaf(kg.triangles, o, d, &mut best));
+    best
+}
+
+/// [`occluded`] with a chosen node test.
+#[inline(always)]
+pub(crate) fn occluded_with(test: impl NodeTest, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
     let mut hit = false;
     let mut t_max = tmax;
-    traverse(kg.bvh_nodes, &ray, &mut t_max, |prim, tmax| {
-        hit = intersect_triangle(&kg.triangles[prim as usize], o, d, *tmax).is_some();
-        hit
-    });
+    traverse(test, kg.bvh_nodes, &NodeRay::new(o, d), &mut t_max, any_leaf(kg.triangles, o, d, &mut hit));
     hit
+}
+
+/// A shadow ray: origin, direction and the distance to the light.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ShadowQuery {
+    pub origin: Vec3A,
+    pub dir: Vec3A,
+    pub tmax: f32,
+}
+
+/// The closest hit of one ray and whether a second, independent ray is
+/// blocked: [`intersect_closest_with`] and [`occluded_with`] with the two
+/// walks taken in turns, a node each, so that the core overlaps their
+/// dependent loads instead of waiting on one ray's chain at a time. The
+/// answers are exactly those of the two calls.
+#[inline(always)]
+pub(crate) fn trace_pair(
+    test: impl NodeTest,
+    kg: &KernelGlobals<'_>,
+    o: Vec3A,
+    d: Vec3A,
+    shadow: &ShadowQuery,
+) -> (Option<Hit>, bool) {
+    walk_pair(test, kg.bvh_nodes, kg.triangles, o, d, shadow)
+}
+
+#[inline(always)]
+fn walk_pair(
+    test: impl NodeTest,
+    nodes: &[CwBvhNode],
+    tris: &[KTriangle],
+    o: Vec3A,
+    d: Vec3A,
+    shadow: &ShadowQuery,
+) -> (Option<Hit>, bool) {
+    let (ray_a, ray_b) = (NodeRay::new(o, d), NodeRay::new(shadow.origin, shadow.dir));
+    let (mut best, mut blocked) = (None, false);
+    let (mut t_a, mut t_b) = (f32::INFINITY, shadow.tmax);
+    {
+        let mut leaf_a = closest_leaf(tris, o, d, &mut best);
+        let mut leaf_b = any_leaf(tris, shadow.origin, shadow.dir, &mut blocked);
+        let (mut walk_a, mut walk_b) = (Walk::new(nodes), Walk::new(nodes));
+        let (mut live_a, mut live_b) = (true, true);
+        while live_a && live_b {
+            live_a = walk_a.step(test, nodes, &ray_a, &mut t_a, &mut leaf_a);
+            live_b = walk_b.step(test, nodes, &ray_b, &mut t_b, &mut leaf_b);
+        }
+        while live_a {
+            live_a = walk_a.step(test, nodes, &ray_a, &mut t_a, &mut leaf_a);
+        }
+        while live_b {
+            live_b = walk_b.step(test, nodes, &ray_b, &mut t_b, &mut leaf_b);
+        }
+    }
+    (best, blocked)
 }
 
 #[cfg(test)]
@@ -346,6 +560,56 @@ mod tests {
         }
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_node_test_agrees_with_baseline() {
+        let Some(avx2) = Avx2::detect() else {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        };
+        let (nodes, _) = soup();
+        let mut nonzero = 0;
+        for (o, d) in rays(300) {
+            let ray = NodeRay::new(o, d);
+            for node in &nodes {
+                for tmax in [f32::INFINITY, 0.5, 1e-3] {
+                    let mask = Baseline.node_mask(node, &ray, tmax);
+                    assert_eq!(avx2.node_mask(node, &ray, tmax), mask);
+                    nonzero += (mask != 0) as u32;
+                }
+            }
+        }
+        // Both inner children and leaves are hit often enough to matter.
+        assert!(nonzero > 1000, "{nonzero} nonzero masks");
+    }
+
+    #[test]
+    fn paired_walks_answer_as_single_ones() {
+        let (nodes, tris) = soup();
+        let rays = rays(2000);
+        let (mut hits, mut blocked) = (0, 0);
+        for pair in rays.chunks_exact(2) {
+            let ((o, d), (so, sd)) = (pair[0], pair[1]);
+            for range in [0.3, 2.0, f32::INFINITY] {
+                let shadow = ShadowQuery { origin: so, dir: sd, tmax: range };
+                let mut best = None;
+                traverse(
+                    Baseline,
+                    &nodes,
+                    &NodeRay::new(o, d),
+                    &mut { f32::INFINITY },
+                    closest_leaf(&tris, o, d, &mut best),
+                );
+                let mut any = false;
+                traverse(Baseline, &nodes, &NodeRay::new(so, sd), &mut { range }, any_leaf(&tris, so, sd, &mut any));
+                assert_eq!(walk_pair(Baseline, &nodes, &tris, o, d, &shadow), (best, any), "rays {o} {d}, {so} {sd}");
+                hits += best.is_some() as u32;
+                blocked += any as u32;
+            }
+        }
+        assert!(hits > 300 && blocked > 300, "{hits} hits, {blocked} blocked");
+    }
+
     #[test]
     fn traversal_finds_what_brute_force_finds() {
         let (nodes, tris) = soup();
@@ -360,7 +624,7 @@ mod tests {
                 .min_by(|a, b| a.0.total_cmp(&b.0));
             let mut tmax = f32::INFINITY;
             let mut found = None;
-            traverse(&nodes, &ray, &mut tmax, |prim, tmax| {
+            traverse(Baseline, &nodes, &ray, &mut tmax, |prim, tmax| {
                 if let Some((t, _, _)) = intersect_triangle(&tris[prim as usize], o, d, *tmax) {
                     *tmax = t;
                     found = Some((t, prim));
@@ -375,7 +639,7 @@ mod tests {
             let mut tests = 0;
             let mut t_max = range;
             let mut any = false;
-            traverse(&nodes, &ray, &mut t_max, |prim, tmax| {
+            traverse(Baseline, &nodes, &ray, &mut t_max, |prim, tmax| {
                 tests += 1;
                 any = intersect_triangle(&tris[prim as usize], o, d, *tmax).is_some();
                 any

@@ -2,7 +2,7 @@
 //! multiple importance sampling (power heuristic) and Russian roulette, all
 //! random numbers from the Cranley-Patterson rotated Sobol sequence.
 
-use super::bvh::{intersect_closest, occluded};
+use super::bvh::{intersect_closest_with, occluded_with, trace_pair, Baseline, NodeTest, ShadowQuery};
 use super::camera::camera_ray;
 use super::geometry::{offset_ray_origin, surface_point};
 use super::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
@@ -30,13 +30,13 @@ const CACHED_DIMS: usize = 128;
 /// all its samples (the shift depends on the pixel and dimension only, so
 /// the values are exactly those of `sobol::dimension_shift`). A cached
 /// entry is the shift with bit 32 set; 0 marks one not computed yet.
-pub struct PixelShifts {
+pub(crate) struct PixelShifts {
     pixel_hash: u32,
     cached: [Cell<u64>; CACHED_DIMS],
 }
 
 impl PixelShifts {
-    pub fn new(pixel_hash: u32) -> PixelShifts {
+    pub(crate) fn new(pixel_hash: u32) -> PixelShifts {
         PixelShifts { pixel_hash, cached: std::array::from_fn(|_| Cell::new(0)) }
     }
 
@@ -123,27 +123,45 @@ impl Isa {
 pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
     match isa {
         #[cfg(target_arch = "x86_64")]
-        Isa::X86_64V3 if isa.supported() => {
+        Isa::X86_64V3 if isa.supported() => match super::bvh::Avx2::detect() {
             // SAFETY: the CPU has every feature the function is compiled
             // for (checked by `supported` just above).
-            unsafe { path_trace_v3(kg, x, y, start, end, acc) }
-        }
-        _ => path_trace_samples(kg, x, y, start, end, acc),
+            Some(avx2) => unsafe { path_trace_v3(avx2, kg, x, y, start, end, acc) },
+            None => path_trace_samples(Baseline, kg, x, y, start, end, acc),
+        },
+        _ => path_trace_samples(Baseline, kg, x, y, start, end, acc),
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-fn path_trace_v3(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
-    path_trace_samples(kg, x, y, start, end, acc);
+fn path_trace_v3(
+    avx2: super::bvh::Avx2,
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    start: u32,
+    end: u32,
+    acc: &mut PixelAccum,
+) {
+    path_trace_samples(avx2, kg, x, y, start, end, acc);
 }
 
-/// The sample loop, inlined into each instruction set's entry.
+/// The sample loop, inlined into each instruction set's entry with that
+/// set's node test.
 #[inline(always)]
-fn path_trace_samples(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
+fn path_trace_samples(
+    test: impl NodeTest,
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    start: u32,
+    end: u32,
+    acc: &mut PixelAccum,
+) {
     let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
     for s in start..end {
-        acc.add_sample(sample_radiance(kg, x, y, s, &shifts).to_array());
+        acc.add_sample(sample_radiance(test, kg, x, y, s, &shifts).to_array());
     }
 }
 
@@ -155,7 +173,14 @@ fn max_component(v: Vec3) -> f32 {
 /// Radiance of sample `index` of pixel (x, y). Always inlined, so that it
 /// is compiled into each instruction set's entry.
 #[inline(always)]
-pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shifts: &PixelShifts) -> Vec3 {
+pub(crate) fn sample_radiance(
+    test: impl NodeTest,
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    index: u32,
+    shifts: &PixelShifts,
+) -> Vec3 {
     let integ = &kg.integrator[0];
     let dims = SampleDims { directions: kg.sobol_directions, shifts, index };
     let (mut o, mut d) = camera_ray(&kg.camera[0], x, y, dims.get2(sobol::FILTER_U), dims.get2(sobol::LENS_U));
@@ -166,9 +191,23 @@ pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shift
     let mut prev_pdf = 0.0f32;
     let mut prev_delta = true;
     let mut bounce = 0u32;
+    // The last bounce's shadow ray and what it brings if unblocked: traced
+    // together with the next ray (the two are independent), added before
+    // anything that ray finds, so the sum keeps its order.
+    let mut pending: Option<(ShadowQuery, Vec3)> = None;
     loop {
         // Trace the ray and find the closest surface; the environment otherwise.
-        let Some(hit) = intersect_closest(kg, o, d, f32::INFINITY) else {
+        let hit = match pending.take() {
+            None => intersect_closest_with(test, kg, o, d, f32::INFINITY),
+            Some((shadow, light)) => {
+                let (hit, blocked) = trace_pair(test, kg, o, d, &shadow);
+                if !blocked {
+                    radiance += light;
+                }
+                hit
+            }
+        };
+        let Some(hit) = hit else {
             let le = env_radiance(kg, d);
             if le != Vec3::ZERO {
                 let w = if prev_delta { 1.0 } else { power_heuristic(1.0, prev_pdf, 1.0, env_pdf(kg, d)) };
@@ -224,11 +263,10 @@ pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shift
                 if same_side && f != Vec3::ZERO {
                     let origin = offset_ray_origin(sp.p, ng);
                     let tmax = if ls.dist.is_finite() { ls.dist * (1.0 - 1e-4) } else { f32::INFINITY };
-                    if !occluded(kg, origin, ls.wi, tmax) {
-                        // A delta light cannot be hit by a BSDF ray: full weight.
-                        let w = if ls.delta { 1.0 } else { power_heuristic(1.0, ls.pdf, 1.0, bsdf_pdf) };
-                        radiance += throughput * f * ls.radiance * (w / ls.pdf);
-                    }
+                    // A delta light cannot be hit by a BSDF ray: full weight.
+                    let w = if ls.delta { 1.0 } else { power_heuristic(1.0, ls.pdf, 1.0, bsdf_pdf) };
+                    let light = throughput * f * ls.radiance * (w / ls.pdf);
+                    pending = Some((ShadowQuery { origin, dir: ls.wi, tmax }, light));
                 }
             }
         }
@@ -260,6 +298,12 @@ pub fn sample_radiance(kg: &KernelGlobals<'_>, x: u32, y: u32, index: u32, shift
         }
         o = offset_ray_origin(sp.p, if leaves_front { ng } else { -ng });
         d = wi;
+    }
+    // The path ended after sampling a light: its shadow ray goes alone.
+    if let Some((shadow, light)) = pending {
+        if !occluded_with(test, kg, shadow.origin, shadow.dir, shadow.tmax) {
+            radiance += light;
+        }
     }
     radiance
 }
