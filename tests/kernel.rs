@@ -183,3 +183,36 @@ fn every_instruction_set_gives_the_same_bits() {
         }
     }
 }
+
+/// The arena's table of the first Sobol points only caches what the
+/// direction numbers give: an arena without it renders the same bits,
+/// for samples inside the table, past it and across its end.
+#[test]
+fn sobol_points_table_gives_the_same_bits() {
+    use phitrace_shared::arena::{decode, encode};
+    use phitrace_shared::film::PixelAccum;
+    use phitrace_shared::kernel::path_trace;
+    let scene = builtin::tatra::tatra(0.003);
+    let (with_table, _) = phitrace::build::build(&scene, &settings(16, 16, 8)).unwrap();
+    let points = with_table.integrator[0].sobol_points;
+    assert!(points >= 64, "{points} tabulated points");
+    let mut without = with_table.clone();
+    without.integrator[0].sobol_points = 0;
+    without.sobol_points.clear();
+    let (a, b) = (encode(&with_table.view()), encode(&without.view()));
+    let (kg_a, kg_b) = (decode(a.as_bytes()).unwrap(), decode(b.as_bytes()).unwrap());
+    for (start, end) in [(0, 6), (points - 3, points + 3), (points + 40, points + 44)] {
+        let image = |kg| -> Vec<PixelAccum> {
+            (0..16 * 16)
+                .map(|i| {
+                    let mut acc = PixelAccum::default();
+                    path_trace(kg, i % 16, i / 16, start, end, &mut acc);
+                    acc
+                })
+                .collect()
+        };
+        let reference = image(&kg_b);
+        assert!(reference.iter().any(|a| a.rgb != [0; 3]), "the image is black");
+        assert_eq!(image(&kg_a), reference, "samples {start}..{end}");
+    }
+}

@@ -13,6 +13,7 @@ use phitrace_shared::kernel::camera::camera_frame;
 use phitrace_shared::kernel::texture::srgb_to_linear;
 use phitrace_shared::layout::*;
 use phitrace_shared::sampling::{build_cdf, sin_cos_turns};
+use phitrace_shared::sobol as qmc;
 use std::f32::consts::TAU;
 use std::time::{Duration, Instant};
 use thiserror::Error;
@@ -202,14 +203,18 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
 
     kd.camera = vec![build_camera(&scene.camera, settings)?];
     let directions = sobol_table::directions_for_bounces(settings.max_bounces)?;
+    let dims = (directions.len() / qmc::SOBOL_BITS) as u32;
+    let points = qmc::table_points(dims);
     kd.integrator = vec![KIntegrator {
         max_bounces: settings.max_bounces,
         rr_start_bounce: settings.rr_start_bounce,
         seed: settings.seed,
-        sobol_dimensions: (directions.len() / phitrace_shared::sobol::SOBOL_BITS) as u32,
+        sobol_dimensions: dims,
         total_light_power: total_power,
-        pad: [0; 3],
+        sobol_points: points,
+        pad: [0; 2],
     }];
+    kd.sobol_points = qmc::points_table(&directions, points);
     kd.sobol_directions = directions;
     stats.total_seconds = start.elapsed().as_secs_f64();
     Ok((kd, stats))

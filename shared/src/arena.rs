@@ -26,7 +26,7 @@ use crate::sobol;
 use thiserror::Error;
 
 pub const MAGIC: [u8; 8] = *b"PHITRACE";
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 /// Every section starts on a cache line.
 pub const SECTION_ALIGN: usize = 64;
 pub const PREAMBLE_LEN: usize = 32;
@@ -327,6 +327,25 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
             integ.max_bounces as u64,
             (dims.saturating_sub(sobol::DIMS_BASE as usize) / sobol::DIMS_PER_BOUNCE as usize) + 1,
         ));
+    }
+
+    // Sobol points: a power-of-two count within bounds, and exactly the
+    // points the directions give (the kernel reads either, so they must agree).
+    let points = integ.sobol_points;
+    if points > sobol::MAX_TABLE_POINTS || (points != 0 && !points.is_power_of_two()) {
+        return Err(invalid(S::Integrator, 0, "sobol_points must be 0 or a power of two up to 256"));
+    }
+    if kg.sobol_points.len() != points as usize * dims {
+        return Err(ArenaError::WrongCount {
+            section: S::SobolPoints,
+            found: kg.sobol_points.len(),
+            expected: points as usize * dims,
+        });
+    }
+    if let Some(i) = (0..kg.sobol_points.len())
+        .find(|&i| kg.sobol_points[i] != sobol::sobol(kg.sobol_directions, (i / dims) as u32, (i % dims) as u32))
+    {
+        return Err(invalid(S::SobolPoints, i, "point differs from what the direction numbers give"));
     }
 
     // Triangles and their per-vertex data.
@@ -708,9 +727,11 @@ mod tests {
             seed: 0,
             sobol_dimensions: dims,
             total_light_power: 1.0,
-            pad: [0; 3],
+            sobol_points: 4,
+            pad: [0; 2],
         }];
         kd.sobol_directions = (0..dims * 32).map(|i| 1 << (31 - i % 32)).collect();
+        kd.sobol_points = sobol::points_table(&kd.sobol_directions, 4);
         kd
     }
 
@@ -756,7 +777,11 @@ mod tests {
             decode(bad.as_bytes()).unwrap_err()
         };
         assert!(matches!(with(0, b"XHITRACE"), ArenaError::BadMagic { .. }));
-        assert_eq!(with(8, &2u32.to_le_bytes()), ArenaError::UnsupportedVersion { found: 2, expected: FORMAT_VERSION });
+        let next = FORMAT_VERSION + 1;
+        assert_eq!(
+            with(8, &next.to_le_bytes()),
+            ArenaError::UnsupportedVersion { found: next, expected: FORMAT_VERSION }
+        );
         assert!(matches!(with(12, &0u32.to_le_bytes()), ArenaError::LayoutMismatch { found: 0, .. }));
         assert_eq!(
             with(28, &3u32.to_le_bytes()),
@@ -883,6 +908,20 @@ mod tests {
                 kd.sobol_directions.pop();
             }),
             ArenaError::WrongCount { section: S::SobolDirections, .. }
+        ));
+        assert!(matches!(
+            refuse(|kd| {
+                kd.sobol_points.pop();
+            }),
+            ArenaError::WrongCount { section: S::SobolPoints, .. }
+        ));
+        assert!(matches!(
+            refuse(|kd| kd.sobol_points[25] ^= 1),
+            ArenaError::Invalid { section: S::SobolPoints, element: 25, .. }
+        ));
+        assert!(matches!(
+            refuse(|kd| kd.integrator[0].sobol_points = 3),
+            ArenaError::Invalid { section: S::Integrator, .. }
         ));
         assert!(matches!(
             refuse(|kd| kd.env_marginal_cdf.truncate(2)),

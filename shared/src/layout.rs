@@ -58,7 +58,10 @@ pub struct KIntegrator {
     pub sobol_dimensions: u32,
     /// Sum of the emitted power of all lights (selection normaliser), informative.
     pub total_light_power: f32,
-    pub pad: [u32; 3],
+    /// Leading points of every dimension tabulated in `sobol_points` (a
+    /// power of two, or 0); later points are computed from the directions.
+    pub sobol_points: u32,
+    pub pad: [u32; 2],
 }
 
 /// Triangle geometry for intersection: first vertex and two edges.
@@ -337,6 +340,9 @@ sections! {
     EnvConditionalCdf = 17, env_conditional_cdf: f32;
     /// Sobol direction numbers, 32 per dimension.
     SobolDirections = 18, sobol_directions: u32;
+    /// The first `sobol_points` Sobol points of every dimension, point-major
+    /// (a cache of what the directions give, checked on decode).
+    SobolPoints = 19, sobol_points: u32;
 }
 
 /// A hash of the layout (section list, element sizes and alignments), stored

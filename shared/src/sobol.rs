@@ -170,6 +170,38 @@ pub fn sobol(directions: &[u32], index: u32, dim: u32) -> u32 {
     x
 }
 
+/// Most points per dimension the arena's points table holds.
+pub const MAX_TABLE_POINTS: u32 = 256;
+/// Most words the points table may take (1 MiB): long paths get fewer points.
+pub const MAX_TABLE_WORDS: u32 = 1 << 18;
+
+/// How many leading points of each of `dims` dimensions the arena tabulates:
+/// the largest power of two up to [`MAX_TABLE_POINTS`] that keeps the table
+/// within [`MAX_TABLE_WORDS`] (0 when not even one row fits).
+pub const fn table_points(dims: u32) -> u32 {
+    let mut points = MAX_TABLE_POINTS;
+    while points > 0 && (points as u64) * (dims as u64) > MAX_TABLE_WORDS as u64 {
+        points /= 2;
+    }
+    points
+}
+
+/// The first `points` Sobol points of every dimension of `directions`,
+/// point-major (`table[index * dims + dim] == sobol(directions, index, dim)`),
+/// so that one sample's dimensions lie together. Each row is the row of
+/// `index` with its lowest set bit cleared, XOR that bit's direction numbers.
+pub fn points_table(directions: &[u32], points: u32) -> Vec<u32> {
+    let dims = directions.len() / SOBOL_BITS;
+    let mut table = vec![0u32; points as usize * dims];
+    for index in 1..points as usize {
+        let (parent, bit) = (index & (index - 1), index.trailing_zeros() as usize);
+        for dim in 0..dims {
+            table[index * dims + dim] = table[parent * dims + dim] ^ directions[dim * SOBOL_BITS + bit];
+        }
+    }
+    table
+}
+
 /// Bijective 32-bit integer finalizer (Wellons' "lowbias32"; full avalanche,
 /// lower bias than murmur3's fmix32).
 #[inline]
@@ -366,6 +398,37 @@ mod tests {
         let v = direction_numbers(32, 0, &m).unwrap();
         assert_eq!(v[31], m[31]);
         assert!(!SobolError::Initial { k: 2, m: 2 }.to_string().is_empty());
+    }
+
+    #[test]
+    fn points_table_holds_the_points() {
+        let t = table(76);
+        let points = points_table(&t, 256);
+        assert_eq!(points.len(), 256 * 76);
+        for index in 0..256u32 {
+            for dim in 0..76u32 {
+                assert_eq!(
+                    points[(index * 76 + dim) as usize],
+                    sobol(&t, index, dim),
+                    "point {index}, dimension {dim}"
+                );
+            }
+        }
+        assert!(points_table(&t, 0).is_empty());
+        assert_eq!(points_table(&t, 1), vec![0; 76]);
+    }
+
+    #[test]
+    fn table_size_is_bounded() {
+        assert_eq!(table_points(dimensions_for_bounces(8)), 256);
+        assert_eq!(table_points(1024), 256);
+        assert_eq!(table_points(1025), 128);
+        assert_eq!(table_points(MAX_DIMENSIONS), 8);
+        assert_eq!(table_points(MAX_TABLE_WORDS + 1), 0);
+        for dims in [1, 76, 1000, 5000, MAX_DIMENSIONS] {
+            let p = table_points(dims);
+            assert!(p.is_power_of_two() && p * dims <= MAX_TABLE_WORDS, "{dims} dimensions: {p} points");
+        }
     }
 
     #[test]

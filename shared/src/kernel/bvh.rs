@@ -5,14 +5,16 @@
 //! read in place. The traversal loop and the node test are Phitrace's own,
 //! written for one ray on a CPU core:
 //!
-//! - the node test widens the quantised child planes with SSE2 integer
-//!   unpacks (one `cvtdq2ps` per four children instead of a scalar
-//!   conversion per plane), picks near and far planes once per ray from its
-//!   octant, and turns the eight-bit hit mask into traversal bits with one
-//!   step per child hit;
+//! - the node test widens the quantised child planes to floats (SSE2
+//!   integer unpacks, one `cvtdq2ps` per four children; with AVX2 one
+//!   `vpmovzxbd` and one conversion per eight), picks near and far planes
+//!   with per-ray masks from the octant, and turns the hit mask into
+//!   traversal bits (one step per child hit with SSE2, a variable shift
+//!   per lane and an OR across lanes with AVX2);
 //! - the traversal keeps node groups and leaf triangles as in the paper's
 //!   stack-based loop, with the leaf test passed in as a closure, so that
-//!   shadow rays stop at their first hit.
+//!   shadow rays stop at their first hit. The loop is a resumable `Walk`,
+//!   so that two independent rays can be walked in turns (`trace_pair`).
 //!
 //! Triangles are stored in BVH primitive order, so a leaf's primitive id is
 //! the triangle index. Arena validation bounds the tree depth by
@@ -68,9 +70,9 @@ fn safe_inverse(x: f32) -> f32 {
 pub(crate) struct NodeRay {
     origin: Vec3A,
     inv_dir: Vec3A,
-    /// Per axis: whether the direction is negative (the near plane is the
-    /// child's max plane).
-    neg: [bool; 3],
+    /// Per axis: all ones when the direction is negative (the near plane is
+    /// the child's max plane), else zero; selects planes without a branch.
+    swap: [u64; 3],
     /// The ray octant, inverted, in every byte (obvhs' `oct_inv4`): child
     /// slots are stored so that `slot ^ oct` visits children near to far.
     oct_inv4: u32,
@@ -83,10 +85,11 @@ impl NodeRay {
         let oct_inv4 = (if neg[0] { 0 } else { 0x0404_0404 })
             | (if neg[1] { 0 } else { 0x0202_0202 })
             | (if neg[2] { 0 } else { 0x0101_0101 });
+        let swap = neg.map(|n| u64::from(n).wrapping_neg());
         NodeRay {
             origin,
             inv_dir: Vec3A::new(safe_inverse(dir.x), safe_inverse(dir.y), safe_inverse(dir.z)),
-            neg,
+            swap,
             oct_inv4,
         }
     }
@@ -103,14 +106,21 @@ fn node_axes(node: &CwBvhNode, ray: &NodeRay) -> ([f32; 3], [f32; 3]) {
     (scale.to_array(), offset.to_array())
 }
 
-/// The near and far quantised planes of each axis for this ray's octant.
+/// The near and far quantised planes of each axis for this ray's octant,
+/// eight bytes each (child slot `i` in byte `i`). The choice is made with
+/// masks: the ray's signs differ from node to node's reading order often
+/// enough that a branch per axis mispredicts.
 #[inline(always)]
-fn near_far<'a>(node: &'a CwBvhNode, ray: &NodeRay) -> [(&'a [u8; 8], &'a [u8; 8]); 3] {
-    let pick = |neg: bool, lo, hi| if neg { (hi, lo) } else { (lo, hi) };
+fn near_far(node: &CwBvhNode, ray: &NodeRay) -> [(u64, u64); 3] {
+    let pick = |swap: u64, lo: &[u8; 8], hi: &[u8; 8]| {
+        let (lo, hi) = (u64::from_le_bytes(*lo), u64::from_le_bytes(*hi));
+        let flip = (lo ^ hi) & swap;
+        (lo ^ flip, hi ^ flip)
+    };
     [
-        pick(ray.neg[0], &node.child_min_x, &node.child_max_x),
-        pick(ray.neg[1], &node.child_min_y, &node.child_max_y),
-        pick(ray.neg[2], &node.child_min_z, &node.child_max_z),
+        pick(ray.swap[0], &node.child_min_x, &node.child_max_x),
+        pick(ray.swap[1], &node.child_min_y, &node.child_max_y),
+        pick(ray.swap[2], &node.child_min_z, &node.child_max_z),
     ]
 }
 
@@ -126,9 +136,9 @@ fn child_hit_slots(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
     // these instructions; none of them reads or writes memory.
     unsafe {
         // Eight quantised planes, widened to two vectors of four floats.
-        let widen = |q: &[u8; 8]| {
+        let widen = |q: u64| {
             let zero = _mm_setzero_si128();
-            let words = _mm_unpacklo_epi8(_mm_cvtsi64_si128(i64::from_le_bytes(*q)), zero);
+            let words = _mm_unpacklo_epi8(_mm_cvtsi64_si128(q as i64), zero);
             (_mm_cvtepi32_ps(_mm_unpacklo_epi16(words, zero)), _mm_cvtepi32_ps(_mm_unpackhi_epi16(words, zero)))
         };
         let mut t_near = [_mm_setzero_ps(); 2];
@@ -161,8 +171,9 @@ fn child_hit_slots_scalar(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
         let mut t_near = 0.0f32;
         let mut t_far = tmax;
         for axis in 0..3 {
-            let near = f32::from(planes[axis].0[child]) * scale[axis] + offset[axis];
-            let far = f32::from(planes[axis].1[child]) * scale[axis] + offset[axis];
+            let byte = |q: u64| f32::from(q.to_le_bytes()[child]);
+            let near = byte(planes[axis].0) * scale[axis] + offset[axis];
+            let far = byte(planes[axis].1) * scale[axis] + offset[axis];
             // `maxps`/`minps` semantics: the second operand when not greater.
             t_near = if t_near > near { t_near } else { near };
             t_far = if t_far < far { t_far } else { far };
@@ -258,7 +269,7 @@ fn node_mask_avx2(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
     let (scale, offset) = node_axes(node, ray);
     let planes = near_far(node, ray);
     // Eight bytes, zero-extended to eight 32-bit lanes.
-    let widen = |q: &[u8; 8]| _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(i64::from_le_bytes(*q)));
+    let widen = |q: u64| _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(q as i64));
     let mut t_near = _mm256_setzero_ps();
     let mut t_far = _mm256_set1_ps(tmax);
     for axis in 0..3 {
@@ -273,7 +284,7 @@ fn node_mask_avx2(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
     // `hit_mask` per lane: inner children (meta bits 3 and 4 set) put one
     // bit at (meta ^ octant) & 31, leaves their triangle bits (meta >> 5)
     // at meta & 31.
-    let meta = widen(&node.child_meta);
+    let meta = widen(u64::from_le_bytes(node.child_meta));
     let inner_tag = _mm256_set1_epi32(0x18);
     let inner = _mm256_cmpeq_epi32(_mm256_and_si256(meta, inner_tag), inner_tag);
     let octant = _mm256_set1_epi32((ray.oct_inv4 & 0xff) as i32);
@@ -286,7 +297,7 @@ fn node_mask_avx2(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
 }
 
 /// One ray's walk through the BVH, resumable a node at a time, so that two
-/// independent rays can be walked in turns ([`trace_pair`]).
+/// independent rays can be walked in turns (`trace_pair`).
 ///
 /// A group is (first index, bits): node groups carry child bits in the top
 /// byte and the parent's inner-child mask below; triangle groups carry

@@ -19,6 +19,8 @@ use std::cell::Cell;
 /// rotated by the pixel's hash.
 struct SampleDims<'a> {
     directions: &'a [u32],
+    /// The point's row of the arena's points table; empty past the table.
+    row: &'a [u32],
     shifts: &'a PixelShifts,
     index: u32,
 }
@@ -58,7 +60,11 @@ impl PixelShifts {
 impl SampleDims<'_> {
     #[inline(always)]
     fn get(&self, dim: u32) -> f32 {
-        sobol::to_unit(sobol::sobol(self.directions, self.index, dim).wrapping_add(self.shifts.get(dim)))
+        let point = match self.row.get(dim as usize) {
+            Some(&point) => point,
+            None => sobol::sobol(self.directions, self.index, dim),
+        };
+        sobol::to_unit(point.wrapping_add(self.shifts.get(dim)))
     }
     #[inline(always)]
     fn get2(&self, dim: u32) -> Vec2 {
@@ -182,7 +188,13 @@ pub(crate) fn sample_radiance(
     shifts: &PixelShifts,
 ) -> Vec3 {
     let integ = &kg.integrator[0];
-    let dims = SampleDims { directions: kg.sobol_directions, shifts, index };
+    let width = integ.sobol_dimensions as usize;
+    let row = if index < integ.sobol_points {
+        kg.sobol_points.get(index as usize * width..(index as usize + 1) * width).unwrap_or_default()
+    } else {
+        &[]
+    };
+    let dims = SampleDims { directions: kg.sobol_directions, row, shifts, index };
     let (mut o, mut d) = camera_ray(&kg.camera[0], x, y, dims.get2(sobol::FILTER_U), dims.get2(sobol::LENS_U));
     let mut radiance = Vec3::ZERO;
     let mut throughput = Vec3::ONE;
