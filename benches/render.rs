@@ -60,8 +60,11 @@ fn main() {
         let n = if quick { 200_000 } else { 1_000_000 };
         for r in phitrace::paper::ray_throughput(&kg, n, runs) {
             println!(
-                "  rays {}: closest hit {:.2} Mrays/s, shadow {:.2} Mrays/s (1 thread)",
-                r.label, r.closest, r.shadow
+                "  rays {}: closest hit {:.2} Mrays/s, shadow {:.2} Mrays/s (1 thread, {:?} kernel)",
+                r.label,
+                r.closest,
+                r.shadow,
+                phitrace_shared::kernel::Isa::best()
             );
         }
     }

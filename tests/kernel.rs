@@ -216,3 +216,36 @@ fn sobol_points_table_gives_the_same_bits() {
         assert_eq!(image(&kg_a), reference, "samples {start}..{end}");
     }
 }
+
+/// The ray-counting entry used for throughput figures answers as the
+/// public queries do, in every instruction set.
+#[test]
+fn ray_counts_agree_across_instruction_sets() {
+    use glam::Vec3A;
+    use phitrace_shared::arena::{decode, encode};
+    use phitrace_shared::kernel::bvh::{intersect_closest, occluded};
+    use phitrace_shared::kernel::{count_hits, Isa};
+    use phitrace_shared::sampling::XorShift64;
+    let (kd, _) = phitrace::build::build(&builtin::tatra::tatra(0.003), &settings(16, 16, 2)).unwrap();
+    let arena = encode(&kd.view());
+    let kg = decode(arena.as_bytes()).unwrap();
+    let mut rng = XorShift64(7);
+    let mut unit = || rng.next_f32() * 2.0 - 1.0;
+    let rays: Vec<(Vec3A, Vec3A)> = (0..4000)
+        .map(|_| {
+            let o = Vec3A::new(unit() * 4.0, unit() + 1.5, unit() * 4.0);
+            (o, Vec3A::new(unit(), unit(), unit()).normalize_or(Vec3A::Y))
+        })
+        .collect();
+    let closest = rays.iter().filter(|(o, d)| intersect_closest(&kg, *o, *d, f32::INFINITY).is_some()).count();
+    let blocked = rays.iter().filter(|(o, d)| occluded(&kg, *o, *d, 3.0)).count();
+    assert!(closest > 400 && closest < 3600, "{closest} of 4000 rays hit");
+    assert!(blocked > 100 && blocked < closest, "{blocked} of 4000 rays blocked");
+    let mut isas = vec![Isa::Baseline];
+    #[cfg(target_arch = "x86_64")]
+    isas.push(Isa::X86_64V3);
+    for isa in isas.into_iter().filter(|isa| isa.supported()) {
+        assert_eq!(count_hits(isa, &kg, &rays, None), closest, "{isa:?}");
+        assert_eq!(count_hits(isa, &kg, &rays, Some(3.0)), blocked, "{isa:?}");
+    }
+}

@@ -33,8 +33,8 @@ use crate::offload::{Coprocessor, CoprocessorConfig};
 use crate::render::{plan_controllers, render, CoprocessorOptions, Pin, Progress, RenderError, RenderOptions, Tile};
 use glam::{Vec2, Vec3A};
 use phitrace_coprocessor::channel::Channel;
-use phitrace_shared::kernel::bvh::{intersect_closest, occluded};
 use phitrace_shared::kernel::camera::camera_ray;
+use phitrace_shared::kernel::{count_hits, Isa};
 use phitrace_shared::protocol::Frame;
 use phitrace_shared::sampling::XorShift64;
 use phitrace_shared::{decode, encode, ArenaBuf, KernelGlobals};
@@ -906,7 +906,8 @@ pub struct RayRate {
 
 /// Closest-hit and shadow Mrays/s for `n` coherent camera rays (spread over
 /// the image) and `n` incoherent random rays (origins in the scene box,
-/// random directions), one thread, median of `runs`.
+/// random directions), one thread, median of `runs`, traced by the
+/// kernel's instruction set for this CPU ([`Isa::best`]).
 pub fn ray_throughput(kg: &KernelGlobals<'_>, n: usize, runs: usize) -> [RayRate; 2] {
     let cam = &kg.camera[0];
     let side = (n as f64).sqrt().ceil() as usize;
@@ -932,11 +933,7 @@ pub fn ray_throughput(kg: &KernelGlobals<'_>, n: usize, runs: usize) -> [RayRate
             (0..runs.max(1))
                 .map(|_| {
                     let t = Instant::now();
-                    let count = if shadow {
-                        rays.iter().filter(|(o, d)| occluded(kg, *o, *d, shadow_len)).count()
-                    } else {
-                        rays.iter().filter(|(o, d)| intersect_closest(kg, *o, *d, f32::INFINITY).is_some()).count()
-                    };
+                    let count = count_hits(Isa::best(), kg, rays, shadow.then_some(shadow_len));
                     std::hint::black_box(count);
                     n as f64 / t.elapsed().as_secs_f64() / 1e6
                 })

@@ -153,6 +153,42 @@ fn path_trace_v3(
     path_trace_samples(avx2, kg, x, y, start, end, acc);
 }
 
+/// How many of `rays` (origin, unit direction) hit a surface: closest-hit
+/// queries, or with `shadow` any-hit queries of that length. The rays are
+/// traced in the chosen instruction set with its node test, as the path
+/// loop traces them; for throughput measurements.
+pub fn count_hits(isa: Isa, kg: &KernelGlobals<'_>, rays: &[(Vec3A, Vec3A)], shadow: Option<f32>) -> usize {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::X86_64V3 if isa.supported() => match super::bvh::Avx2::detect() {
+            // SAFETY: the CPU has every feature the function is compiled
+            // for (checked by `supported` just above).
+            Some(avx2) => unsafe { count_hits_v3(avx2, kg, rays, shadow) },
+            None => count_hits_with(Baseline, kg, rays, shadow),
+        },
+        _ => count_hits_with(Baseline, kg, rays, shadow),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+fn count_hits_v3(
+    avx2: super::bvh::Avx2,
+    kg: &KernelGlobals<'_>,
+    rays: &[(Vec3A, Vec3A)],
+    shadow: Option<f32>,
+) -> usize {
+    count_hits_with(avx2, kg, rays, shadow)
+}
+
+#[inline(always)]
+fn count_hits_with(test: impl NodeTest, kg: &KernelGlobals<'_>, rays: &[(Vec3A, Vec3A)], shadow: Option<f32>) -> usize {
+    match shadow {
+        Some(len) => rays.iter().filter(|(o, d)| occluded_with(test, kg, *o, *d, len)).count(),
+        None => rays.iter().filter(|(o, d)| intersect_closest_with(test, kg, *o, *d, f32::INFINITY).is_some()).count(),
+    }
+}
+
 /// The sample loop, inlined into each instruction set's entry with that
 /// set's node test.
 #[inline(always)]

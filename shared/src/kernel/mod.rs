@@ -14,4 +14,4 @@ pub mod integrator;
 pub mod light;
 pub mod texture;
 
-pub use integrator::{path_trace, path_trace_isa, Isa};
+pub use integrator::{count_hits, path_trace, path_trace_isa, Isa};
