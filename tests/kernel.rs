@@ -249,3 +249,36 @@ fn ray_counts_agree_across_instruction_sets() {
         assert_eq!(count_hits(isa, &kg, &rays, Some(3.0)), blocked, "{isa:?}");
     }
 }
+
+/// Samples are traced in pairs whose rays are walked together; a sample's
+/// value must not depend on its partner. One call for samples 0..9 (four
+/// pairs and a single) equals nine calls of one sample each, and a call
+/// starting at an odd sample (other partners) equals them too.
+#[test]
+fn a_sample_does_not_depend_on_its_partner() {
+    use phitrace_shared::arena::{decode, encode};
+    use phitrace_shared::film::PixelAccum;
+    use phitrace_shared::kernel::path_trace;
+    for scene in [builtin::tatra::tatra(0.003), builtin::cornell()] {
+        let (kd, _) = phitrace::build::build(&scene, &settings(12, 12, 8)).unwrap();
+        let arena = encode(&kd.view());
+        let kg = decode(arena.as_bytes()).unwrap();
+        let mut nonzero = 0;
+        for i in 0..12 * 12 {
+            let (x, y) = (i % 12, i / 12);
+            let mut together = PixelAccum::default();
+            path_trace(&kg, x, y, 0, 9, &mut together);
+            let mut alone = PixelAccum::default();
+            for s in 0..9 {
+                path_trace(&kg, x, y, s, s + 1, &mut alone);
+            }
+            let mut shifted = PixelAccum::default();
+            path_trace(&kg, x, y, 0, 1, &mut shifted);
+            path_trace(&kg, x, y, 1, 9, &mut shifted);
+            assert_eq!(together, alone, "pixel ({x}, {y})");
+            assert_eq!(shifted, alone, "pixel ({x}, {y})");
+            nonzero += (alone.rgb != [0; 3]) as u32;
+        }
+        assert!(nonzero > 100, "{nonzero} lit pixels");
+    }
+}

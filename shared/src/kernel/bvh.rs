@@ -503,6 +503,57 @@ fn walk_pair(
     (best, blocked)
 }
 
+/// A ray to trace to its closest hit, and the shadow ray that goes with it.
+pub(crate) type RayAndShadow<'a> = (Vec3A, Vec3A, Option<&'a ShadowQuery>);
+
+/// Two rays with their shadow rays (of two independent paths) walked in
+/// turns, a node of each live walk per round: up to four chains of
+/// dependent loads for the core to overlap. The answers are exactly those
+/// of [`intersect_closest_with`] and [`occluded_with`] for each ray.
+#[inline(always)]
+pub(crate) fn trace_two(
+    test: impl NodeTest,
+    kg: &KernelGlobals<'_>,
+    a: RayAndShadow<'_>,
+    b: RayAndShadow<'_>,
+) -> ((Option<Hit>, bool), (Option<Hit>, bool)) {
+    let (nodes, tris) = (kg.bvh_nodes, kg.triangles);
+    // A missing shadow ray is a walk that is over before it starts.
+    let none = ShadowQuery { origin: a.0, dir: a.1, tmax: 0.0 };
+    let (sa, sb) = (a.2.unwrap_or(&none), b.2.unwrap_or(&none));
+    let rays = [
+        NodeRay::new(a.0, a.1),
+        NodeRay::new(b.0, b.1),
+        NodeRay::new(sa.origin, sa.dir),
+        NodeRay::new(sb.origin, sb.dir),
+    ];
+    let mut tmax = [f32::INFINITY, f32::INFINITY, sa.tmax, sb.tmax];
+    let (mut best_a, mut best_b, mut blocked_a, mut blocked_b) = (None, None, false, false);
+    {
+        let mut leaf_0 = closest_leaf(tris, a.0, a.1, &mut best_a);
+        let mut leaf_1 = closest_leaf(tris, b.0, b.1, &mut best_b);
+        let mut leaf_2 = any_leaf(tris, sa.origin, sa.dir, &mut blocked_a);
+        let mut leaf_3 = any_leaf(tris, sb.origin, sb.dir, &mut blocked_b);
+        let mut walks = [Walk::new(nodes), Walk::new(nodes), Walk::new(nodes), Walk::new(nodes)];
+        let mut live = [true, true, a.2.is_some(), b.2.is_some()];
+        while live.iter().any(|&l| l) {
+            if live[0] {
+                live[0] = walks[0].step(test, nodes, &rays[0], &mut tmax[0], &mut leaf_0);
+            }
+            if live[1] {
+                live[1] = walks[1].step(test, nodes, &rays[1], &mut tmax[1], &mut leaf_1);
+            }
+            if live[2] {
+                live[2] = walks[2].step(test, nodes, &rays[2], &mut tmax[2], &mut leaf_2);
+            }
+            if live[3] {
+                live[3] = walks[3].step(test, nodes, &rays[3], &mut tmax[3], &mut leaf_3);
+            }
+        }
+    }
+    ((best_a, blocked_a), (best_b, blocked_b))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -2,7 +2,7 @@
 //! multiple importance sampling (power heuristic) and Russian roulette, all
 //! random numbers from the Cranley-Patterson rotated Sobol sequence.
 
-use super::bvh::{intersect_closest_with, occluded_with, trace_pair, Baseline, NodeTest, ShadowQuery};
+use super::bvh::{intersect_closest_with, occluded_with, trace_pair, trace_two, Baseline, Hit, NodeTest, ShadowQuery};
 use super::camera::camera_ray;
 use super::geometry::{offset_ray_origin, surface_point};
 use super::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
@@ -190,7 +190,9 @@ fn count_hits_with(test: impl NodeTest, kg: &KernelGlobals<'_>, rays: &[(Vec3A, 
 }
 
 /// The sample loop, inlined into each instruction set's entry with that
-/// set's node test.
+/// set's node test. Samples go in pairs whose rays are walked together
+/// ([`trace_two`]); each sample's value is what it would be alone, and
+/// the samples are accumulated in order.
 #[inline(always)]
 fn path_trace_samples(
     test: impl NodeTest,
@@ -202,7 +204,14 @@ fn path_trace_samples(
     acc: &mut PixelAccum,
 ) {
     let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
-    for s in start..end {
+    let mut s = start;
+    while s + 1 < end {
+        let (a, b) = sample_pair(test, kg, x, y, s, &shifts);
+        acc.add_sample(a.to_array());
+        acc.add_sample(b.to_array());
+        s += 2;
+    }
+    if s < end {
         acc.add_sample(sample_radiance(test, kg, x, y, s, &shifts).to_array());
     }
 }
@@ -212,10 +221,10 @@ fn max_component(v: Vec3) -> f32 {
     v.x.max(v.y).max(v.z)
 }
 
-/// Radiance of sample `index` of pixel (x, y). Always inlined, so that it
-/// is compiled into each instruction set's entry.
+/// Radiance of sample `index` of pixel (x, y), traced alone. Always
+/// inlined, so that it is compiled into each instruction set's entry.
 #[inline(always)]
-pub(crate) fn sample_radiance(
+fn sample_radiance(
     test: impl NodeTest,
     kg: &KernelGlobals<'_>,
     x: u32,
@@ -223,63 +232,149 @@ pub(crate) fn sample_radiance(
     index: u32,
     shifts: &PixelShifts,
 ) -> Vec3 {
-    let integ = &kg.integrator[0];
-    let width = integ.sobol_dimensions as usize;
-    let row = if index < integ.sobol_points {
-        kg.sobol_points.get(index as usize * width..(index as usize + 1) * width).unwrap_or_default()
-    } else {
-        &[]
-    };
-    let dims = SampleDims { directions: kg.sobol_directions, row, shifts, index };
-    let (mut o, mut d) = camera_ray(&kg.camera[0], x, y, dims.get2(sobol::FILTER_U), dims.get2(sobol::LENS_U));
-    let mut radiance = Vec3::ZERO;
-    let mut throughput = Vec3::ONE;
-    // Density of the direction that led here, for MIS; delta scattering
-    // (and the camera) gives full weight to what is hit.
-    let mut prev_pdf = 0.0f32;
-    let mut prev_delta = true;
-    let mut bounce = 0u32;
-    // The last bounce's shadow ray and what it brings if unblocked: traced
-    // together with the next ray (the two are independent), added before
-    // anything that ray finds, so the sum keeps its order.
-    let mut pending: Option<(ShadowQuery, Vec3)> = None;
+    let dims = SampleDims::new(kg, index, shifts);
+    let mut path = Path::start(kg, &dims, x, y);
     loop {
-        // Trace the ray and find the closest surface; the environment otherwise.
-        let hit = match pending.take() {
-            None => intersect_closest_with(test, kg, o, d, f32::INFINITY),
-            Some((shadow, light)) => {
-                let (hit, blocked) = trace_pair(test, kg, o, d, &shadow);
-                if !blocked {
-                    radiance += light;
-                }
-                hit
-            }
+        let (hit, blocked) = path.trace(test, kg);
+        if !path.advance(kg, &dims, hit, blocked) {
+            return path.finish(test, kg);
+        }
+    }
+}
+
+/// Radiance of samples `index` and `index + 1` of pixel (x, y): the two
+/// paths take their bounces side by side and their rays are walked in
+/// turns, so that the core overlaps up to four chains of dependent node
+/// loads. When one path ends the other goes on alone.
+#[inline(always)]
+fn sample_pair(
+    test: impl NodeTest,
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    index: u32,
+    shifts: &PixelShifts,
+) -> (Vec3, Vec3) {
+    let (dims_a, dims_b) = (SampleDims::new(kg, index, shifts), SampleDims::new(kg, index + 1, shifts));
+    let (mut a, mut b) = (Path::start(kg, &dims_a, x, y), Path::start(kg, &dims_b, x, y));
+    let (mut live_a, mut live_b) = (true, true);
+    while live_a && live_b {
+        let ((hit_a, blocked_a), (hit_b, blocked_b)) = trace_two(
+            test,
+            kg,
+            (a.o, a.d, a.pending.as_ref().map(|p| &p.0)),
+            (b.o, b.d, b.pending.as_ref().map(|p| &p.0)),
+        );
+        live_a = a.advance(kg, &dims_a, hit_a, blocked_a);
+        live_b = b.advance(kg, &dims_b, hit_b, blocked_b);
+    }
+    while live_a {
+        let (hit, blocked) = a.trace(test, kg);
+        live_a = a.advance(kg, &dims_a, hit, blocked);
+    }
+    while live_b {
+        let (hit, blocked) = b.trace(test, kg);
+        live_b = b.advance(kg, &dims_b, hit, blocked);
+    }
+    (a.finish(test, kg), b.finish(test, kg))
+}
+
+impl<'a> SampleDims<'a> {
+    #[inline(always)]
+    fn new(kg: &KernelGlobals<'a>, index: u32, shifts: &'a PixelShifts) -> SampleDims<'a> {
+        let integ = &kg.integrator[0];
+        let width = integ.sobol_dimensions as usize;
+        let row = if index < integ.sobol_points {
+            kg.sobol_points.get(index as usize * width..(index as usize + 1) * width).unwrap_or_default()
+        } else {
+            &[]
         };
+        SampleDims { directions: kg.sobol_directions, row, shifts, index }
+    }
+}
+
+/// One camera path between bounces: the ray to trace next and what the
+/// path has gathered.
+struct Path {
+    o: Vec3A,
+    d: Vec3A,
+    radiance: Vec3,
+    throughput: Vec3,
+    /// Density of the direction that led here, for MIS; delta scattering
+    /// (and the camera) gives full weight to what is hit.
+    prev_pdf: f32,
+    prev_delta: bool,
+    bounce: u32,
+    /// The last bounce's shadow ray and what it brings if unblocked: traced
+    /// together with the next ray (the two are independent), added before
+    /// anything that ray finds, so the sum keeps its order.
+    pending: Option<(ShadowQuery, Vec3)>,
+}
+
+impl Path {
+    #[inline(always)]
+    fn start(kg: &KernelGlobals<'_>, dims: &SampleDims<'_>, x: u32, y: u32) -> Path {
+        let (o, d) = camera_ray(&kg.camera[0], x, y, dims.get2(sobol::FILTER_U), dims.get2(sobol::LENS_U));
+        Path {
+            o,
+            d,
+            radiance: Vec3::ZERO,
+            throughput: Vec3::ONE,
+            prev_pdf: 0.0,
+            prev_delta: true,
+            bounce: 0,
+            pending: None,
+        }
+    }
+
+    /// The closest hit of the ray and whether the pending shadow ray (if
+    /// any) is blocked, the two walked in turns.
+    #[inline(always)]
+    fn trace(&self, test: impl NodeTest, kg: &KernelGlobals<'_>) -> (Option<Hit>, bool) {
+        match &self.pending {
+            None => (intersect_closest_with(test, kg, self.o, self.d, f32::INFINITY), false),
+            Some((shadow, _)) => trace_pair(test, kg, self.o, self.d, shadow),
+        }
+    }
+
+    /// The path was traced (`hit` for its ray, `blocked` for its pending
+    /// shadow ray): gather what was found and pick the next ray. False
+    /// when the path has ended.
+    #[inline(always)]
+    fn advance(&mut self, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>, hit: Option<Hit>, blocked: bool) -> bool {
+        let integ = &kg.integrator[0];
+        let d = self.d;
+        if let Some((_, light)) = self.pending.take() {
+            if !blocked {
+                self.radiance += light;
+            }
+        }
+        // The environment where nothing is hit.
         let Some(hit) = hit else {
             let le = env_radiance(kg, d);
             if le != Vec3::ZERO {
-                let w = if prev_delta { 1.0 } else { power_heuristic(1.0, prev_pdf, 1.0, env_pdf(kg, d)) };
-                radiance += throughput * le * w;
+                let w = if self.prev_delta { 1.0 } else { power_heuristic(1.0, self.prev_pdf, 1.0, env_pdf(kg, d)) };
+                self.radiance += self.throughput * le * w;
             }
-            break;
+            return false;
         };
         let sp = surface_point(kg, &hit, d);
 
         // Emission seen by this ray, weighted against light sampling.
         let le = emission(kg, sp.material, sp.uv, sp.front);
         if le != Vec3::ZERO {
-            let w = if prev_delta {
+            let w = if self.prev_delta {
                 1.0
             } else {
                 let cos_light = sp.ng.dot(d);
-                power_heuristic(1.0, prev_pdf, 1.0, triangle_light_pdf(kg, hit.prim, sp.area, hit.t, cos_light))
+                power_heuristic(1.0, self.prev_pdf, 1.0, triangle_light_pdf(kg, hit.prim, sp.area, hit.t, cos_light))
             };
-            radiance += throughput * le * w;
+            self.radiance += self.throughput * le * w;
         }
-        if bounce >= integ.max_bounces {
-            break;
+        if self.bounce >= integ.max_bounces {
+            return false;
         }
-        let base = sobol::DIMS_BASE + sobol::DIMS_PER_BOUNCE * bounce;
+        let base = sobol::DIMS_BASE + sobol::DIMS_PER_BOUNCE * self.bounce;
 
         // Build the BSDF in a shading frame on the side the ray came from
         // (glass keeps the outside frame and sees which side from wo).
@@ -302,7 +397,8 @@ pub(crate) fn sample_radiance(
         let frame = Frame::from_normal(n.into());
         let wo_local = frame.to_local(wo.into());
 
-        // Sample direct light (next-event estimation), weighted against BSDF sampling.
+        // Sample direct light (next-event estimation), weighted against BSDF
+        // sampling; its shadow ray is traced with the next ray.
         if !bsdf.is_delta() {
             let u_pick = dims.get(base + sobol::LIGHT_PICK);
             if let Some(ls) = sample_light(kg, sp.p, u_pick, dims.get2(base + sobol::LIGHT_U)) {
@@ -313,15 +409,15 @@ pub(crate) fn sample_radiance(
                     let tmax = if ls.dist.is_finite() { ls.dist * (1.0 - 1e-4) } else { f32::INFINITY };
                     // A delta light cannot be hit by a BSDF ray: full weight.
                     let w = if ls.delta { 1.0 } else { power_heuristic(1.0, ls.pdf, 1.0, bsdf_pdf) };
-                    let light = throughput * f * ls.radiance * (w / ls.pdf);
-                    pending = Some((ShadowQuery { origin, dir: ls.wi, tmax }, light));
+                    let light = self.throughput * f * ls.radiance * (w / ls.pdf);
+                    self.pending = Some((ShadowQuery { origin, dir: ls.wi, tmax }, light));
                 }
             }
         }
 
         // Sample the BSDF for the next direction.
         let Some(bs) = bsdf.sample(wo_local, dims.get2(base + sobol::BSDF_U), dims.get(base + sobol::BSDF_LOBE)) else {
-            break;
+            return false;
         };
         let wi = Vec3A::from(frame.to_world(bs.wi));
         // Reflection must leave on the viewer's side of the true surface,
@@ -329,29 +425,36 @@ pub(crate) fn sample_radiance(
         let leaves_front = wi.dot(ng) > 0.0;
         let reflects = bs.wi.z * wo_local.z > 0.0;
         if leaves_front != (reflects == (wo.dot(ng) > 0.0)) || bs.weight == Vec3::ZERO {
-            break;
+            return false;
         }
-        throughput *= bs.weight;
-        prev_pdf = bs.pdf;
-        prev_delta = bs.delta;
-        bounce += 1;
+        self.throughput *= bs.weight;
+        self.prev_pdf = bs.pdf;
+        self.prev_delta = bs.delta;
+        self.bounce += 1;
 
         // Possibly end the path with Russian roulette.
-        if bounce > integ.rr_start_bounce {
-            let q = max_component(throughput).min(1.0);
+        if self.bounce > integ.rr_start_bounce {
+            let q = max_component(self.throughput).min(1.0);
             if q.is_nan() || q <= 0.0 || dims.get(base + sobol::TERMINATE) >= q {
-                break;
+                return false;
             }
-            throughput /= q;
+            self.throughput /= q;
         }
-        o = offset_ray_origin(sp.p, if leaves_front { ng } else { -ng });
-        d = wi;
+        self.o = offset_ray_origin(sp.p, if leaves_front { ng } else { -ng });
+        self.d = wi;
+        true
     }
-    // The path ended after sampling a light: its shadow ray goes alone.
-    if let Some((shadow, light)) = pending {
-        if !occluded_with(test, kg, shadow.origin, shadow.dir, shadow.tmax) {
-            radiance += light;
+
+    /// The path's radiance once it has ended: a shadow ray still pending
+    /// (the path ended after sampling a light) is traced alone.
+    #[inline(always)]
+    fn finish(self, test: impl NodeTest, kg: &KernelGlobals<'_>) -> Vec3 {
+        let mut radiance = self.radiance;
+        if let Some((shadow, light)) = self.pending {
+            if !occluded_with(test, kg, shadow.origin, shadow.dir, shadow.tmax) {
+                radiance += light;
+            }
         }
+        radiance
     }
-    radiance
 }
