@@ -108,7 +108,7 @@ fn node_axes(node: &CwBvhNode, ray: &NodeRay) -> ([f32; 3], [f32; 3]) {
 
 /// The near and far quantised planes of each axis for this ray's octant,
 /// eight bytes each (child slot `i` in byte `i`). The choice is made with
-/// masks: the ray's signs differ from node to node's reading order often
+/// masks, not branches: rays of different octants follow one another often
 /// enough that a branch per axis mispredicts.
 #[inline(always)]
 fn near_far(node: &CwBvhNode, ray: &NodeRay) -> [(u64, u64); 3] {
@@ -222,7 +222,7 @@ pub(crate) trait NodeTest: Copy {
 /// The baseline node test: SSE2 on x86_64 (four children per vector),
 /// scalar elsewhere.
 #[derive(Clone, Copy, Debug)]
-pub struct Baseline;
+pub(crate) struct Baseline;
 
 impl NodeTest for Baseline {
     #[inline(always)]
@@ -237,12 +237,12 @@ impl NodeTest for Baseline {
 /// type exists only on a CPU with AVX2 ([`Avx2::detect`]).
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug)]
-pub struct Avx2(());
+pub(crate) struct Avx2(());
 
 #[cfg(target_arch = "x86_64")]
 impl Avx2 {
     /// The token, when this CPU runs AVX2.
-    pub fn detect() -> Option<Avx2> {
+    pub(crate) fn detect() -> Option<Avx2> {
         std::arch::is_x86_feature_detected!("avx2").then_some(Avx2(()))
     }
 }
