@@ -324,7 +324,8 @@ impl Walk {
     /// Test the triangles of the leaves reached so far (calling
     /// `leaf(prim, tmax)`, which may shrink `tmax`), then the nearest node
     /// left. Returns false when the walk is over: nothing left, or `leaf`
-    /// returned true (an any-hit query is answered).
+    /// returned true (an any-hit query is answered). A walk that is over
+    /// stays over, so walks taken in turns need no flags of their own.
     #[inline(always)]
     fn step(
         &mut self,
@@ -338,6 +339,8 @@ impl Walk {
             let bit = self.tris_group.1.trailing_zeros();
             self.tris_group.1 &= self.tris_group.1 - 1;
             if leaf(self.tris_group.0 + bit, tmax) {
+                // Answered: nothing is left, so later steps do nothing.
+                (self.tris_group.1, self.nodes_group.1, self.depth) = (0, 0, 0);
                 return false;
             }
         }
@@ -488,16 +491,12 @@ fn walk_pair(
         let mut leaf_a = closest_leaf(tris, o, d, &mut best);
         let mut leaf_b = any_leaf(tris, shadow.origin, shadow.dir, &mut blocked);
         let (mut walk_a, mut walk_b) = (Walk::new(nodes), Walk::new(nodes));
-        let (mut live_a, mut live_b) = (true, true);
-        while live_a && live_b {
-            live_a = walk_a.step(test, nodes, &ray_a, &mut t_a, &mut leaf_a);
-            live_b = walk_b.step(test, nodes, &ray_b, &mut t_b, &mut leaf_b);
-        }
-        while live_a {
-            live_a = walk_a.step(test, nodes, &ray_a, &mut t_a, &mut leaf_a);
-        }
-        while live_b {
-            live_b = walk_b.step(test, nodes, &ray_b, &mut t_b, &mut leaf_b);
+        loop {
+            let live_a = walk_a.step(test, nodes, &ray_a, &mut t_a, &mut leaf_a);
+            let live_b = walk_b.step(test, nodes, &ray_b, &mut t_b, &mut leaf_b);
+            if !(live_a | live_b) {
+                break;
+            }
         }
     }
     (best, blocked)
@@ -534,20 +533,15 @@ pub(crate) fn trace_two(
         let mut leaf_1 = closest_leaf(tris, b.0, b.1, &mut best_b);
         let mut leaf_2 = any_leaf(tris, sa.origin, sa.dir, &mut blocked_a);
         let mut leaf_3 = any_leaf(tris, sb.origin, sb.dir, &mut blocked_b);
-        let mut walks = [Walk::new(nodes), Walk::new(nodes), Walk::new(nodes), Walk::new(nodes)];
-        let mut live = [true, true, a.2.is_some(), b.2.is_some()];
-        while live.iter().any(|&l| l) {
-            if live[0] {
-                live[0] = walks[0].step(test, nodes, &rays[0], &mut tmax[0], &mut leaf_0);
-            }
-            if live[1] {
-                live[1] = walks[1].step(test, nodes, &rays[1], &mut tmax[1], &mut leaf_1);
-            }
-            if live[2] {
-                live[2] = walks[2].step(test, nodes, &rays[2], &mut tmax[2], &mut leaf_2);
-            }
-            if live[3] {
-                live[3] = walks[3].step(test, nodes, &rays[3], &mut tmax[3], &mut leaf_3);
+        let shadow_walk = |shadow: Option<&ShadowQuery>| Walk::new(if shadow.is_some() { nodes } else { &[] });
+        let mut walks = [Walk::new(nodes), Walk::new(nodes), shadow_walk(a.2), shadow_walk(b.2)];
+        loop {
+            let live_0 = walks[0].step(test, nodes, &rays[0], &mut tmax[0], &mut leaf_0);
+            let live_1 = walks[1].step(test, nodes, &rays[1], &mut tmax[1], &mut leaf_1);
+            let live_2 = walks[2].step(test, nodes, &rays[2], &mut tmax[2], &mut leaf_2);
+            let live_3 = walks[3].step(test, nodes, &rays[3], &mut tmax[3], &mut leaf_3);
+            if !(live_0 | live_1 | live_2 | live_3) {
+                break;
             }
         }
     }
