@@ -355,10 +355,13 @@ impl Walk {
         let bits = self.nodes_group.1;
         let bit = 31 - bits.leading_zeros();
         self.nodes_group.1 &= !(1 << bit);
-        if self.nodes_group.1 & 0xff00_0000 != 0 {
-            self.stack[self.depth] = self.nodes_group;
-            self.depth += 1;
+        // Push the group if children remain. Written unconditionally into
+        // the free slot and kept by the count: whether children remain is
+        // a coin toss that a branch mispredicts.
+        if let Some(free) = self.stack.get_mut(self.depth) {
+            *free = self.nodes_group;
         }
+        self.depth += usize::from(self.nodes_group.1 & 0xff00_0000 != 0);
         let slot = (bit - 24) ^ (ray.oct_inv4 & 0xff);
         let index = self.nodes_group.0 + (bits & !(u32::MAX << slot)).count_ones();
         let node = &nodes[index as usize];
