@@ -124,19 +124,31 @@ impl Isa {
     }
 }
 
+/// Runs `$v3` (an x86-64-v3 entry, given the AVX2 token as `$avx2`) where
+/// `$isa` is x86-64-v3 and this CPU runs it, `$baseline` otherwise.
+macro_rules! by_isa {
+    ($isa:expr, |$avx2:ident| $v3:expr, $baseline:expr) => {
+        match $isa {
+            #[cfg(target_arch = "x86_64")]
+            isa @ Isa::X86_64V3 if isa.supported() => match super::bvh::Avx2::detect() {
+                // SAFETY: the CPU has every feature the x86-64-v3 entries
+                // are compiled for (checked by `supported` just above).
+                Some($avx2) => unsafe { $v3 },
+                None => $baseline,
+            },
+            _ => $baseline,
+        }
+    };
+}
+
 /// [`path_trace`] in a chosen instruction set; a set this CPU lacks falls
 /// back to the baseline.
 pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
-    match isa {
-        #[cfg(target_arch = "x86_64")]
-        Isa::X86_64V3 if isa.supported() => match super::bvh::Avx2::detect() {
-            // SAFETY: the CPU has every feature the function is compiled
-            // for (checked by `supported` just above).
-            Some(avx2) => unsafe { path_trace_v3(avx2, kg, x, y, start, end, acc) },
-            None => path_trace_samples(Baseline, kg, x, y, start, end, acc),
-        },
-        _ => path_trace_samples(Baseline, kg, x, y, start, end, acc),
-    }
+    by_isa!(
+        isa,
+        |avx2| path_trace_v3(avx2, kg, x, y, start, end, acc),
+        path_trace_samples(Baseline, kg, x, y, start, end, acc)
+    )
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -158,16 +170,7 @@ fn path_trace_v3(
 /// traced in the chosen instruction set with its node test, as the path
 /// loop traces them; for throughput measurements.
 pub fn count_hits(isa: Isa, kg: &KernelGlobals<'_>, rays: &[(Vec3A, Vec3A)], shadow: Option<f32>) -> usize {
-    match isa {
-        #[cfg(target_arch = "x86_64")]
-        Isa::X86_64V3 if isa.supported() => match super::bvh::Avx2::detect() {
-            // SAFETY: the CPU has every feature the function is compiled
-            // for (checked by `supported` just above).
-            Some(avx2) => unsafe { count_hits_v3(avx2, kg, rays, shadow) },
-            None => count_hits_with(Baseline, kg, rays, shadow),
-        },
-        _ => count_hits_with(Baseline, kg, rays, shadow),
-    }
+    by_isa!(isa, |avx2| count_hits_v3(avx2, kg, rays, shadow), count_hits_with(Baseline, kg, rays, shadow))
 }
 
 #[cfg(target_arch = "x86_64")]
