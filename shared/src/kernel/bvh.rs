@@ -642,8 +642,8 @@ mod tests {
         assert!(nonzero > 1000, "{nonzero} nonzero masks");
     }
 
-    #[test]
-    fn paired_walks_answer_as_single_ones() {
+    /// Walks in turns with `test` against the baseline walked alone.
+    fn check_paired_walks(test: impl NodeTest) {
         let (nodes, tris) = soup();
         let rays = rays(2000);
         let (mut hits, mut blocked) = (0, 0);
@@ -661,12 +661,22 @@ mod tests {
                 );
                 let mut any = false;
                 traverse(Baseline, &nodes, &NodeRay::new(so, sd), &mut { range }, any_leaf(&tris, so, sd, &mut any));
-                assert_eq!(walk_pair(Baseline, &nodes, &tris, o, d, &shadow), (best, any), "rays {o} {d}, {so} {sd}");
+                assert_eq!(walk_pair(test, &nodes, &tris, o, d, &shadow), (best, any), "rays {o} {d}, {so} {sd}");
                 hits += best.is_some() as u32;
                 blocked += any as u32;
             }
         }
         assert!(hits > 300 && blocked > 300, "{hits} hits, {blocked} blocked");
+    }
+
+    #[test]
+    fn paired_walks_answer_as_single_ones() {
+        check_paired_walks(Baseline);
+        #[cfg(target_arch = "x86_64")]
+        match Avx2::detect() {
+            Some(avx2) => check_paired_walks(avx2),
+            None => eprintln!("no AVX2 on this CPU: the AVX2 walks are not checked"),
+        }
     }
 
     #[test]
