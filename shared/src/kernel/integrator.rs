@@ -124,45 +124,48 @@ impl Isa {
     }
 }
 
-/// Runs `$v3` (an x86-64-v3 entry, given the AVX2 token as `$avx2`) where
-/// `$isa` is x86-64-v3 and this CPU runs it, `$baseline` otherwise.
-macro_rules! by_isa {
-    ($isa:expr, |$avx2:ident| $v3:expr, $baseline:expr) => {
+/// Evaluates `$body` with `$test` bound to the node test of `$isa`: the
+/// AVX2 test, inside [`in_v3`], where `$isa` is x86-64-v3 and this CPU runs
+/// it; the baseline test otherwise. `$body` is compiled once per test.
+macro_rules! with_node_test {
+    ($isa:expr, |$test:ident| $body:expr) => {
         match $isa {
             #[cfg(target_arch = "x86_64")]
             isa @ Isa::X86_64V3 if isa.supported() => match super::bvh::Avx2::detect() {
-                // SAFETY: the CPU has every feature the x86-64-v3 entries
-                // are compiled for (checked by `supported` just above).
-                Some($avx2) => unsafe { $v3 },
-                None => $baseline,
+                // SAFETY: the CPU has every feature `in_v3` is compiled for
+                // (checked by `supported` just above).
+                Some(avx2) => unsafe {
+                    in_v3(
+                        avx2,
+                        #[inline(always)]
+                        move |$test| $body,
+                    )
+                },
+                None => {
+                    let $test = Baseline;
+                    $body
+                }
             },
-            _ => $baseline,
+            _ => {
+                let $test = Baseline;
+                $body
+            }
         }
     };
+}
+
+/// The x86-64-v3 entry: `kernel` is inlined here, so everything it inlines
+/// (the whole path loop) is generated with these features.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
+fn in_v3<R>(avx2: super::bvh::Avx2, kernel: impl FnOnce(super::bvh::Avx2) -> R) -> R {
+    kernel(avx2)
 }
 
 /// [`path_trace`] in a chosen instruction set; a set this CPU lacks falls
 /// back to the baseline.
 pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
-    by_isa!(
-        isa,
-        |avx2| path_trace_v3(avx2, kg, x, y, start, end, acc),
-        path_trace_samples(Baseline, kg, x, y, start, end, acc)
-    )
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-fn path_trace_v3(
-    avx2: super::bvh::Avx2,
-    kg: &KernelGlobals<'_>,
-    x: u32,
-    y: u32,
-    start: u32,
-    end: u32,
-    acc: &mut PixelAccum,
-) {
-    path_trace_samples(avx2, kg, x, y, start, end, acc);
+    with_node_test!(isa, |test| path_trace_samples(test, kg, x, y, start, end, acc))
 }
 
 /// How many of `rays` (origin, unit direction) hit a surface: closest-hit
@@ -170,18 +173,7 @@ fn path_trace_v3(
 /// traced in the chosen instruction set with its node test, as the path
 /// loop traces them; for throughput measurements.
 pub fn count_hits(isa: Isa, kg: &KernelGlobals<'_>, rays: &[(Vec3A, Vec3A)], shadow: Option<f32>) -> usize {
-    by_isa!(isa, |avx2| count_hits_v3(avx2, kg, rays, shadow), count_hits_with(Baseline, kg, rays, shadow))
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,bmi1,bmi2,lzcnt,popcnt")]
-fn count_hits_v3(
-    avx2: super::bvh::Avx2,
-    kg: &KernelGlobals<'_>,
-    rays: &[(Vec3A, Vec3A)],
-    shadow: Option<f32>,
-) -> usize {
-    count_hits_with(avx2, kg, rays, shadow)
+    with_node_test!(isa, |test| count_hits_with(test, kg, rays, shadow))
 }
 
 #[inline(always)]
