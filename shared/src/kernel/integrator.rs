@@ -229,12 +229,8 @@ fn sample_radiance(
 ) -> Vec3 {
     let dims = SampleDims::new(kg, index, shifts);
     let mut path = Path::start(kg, &dims, x, y);
-    loop {
-        let (hit, blocked) = path.trace(test, kg);
-        if !path.advance(kg, &dims, hit, blocked) {
-            return path.finish(test, kg);
-        }
-    }
+    path.run_alone(test, kg, &dims);
+    path.finish(test, kg)
 }
 
 /// Radiance of samples `index` and `index + 1` of pixel (x, y): the two
@@ -263,13 +259,11 @@ fn sample_pair(
         live_a = a.advance(kg, &dims_a, hit_a, blocked_a);
         live_b = b.advance(kg, &dims_b, hit_b, blocked_b);
     }
-    while live_a {
-        let (hit, blocked) = a.trace(test, kg);
-        live_a = a.advance(kg, &dims_a, hit, blocked);
+    if live_a {
+        a.run_alone(test, kg, &dims_a);
     }
-    while live_b {
-        let (hit, blocked) = b.trace(test, kg);
-        live_b = b.advance(kg, &dims_b, hit, blocked);
+    if live_b {
+        b.run_alone(test, kg, &dims_b);
     }
     (a.finish(test, kg), b.finish(test, kg))
 }
@@ -329,6 +323,17 @@ impl Path {
         match &self.pending {
             None => (intersect_closest_with(test, kg, self.o, self.d, f32::INFINITY), false),
             Some((shadow, _)) => trace_pair(test, kg, self.o, self.d, shadow),
+        }
+    }
+
+    /// Trace and advance the path until it ends.
+    #[inline(always)]
+    fn run_alone(&mut self, test: impl NodeTest, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>) {
+        loop {
+            let (hit, blocked) = self.trace(test, kg);
+            if !self.advance(kg, dims, hit, blocked) {
+                return;
+            }
         }
     }
 
