@@ -136,6 +136,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     stats.triangles = tris.len();
 
     // The BVH fixes the triangle order: every per-triangle array follows it.
+    let mut ordered = Vec::new();
     if !bvh_tris.is_empty() {
         let bvh_start = Instant::now();
         let mut core = Duration::ZERO;
@@ -148,7 +149,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
                 tris.len()
             )));
         }
-        kd.triangles = cw.primitive_indices.iter().map(|&i| tris[i as usize]).collect();
+        ordered = cw.primitive_indices.iter().map(|&i| tris[i as usize]).collect();
         kd.tri_verts = cw.primitive_indices.iter().map(|&i| verts[i as usize]).collect();
         kd.prim_order = cw.primitive_indices;
         kd.bvh_nodes = cw.nodes;
@@ -159,7 +160,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     // Lights: emissive triangles and the environment, picked by power.
     let mut weights = Vec::new();
     kd.tri_lights = Vec::new();
-    for (i, (t, tv)) in kd.triangles.iter().zip(&kd.tri_verts).enumerate() {
+    for (i, (t, tv)) in ordered.iter().zip(&kd.tri_verts).enumerate() {
         let m = &kd.materials[tv.material as usize];
         let mut e = luminance(Vec3::from_slice(&m.emission[..3]));
         if m.emission_texture != NONE {
@@ -170,7 +171,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         let power = std::f32::consts::PI * area * e * sides;
         if power > 0.0 && power.is_finite() {
             if kd.tri_lights.is_empty() {
-                kd.tri_lights = vec![NONE; kd.triangles.len()];
+                kd.tri_lights = vec![NONE; ordered.len()];
             }
             kd.tri_lights[i] = kd.lights.len() as u32;
             kd.lights.push(KLight { kind: light_kind::TRIANGLE, index: i as u32, ..Default::default() });
@@ -178,7 +179,9 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         }
     }
     stats.emissive_triangles = kd.lights.len();
-    let radius = scene_radius(&kd);
+    let radius = scene_radius(&ordered);
+    kd.triangle_blocks = KTriangleBlock::pack(&ordered);
+    drop(ordered);
     let env_power = build_environment(scene, &mut kd, &texture_average, radius)?;
     if env_power > 0.0 {
         kd.environment[0].light = kd.lights.len() as u32;
@@ -400,10 +403,10 @@ fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildE
 }
 
 /// Radius of a sphere around the geometry, for the environment's power.
-fn scene_radius(kd: &KernelData) -> f32 {
+fn scene_radius(tris: &[KTriangle]) -> f32 {
     let mut lo = Vec3::splat(f32::INFINITY);
     let mut hi = Vec3::splat(f32::NEG_INFINITY);
-    for t in &kd.triangles {
+    for t in tris {
         let v0 = Vec3::from_slice(&t.v0[..3]);
         for p in [v0, v0 + Vec3::from_slice(&t.e1[..3]), v0 + Vec3::from_slice(&t.e2[..3])] {
             lo = lo.min(p);

@@ -887,7 +887,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn scene_bounds(kg: &KernelGlobals<'_>) -> (Vec3A, Vec3A) {
     let mut lo = Vec3A::splat(f32::INFINITY);
     let mut hi = Vec3A::splat(f32::NEG_INFINITY);
-    for t in kg.triangles {
+    for t in (0..kg.triangle_count()).map(|i| kg.triangle(i)) {
         let v = Vec3A::from_slice(&t.v0[..3]);
         lo = lo.min(v);
         hi = hi.max(v);

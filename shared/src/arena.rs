@@ -26,7 +26,7 @@ use crate::sobol;
 use thiserror::Error;
 
 pub const MAGIC: [u8; 8] = *b"PHITRACE";
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 /// Every section starts on a cache line.
 pub const SECTION_ALIGN: usize = 64;
 pub const PREAMBLE_LEN: usize = 32;
@@ -348,11 +348,14 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
         return Err(invalid(S::SobolPoints, i, "point differs from what the direction numbers give"));
     }
 
-    // Triangles and their per-vertex data.
-    let tris = kg.triangles.len();
-    for (id, n) in [(S::TriVerts, kg.tri_verts.len()), (S::PrimOrder, kg.prim_order.len())] {
-        if n != tris {
-            return Err(ArenaError::WrongCount { section: id, found: n, expected: tris });
+    // Triangles (as many as `tri_verts` entries) and their per-vertex data.
+    let tris = kg.triangle_count();
+    for (id, n, expected) in [
+        (S::TriangleBlocks, kg.triangle_blocks.len(), tris.div_ceil(BLOCK_LANES)),
+        (S::PrimOrder, kg.prim_order.len(), tris),
+    ] {
+        if n != expected {
+            return Err(ArenaError::WrongCount { section: id, found: n, expected });
         }
     }
     if kg.uvs.len() != kg.normals.len() {
@@ -632,13 +635,15 @@ mod tests {
             .collect();
         let cw = build_cwbvh_from_tris(&tris, BvhBuildParams::medium_build(), &mut Default::default());
         let mut kd = KernelData::default();
+        let mut ordered = Vec::new();
         for &orig in &cw.primitive_indices {
             let t = idx[orig as usize];
             let p = |i: usize| glam::Vec3::from_array(positions[t[i] as usize]);
             let w = |v: glam::Vec3| v.extend(0.0).to_array();
-            kd.triangles.push(KTriangle { v0: w(p(0)), e1: w(p(1) - p(0)), e2: w(p(2) - p(0)) });
+            ordered.push(KTriangle { v0: w(p(0)), e1: w(p(1) - p(0)), e2: w(p(2) - p(0)) });
             kd.tri_verts.push(KTriVerts { v: t, material: (orig >= 2) as u32 });
         }
+        kd.triangle_blocks = KTriangleBlock::pack(&ordered);
         kd.prim_order = cw.primitive_indices.clone();
         kd.bvh_nodes = cw.nodes;
         kd.normals = vec![[0.0, 1.0, 0.0]; 8];
@@ -902,6 +907,15 @@ mod tests {
                 kd.normals.pop();
             }),
             ArenaError::WrongCount { section: S::Uvs, .. }
+        ));
+        // One triangle block per eight triangles, no more, no fewer.
+        assert!(matches!(
+            refuse(|kd| kd.triangle_blocks.push(KTriangleBlock::default())),
+            ArenaError::WrongCount { section: S::TriangleBlocks, found: 2, expected: 1 }
+        ));
+        assert!(matches!(
+            refuse(|kd| kd.triangle_blocks.clear()),
+            ArenaError::WrongCount { section: S::TriangleBlocks, found: 0, expected: 1 }
         ));
         assert!(matches!(
             refuse(|kd| {

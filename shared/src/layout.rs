@@ -73,6 +73,48 @@ pub struct KTriangle {
     pub e2: [f32; 4],
 }
 
+/// Intersection geometry of eight consecutive triangles (BVH order): lane
+/// `i` of block `b` is triangle `8 b + i`, one array of eight per
+/// coordinate (`v0[0]` holds the x of the eight first vertices), so that
+/// the kernel tests the triangles of a leaf with one vector per quantity.
+/// Lanes past the last triangle are zero and never referenced.
+#[repr(C, align(32))]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct KTriangleBlock {
+    pub v0: [[f32; 8]; 3],
+    pub e1: [[f32; 8]; 3],
+    pub e2: [[f32; 8]; 3],
+}
+
+/// Triangles per [`KTriangleBlock`].
+pub const BLOCK_LANES: usize = 8;
+
+impl KTriangleBlock {
+    /// The triangle in `lane`.
+    #[inline(always)]
+    pub fn lane(&self, lane: usize) -> KTriangle {
+        let get = |c: &[[f32; 8]; 3]| [c[0][lane], c[1][lane], c[2][lane], 0.0];
+        KTriangle { v0: get(&self.v0), e1: get(&self.e1), e2: get(&self.e2) }
+    }
+
+    fn set_lane(&mut self, lane: usize, t: &KTriangle) {
+        for axis in 0..3 {
+            self.v0[axis][lane] = t.v0[axis];
+            self.e1[axis][lane] = t.e1[axis];
+            self.e2[axis][lane] = t.e2[axis];
+        }
+    }
+
+    /// `tris` packed into blocks, the last one padded with zero lanes.
+    pub fn pack(tris: &[KTriangle]) -> Vec<KTriangleBlock> {
+        let mut blocks = vec![KTriangleBlock::default(); tris.len().div_ceil(BLOCK_LANES)];
+        for (i, t) in tris.iter().enumerate() {
+            blocks[i / BLOCK_LANES].set_lane(i % BLOCK_LANES, t);
+        }
+        blocks
+    }
+}
+
 /// Triangle shading data: vertex indices (into `normals` and `uvs`) and material.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
@@ -172,7 +214,7 @@ pub mod light_kind {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct KLight {
     pub kind: u32,
-    /// `TRIANGLE`: index into `triangles`; every other kind: 0.
+    /// `TRIANGLE`: triangle index (BVH order); every other kind: 0.
     pub index: u32,
     /// Probability of picking this light (the width of its `light_cdf` bin).
     pub pmf: f32,
@@ -216,6 +258,7 @@ const _: () = {
     assert!(core::mem::size_of::<KCamera>() == 96);
     assert!(core::mem::size_of::<KIntegrator>() == 32);
     assert!(core::mem::size_of::<KTriangle>() == 48);
+    assert!(core::mem::size_of::<KTriangleBlock>() == 288);
     assert!(core::mem::size_of::<KTriVerts>() == 16);
     assert!(core::mem::size_of::<KMaterial>() == 64);
     assert!(core::mem::size_of::<KTexture>() == 32);
@@ -313,8 +356,8 @@ sections! {
     BvhNodes = 2, bvh_nodes: CwBvhNode;
     /// For each triangle slot (BVH order), the triangle's index in the imported scene.
     PrimOrder = 3, prim_order: u32;
-    /// Intersection geometry per triangle.
-    Triangles = 4, triangles: KTriangle;
+    /// Intersection geometry, eight triangles per block.
+    TriangleBlocks = 4, triangle_blocks: KTriangleBlock;
     /// Shading indices and material per triangle.
     TriVerts = 5, tri_verts: KTriVerts;
     /// Per-vertex unit shading normals.
@@ -343,6 +386,20 @@ sections! {
     /// The first `sobol_points` Sobol points of every dimension, point-major
     /// (a cache of what the directions give, checked on decode).
     SobolPoints = 19, sobol_points: u32;
+}
+
+impl KernelGlobals<'_> {
+    /// The number of triangles (slots in BVH order).
+    #[inline]
+    pub fn triangle_count(&self) -> usize {
+        self.tri_verts.len()
+    }
+
+    /// The intersection geometry of triangle `prim` (BVH order).
+    #[inline(always)]
+    pub fn triangle(&self, prim: usize) -> KTriangle {
+        self.triangle_blocks[prim / BLOCK_LANES].lane(prim % BLOCK_LANES)
+    }
 }
 
 /// A hash of the layout (section list, element sizes and alignments), stored

@@ -17,11 +17,16 @@
 //!   so that two independent rays can be walked in turns (`trace_pair`).
 //!
 //! Triangles are stored in BVH primitive order, so a leaf's primitive id is
-//! the triangle index. Arena validation bounds the tree depth by
-//! [`MAX_BVH_DEPTH`], the size of the traversal stack.
+//! the triangle index, eight to a [`KTriangleBlock`]. The triangles a node's
+//! hit leaves hold (up to 24 from the node's first one) are tested a block
+//! at a time: with AVX2 all eight lanes in one go, the hit bits masked by
+//! the leaves' and the nearest picked by a minimum across lanes (no branch
+//! per triangle, the branch predictor's worst case in the kernel); the
+//! baseline tests the lanes one by one. Arena validation bounds the tree
+//! depth by [`MAX_BVH_DEPTH`], the size of the traversal stack.
 
 use crate::arena::MAX_BVH_DEPTH;
-use crate::layout::{CwBvhNode, KTriangle, KernelGlobals};
+use crate::layout::{CwBvhNode, KTriangle, KTriangleBlock, KernelGlobals, BLOCK_LANES};
 use glam::{Vec3A, Vec4};
 
 /// A ray-triangle intersection: distance and barycentrics of v1 and v2.
@@ -212,11 +217,28 @@ fn hit_mask(node: &CwBvhNode, ray: &NodeRay, mut slots: u32) -> u32 {
     mask
 }
 
-/// How a node is tested: the child slots the ray meets, turned into
-/// traversal bits ([`hit_mask`]). Every implementation gives the same bits;
-/// the kernel is instantiated once per implementation.
-pub(crate) trait NodeTest: Copy {
+/// How a ray is tested against a node (the child slots it meets, turned
+/// into traversal bits, [`hit_mask`]) and against the triangles of a block.
+/// Every implementation gives the same answers and bits; the kernel is
+/// instantiated once per implementation.
+pub(crate) trait RayTests: Copy {
     fn node_mask(self, node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32;
+
+    /// The nearest of the triangles in `lanes` (bits) of `block` that
+    /// o + t d hits for t in (0, tmax): (lane, t, u, v), the lowest lane
+    /// among equal distances, as testing the lanes in order and shrinking
+    /// `tmax` at each hit would find.
+    fn closest_in_block(
+        self,
+        block: &KTriangleBlock,
+        o: Vec3A,
+        d: Vec3A,
+        lanes: u32,
+        tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)>;
+
+    /// Whether o + t d hits any triangle in `lanes` of `block` for t in (0, tmax).
+    fn any_in_block(self, block: &KTriangleBlock, o: Vec3A, d: Vec3A, lanes: u32, tmax: f32) -> bool;
 }
 
 /// The baseline node test: SSE2 on x86_64 (four children per vector),
@@ -224,17 +246,52 @@ pub(crate) trait NodeTest: Copy {
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Baseline;
 
-impl NodeTest for Baseline {
+impl RayTests for Baseline {
     #[inline(always)]
     fn node_mask(self, node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
         hit_mask(node, ray, child_hit_slots(node, ray, tmax))
     }
+
+    /// One lane at a time, in order ([`intersect_triangle`]).
+    #[inline(always)]
+    fn closest_in_block(
+        self,
+        block: &KTriangleBlock,
+        o: Vec3A,
+        d: Vec3A,
+        mut lanes: u32,
+        mut tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        let mut best = None;
+        while lanes != 0 {
+            let lane = lanes.trailing_zeros();
+            lanes &= lanes - 1;
+            if let Some((t, u, v)) = intersect_triangle(&block.lane(lane as usize), o, d, tmax) {
+                tmax = t;
+                best = Some((lane, t, u, v));
+            }
+        }
+        best
+    }
+
+    #[inline(always)]
+    fn any_in_block(self, block: &KTriangleBlock, o: Vec3A, d: Vec3A, mut lanes: u32, tmax: f32) -> bool {
+        while lanes != 0 {
+            let lane = lanes.trailing_zeros();
+            lanes &= lanes - 1;
+            if intersect_triangle(&block.lane(lane as usize), o, d, tmax).is_some() {
+                return true;
+            }
+        }
+        false
+    }
 }
 
-/// The AVX2 node test: all eight children in one vector, and the traversal
-/// bits built in the vector too (a variable shift per child and an OR
-/// across lanes instead of a loop over the hit children). A value of this
-/// type exists only on a CPU with AVX2 ([`Avx2::detect`]).
+/// The AVX2 tests: all eight children of a node in one vector, and the
+/// traversal bits built in the vector too (a variable shift per child and
+/// an OR across lanes instead of a loop over the hit children); all eight
+/// triangles of a block at once. A value of this type exists only on a CPU
+/// with AVX2 ([`Avx2::detect`]).
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Avx2(());
@@ -248,13 +305,114 @@ impl Avx2 {
 }
 
 #[cfg(target_arch = "x86_64")]
-impl NodeTest for Avx2 {
+impl RayTests for Avx2 {
     #[inline(always)]
     fn node_mask(self, node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
         // SAFETY: an `Avx2` value is only made by `Avx2::detect`, after the
         // CPU reported AVX2, the one feature the function needs.
         unsafe { node_mask_avx2(node, ray, tmax) }
     }
+
+    #[inline(always)]
+    fn closest_in_block(
+        self,
+        block: &KTriangleBlock,
+        o: Vec3A,
+        d: Vec3A,
+        lanes: u32,
+        tmax: f32,
+    ) -> Option<(u32, f32, f32, f32)> {
+        // SAFETY: as above, the CPU has AVX2.
+        unsafe { closest_in_block_avx2(block, o, d, lanes, tmax) }
+    }
+
+    #[inline(always)]
+    fn any_in_block(self, block: &KTriangleBlock, o: Vec3A, d: Vec3A, lanes: u32, tmax: f32) -> bool {
+        // SAFETY: as above, the CPU has AVX2.
+        unsafe { block_hits_avx2(block, o, d, tmax).3 & lanes != 0 }
+    }
+}
+
+/// [`intersect_triangle`] for the eight triangles of `block`: t, u, v and
+/// the hit bits. The same operations per lane in the same order as glam's
+/// SSE2 cross and dot products there (no fused multiply-add), so the same
+/// values and bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn block_hits_avx2(
+    block: &KTriangleBlock,
+    o: Vec3A,
+    d: Vec3A,
+    tmax: f32,
+) -> (core::arch::x86_64::__m256, core::arch::x86_64::__m256, core::arch::x86_64::__m256, u32) {
+    use core::arch::x86_64::*;
+    type V = [__m256; 3];
+    let load = |c: &[[f32; 8]; 3]| -> V { c.map(bytemuck::cast::<[f32; 8], __m256>) };
+    let splat = |v: Vec3A| -> V { [_mm256_set1_ps(v.x), _mm256_set1_ps(v.y), _mm256_set1_ps(v.z)] };
+    let mul = |a, b| _mm256_mul_ps(a, b);
+    let sub = |a, b| _mm256_sub_ps(a, b);
+    let add = |a, b| _mm256_add_ps(a, b);
+    // glam: x = a.y b.z - a.z b.y (and so on), a . b = (x x' + y y') + z z'.
+    let cross = |a: V, b: V| -> V {
+        [
+            sub(mul(a[1], b[2]), mul(a[2], b[1])),
+            sub(mul(a[2], b[0]), mul(a[0], b[2])),
+            sub(mul(a[0], b[1]), mul(a[1], b[0])),
+        ]
+    };
+    let dot = |a: V, b: V| add(add(mul(a[0], b[0]), mul(a[1], b[1])), mul(a[2], b[2]));
+    let (v0, e1, e2) = (load(&block.v0), load(&block.e1), load(&block.e2));
+    let (o, d) = (splat(o), splat(d));
+    let p = cross(d, e2);
+    let det = dot(e1, p);
+    let inv = _mm256_div_ps(_mm256_set1_ps(1.0), det);
+    let s = [sub(o[0], v0[0]), sub(o[1], v0[1]), sub(o[2], v0[2])];
+    let u = mul(dot(s, p), inv);
+    let q = cross(s, e1);
+    let v = mul(dot(d, q), inv);
+    let t = mul(dot(e2, q), inv);
+    let abs_det = _mm256_andnot_ps(_mm256_set1_ps(-0.0), det);
+    let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
+    let and = |a, b| _mm256_and_ps(a, b);
+    let det_ok = _mm256_cmp_ps::<_CMP_GE_OQ>(abs_det, _mm256_set1_ps(1e-20));
+    let u_ok = and(_mm256_cmp_ps::<_CMP_GE_OQ>(u, zero), _mm256_cmp_ps::<_CMP_LE_OQ>(u, one));
+    let v_ok = and(_mm256_cmp_ps::<_CMP_GE_OQ>(v, zero), _mm256_cmp_ps::<_CMP_LE_OQ>(add(u, v), one));
+    let t_ok = and(_mm256_cmp_ps::<_CMP_GT_OQ>(t, zero), _mm256_cmp_ps::<_CMP_LT_OQ>(t, _mm256_set1_ps(tmax)));
+    let inside = and(and(det_ok, u_ok), and(v_ok, t_ok));
+    (t, u, v, _mm256_movemask_ps(inside) as u32)
+}
+
+/// [`RayTests::closest_in_block`] with AVX2: the eight tests at once, then
+/// the nearest hit among `lanes` by a minimum across lanes; the lowest
+/// lane among equal distances, as the lane-by-lane loop keeps.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn closest_in_block_avx2(
+    block: &KTriangleBlock,
+    o: Vec3A,
+    d: Vec3A,
+    lanes: u32,
+    tmax: f32,
+) -> Option<(u32, f32, f32, f32)> {
+    use core::arch::x86_64::*;
+    let (t, u, v, hits) = block_hits_avx2(block, o, d, tmax);
+    let hits = hits & lanes;
+    if hits == 0 {
+        return None;
+    }
+    let lane_bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+    let in_hits = _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(hits as i32), lane_bits), lane_bits);
+    let t_hits = _mm256_blendv_ps(_mm256_set1_ps(f32::INFINITY), t, _mm256_castsi256_ps(in_hits));
+    let m = _mm256_min_ps(t_hits, _mm256_permute2f128_ps::<1>(t_hits, t_hits));
+    let m = _mm256_min_ps(m, _mm256_permute_ps::<0b01_00_11_10>(m));
+    let m = _mm256_min_ps(m, _mm256_permute_ps::<0b10_11_00_01>(m));
+    let nearest = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(t_hits, m)) as u32 & hits;
+    let lane = nearest.trailing_zeros();
+    let index = _mm256_set1_epi32(lane as i32);
+    let pick = |x: __m256| _mm256_cvtss_f32(_mm256_permutevar8x32_ps(x, index));
+    Some((lane, pick(t), pick(u), pick(v)))
 }
 
 /// [`hit_mask`] of [`child_hit_slots`] with eight lanes: the same
@@ -322,25 +480,25 @@ impl Walk {
     }
 
     /// Test the triangles of the leaves reached so far (calling
-    /// `leaf(prim, tmax)`, which may shrink `tmax`), then the nearest node
-    /// left. Returns false when the walk is over: nothing left, or `leaf`
+    /// `leaf(first, bits, tmax)`, which may shrink `tmax`), then the
+    /// nearest node left. Returns false when the walk is over: nothing left, or `leaf`
     /// returned true (an any-hit query is answered). A walk that is over
     /// stays over, so walks taken in turns need no flags of their own.
     #[inline(always)]
     fn step(
         &mut self,
-        test: impl NodeTest,
+        test: impl RayTests,
         nodes: &[CwBvhNode],
         ray: &NodeRay,
         tmax: &mut f32,
-        leaf: &mut impl FnMut(u32, &mut f32) -> bool,
+        leaf: &mut impl FnMut(u32, u32, &mut f32) -> bool,
     ) -> bool {
-        while self.tris_group.1 != 0 {
-            let bit = self.tris_group.1.trailing_zeros();
-            self.tris_group.1 &= self.tris_group.1 - 1;
-            if leaf(self.tris_group.0 + bit, tmax) {
+        let (first, bits) = self.tris_group;
+        if bits != 0 {
+            self.tris_group.1 = 0;
+            if leaf(first, bits, tmax) {
                 // Answered: nothing is left, so later steps do nothing.
-                (self.tris_group.1, self.nodes_group.1, self.depth) = (0, 0, 0);
+                (self.nodes_group.1, self.depth) = (0, 0);
                 return false;
             }
         }
@@ -372,48 +530,74 @@ impl Walk {
     }
 }
 
-/// Walk the BVH for `ray`, calling `leaf(prim, tmax)` for every triangle in
-/// a leaf the ray reaches within `tmax` (which `leaf` may shrink); stops
-/// early when `leaf` returns true.
+/// Walk the BVH for `ray`, calling `leaf(first, bits, tmax)` for the
+/// triangles (bits over `first..first + 24`) of the leaves of each node the
+/// ray reaches within `tmax` (which `leaf` may shrink); stops early when
+/// `leaf` returns true.
 #[inline(always)]
 fn traverse(
-    test: impl NodeTest,
+    test: impl RayTests,
     nodes: &[CwBvhNode],
     ray: &NodeRay,
     tmax: &mut f32,
-    mut leaf: impl FnMut(u32, &mut f32) -> bool,
+    mut leaf: impl FnMut(u32, u32, &mut f32) -> bool,
 ) {
     let mut walk = Walk::new(nodes);
     while walk.step(test, nodes, ray, tmax, &mut leaf) {}
 }
 
+/// Calls `f(block, lanes)` for each triangle block that holds triangles of
+/// a group (bits over `first..first + 24`), in order, until `f` returns
+/// true; returns whether it did.
+#[inline(always)]
+fn for_each_block(first: u32, bits: u32, mut f: impl FnMut(usize, u32) -> bool) -> bool {
+    const LANES: u32 = BLOCK_LANES as u32;
+    let mut rest = u64::from(bits) << (first % LANES);
+    let mut block = (first / LANES) as usize;
+    while rest != 0 {
+        let skip = rest.trailing_zeros() / LANES;
+        block += skip as usize;
+        rest >>= skip * LANES;
+        if f(block, (rest & 0xff) as u32) {
+            return true;
+        }
+        rest >>= LANES;
+        block += 1;
+    }
+    false
+}
+
 /// The closest-hit leaf test: keeps the nearest hit in `best`.
 #[inline(always)]
 fn closest_leaf<'a>(
-    tris: &'a [KTriangle],
+    test: impl RayTests + 'a,
+    blocks: &'a [KTriangleBlock],
     o: Vec3A,
     d: Vec3A,
     best: &'a mut Option<Hit>,
-) -> impl FnMut(u32, &mut f32) -> bool + 'a {
-    move |prim, tmax| {
-        if let Some((t, u, v)) = intersect_triangle(&tris[prim as usize], o, d, *tmax) {
-            *tmax = t;
-            *best = Some(Hit { t, prim, u, v });
-        }
-        false
+) -> impl FnMut(u32, u32, &mut f32) -> bool + 'a {
+    move |first, bits, tmax| {
+        for_each_block(first, bits, |block, lanes| {
+            if let Some((lane, t, u, v)) = test.closest_in_block(&blocks[block], o, d, lanes, *tmax) {
+                *tmax = t;
+                *best = Some(Hit { t, prim: (block * BLOCK_LANES) as u32 + lane, u, v });
+            }
+            false
+        })
     }
 }
 
 /// The any-hit leaf test: stops at the first hit and records it in `hit`.
 #[inline(always)]
 fn any_leaf<'a>(
-    tris: &'a [KTriangle],
+    test: impl RayTests + 'a,
+    blocks: &'a [KTriangleBlock],
     o: Vec3A,
     d: Vec3A,
     hit: &'a mut bool,
-) -> impl FnMut(u32, &mut f32) -> bool + 'a {
-    move |prim, tmax| {
-        *hit = intersect_triangle(&tris[prim as usize], o, d, *tmax).is_some();
+) -> impl FnMut(u32, u32, &mut f32) -> bool + 'a {
+    move |first, bits, tmax| {
+        *hit = for_each_block(first, bits, |block, lanes| test.any_in_block(&blocks[block], o, d, lanes, *tmax));
         *hit
     }
 }
@@ -433,7 +617,7 @@ pub fn occluded(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
 /// [`intersect_closest`] with a chosen node test.
 #[inline(always)]
 pub(crate) fn intersect_closest_with(
-    test: impl NodeTest,
+    test: impl RayTests,
     kg: &KernelGlobals<'_>,
     o: Vec3A,
     d: Vec3A,
@@ -441,16 +625,22 @@ pub(crate) fn intersect_closest_with(
 ) -> Option<Hit> {
     let mut best = None;
     let mut t_best = tmax;
-    traverse(test, kg.bvh_nodes, &NodeRay::new(o, d), &mut t_best, closest_leaf(kg.triangles, o, d, &mut best));
+    traverse(
+        test,
+        kg.bvh_nodes,
+        &NodeRay::new(o, d),
+        &mut t_best,
+        closest_leaf(test, kg.triangle_blocks, o, d, &mut best),
+    );
     best
 }
 
 /// [`occluded`] with a chosen node test.
 #[inline(always)]
-pub(crate) fn occluded_with(test: impl NodeTest, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
+pub(crate) fn occluded_with(test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
     let mut hit = false;
     let mut t_max = tmax;
-    traverse(test, kg.bvh_nodes, &NodeRay::new(o, d), &mut t_max, any_leaf(kg.triangles, o, d, &mut hit));
+    traverse(test, kg.bvh_nodes, &NodeRay::new(o, d), &mut t_max, any_leaf(test, kg.triangle_blocks, o, d, &mut hit));
     hit
 }
 
@@ -469,20 +659,20 @@ pub(crate) struct ShadowQuery {
 /// answers are exactly those of the two calls.
 #[inline(always)]
 pub(crate) fn trace_pair(
-    test: impl NodeTest,
+    test: impl RayTests,
     kg: &KernelGlobals<'_>,
     o: Vec3A,
     d: Vec3A,
     shadow: &ShadowQuery,
 ) -> (Option<Hit>, bool) {
-    walk_pair(test, kg.bvh_nodes, kg.triangles, o, d, shadow)
+    walk_pair(test, kg.bvh_nodes, kg.triangle_blocks, o, d, shadow)
 }
 
 #[inline(always)]
 fn walk_pair(
-    test: impl NodeTest,
+    test: impl RayTests,
     nodes: &[CwBvhNode],
-    tris: &[KTriangle],
+    tris: &[KTriangleBlock],
     o: Vec3A,
     d: Vec3A,
     shadow: &ShadowQuery,
@@ -491,8 +681,8 @@ fn walk_pair(
     let (mut best, mut blocked) = (None, false);
     let (mut t_a, mut t_b) = (f32::INFINITY, shadow.tmax);
     {
-        let mut leaf_a = closest_leaf(tris, o, d, &mut best);
-        let mut leaf_b = any_leaf(tris, shadow.origin, shadow.dir, &mut blocked);
+        let mut leaf_a = closest_leaf(test, tris, o, d, &mut best);
+        let mut leaf_b = any_leaf(test, tris, shadow.origin, shadow.dir, &mut blocked);
         let (mut walk_a, mut walk_b) = (Walk::new(nodes), Walk::new(nodes));
         loop {
             let live_a = walk_a.step(test, nodes, &ray_a, &mut t_a, &mut leaf_a);
@@ -514,12 +704,12 @@ pub(crate) type RayAndShadow<'a> = (Vec3A, Vec3A, Option<&'a ShadowQuery>);
 /// of [`intersect_closest_with`] and [`occluded_with`] for each ray.
 #[inline(always)]
 pub(crate) fn trace_two(
-    test: impl NodeTest,
+    test: impl RayTests,
     kg: &KernelGlobals<'_>,
     a: RayAndShadow<'_>,
     b: RayAndShadow<'_>,
 ) -> ((Option<Hit>, bool), (Option<Hit>, bool)) {
-    let (nodes, tris) = (kg.bvh_nodes, kg.triangles);
+    let (nodes, tris) = (kg.bvh_nodes, kg.triangle_blocks);
     // A missing shadow ray is a walk that is over before it starts.
     let none = ShadowQuery { origin: a.0, dir: a.1, tmax: 0.0 };
     let (sa, sb) = (a.2.unwrap_or(&none), b.2.unwrap_or(&none));
@@ -532,10 +722,10 @@ pub(crate) fn trace_two(
     let mut tmax = [f32::INFINITY, f32::INFINITY, sa.tmax, sb.tmax];
     let (mut best_a, mut best_b, mut blocked_a, mut blocked_b) = (None, None, false, false);
     {
-        let mut leaf_0 = closest_leaf(tris, a.0, a.1, &mut best_a);
-        let mut leaf_1 = closest_leaf(tris, b.0, b.1, &mut best_b);
-        let mut leaf_2 = any_leaf(tris, sa.origin, sa.dir, &mut blocked_a);
-        let mut leaf_3 = any_leaf(tris, sb.origin, sb.dir, &mut blocked_b);
+        let mut leaf_0 = closest_leaf(test, tris, a.0, a.1, &mut best_a);
+        let mut leaf_1 = closest_leaf(test, tris, b.0, b.1, &mut best_b);
+        let mut leaf_2 = any_leaf(test, tris, sa.origin, sa.dir, &mut blocked_a);
+        let mut leaf_3 = any_leaf(test, tris, sb.origin, sb.dir, &mut blocked_b);
         let shadow_walk = |shadow: Option<&ShadowQuery>| Walk::new(if shadow.is_some() { nodes } else { &[] });
         let mut walks = [Walk::new(nodes), Walk::new(nodes), shadow_walk(a.2), shadow_walk(b.2)];
         loop {
@@ -587,6 +777,49 @@ mod tests {
             })
             .collect();
         (cw.nodes, ktris)
+    }
+
+    /// The closest-hit leaf test one triangle at a time, in order: the
+    /// definition that the block tests must match.
+    fn reference_closest<'a>(
+        tris: &'a [KTriangle],
+        o: Vec3A,
+        d: Vec3A,
+        best: &'a mut Option<Hit>,
+    ) -> impl FnMut(u32, u32, &mut f32) -> bool + 'a {
+        move |first, mut bits, tmax| {
+            while bits != 0 {
+                let prim = first + bits.trailing_zeros();
+                bits &= bits - 1;
+                if let Some((t, u, v)) = intersect_triangle(&tris[prim as usize], o, d, *tmax) {
+                    *tmax = t;
+                    *best = Some(Hit { t, prim, u, v });
+                }
+            }
+            false
+        }
+    }
+
+    /// The any-hit leaf test one triangle at a time; counts the tests.
+    fn reference_any<'a>(
+        tris: &'a [KTriangle],
+        o: Vec3A,
+        d: Vec3A,
+        hit: &'a mut bool,
+        tests: &'a mut usize,
+    ) -> impl FnMut(u32, u32, &mut f32) -> bool + 'a {
+        move |first, mut bits, tmax| {
+            while bits != 0 {
+                let prim = first + bits.trailing_zeros();
+                bits &= bits - 1;
+                *tests += 1;
+                if intersect_triangle(&tris[prim as usize], o, d, *tmax).is_some() {
+                    *hit = true;
+                    return true;
+                }
+            }
+            false
+        }
     }
 
     fn rays(n: usize) -> Vec<(Vec3A, Vec3A)> {
@@ -642,9 +875,54 @@ mod tests {
         assert!(nonzero > 1000, "{nonzero} nonzero masks");
     }
 
-    /// Walks in turns with `test` against the baseline walked alone.
-    fn check_paired_walks(test: impl NodeTest) {
+    /// Both block tests against the lane-by-lane definition, on every block
+    /// of the soup, for several lane sets and ranges, and on a block whose
+    /// lanes hold copies of one triangle (equal distances: the lowest lane).
+    fn check_block_tests(test: impl RayTests) {
+        let (_, mut tris) = soup();
+        let copy = KTriangle { v0: [0.0, 0.0, 0.5, 0.0], e1: [1.0, 0.0, 0.0, 0.0], e2: [0.0, 1.0, 0.0, 0.0] };
+        tris.truncate(tris.len() / 8 * 8);
+        tris.extend([copy; 8]);
+        let blocks = KTriangleBlock::pack(&tris);
+        let mut hits = [0u32; 8];
+        for (o, d) in rays(200).into_iter().chain([(Vec3A::new(0.2, 0.2, -1.0), Vec3A::Z)]) {
+            for (b, block) in blocks.iter().enumerate() {
+                for lanes in [0xff, 0x5a, 0xa5, 0x0f, 0xf0, 0x3c, 0x01, 0x80, 0x00] {
+                    for tmax in [f32::INFINITY, 0.8, 1e-3] {
+                        let mut want = None;
+                        reference_closest(&tris, o, d, &mut want)((b * 8) as u32, lanes, &mut { tmax });
+                        let want = want.map(|h| (h.prim - (b * 8) as u32, h.t, h.u, h.v));
+                        assert_eq!(test.closest_in_block(block, o, d, lanes, tmax), want, "block {b} lanes {lanes:#x}");
+                        assert_eq!(test.any_in_block(block, o, d, lanes, tmax), want.is_some());
+                        if let Some((lane, ..)) = want {
+                            hits[lane as usize] += 1;
+                        }
+                    }
+                }
+            }
+        }
+        // Every lane wins sometimes; the copies resolve to their lowest lane.
+        assert!(hits.iter().all(|&n| n >= 5) && hits.iter().sum::<u32>() > 300, "hits per lane {hits:?}");
+        let o = Vec3A::new(0.2, 0.2, -1.0);
+        let last = blocks.last().unwrap();
+        assert_eq!(test.closest_in_block(last, o, Vec3A::Z, 0xf6, f32::INFINITY).map(|h| h.0), Some(1));
+    }
+
+    #[test]
+    fn block_tests_answer_as_lane_by_lane() {
+        check_block_tests(Baseline);
+        #[cfg(target_arch = "x86_64")]
+        match Avx2::detect() {
+            Some(avx2) => check_block_tests(avx2),
+            None => eprintln!("no AVX2 on this CPU: the AVX2 block test is not checked"),
+        }
+    }
+
+    /// Walks in turns with `test` and the block tests against the baseline
+    /// node test walked alone with triangles tested one at a time.
+    fn check_paired_walks(test: impl RayTests) {
         let (nodes, tris) = soup();
+        let blocks = KTriangleBlock::pack(&tris);
         let rays = rays(2000);
         let (mut hits, mut blocked) = (0, 0);
         for pair in rays.chunks_exact(2) {
@@ -657,11 +935,12 @@ mod tests {
                     &nodes,
                     &NodeRay::new(o, d),
                     &mut { f32::INFINITY },
-                    closest_leaf(&tris, o, d, &mut best),
+                    reference_closest(&tris, o, d, &mut best),
                 );
-                let mut any = false;
-                traverse(Baseline, &nodes, &NodeRay::new(so, sd), &mut { range }, any_leaf(&tris, so, sd, &mut any));
-                assert_eq!(walk_pair(test, &nodes, &tris, o, d, &shadow), (best, any), "rays {o} {d}, {so} {sd}");
+                let (mut any, mut tests) = (false, 0);
+                let ray = NodeRay::new(so, sd);
+                traverse(Baseline, &nodes, &ray, &mut { range }, reference_any(&tris, so, sd, &mut any, &mut tests));
+                assert_eq!(walk_pair(test, &nodes, &blocks, o, d, &shadow), (best, any), "rays {o} {d}, {so} {sd}");
                 hits += best.is_some() as u32;
                 blocked += any as u32;
             }
@@ -691,28 +970,15 @@ mod tests {
                 .enumerate()
                 .filter_map(|(i, t)| intersect_triangle(t, o, d, f32::INFINITY).map(|h| (h.0, i as u32)))
                 .min_by(|a, b| a.0.total_cmp(&b.0));
-            let mut tmax = f32::INFINITY;
             let mut found = None;
-            traverse(Baseline, &nodes, &ray, &mut tmax, |prim, tmax| {
-                if let Some((t, _, _)) = intersect_triangle(&tris[prim as usize], o, d, *tmax) {
-                    *tmax = t;
-                    found = Some((t, prim));
-                }
-                false
-            });
-            assert_eq!(found.map(|f| f.0.to_bits()), brute.map(|b| b.0.to_bits()), "ray {o} {d}");
+            traverse(Baseline, &nodes, &ray, &mut { f32::INFINITY }, reference_closest(&tris, o, d, &mut found));
+            assert_eq!(found.map(|f| f.t.to_bits()), brute.map(|b| b.0.to_bits()), "ray {o} {d}");
             hits += found.is_some() as u32;
             // Any hit within a shorter range: stops early, same answer.
             let range = 0.7;
             let brute_blocked = tris.iter().any(|t| intersect_triangle(t, o, d, range).is_some());
-            let mut tests = 0;
-            let mut t_max = range;
-            let mut any = false;
-            traverse(Baseline, &nodes, &ray, &mut t_max, |prim, tmax| {
-                tests += 1;
-                any = intersect_triangle(&tris[prim as usize], o, d, *tmax).is_some();
-                any
-            });
+            let (mut any, mut tests) = (false, 0);
+            traverse(Baseline, &nodes, &ray, &mut { range }, reference_any(&tris, o, d, &mut any, &mut tests));
             assert_eq!(any, brute_blocked, "shadow ray {o} {d}");
             blocked += any as u32;
             assert!(tests < tris.len() / 4, "{tests} triangle tests for one shadow ray");

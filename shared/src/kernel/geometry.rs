@@ -25,7 +25,7 @@ pub struct SurfacePoint {
 #[inline(always)]
 pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoint {
     let prim = hit.prim as usize;
-    let tri = &kg.triangles[prim];
+    let tri = kg.triangle(prim);
     let tv = &kg.tri_verts[prim];
     let v0 = Vec3A::from_vec4(Vec4::from_array(tri.v0));
     let e1 = Vec3A::from_vec4(Vec4::from_array(tri.e1));

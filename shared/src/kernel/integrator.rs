@@ -2,7 +2,7 @@
 //! multiple importance sampling (power heuristic) and Russian roulette, all
 //! random numbers from the Cranley-Patterson rotated Sobol sequence.
 
-use super::bvh::{intersect_closest_with, occluded_with, trace_pair, trace_two, Baseline, Hit, NodeTest, ShadowQuery};
+use super::bvh::{intersect_closest_with, occluded_with, trace_pair, trace_two, Baseline, Hit, RayTests, ShadowQuery};
 use super::camera::camera_ray;
 use super::geometry::{offset_ray_origin, surface_point};
 use super::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
@@ -124,10 +124,10 @@ impl Isa {
     }
 }
 
-/// Evaluates `$body` with `$test` bound to the node test of `$isa`: the
-/// AVX2 test, inside [`in_v3`], where `$isa` is x86-64-v3 and this CPU runs
-/// it; the baseline test otherwise. `$body` is compiled once per test.
-macro_rules! with_node_test {
+/// Evaluates `$body` with `$test` bound to the ray tests of `$isa`: the
+/// AVX2 tests, inside [`in_v3`], where `$isa` is x86-64-v3 and this CPU runs
+/// it; the baseline ones otherwise. `$body` is compiled once per set.
+macro_rules! with_ray_tests {
     ($isa:expr, |$test:ident| $body:expr) => {
         match $isa {
             #[cfg(target_arch = "x86_64")]
@@ -165,19 +165,19 @@ fn in_v3<R>(avx2: super::bvh::Avx2, kernel: impl FnOnce(super::bvh::Avx2) -> R) 
 /// [`path_trace`] in a chosen instruction set; a set this CPU lacks falls
 /// back to the baseline.
 pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
-    with_node_test!(isa, |test| path_trace_samples(test, kg, x, y, start, end, acc))
+    with_ray_tests!(isa, |test| path_trace_samples(test, kg, x, y, start, end, acc))
 }
 
 /// How many of `rays` (origin, unit direction) hit a surface: closest-hit
 /// queries, or with `shadow` any-hit queries of that length. The rays are
-/// traced in the chosen instruction set with its node test, as the path
+/// traced in the chosen instruction set with its ray tests, as the path
 /// loop traces them; for throughput measurements.
 pub fn count_hits(isa: Isa, kg: &KernelGlobals<'_>, rays: &[(Vec3A, Vec3A)], shadow: Option<f32>) -> usize {
-    with_node_test!(isa, |test| count_hits_with(test, kg, rays, shadow))
+    with_ray_tests!(isa, |test| count_hits_with(test, kg, rays, shadow))
 }
 
 #[inline(always)]
-fn count_hits_with(test: impl NodeTest, kg: &KernelGlobals<'_>, rays: &[(Vec3A, Vec3A)], shadow: Option<f32>) -> usize {
+fn count_hits_with(test: impl RayTests, kg: &KernelGlobals<'_>, rays: &[(Vec3A, Vec3A)], shadow: Option<f32>) -> usize {
     match shadow {
         Some(len) => rays.iter().filter(|(o, d)| occluded_with(test, kg, *o, *d, len)).count(),
         None => rays.iter().filter(|(o, d)| intersect_closest_with(test, kg, *o, *d, f32::INFINITY).is_some()).count(),
@@ -185,12 +185,12 @@ fn count_hits_with(test: impl NodeTest, kg: &KernelGlobals<'_>, rays: &[(Vec3A, 
 }
 
 /// The sample loop, inlined into each instruction set's entry with that
-/// set's node test. Samples go in pairs whose rays are walked together
+/// set's ray tests. Samples go in pairs whose rays are walked together
 /// ([`trace_two`]); each sample's value is what it would be alone, and
 /// the samples are accumulated in order.
 #[inline(always)]
 fn path_trace_samples(
-    test: impl NodeTest,
+    test: impl RayTests,
     kg: &KernelGlobals<'_>,
     x: u32,
     y: u32,
@@ -220,7 +220,7 @@ fn max_component(v: Vec3) -> f32 {
 /// inlined, so that it is compiled into each instruction set's entry.
 #[inline(always)]
 fn sample_radiance(
-    test: impl NodeTest,
+    test: impl RayTests,
     kg: &KernelGlobals<'_>,
     x: u32,
     y: u32,
@@ -239,7 +239,7 @@ fn sample_radiance(
 /// loads. When one path ends the other goes on alone.
 #[inline(always)]
 fn sample_pair(
-    test: impl NodeTest,
+    test: impl RayTests,
     kg: &KernelGlobals<'_>,
     x: u32,
     y: u32,
@@ -319,7 +319,7 @@ impl Path {
     /// The closest hit of the ray and whether the pending shadow ray (if
     /// any) is blocked, the two walked in turns.
     #[inline(always)]
-    fn trace(&self, test: impl NodeTest, kg: &KernelGlobals<'_>) -> (Option<Hit>, bool) {
+    fn trace(&self, test: impl RayTests, kg: &KernelGlobals<'_>) -> (Option<Hit>, bool) {
         match &self.pending {
             None => (intersect_closest_with(test, kg, self.o, self.d, f32::INFINITY), false),
             Some((shadow, _)) => trace_pair(test, kg, self.o, self.d, shadow),
@@ -328,7 +328,7 @@ impl Path {
 
     /// Trace and advance the path until it ends.
     #[inline(always)]
-    fn run_alone(&mut self, test: impl NodeTest, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>) {
+    fn run_alone(&mut self, test: impl RayTests, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>) {
         loop {
             let (hit, blocked) = self.trace(test, kg);
             if !self.advance(kg, dims, hit, blocked) {
@@ -448,7 +448,7 @@ impl Path {
     /// The path's radiance once it has ended: a shadow ray still pending
     /// (the path ended after sampling a light) is traced alone.
     #[inline(always)]
-    fn finish(self, test: impl NodeTest, kg: &KernelGlobals<'_>) -> Vec3 {
+    fn finish(self, test: impl RayTests, kg: &KernelGlobals<'_>) -> Vec3 {
         let mut radiance = self.radiance;
         if let Some((shadow, light)) = self.pending {
             if !occluded_with(test, kg, shadow.origin, shadow.dir, shadow.tmax) {

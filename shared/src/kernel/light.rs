@@ -158,7 +158,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
     match light.kind {
         light_kind::TRIANGLE => {
             let prim = light.index as usize;
-            let tri = &kg.triangles[prim];
+            let tri = kg.triangle(prim);
             let v0 = Vec3A::from_vec4(Vec4::from_array(tri.v0));
             let e1 = Vec3A::from_vec4(Vec4::from_array(tri.e1));
             let e2 = Vec3A::from_vec4(Vec4::from_array(tri.e2));
