@@ -156,14 +156,18 @@ pub fn sample_concentric_disk(u: Vec2) -> Vec2 {
     if o.x == 0.0 && o.y == 0.0 {
         return Vec2::ZERO;
     }
-    if o.x.abs() > o.y.abs() {
-        // θ = π/4 (y/x), within [-π/4, π/4].
-        let (s, c) = sin_cos_quarter(FRAC_PI_4 * (o.y / o.x));
-        Vec2::new(o.x * c, o.x * s)
+    // Where |x| > |y|: θ = π/4 (y/x), within [-π/4, π/4]. Elsewhere
+    // θ = π/2 - a with a = π/4 (x/y): cos θ = sin a, sin θ = cos a. Both
+    // cases share one sine and cosine and are picked by selections: which
+    // one applies is a coin toss that a branch would mispredict.
+    let wide = o.x.abs() > o.y.abs();
+    let (r, ratio) = if wide { (o.x, o.y / o.x) } else { (o.y, o.x / o.y) };
+    let (s, c) = sin_cos_quarter(FRAC_PI_4 * ratio);
+    let (a, b) = (r * c, r * s);
+    if wide {
+        Vec2::new(a, b)
     } else {
-        // θ = π/2 - a with a = π/4 (x/y): cos θ = sin a, sin θ = cos a.
-        let (s, c) = sin_cos_quarter(FRAC_PI_4 * (o.x / o.y));
-        Vec2::new(o.y * s, o.y * c)
+        Vec2::new(b, a)
     }
 }
 
@@ -207,12 +211,16 @@ pub fn uniform_sphere_pdf() -> f32 {
 /// `b1, b2 >= 0` and `b1 + b2 <= max(u.x, u.y)`.
 #[inline]
 pub fn sample_uniform_triangle(u: Vec2) -> (f32, f32) {
-    if u.y > u.x {
-        let b1 = 0.5 * u.x;
-        (b1, u.y - b1)
+    // Above the diagonal b1 = x / 2 and b2 = y - b1, below it b2 = y / 2
+    // and b1 = x - b2: the halves are mirror images, picked by selections.
+    let above = u.y > u.x;
+    let (short, long) = if above { (u.x, u.y) } else { (u.y, u.x) };
+    let half = 0.5 * short;
+    let rest = long - half;
+    if above {
+        (half, rest)
     } else {
-        let b2 = 0.5 * u.y;
-        (u.x - b2, b2)
+        (rest, half)
     }
 }
 
