@@ -7,8 +7,9 @@
 //!
 //! - the node test widens the quantised child planes to floats (SSE2
 //!   integer unpacks, one `cvtdq2ps` per four children; with AVX2 one
-//!   `vpmovzxbd` and one conversion per eight), picks near and far planes
-//!   with per-ray masks from the octant, and turns the hit mask into
+//!   `vpmovzxbd` and one conversion per eight), takes the nearer and
+//!   farther of each axis' two plane distances (a minimum and a maximum,
+//!   no branch on the ray's octant), and turns the hit mask into
 //!   traversal bits (one step per child hit with SSE2, a variable shift
 //!   per lane and an OR across lanes with AVX2);
 //! - the traversal keeps node groups and leaf triangles as in the paper's
@@ -75,9 +76,6 @@ fn safe_inverse(x: f32) -> f32 {
 pub(crate) struct NodeRay {
     origin: Vec3A,
     inv_dir: Vec3A,
-    /// Per axis: all ones when the direction is negative (the near plane is
-    /// the child's max plane), else zero; selects planes without a branch.
-    swap: [u64; 3],
     /// The ray octant, inverted, in every byte (obvhs' `oct_inv4`): child
     /// slots are stored so that `slot ^ oct` visits children near to far.
     oct_inv4: u32,
@@ -90,13 +88,7 @@ impl NodeRay {
         let oct_inv4 = (if neg[0] { 0 } else { 0x0404_0404 })
             | (if neg[1] { 0 } else { 0x0202_0202 })
             | (if neg[2] { 0 } else { 0x0101_0101 });
-        let swap = neg.map(|n| u64::from(n).wrapping_neg());
-        NodeRay {
-            origin,
-            inv_dir: Vec3A::new(safe_inverse(dir.x), safe_inverse(dir.y), safe_inverse(dir.z)),
-            swap,
-            oct_inv4,
-        }
+        NodeRay { origin, inv_dir: Vec3A::new(safe_inverse(dir.x), safe_inverse(dir.y), safe_inverse(dir.z)), oct_inv4 }
     }
 }
 
@@ -111,21 +103,19 @@ fn node_axes(node: &CwBvhNode, ray: &NodeRay) -> ([f32; 3], [f32; 3]) {
     (scale.to_array(), offset.to_array())
 }
 
-/// The near and far quantised planes of each axis for this ray's octant,
-/// eight bytes each (child slot `i` in byte `i`). The choice is made with
-/// masks, not branches: rays of different octants follow one another often
-/// enough that a branch per axis mispredicts.
+/// The quantised min and max planes of each axis, eight bytes each (child
+/// slot `i` in byte `i`). Which of the two a ray meets first is found per
+/// child by a minimum and a maximum of the two distances (the slab test),
+/// not from the ray's octant: rays of different octants follow one another
+/// too often for a branch, and a direction component of -0 has a negative
+/// inverse but no sign for an octant test to see.
 #[inline(always)]
-fn near_far(node: &CwBvhNode, ray: &NodeRay) -> [(u64, u64); 3] {
-    let pick = |swap: u64, lo: &[u8; 8], hi: &[u8; 8]| {
-        let (lo, hi) = (u64::from_le_bytes(*lo), u64::from_le_bytes(*hi));
-        let flip = (lo ^ hi) & swap;
-        (lo ^ flip, hi ^ flip)
-    };
+fn planes(node: &CwBvhNode) -> [(u64, u64); 3] {
+    let pair = |lo: &[u8; 8], hi: &[u8; 8]| (u64::from_le_bytes(*lo), u64::from_le_bytes(*hi));
     [
-        pick(ray.swap[0], &node.child_min_x, &node.child_max_x),
-        pick(ray.swap[1], &node.child_min_y, &node.child_max_y),
-        pick(ray.swap[2], &node.child_min_z, &node.child_max_z),
+        pair(&node.child_min_x, &node.child_max_x),
+        pair(&node.child_min_y, &node.child_max_y),
+        pair(&node.child_min_z, &node.child_max_z),
     ]
 }
 
@@ -136,7 +126,7 @@ fn near_far(node: &CwBvhNode, ray: &NodeRay) -> [(u64, u64); 3] {
 fn child_hit_slots(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
     use core::arch::x86_64::*;
     let (scale, offset) = node_axes(node, ray);
-    let planes = near_far(node, ray);
+    let planes = planes(node);
     // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU runs
     // these instructions; none of them reads or writes memory.
     unsafe {
@@ -151,11 +141,14 @@ fn child_hit_slots(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
         for axis in 0..3 {
             let s = _mm_set1_ps(scale[axis]);
             let o = _mm_set1_ps(offset[axis]);
-            let (near, far) = (widen(planes[axis].0), widen(planes[axis].1));
-            t_near[0] = _mm_max_ps(t_near[0], _mm_add_ps(_mm_mul_ps(near.0, s), o));
-            t_near[1] = _mm_max_ps(t_near[1], _mm_add_ps(_mm_mul_ps(near.1, s), o));
-            t_far[0] = _mm_min_ps(t_far[0], _mm_add_ps(_mm_mul_ps(far.0, s), o));
-            t_far[1] = _mm_min_ps(t_far[1], _mm_add_ps(_mm_mul_ps(far.1, s), o));
+            let (lo, hi) = (widen(planes[axis].0), widen(planes[axis].1));
+            for half in 0..2 {
+                let (q_lo, q_hi) = if half == 0 { (lo.0, hi.0) } else { (lo.1, hi.1) };
+                let t_lo = _mm_add_ps(_mm_mul_ps(q_lo, s), o);
+                let t_hi = _mm_add_ps(_mm_mul_ps(q_hi, s), o);
+                t_near[half] = _mm_max_ps(t_near[half], _mm_min_ps(t_lo, t_hi));
+                t_far[half] = _mm_min_ps(t_far[half], _mm_max_ps(t_lo, t_hi));
+            }
         }
         let lo = _mm_movemask_ps(_mm_cmple_ps(t_near[0], t_far[0])) as u32;
         let hi = _mm_movemask_ps(_mm_cmple_ps(t_near[1], t_far[1])) as u32;
@@ -170,18 +163,21 @@ fn child_hit_slots(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
 #[inline(always)]
 fn child_hit_slots_scalar(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
     let (scale, offset) = node_axes(node, ray);
-    let planes = near_far(node, ray);
+    let planes = planes(node);
+    // `maxps`/`minps` semantics: the second operand unless the first is
+    // greater (smaller), so NaN and signed zeros go as in the vectors.
+    let max = |a: f32, b: f32| if a > b { a } else { b };
+    let min = |a: f32, b: f32| if a < b { a } else { b };
     let mut slots = 0;
     for child in 0..8 {
         let mut t_near = 0.0f32;
         let mut t_far = tmax;
         for axis in 0..3 {
             let byte = |q: u64| f32::from(q.to_le_bytes()[child]);
-            let near = byte(planes[axis].0) * scale[axis] + offset[axis];
-            let far = byte(planes[axis].1) * scale[axis] + offset[axis];
-            // `maxps`/`minps` semantics: the second operand when not greater.
-            t_near = if t_near > near { t_near } else { near };
-            t_far = if t_far < far { t_far } else { far };
+            let t_lo = byte(planes[axis].0) * scale[axis] + offset[axis];
+            let t_hi = byte(planes[axis].1) * scale[axis] + offset[axis];
+            t_near = max(t_near, min(t_lo, t_hi));
+            t_far = min(t_far, max(t_lo, t_hi));
         }
         slots |= u32::from(t_near <= t_far) << child;
     }
@@ -425,7 +421,7 @@ fn closest_in_block_avx2(
 fn node_mask_avx2(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
     use core::arch::x86_64::*;
     let (scale, offset) = node_axes(node, ray);
-    let planes = near_far(node, ray);
+    let planes = planes(node);
     // Eight bytes, zero-extended to eight 32-bit lanes.
     let widen = |q: u64| _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(q as i64));
     let mut t_near = _mm256_setzero_ps();
@@ -433,10 +429,10 @@ fn node_mask_avx2(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
     for axis in 0..3 {
         let s = _mm256_set1_ps(scale[axis]);
         let o = _mm256_set1_ps(offset[axis]);
-        let near = _mm256_cvtepi32_ps(widen(planes[axis].0));
-        let far = _mm256_cvtepi32_ps(widen(planes[axis].1));
-        t_near = _mm256_max_ps(t_near, _mm256_add_ps(_mm256_mul_ps(near, s), o));
-        t_far = _mm256_min_ps(t_far, _mm256_add_ps(_mm256_mul_ps(far, s), o));
+        let t_lo = _mm256_add_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(widen(planes[axis].0)), s), o);
+        let t_hi = _mm256_add_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(widen(planes[axis].1)), s), o);
+        t_near = _mm256_max_ps(t_near, _mm256_min_ps(t_lo, t_hi));
+        t_far = _mm256_min_ps(t_far, _mm256_max_ps(t_lo, t_hi));
     }
     let hit = _mm256_castps_si256(_mm256_cmp_ps::<_CMP_LE_OS>(t_near, t_far));
     // `hit_mask` per lane: inner children (meta bits 3 and 4 set) put one
@@ -828,10 +824,12 @@ mod tests {
             .map(|i| {
                 let o = point(&mut rng, -1.5, 1.5);
                 let mut d = point(&mut rng, -1.0, 1.0).normalize_or(Vec3A::X);
-                // Axis-parallel and zero direction components too.
+                // Axis-parallel and zero direction components too, of
+                // either sign (-0 has a negative inverse).
+                let zero = if i % 2 == 0 { 0.0 } else { -0.0 };
                 match i % 5 {
-                    0 => d = Vec3A::new(d.x, 0.0, d.z).normalize_or(Vec3A::Z),
-                    1 => d = Vec3A::new(0.0, 0.0, d.z.signum()),
+                    0 => d = Vec3A::new(d.x, zero, d.z).normalize_or(Vec3A::Z),
+                    1 => d = Vec3A::new(zero, -zero, d.z.signum()),
                     _ => {}
                 }
                 (o, d)
