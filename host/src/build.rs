@@ -140,7 +140,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     if !bvh_tris.is_empty() {
         let bvh_start = Instant::now();
         let mut core = Duration::ZERO;
-        let cw = build_cwbvh_from_tris(&bvh_tris, BvhBuildParams::medium_build(), &mut core);
+        let cw = build_cwbvh_from_tris(&bvh_tris, bvh_params(bvh_tris.len()), &mut core);
         stats.bvh_seconds = bvh_start.elapsed().as_secs_f64();
         if cw.primitive_indices.len() != tris.len() {
             return Err(BuildError::Bvh(format!(
@@ -400,6 +400,27 @@ fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildE
         averages.push(avg);
     }
     Ok(averages)
+}
+
+/// Scenes up to this many triangles get the careful BVH build of
+/// [`bvh_params`].
+pub const CAREFUL_BVH_TRIANGLES: usize = 1 << 17;
+
+/// The BVH build for `triangles` triangles. Small scenes get obvhs' slow
+/// preset without its pre-splits (which would list a triangle in several
+/// leaves; the arena wants each once): a wider PLOC search and more
+/// reinsertion, about 1.7x the medium build's time, which below
+/// [`CAREFUL_BVH_TRIANGLES`] is tens of milliseconds, for a tree the kernel
+/// walks faster (the Cornell box about 10%, 70k-triangle scenes about 1%).
+/// Larger scenes keep the medium preset: for tatra (1.35 M triangles) the
+/// careful build takes 1.6 s instead of 1.0 s and renders 2% faster, which
+/// pays only at high sample counts.
+pub fn bvh_params(triangles: usize) -> BvhBuildParams {
+    if triangles <= CAREFUL_BVH_TRIANGLES {
+        BvhBuildParams { pre_split: false, ..BvhBuildParams::slow_build() }
+    } else {
+        BvhBuildParams::medium_build()
+    }
 }
 
 /// Radius of a sphere around the geometry, for the environment's power.
