@@ -81,19 +81,19 @@ pub struct KTriangle {
 #[repr(C, align(32))]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct KTriangleBlock {
-    pub v0: [[f32; 8]; 3],
-    pub e1: [[f32; 8]; 3],
-    pub e2: [[f32; 8]; 3],
+    pub v0: [[f32; BLOCK_LANES]; 3],
+    pub e1: [[f32; BLOCK_LANES]; 3],
+    pub e2: [[f32; BLOCK_LANES]; 3],
 }
 
-/// Triangles per [`KTriangleBlock`].
+/// Triangles per [`KTriangleBlock`] (one AVX2 vector of `f32`).
 pub const BLOCK_LANES: usize = 8;
 
 impl KTriangleBlock {
     /// The triangle in `lane`.
     #[inline(always)]
     pub fn lane(&self, lane: usize) -> KTriangle {
-        let get = |c: &[[f32; 8]; 3]| [c[0][lane], c[1][lane], c[2][lane], 0.0];
+        let get = |c: &[[f32; BLOCK_LANES]; 3]| [c[0][lane], c[1][lane], c[2][lane], 0.0];
         KTriangle { v0: get(&self.v0), e1: get(&self.e1), e2: get(&self.e2) }
     }
 
