@@ -11,6 +11,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use core::f32::consts::{FRAC_1_PI, FRAC_PI_2, FRAC_PI_4};
+use core::hint::select_unpredictable;
 use glam::{Vec2, Vec3};
 
 /// The largest `f32` strictly below 1 (`0x3f7f_ffff`).
@@ -158,17 +159,15 @@ pub fn sample_concentric_disk(u: Vec2) -> Vec2 {
     }
     // Where |x| > |y|: θ = π/4 (y/x), within [-π/4, π/4]. Elsewhere
     // θ = π/2 - a with a = π/4 (x/y): cos θ = sin a, sin θ = cos a. Both
-    // cases share one sine and cosine and are picked by selections: which
-    // one applies is a coin toss that a branch would mispredict.
+    // cases share one division, one sine and cosine, and are picked by
+    // selections (`select_unpredictable`, which keeps them selections):
+    // which one applies is a coin toss that a branch would mispredict.
     let wide = o.x.abs() > o.y.abs();
-    let (r, ratio) = if wide { (o.x, o.y / o.x) } else { (o.y, o.x / o.y) };
+    let r = select_unpredictable(wide, o.x, o.y);
+    let ratio = select_unpredictable(wide, o.y, o.x) / r;
     let (s, c) = sin_cos_quarter(FRAC_PI_4 * ratio);
     let (a, b) = (r * c, r * s);
-    if wide {
-        Vec2::new(a, b)
-    } else {
-        Vec2::new(b, a)
-    }
+    Vec2::new(select_unpredictable(wide, a, b), select_unpredictable(wide, b, a))
 }
 
 /// Cosine-weighted direction on the `z >= 0` hemisphere (concentric disk
@@ -214,14 +213,9 @@ pub fn sample_uniform_triangle(u: Vec2) -> (f32, f32) {
     // Above the diagonal b1 = x / 2 and b2 = y - b1, below it b2 = y / 2
     // and b1 = x - b2: the halves are mirror images, picked by selections.
     let above = u.y > u.x;
-    let (short, long) = if above { (u.x, u.y) } else { (u.y, u.x) };
-    let half = 0.5 * short;
-    let rest = long - half;
-    if above {
-        (half, rest)
-    } else {
-        (rest, half)
-    }
+    let half = 0.5 * select_unpredictable(above, u.x, u.y);
+    let rest = select_unpredictable(above, u.y, u.x) - half;
+    (select_unpredictable(above, half, rest), select_unpredictable(above, rest, half))
 }
 
 /// Power heuristic (β = 2) weight of strategy `f` when combined with `g`:
