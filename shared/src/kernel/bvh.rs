@@ -20,14 +20,15 @@
 //! Triangles are stored in BVH primitive order, so a leaf's primitive id is
 //! the triangle index, eight to a [`KTriangleBlock`]. The triangles a node's
 //! hit leaves hold (up to 24 from the node's first one) are tested a block
-//! at a time: with AVX2 all eight lanes in one go, the hit bits masked by
-//! the leaves' and the nearest picked by a minimum across lanes (no branch
-//! per triangle, the branch predictor's worst case in the kernel); the
-//! baseline tests the lanes one by one. Arena validation bounds the tree
+//! at a time: all eight lanes in one go (one AVX2 vector, or two SSE2
+//! vectors for the baseline), the hit bits masked by the leaves' and the
+//! nearest picked by a minimum across lanes (no branch per triangle, the
+//! branch predictor's worst case in the kernel). Arena validation bounds the tree
 //! depth by [`MAX_BVH_DEPTH`], the size of the traversal stack.
 
 use crate::arena::MAX_BVH_DEPTH;
 use crate::layout::{CwBvhNode, KTriangle, KTriangleBlock, KernelGlobals, BLOCK_LANES};
+use core::mem::MaybeUninit;
 use glam::{Vec3A, Vec4};
 
 /// A ray-triangle intersection: distance and barycentrics of v1 and v2.
@@ -237,8 +238,8 @@ pub(crate) trait RayTests: Copy {
     fn any_in_block(self, block: &KTriangleBlock, o: Vec3A, d: Vec3A, lanes: u32, tmax: f32) -> bool;
 }
 
-/// The baseline node test: SSE2 on x86_64 (four children per vector),
-/// scalar elsewhere.
+/// The baseline tests: SSE2 on x86_64 (four children, or four triangles of
+/// a block, per vector), scalar elsewhere.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Baseline;
 
@@ -248,38 +249,159 @@ impl RayTests for Baseline {
         hit_mask(node, ray, child_hit_slots(node, ray, tmax))
     }
 
-    /// One lane at a time, in order ([`intersect_triangle`]).
     #[inline(always)]
     fn closest_in_block(
         self,
         block: &KTriangleBlock,
         o: Vec3A,
         d: Vec3A,
-        mut lanes: u32,
-        mut tmax: f32,
+        lanes: u32,
+        tmax: f32,
     ) -> Option<(u32, f32, f32, f32)> {
-        let mut best = None;
-        while lanes != 0 {
-            let lane = lanes.trailing_zeros();
-            lanes &= lanes - 1;
-            if let Some((t, u, v)) = intersect_triangle(&block.lane(lane as usize), o, d, tmax) {
-                tmax = t;
-                best = Some((lane, t, u, v));
-            }
-        }
-        best
+        #[cfg(target_arch = "x86_64")]
+        return closest_in_block_sse2(block, o, d, lanes, tmax);
+        #[cfg(not(target_arch = "x86_64"))]
+        return closest_in_block_lanes(block, o, d, lanes, tmax);
     }
 
     #[inline(always)]
-    fn any_in_block(self, block: &KTriangleBlock, o: Vec3A, d: Vec3A, mut lanes: u32, tmax: f32) -> bool {
-        while lanes != 0 {
-            let lane = lanes.trailing_zeros();
-            lanes &= lanes - 1;
-            if intersect_triangle(&block.lane(lane as usize), o, d, tmax).is_some() {
-                return true;
-            }
+    fn any_in_block(self, block: &KTriangleBlock, o: Vec3A, d: Vec3A, lanes: u32, tmax: f32) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        return block_hits_sse2(block, o, d, lanes, tmax).3 & lanes != 0;
+        #[cfg(not(target_arch = "x86_64"))]
+        return any_in_block_lanes(block, o, d, lanes, tmax);
+    }
+}
+
+/// [`RayTests::closest_in_block`] one lane at a time, in order
+/// ([`intersect_triangle`]): the baseline on targets without SSE2.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline(always)]
+fn closest_in_block_lanes(
+    block: &KTriangleBlock,
+    o: Vec3A,
+    d: Vec3A,
+    mut lanes: u32,
+    mut tmax: f32,
+) -> Option<(u32, f32, f32, f32)> {
+    let mut best = None;
+    while lanes != 0 {
+        let lane = lanes.trailing_zeros();
+        lanes &= lanes - 1;
+        if let Some((t, u, v)) = intersect_triangle(&block.lane(lane as usize), o, d, tmax) {
+            tmax = t;
+            best = Some((lane, t, u, v));
         }
-        false
+    }
+    best
+}
+
+/// [`RayTests::any_in_block`] one lane at a time.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline(always)]
+fn any_in_block_lanes(block: &KTriangleBlock, o: Vec3A, d: Vec3A, mut lanes: u32, tmax: f32) -> bool {
+    while lanes != 0 {
+        let lane = lanes.trailing_zeros();
+        lanes &= lanes - 1;
+        if intersect_triangle(&block.lane(lane as usize), o, d, tmax).is_some() {
+            return true;
+        }
+    }
+    false
+}
+
+/// [`intersect_triangle`] for the eight triangles of `block` with SSE2,
+/// four lanes per vector: t, u, v (lanes 0-3 in the first vector of each
+/// pair) and the hit bits. The operations of [`block_hits_avx2`] in the
+/// same order, so the same values and bits.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn block_hits_sse2(
+    block: &KTriangleBlock,
+    o: Vec3A,
+    d: Vec3A,
+    lanes: u32,
+    tmax: f32,
+) -> ([core::arch::x86_64::__m128; 2], [core::arch::x86_64::__m128; 2], [core::arch::x86_64::__m128; 2], u32) {
+    use core::arch::x86_64::*;
+    // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU runs
+    // these instructions; none of them reads or writes memory.
+    unsafe {
+        type V = [__m128; 3];
+        let splat = |v: Vec3A| -> V { [_mm_set1_ps(v.x), _mm_set1_ps(v.y), _mm_set1_ps(v.z)] };
+        let (o, d) = (splat(o), splat(d));
+        let (abs_mask, tiny, zero, one, far) =
+            (_mm_set1_ps(-0.0), _mm_set1_ps(1e-20), _mm_setzero_ps(), _mm_set1_ps(1.0), _mm_set1_ps(tmax));
+        let half = |h: usize| {
+            let load = |c: &[[f32; BLOCK_LANES]; 3]| -> V { c.map(|row| bytemuck::cast::<_, [__m128; 2]>(row)[h]) };
+            let cross = |a: V, b: V| -> V {
+                [
+                    _mm_sub_ps(_mm_mul_ps(a[1], b[2]), _mm_mul_ps(a[2], b[1])),
+                    _mm_sub_ps(_mm_mul_ps(a[2], b[0]), _mm_mul_ps(a[0], b[2])),
+                    _mm_sub_ps(_mm_mul_ps(a[0], b[1]), _mm_mul_ps(a[1], b[0])),
+                ]
+            };
+            let dot = |a: V, b: V| {
+                _mm_add_ps(_mm_add_ps(_mm_mul_ps(a[0], b[0]), _mm_mul_ps(a[1], b[1])), _mm_mul_ps(a[2], b[2]))
+            };
+            let (v0, e1, e2) = (load(&block.v0), load(&block.e1), load(&block.e2));
+            let p = cross(d, e2);
+            let det = dot(e1, p);
+            let inv = _mm_div_ps(one, det);
+            let s = [_mm_sub_ps(o[0], v0[0]), _mm_sub_ps(o[1], v0[1]), _mm_sub_ps(o[2], v0[2])];
+            let u = _mm_mul_ps(dot(s, p), inv);
+            let q = cross(s, e1);
+            let v = _mm_mul_ps(dot(d, q), inv);
+            let t = _mm_mul_ps(dot(e2, q), inv);
+            let det_ok = _mm_cmpge_ps(_mm_andnot_ps(abs_mask, det), tiny);
+            let u_ok = _mm_and_ps(_mm_cmpge_ps(u, zero), _mm_cmple_ps(u, one));
+            let v_ok = _mm_and_ps(_mm_cmpge_ps(v, zero), _mm_cmple_ps(_mm_add_ps(u, v), one));
+            let t_ok = _mm_and_ps(_mm_cmpgt_ps(t, zero), _mm_cmplt_ps(t, far));
+            let inside = _mm_and_ps(_mm_and_ps(det_ok, u_ok), _mm_and_ps(v_ok, t_ok));
+            (t, u, v, _mm_movemask_ps(inside) as u32)
+        };
+        let none = (zero, zero, zero, 0);
+        let lo = if lanes & 0x0f != 0 { half(0) } else { none };
+        let hi = if lanes & 0xf0 != 0 { half(1) } else { none };
+        ([lo.0, hi.0], [lo.1, hi.1], [lo.2, hi.2], lo.3 | hi.3 << 4)
+    }
+}
+
+/// [`RayTests::closest_in_block`] with SSE2: the eight tests four at a
+/// time, then the nearest hit among `lanes` by a minimum across lanes;
+/// the lowest lane among equal distances, as the lane-by-lane loop keeps.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+fn closest_in_block_sse2(
+    block: &KTriangleBlock,
+    o: Vec3A,
+    d: Vec3A,
+    lanes: u32,
+    tmax: f32,
+) -> Option<(u32, f32, f32, f32)> {
+    use core::arch::x86_64::*;
+    // SAFETY: as in `block_hits_sse2`, baseline instructions only, no memory access.
+    unsafe {
+        let (t, u, v, hits) = block_hits_sse2(block, o, d, lanes, tmax);
+        let hits = hits & lanes;
+        if hits == 0 {
+            return None;
+        }
+        // The distances of the lanes in `hits`, infinity elsewhere.
+        let hits_v = _mm_set1_epi32(hits as i32);
+        let t_hits = |h: usize, bits: __m128i| {
+            let keep = _mm_castsi128_ps(_mm_cmpeq_epi32(_mm_and_si128(hits_v, bits), bits));
+            _mm_or_ps(_mm_and_ps(keep, t[h]), _mm_andnot_ps(keep, _mm_set1_ps(f32::INFINITY)))
+        };
+        let (t_lo, t_hi) = (t_hits(0, _mm_setr_epi32(1, 2, 4, 8)), t_hits(1, _mm_setr_epi32(16, 32, 64, 128)));
+        let m = _mm_min_ps(t_lo, t_hi);
+        let m = _mm_min_ps(m, _mm_shuffle_ps::<0b01_00_11_10>(m, m));
+        let m = _mm_min_ps(m, _mm_shuffle_ps::<0b10_11_00_01>(m, m));
+        let nearest =
+            (_mm_movemask_ps(_mm_cmpeq_ps(t_lo, m)) | _mm_movemask_ps(_mm_cmpeq_ps(t_hi, m)) << 4) as u32 & hits;
+        let lane = nearest.trailing_zeros() as usize;
+        let pick = |x: [__m128; 2]| bytemuck::cast::<_, [f32; 8]>(x)[lane];
+        Some((lane as u32, pick(t), pick(u), pick(v)))
     }
 }
 
@@ -456,18 +578,27 @@ fn node_mask_avx2(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
 /// A group is (first index, bits): node groups carry child bits in the top
 /// byte and the parent's inner-child mask below; triangle groups carry
 /// triangle bits. Each level pushes at most one group.
-struct Walk {
-    stack: [(u32, u32); MAX_BVH_DEPTH as usize],
+struct Walk<'s> {
+    stack: &'s mut Stack,
     depth: usize,
     nodes_group: (u32, u32),
     tris_group: (u32, u32),
 }
 
-impl Walk {
+/// A walk's stack of node groups. Slots below the walk's depth hold pushed
+/// groups; the others are never read, so a stack starts uninitialised
+/// (zeroing, or moving, four walks' stacks cost about 4% of a Cornell
+/// sample's instructions) and lives outside the walk, where it stays put.
+type Stack = [MaybeUninit<(u32, u32)>; MAX_BVH_DEPTH as usize];
+
+/// A stack to lend a walk.
+const FRESH_STACK: Stack = [const { MaybeUninit::uninit() }; MAX_BVH_DEPTH as usize];
+
+impl<'s> Walk<'s> {
     #[inline(always)]
-    fn new(nodes: &[CwBvhNode]) -> Walk {
+    fn new(nodes: &[CwBvhNode], stack: &'s mut Stack) -> Walk<'s> {
         Walk {
-            stack: [(0, 0); MAX_BVH_DEPTH as usize],
+            stack,
             depth: 0,
             // The root is child bit 31 of a virtual group at index 0.
             nodes_group: (0, if nodes.is_empty() { 0 } else { 0x8000_0000 }),
@@ -503,7 +634,11 @@ impl Walk {
                 return false;
             }
             self.depth -= 1;
-            self.nodes_group = self.stack[self.depth];
+            // SAFETY: every slot below `depth` has been written: `depth`
+            // grows only by the push below, one at a time, right after the
+            // slot it covers was written (a slot out of range is never
+            // written, and indexing it here panics before any read).
+            self.nodes_group = unsafe { self.stack[self.depth].assume_init() };
         }
         // The nearest remaining child of the group.
         let bits = self.nodes_group.1;
@@ -513,7 +648,7 @@ impl Walk {
         // the free slot and kept by the count: whether children remain is
         // a coin toss that a branch mispredicts.
         if let Some(free) = self.stack.get_mut(self.depth) {
-            *free = self.nodes_group;
+            free.write(self.nodes_group);
         }
         self.depth += usize::from(self.nodes_group.1 & 0xff00_0000 != 0);
         let slot = (bit - 24) ^ (ray.oct_inv4 & 0xff);
@@ -538,7 +673,8 @@ fn traverse(
     tmax: &mut f32,
     mut leaf: impl FnMut(u32, u32, &mut f32) -> bool,
 ) {
-    let mut walk = Walk::new(nodes);
+    let mut stack = FRESH_STACK;
+    let mut walk = Walk::new(nodes, &mut stack);
     while walk.step(test, nodes, ray, tmax, &mut leaf) {}
 }
 
@@ -679,7 +815,9 @@ fn walk_pair(
     {
         let mut leaf_a = closest_leaf(test, tris, o, d, &mut best);
         let mut leaf_b = any_leaf(test, tris, shadow.origin, shadow.dir, &mut blocked);
-        let (mut walk_a, mut walk_b) = (Walk::new(nodes), Walk::new(nodes));
+        let mut stacks = [FRESH_STACK; 2];
+        let [stack_a, stack_b] = &mut stacks;
+        let (mut walk_a, mut walk_b) = (Walk::new(nodes, stack_a), Walk::new(nodes, stack_b));
         loop {
             let live_a = walk_a.step(test, nodes, &ray_a, &mut t_a, &mut leaf_a);
             let live_b = walk_b.step(test, nodes, &ray_b, &mut t_b, &mut leaf_b);
@@ -722,8 +860,15 @@ pub(crate) fn trace_two(
         let mut leaf_1 = closest_leaf(test, tris, b.0, b.1, &mut best_b);
         let mut leaf_2 = any_leaf(test, tris, sa.origin, sa.dir, &mut blocked_a);
         let mut leaf_3 = any_leaf(test, tris, sb.origin, sb.dir, &mut blocked_b);
-        let shadow_walk = |shadow: Option<&ShadowQuery>| Walk::new(if shadow.is_some() { nodes } else { &[] });
-        let mut walks = [Walk::new(nodes), Walk::new(nodes), shadow_walk(a.2), shadow_walk(b.2)];
+        let shadow_nodes = |shadow: Option<&ShadowQuery>| if shadow.is_some() { nodes } else { &[] };
+        let mut stacks = [FRESH_STACK; 4];
+        let [s0, s1, s2, s3] = &mut stacks;
+        let mut walks = [
+            Walk::new(nodes, s0),
+            Walk::new(nodes, s1),
+            Walk::new(shadow_nodes(a.2), s2),
+            Walk::new(shadow_nodes(b.2), s3),
+        ];
         loop {
             let live_0 = walks[0].step(test, nodes, &rays[0], &mut tmax[0], &mut leaf_0);
             let live_1 = walks[1].step(test, nodes, &rays[1], &mut tmax[1], &mut leaf_1);
