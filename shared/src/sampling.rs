@@ -11,7 +11,6 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use core::f32::consts::{FRAC_1_PI, FRAC_PI_2, FRAC_PI_4};
-use core::hint::select_unpredictable;
 use glam::{Vec2, Vec3};
 
 /// The largest `f32` strictly below 1 (`0x3f7f_ffff`).
@@ -159,15 +158,32 @@ pub fn sample_concentric_disk(u: Vec2) -> Vec2 {
     }
     // Where |x| > |y|: θ = π/4 (y/x), within [-π/4, π/4]. Elsewhere
     // θ = π/2 - a with a = π/4 (x/y): cos θ = sin a, sin θ = cos a. Both
-    // cases share one division, one sine and cosine, and are picked by
-    // selections (`select_unpredictable`, which keeps them selections):
-    // which one applies is a coin toss that a branch would mispredict.
-    let wide = o.x.abs() > o.y.abs();
-    let r = select_unpredictable(wide, o.x, o.y);
-    let ratio = select_unpredictable(wide, o.y, o.x) / r;
-    let (s, c) = sin_cos_quarter(FRAC_PI_4 * ratio);
-    let (a, b) = (r * c, r * s);
-    Vec2::new(select_unpredictable(wide, a, b), select_unpredictable(wide, b, a))
+    // cases share one division, one sine and cosine. Which one applies is
+    // a coin toss that a branch would mispredict, and LLVM turns scalar
+    // float selections (even `select_unpredictable`) into branches here,
+    // so the two orders are picked by an integer mask (`ordered`).
+    let wide = mask_if_greater(o.x.abs(), o.y.abs());
+    let (r, across) = ordered(wide, o.x, o.y);
+    let (s, c) = sin_cos_quarter(FRAC_PI_4 * (across / r));
+    let (x, y) = ordered(wide, r * c, r * s);
+    Vec2::new(x, y)
+}
+
+/// All ones when `a > b`, for non-negative, non-NaN `a` and `b` (whose bit
+/// patterns order as the values do), else zero: the sign of the difference
+/// of the bit patterns, not a comparison that the compiler could branch on.
+#[inline(always)]
+fn mask_if_greater(a: f32, b: f32) -> u32 {
+    ((b.to_bits() as i32).wrapping_sub(a.to_bits() as i32) >> 31) as u32
+}
+
+/// `(x, y)` where `mask` is all ones, `(y, x)` where it is zero, by bit
+/// operations.
+#[inline(always)]
+fn ordered(mask: u32, x: f32, y: f32) -> (f32, f32) {
+    let (x, y) = (x.to_bits(), y.to_bits());
+    let swap = (x ^ y) & !mask;
+    (f32::from_bits(x ^ swap), f32::from_bits(y ^ swap))
 }
 
 /// Cosine-weighted direction on the `z >= 0` hemisphere (concentric disk
@@ -211,11 +227,12 @@ pub fn uniform_sphere_pdf() -> f32 {
 #[inline]
 pub fn sample_uniform_triangle(u: Vec2) -> (f32, f32) {
     // Above the diagonal b1 = x / 2 and b2 = y - b1, below it b2 = y / 2
-    // and b1 = x - b2: the halves are mirror images, picked by selections.
-    let above = u.y > u.x;
-    let half = 0.5 * select_unpredictable(above, u.x, u.y);
-    let rest = select_unpredictable(above, u.y, u.x) - half;
-    (select_unpredictable(above, half, rest), select_unpredictable(above, rest, half))
+    // and b1 = x - b2. Above it x - y / 2 < x / 2 and y - x / 2 > y / 2,
+    // below it the reverse (rounding keeps the order, and on the diagonal
+    // both are equal), so each coordinate is the larger of its two forms:
+    // no branch on which half `u` is in, a coin toss.
+    let (half_x, half_y) = (0.5 * u.x, 0.5 * u.y);
+    (half_x.max(u.x - half_y), half_y.max(u.y - half_x))
 }
 
 /// Power heuristic (β = 2) weight of strategy `f` when combined with `g`:
@@ -702,6 +719,48 @@ pub(crate) mod tests {
         assert_eq!(sample_uniform_triangle(Vec2::ZERO), (0.0, 0.0));
         let (b1, b2) = sample_uniform_triangle(Vec2::splat(ONE_MINUS_EPSILON));
         assert!(b1 + b2 <= 1.0);
+    }
+
+    /// The branch-free disk and triangle maps give the bits of their
+    /// two-case definitions, on random points and on the lines where the
+    /// cases meet (diagonals, axes, the square's border).
+    #[test]
+    fn branch_free_maps_match_their_cases() {
+        let disk = |u: Vec2| {
+            let o = 2.0 * u - Vec2::ONE;
+            if o.x == 0.0 && o.y == 0.0 {
+                Vec2::ZERO
+            } else if o.x.abs() > o.y.abs() {
+                let (s, c) = sin_cos_quarter(FRAC_PI_4 * (o.y / o.x));
+                Vec2::new(o.x * c, o.x * s)
+            } else {
+                let (s, c) = sin_cos_quarter(FRAC_PI_4 * (o.x / o.y));
+                Vec2::new(o.y * s, o.y * c)
+            }
+        };
+        let triangle = |u: Vec2| {
+            if u.y > u.x {
+                let b1 = 0.5 * u.x;
+                (b1, u.y - b1)
+            } else {
+                let b2 = 0.5 * u.y;
+                (u.x - b2, b2)
+            }
+        };
+        let mut rng = Pcg32::new(8, 3);
+        let mut points: Vec<Vec2> = (0..100_000).map(|_| rng.next_vec2()).collect();
+        for i in 0..=64 {
+            let a = i as f32 / 64.0;
+            let a = a.min(ONE_MINUS_EPSILON);
+            points.extend([Vec2::splat(a), Vec2::new(a, 1.0 - a), Vec2::new(a, 0.5), Vec2::new(0.5, a)]);
+            points.extend([Vec2::new(a, 0.0), Vec2::new(0.0, a), Vec2::new(a, ONE_MINUS_EPSILON)]);
+        }
+        let bits = |v: Vec2| (v.x.to_bits(), v.y.to_bits());
+        for u in points {
+            assert_eq!(bits(sample_concentric_disk(u)), bits(disk(u)), "disk at {u:?}");
+            let (b1, b2) = sample_uniform_triangle(u);
+            assert_eq!(bits(Vec2::new(b1, b2)), bits(Vec2::from(triangle(u))), "triangle at {u:?}");
+        }
     }
 
     #[test]
