@@ -231,8 +231,11 @@ pub fn sample_uniform_triangle(u: Vec2) -> (f32, f32) {
     // below it the reverse (rounding keeps the order, and on the diagonal
     // both are equal), so each coordinate is the larger of its two forms:
     // no branch on which half `u` is in, a coin toss.
+    // (`a > b ? a : b` is one `maxss`; `f32::max` adds NaN handling that
+    // these never need.)
+    let larger = |a: f32, b: f32| if a > b { a } else { b };
     let (half_x, half_y) = (0.5 * u.x, 0.5 * u.y);
-    (half_x.max(u.x - half_y), half_y.max(u.y - half_x))
+    (larger(half_x, u.x - half_y), larger(half_y, u.y - half_x))
 }
 
 /// Power heuristic (β = 2) weight of strategy `f` when combined with `g`:
