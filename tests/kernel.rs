@@ -250,10 +250,11 @@ fn ray_counts_agree_across_instruction_sets() {
     }
 }
 
-/// Samples are traced in pairs whose rays are walked together; a sample's
-/// value must not depend on its partner. One call for samples 0..9 (four
-/// pairs and a single) equals nine calls of one sample each, and a call
-/// starting at an odd sample (other partners) equals them too.
+/// Samples are traced two at a time, their rays walked together, and a
+/// slot whose path ends takes the next sample; a sample's value must not
+/// depend on its partners. One call for samples 0..9 equals nine calls of
+/// one sample each, and a call starting at an odd sample (other partners)
+/// equals them too.
 #[test]
 fn a_sample_does_not_depend_on_its_partner() {
     use phitrace_shared::arena::{decode, encode};

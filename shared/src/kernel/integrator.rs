@@ -185,9 +185,13 @@ fn count_hits_with(test: impl RayTests, kg: &KernelGlobals<'_>, rays: &[(Vec3A, 
 }
 
 /// The sample loop, inlined into each instruction set's entry with that
-/// set's ray tests. Samples go in pairs whose rays are walked together
-/// ([`trace_two`]); each sample's value is what it would be alone, and
-/// the samples are accumulated in order.
+/// set's ray tests. Two samples are in flight at a time and take their
+/// bounces side by side, their rays walked in turns ([`trace_two`]), so
+/// that the core overlaps up to four chains of dependent node loads; when
+/// a path ends, the next sample of the range takes its place, so that
+/// both slots stay busy until the samples run out (only the last path
+/// goes on alone). Each sample's value is what it would be alone, and the
+/// film's fixed-point sum does not depend on the order of the samples.
 #[inline(always)]
 fn path_trace_samples(
     test: impl RayTests,
@@ -199,73 +203,44 @@ fn path_trace_samples(
     acc: &mut PixelAccum,
 ) {
     let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
-    let mut s = start;
-    while s + 1 < end {
-        let (a, b) = sample_pair(test, kg, x, y, s, &shifts);
-        acc.add_sample(a.to_array());
-        acc.add_sample(b.to_array());
-        s += 2;
+    let mut next = start;
+    let mut begin = || {
+        (next < end).then(|| {
+            let dims = SampleDims::new(kg, next, &shifts);
+            next += 1;
+            let path = Path::start(kg, &dims, x, y);
+            (dims, path)
+        })
+    };
+    let (mut a, mut b) = (begin(), begin());
+    while let (Some((dims_a, path_a)), Some((dims_b, path_b))) = (a.as_mut(), b.as_mut()) {
+        let ((hit_a, blocked_a), (hit_b, blocked_b)) = trace_two(
+            test,
+            kg,
+            (path_a.o, path_a.d, path_a.pending.as_ref().map(|p| &p.0)),
+            (path_b.o, path_b.d, path_b.pending.as_ref().map(|p| &p.0)),
+        );
+        let live_a = path_a.advance(kg, dims_a, hit_a, blocked_a);
+        let live_b = path_b.advance(kg, dims_b, hit_b, blocked_b);
+        for (slot, live) in [(&mut a, live_a), (&mut b, live_b)] {
+            if !live {
+                if let Some((_, path)) = slot.take() {
+                    acc.add_sample(path.finish(test, kg).to_array());
+                }
+                *slot = begin();
+            }
+        }
     }
-    if s < end {
-        acc.add_sample(sample_radiance(test, kg, x, y, s, &shifts).to_array());
+    // Samples have run out: at most one path is left.
+    for (dims, mut path) in [a, b].into_iter().flatten() {
+        path.run_alone(test, kg, &dims);
+        acc.add_sample(path.finish(test, kg).to_array());
     }
 }
 
 #[inline]
 fn max_component(v: Vec3) -> f32 {
     v.x.max(v.y).max(v.z)
-}
-
-/// Radiance of sample `index` of pixel (x, y), traced alone. Always
-/// inlined, so that it is compiled into each instruction set's entry.
-#[inline(always)]
-fn sample_radiance(
-    test: impl RayTests,
-    kg: &KernelGlobals<'_>,
-    x: u32,
-    y: u32,
-    index: u32,
-    shifts: &PixelShifts,
-) -> Vec3 {
-    let dims = SampleDims::new(kg, index, shifts);
-    let mut path = Path::start(kg, &dims, x, y);
-    path.run_alone(test, kg, &dims);
-    path.finish(test, kg)
-}
-
-/// Radiance of samples `index` and `index + 1` of pixel (x, y): the two
-/// paths take their bounces side by side and their rays are walked in
-/// turns, so that the core overlaps up to four chains of dependent node
-/// loads. When one path ends the other goes on alone.
-#[inline(always)]
-fn sample_pair(
-    test: impl RayTests,
-    kg: &KernelGlobals<'_>,
-    x: u32,
-    y: u32,
-    index: u32,
-    shifts: &PixelShifts,
-) -> (Vec3, Vec3) {
-    let (dims_a, dims_b) = (SampleDims::new(kg, index, shifts), SampleDims::new(kg, index + 1, shifts));
-    let (mut a, mut b) = (Path::start(kg, &dims_a, x, y), Path::start(kg, &dims_b, x, y));
-    let (mut live_a, mut live_b) = (true, true);
-    while live_a && live_b {
-        let ((hit_a, blocked_a), (hit_b, blocked_b)) = trace_two(
-            test,
-            kg,
-            (a.o, a.d, a.pending.as_ref().map(|p| &p.0)),
-            (b.o, b.d, b.pending.as_ref().map(|p| &p.0)),
-        );
-        live_a = a.advance(kg, &dims_a, hit_a, blocked_a);
-        live_b = b.advance(kg, &dims_b, hit_b, blocked_b);
-    }
-    if live_a {
-        a.run_alone(test, kg, &dims_a);
-    }
-    if live_b {
-        b.run_alone(test, kg, &dims_b);
-    }
-    (a.finish(test, kg), b.finish(test, kg))
 }
 
 impl<'a> SampleDims<'a> {
