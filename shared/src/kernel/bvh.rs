@@ -274,7 +274,7 @@ impl RayTests for Baseline {
 }
 
 /// [`RayTests::closest_in_block`] one lane at a time, in order
-/// ([`intersect_triangle`]): the baseline on targets without SSE2.
+/// ([`intersect_triangle`]): the baseline off x86_64.
 #[cfg_attr(target_arch = "x86_64", allow(dead_code))]
 #[inline(always)]
 fn closest_in_block_lanes(
@@ -587,8 +587,9 @@ struct Walk<'s> {
 
 /// A walk's stack of node groups. Slots below the walk's depth hold pushed
 /// groups; the others are never read, so a stack starts uninitialised
-/// (zeroing, or moving, four walks' stacks cost about 4% of a Cornell
-/// sample's instructions) and lives outside the walk, where it stays put.
+/// (clearing it for every ray was about 8% of the instructions of tracing
+/// single rays) and lives outside the walk, so that putting walks in an
+/// array does not copy it.
 type Stack = [MaybeUninit<(u32, u32)>; MAX_BVH_DEPTH as usize];
 
 /// A stack to lend a walk.
