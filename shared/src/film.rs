@@ -27,8 +27,14 @@ pub struct PixelAccum {
 /// negative values (which a correct kernel never makes) contribute zero.
 #[inline]
 pub fn quantize(v: f32) -> u64 {
-    if v.is_finite() && v > 0.0 {
-        (v.min(MAX_SAMPLE_VALUE) * FIXED_SCALE + 0.5) as u64
+    // Computed for every value and kept by a selection, not a branch: black
+    // samples are common and come at random. The clamp maps NaN to the
+    // maximum, and a kept value is at most 2^44 + 0.5, exact through `i64`
+    // (whose conversion is shorter than the one to `u64`).
+    let clamped = if v < MAX_SAMPLE_VALUE { v } else { MAX_SAMPLE_VALUE };
+    let q = (clamped * FIXED_SCALE + 0.5) as i64 as u64;
+    if v > 0.0 && v <= f32::MAX {
+        q
     } else {
         0
     }
@@ -99,5 +105,19 @@ mod tests {
         p.add_sample([1.0, 1.0, 1.0]);
         assert_eq!(p.mean(), [0.5, 0.5, 0.5, 1.0]);
         assert_eq!(quantize(1e30), quantize(MAX_SAMPLE_VALUE));
+        for v in [f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -1.0, -0.0, 0.0, -1e30, -f32::MIN_POSITIVE] {
+            assert_eq!(quantize(v), 0, "{v}");
+        }
+        // Against the definition: round(min(v, max) * 2^24) for positive, finite v.
+        for v in
+            [f32::MIN_POSITIVE, 1e-9, 0.3, 1.0, 17.0, 1234.5678, MAX_SAMPLE_VALUE * 0.999, MAX_SAMPLE_VALUE, f32::MAX]
+        {
+            let want = (f64::from(v.min(MAX_SAMPLE_VALUE)) * f64::from(FIXED_SCALE)).round() as u64;
+            assert!(
+                quantize(v).abs_diff(want) <= u64::from(v.min(MAX_SAMPLE_VALUE) >= 1.0),
+                "{v}: {} vs {want}",
+                quantize(v)
+            );
+        }
     }
 }
