@@ -19,7 +19,7 @@ struct Buf {
 
 impl Buf {
     fn view(&mut self, bytes: &[u8]) -> usize {
-        while !self.data.len().is_multiple_of(4) {
+        while self.data.len() % 4 != 0 {
             self.data.push(0);
         }
         let off = self.data.len();
@@ -69,11 +69,11 @@ impl Buf {
 /// A .glb from JSON text and a BIN chunk.
 fn glb(json: &str, bin: &[u8]) -> Vec<u8> {
     let mut j = json.as_bytes().to_vec();
-    while !j.len().is_multiple_of(4) {
+    while j.len() % 4 != 0 {
         j.push(b' ');
     }
     let mut b = bin.to_vec();
-    while !b.len().is_multiple_of(4) {
+    while b.len() % 4 != 0 {
         b.push(0);
     }
     let total = 12 + 8 + j.len() + 8 + b.len();

@@ -202,7 +202,7 @@ struct Bin {
 impl Bin {
     /// Append `bytes` 4-byte aligned as a buffer view; its index.
     fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
-        while !self.data.len().is_multiple_of(4) {
+        while self.data.len() % 4 != 0 {
             self.data.push(0);
         }
         let offset = self.data.len();
@@ -507,7 +507,7 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
     }
     json.push('}');
     let mut json = json.into_bytes();
-    while !json.len().is_multiple_of(4) {
+    while json.len() % 4 != 0 {
         json.push(b' ');
     }
 

@@ -233,7 +233,7 @@ pub fn section_table(arena: &[u8]) -> Result<Vec<SectionInfo>, ArenaError> {
             return Err(ArenaError::OutOfBounds { section: id, offset, len: len.unwrap_or(u64::MAX), total });
         }
         let len = len.unwrap();
-        if !(base as u64).wrapping_add(offset).is_multiple_of(id.align() as u64) {
+        if (base as u64).wrapping_add(offset) % id.align() as u64 != 0 {
             return Err(ArenaError::Misaligned { section: id, offset, align: id.align() });
         }
         end_of_previous = offset + len;
@@ -311,7 +311,7 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
     // Sobol table: whole dimensions, enough of them for the bounce count.
     let integ = &kg.integrator[0];
     let dims = kg.sobol_directions.len() / sobol::SOBOL_BITS;
-    if !kg.sobol_directions.len().is_multiple_of(sobol::SOBOL_BITS) || dims != integ.sobol_dimensions as usize {
+    if kg.sobol_directions.len() % sobol::SOBOL_BITS != 0 || dims != integ.sobol_dimensions as usize {
         return Err(ArenaError::WrongCount {
             section: S::SobolDirections,
             found: kg.sobol_directions.len(),

@@ -893,7 +893,7 @@ impl<'a> Ctx<'a> {
         };
         let mut indices: Vec<[u32; 3]> = match mode {
             Mode::Triangles => {
-                if !raw.len().is_multiple_of(3) {
+                if raw.len() % 3 != 0 {
                     self.report
                         .ignore(format!("{what}: {} trailing indices do not make a triangle, ignored", raw.len() % 3));
                 }
