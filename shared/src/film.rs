@@ -113,11 +113,7 @@ mod tests {
             [f32::MIN_POSITIVE, 1e-9, 0.3, 1.0, 17.0, 1234.5678, MAX_SAMPLE_VALUE * 0.999, MAX_SAMPLE_VALUE, f32::MAX]
         {
             let want = (f64::from(v.min(MAX_SAMPLE_VALUE)) * f64::from(FIXED_SCALE)).round() as u64;
-            assert!(
-                quantize(v).abs_diff(want) <= u64::from(v.min(MAX_SAMPLE_VALUE) >= 1.0),
-                "{v}: {} vs {want}",
-                quantize(v)
-            );
+            assert_eq!(quantize(v), want, "{v}");
         }
     }
 }
