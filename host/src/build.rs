@@ -9,6 +9,7 @@ use crate::scene::{unit_normal, Camera, Environment, Light, LightKind, MaterialK
 use crate::sobol_table;
 use glam::{Vec3, Vec3A};
 use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
+use phitrace_shared::kernel::bvh::scan_pays;
 use phitrace_shared::kernel::camera::camera_frame;
 use phitrace_shared::kernel::texture::srgb_to_linear;
 use phitrace_shared::layout::*;
@@ -215,7 +216,8 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         sobol_dimensions: dims,
         total_light_power: total_power,
         sobol_points: points,
-        pad: [0; 2],
+        scan_triangles: u32::from(scan_pays(&kd.bvh_nodes, kd.tri_verts.len())),
+        pad: 0,
     }];
     kd.sobol_points = qmc::points_table(&directions, points);
     kd.sobol_directions = directions;

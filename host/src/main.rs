@@ -711,6 +711,9 @@ fn run_info(args: InfoArgs) -> Result<(), String> {
         if kd.environment[0].light != u32::MAX { ", environment" } else { "" }
     );
     println!("BVH        {} nodes, built in {:.3} s", stats.bvh_nodes, stats.bvh_seconds);
+    if kd.integrator[0].scan_triangles != 0 {
+        println!("traversal  every ray tests all {} triangle blocks (cheaper than the tree)", kd.triangle_blocks.len());
+    }
     println!("arena      {} bytes", arena.len());
     for s in section_table(arena.as_bytes()).map_err(|e| e.to_string())? {
         println!("  {:<20} {:>10} elements {:>12} bytes", s.id.name(), s.count, s.len);

@@ -26,7 +26,7 @@ use crate::sobol;
 use thiserror::Error;
 
 pub const MAGIC: [u8; 8] = *b"PHITRACE";
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 /// Every section starts on a cache line.
 pub const SECTION_ALIGN: usize = 64;
 pub const PREAMBLE_LEN: usize = 32;
@@ -334,6 +334,9 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
     let points = integ.sobol_points;
     if points > sobol::MAX_TABLE_POINTS || (points != 0 && !points.is_power_of_two()) {
         return Err(invalid(S::Integrator, 0, "sobol_points must be 0 or a power of two up to 256"));
+    }
+    if integ.scan_triangles > 1 {
+        return Err(invalid(S::Integrator, 0, "scan_triangles must be 0 or 1"));
     }
     if kg.sobol_points.len() != points as usize * dims {
         return Err(ArenaError::WrongCount {
@@ -733,7 +736,8 @@ mod tests {
             sobol_dimensions: dims,
             total_light_power: 1.0,
             sobol_points: 4,
-            pad: [0; 2],
+            scan_triangles: 0,
+            pad: 0,
         }];
         kd.sobol_directions = (0..dims * 32).map(|i| 1 << (31 - i % 32)).collect();
         kd.sobol_points = sobol::points_table(&kd.sobol_directions, 4);
@@ -936,6 +940,10 @@ mod tests {
         assert!(matches!(
             refuse(|kd| kd.integrator[0].sobol_points = 3),
             ArenaError::Invalid { section: S::Integrator, .. }
+        ));
+        assert!(matches!(
+            refuse(|kd| kd.integrator[0].scan_triangles = 2),
+            ArenaError::Invalid { section: S::Integrator, what, .. } if what.contains("scan_triangles")
         ));
         assert!(matches!(
             refuse(|kd| kd.env_marginal_cdf.truncate(2)),

@@ -61,7 +61,10 @@ pub struct KIntegrator {
     /// Leading points of every dimension tabulated in `sobol_points` (a
     /// power of two, or 0); later points are computed from the directions.
     pub sobol_points: u32,
-    pub pad: [u32; 2],
+    /// 1: rays test every triangle block instead of walking the BVH (a
+    /// scene so small that the tree saves nothing, `kernel::bvh::scan_pays`); 0: the walk.
+    pub scan_triangles: u32,
+    pub pad: u32,
 }
 
 /// Triangle geometry for intersection: first vertex and two edges.
@@ -97,7 +100,8 @@ impl KTriangleBlock {
         KTriangle { v0: get(&self.v0), e1: get(&self.e1), e2: get(&self.e2) }
     }
 
-    fn set_lane(&mut self, lane: usize, t: &KTriangle) {
+    /// Put `t` in `lane`.
+    pub fn set_lane(&mut self, lane: usize, t: &KTriangle) {
         for axis in 0..3 {
             self.v0[axis][lane] = t.v0[axis];
             self.e1[axis][lane] = t.e1[axis];

@@ -236,6 +236,28 @@ pub(crate) trait RayTests: Copy {
 
     /// Whether o + t d hits any triangle in `lanes` of `block` for t in (0, tmax).
     fn any_in_block(self, block: &KTriangleBlock, o: Vec3A, d: Vec3A, lanes: u32, tmax: f32) -> bool;
+
+    /// The closest hit among the `count` triangles of `blocks`, all
+    /// tested: the nearest, and among equal distances the lowest
+    /// primitive, as testing the blocks in order finds.
+    #[inline(always)]
+    fn scan_closest(self, blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
+        let (mut best, mut t_best) = (None, tmax);
+        for (b, block) in blocks.iter().enumerate() {
+            if let Some((lane, t, u, v)) = self.closest_in_block(block, o, d, block_lanes(count, b), t_best) {
+                t_best = t;
+                best = Some(Hit { t, prim: (b * BLOCK_LANES) as u32 + lane, u, v });
+            }
+        }
+        best
+    }
+
+    /// Whether any of the `count` triangles of `blocks` blocks the ray,
+    /// block by block until one does.
+    #[inline(always)]
+    fn scan_any(self, blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
+        blocks.iter().enumerate().any(|(b, block)| self.any_in_block(block, o, d, block_lanes(count, b), tmax))
+    }
 }
 
 /// The baseline tests: SSE2 on x86_64 (four children, or four triangles of
@@ -449,6 +471,18 @@ impl RayTests for Avx2 {
         // SAFETY: as above, the CPU has AVX2.
         unsafe { block_hits_avx2(block, o, d, tmax).3 & lanes != 0 }
     }
+
+    #[inline(always)]
+    fn scan_closest(self, blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
+        // SAFETY: as above, the CPU has AVX2.
+        unsafe { scan_closest_avx2(blocks, count, o, d, tmax) }
+    }
+
+    #[inline(always)]
+    fn scan_any(self, blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
+        // SAFETY: as above, the CPU has AVX2.
+        unsafe { scan_any_avx2(blocks, count, o, d, tmax) }
+    }
 }
 
 /// [`intersect_triangle`] for the eight triangles of `block`: t, u, v and
@@ -465,9 +499,42 @@ fn block_hits_avx2(
     tmax: f32,
 ) -> (core::arch::x86_64::__m256, core::arch::x86_64::__m256, core::arch::x86_64::__m256, u32) {
     use core::arch::x86_64::*;
+    let (t, u, v, inside) = block_test_avx2(block, &RayV::new(o, d), _mm256_set1_ps(tmax));
+    (t, u, v, _mm256_movemask_ps(inside) as u32)
+}
+
+/// A ray's origin and direction in every lane.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct RayV {
+    o: [core::arch::x86_64::__m256; 3],
+    d: [core::arch::x86_64::__m256; 3],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl RayV {
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn new(o: Vec3A, d: Vec3A) -> RayV {
+        use core::arch::x86_64::*;
+        let splat = |v: Vec3A| [_mm256_set1_ps(v.x), _mm256_set1_ps(v.y), _mm256_set1_ps(v.z)];
+        RayV { o: splat(o), d: splat(d) }
+    }
+}
+
+/// [`block_hits_avx2`] with the ray in vectors and a distance limit per
+/// lane: t, u, v and the lanes hit (all bits set).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn block_test_avx2(
+    block: &KTriangleBlock,
+    ray: &RayV,
+    tmax: core::arch::x86_64::__m256,
+) -> (core::arch::x86_64::__m256, core::arch::x86_64::__m256, core::arch::x86_64::__m256, core::arch::x86_64::__m256) {
+    use core::arch::x86_64::*;
     type V = [__m256; 3];
     let load = |c: &[[f32; 8]; 3]| -> V { c.map(bytemuck::cast::<[f32; 8], __m256>) };
-    let splat = |v: Vec3A| -> V { [_mm256_set1_ps(v.x), _mm256_set1_ps(v.y), _mm256_set1_ps(v.z)] };
     let mul = |a, b| _mm256_mul_ps(a, b);
     let sub = |a, b| _mm256_sub_ps(a, b);
     let add = |a, b| _mm256_add_ps(a, b);
@@ -481,7 +548,7 @@ fn block_hits_avx2(
     };
     let dot = |a: V, b: V| add(add(mul(a[0], b[0]), mul(a[1], b[1])), mul(a[2], b[2]));
     let (v0, e1, e2) = (load(&block.v0), load(&block.e1), load(&block.e2));
-    let (o, d) = (splat(o), splat(d));
+    let (o, d) = (ray.o, ray.d);
     let p = cross(d, e2);
     let det = dot(e1, p);
     let inv = _mm256_div_ps(_mm256_set1_ps(1.0), det);
@@ -496,9 +563,71 @@ fn block_hits_avx2(
     let det_ok = _mm256_cmp_ps::<_CMP_GE_OQ>(abs_det, _mm256_set1_ps(1e-20));
     let u_ok = and(_mm256_cmp_ps::<_CMP_GE_OQ>(u, zero), _mm256_cmp_ps::<_CMP_LE_OQ>(u, one));
     let v_ok = and(_mm256_cmp_ps::<_CMP_GE_OQ>(v, zero), _mm256_cmp_ps::<_CMP_LE_OQ>(add(u, v), one));
-    let t_ok = and(_mm256_cmp_ps::<_CMP_GT_OQ>(t, zero), _mm256_cmp_ps::<_CMP_LT_OQ>(t, _mm256_set1_ps(tmax)));
-    let inside = and(and(det_ok, u_ok), and(v_ok, t_ok));
-    (t, u, v, _mm256_movemask_ps(inside) as u32)
+    let t_ok = and(_mm256_cmp_ps::<_CMP_GT_OQ>(t, zero), _mm256_cmp_ps::<_CMP_LT_OQ>(t, tmax));
+    (t, u, v, and(and(det_ok, u_ok), and(v_ok, t_ok)))
+}
+
+/// The lanes (all bits set) of block `block` that hold one of `count` triangles.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn lanes_avx2(count: usize, block: usize) -> core::arch::x86_64::__m256 {
+    use core::arch::x86_64::*;
+    let rest = count.saturating_sub(block * BLOCK_LANES).min(BLOCK_LANES) as i32;
+    _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(rest), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7)))
+}
+
+/// [`scan_closest`] with AVX2: each lane keeps the nearest hit of its
+/// triangles (the first among equal distances, so the lowest block), and
+/// one reduction at the end picks the nearest, lowest primitive among
+/// equal distances: the same hit as the scan block by block.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn scan_closest_avx2(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
+    use core::arch::x86_64::*;
+    let ray = RayV::new(o, d);
+    let (mut best_t, mut best_u, mut best_v) = (_mm256_set1_ps(tmax), _mm256_setzero_ps(), _mm256_setzero_ps());
+    let mut best_block = _mm256_set1_epi32(-1);
+    for (b, block) in blocks.iter().enumerate() {
+        let (t, u, v, inside) = block_test_avx2(block, &ray, best_t);
+        let take = _mm256_and_ps(inside, lanes_avx2(count, b));
+        best_t = _mm256_blendv_ps(best_t, t, take);
+        best_u = _mm256_blendv_ps(best_u, u, take);
+        best_v = _mm256_blendv_ps(best_v, v, take);
+        best_block = _mm256_blendv_epi8(best_block, _mm256_set1_epi32(b as i32), _mm256_castps_si256(take));
+    }
+    let found = _mm256_cmpgt_epi32(best_block, _mm256_set1_epi32(-1));
+    if _mm256_movemask_epi8(found) == 0 {
+        return None;
+    }
+    let t_found = _mm256_blendv_ps(_mm256_set1_ps(f32::INFINITY), best_t, _mm256_castsi256_ps(found));
+    let m = _mm256_min_ps(t_found, _mm256_permute2f128_ps::<1>(t_found, t_found));
+    let m = _mm256_min_ps(m, _mm256_permute_ps::<0b01_00_11_10>(m));
+    let m = _mm256_min_ps(m, _mm256_permute_ps::<0b10_11_00_01>(m));
+    let nearest = _mm256_and_si256(_mm256_castps_si256(_mm256_cmp_ps::<_CMP_EQ_OQ>(t_found, m)), found);
+    let prim = _mm256_add_epi32(_mm256_slli_epi32::<3>(best_block), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    let prim = _mm256_blendv_epi8(_mm256_set1_epi32(i32::MAX), prim, nearest);
+    let p = _mm256_min_epi32(prim, _mm256_permute2x128_si256::<1>(prim, prim));
+    let p = _mm256_min_epi32(p, _mm256_shuffle_epi32::<0b01_00_11_10>(p));
+    let p = _mm256_min_epi32(p, _mm256_shuffle_epi32::<0b10_11_00_01>(p));
+    let prim = _mm256_cvtsi256_si32(p) as u32;
+    let index = _mm256_set1_epi32((prim % BLOCK_LANES as u32) as i32);
+    let pick = |x: __m256| _mm256_cvtss_f32(_mm256_permutevar8x32_ps(x, index));
+    Some(Hit { t: pick(best_t), prim, u: pick(best_u), v: pick(best_v) })
+}
+
+/// [`scan_any`] with AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn scan_any_avx2(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
+    use core::arch::x86_64::*;
+    let (ray, far) = (RayV::new(o, d), _mm256_set1_ps(tmax));
+    blocks.iter().enumerate().any(|(b, block)| {
+        let inside = block_test_avx2(block, &ray, far).3;
+        _mm256_movemask_ps(_mm256_and_ps(inside, lanes_avx2(count, b))) != 0
+    })
 }
 
 /// [`RayTests::closest_in_block`] with AVX2: the eight tests at once, then
@@ -735,6 +864,113 @@ fn any_leaf<'a>(
     }
 }
 
+/// The cost of a walk's visit to a node (its node test, the choice of the
+/// next node, the stack) in block tests, for [`scan_pays`]. Calibrated on
+/// the instruction counts of small scenes (docs/benchmarks.md).
+pub const NODE_COST: f32 = 2.0;
+
+/// Whether testing every ray against all `triangles` (in blocks of
+/// eight) is expected to cost no more than walking the tree `nodes`: the
+/// surface area heuristic's estimate of the walk (a child is reached with
+/// the probability that its box is hit given its parent's is, the ratio of
+/// their areas) against the scan's fixed count of block tests. Only small
+/// scenes can pass: a tree over so few triangles culls almost nothing (the
+/// Cornell box's 32 triangles fill 4 blocks, and its walls span the boxes
+/// of all 3 nodes of its tree), and then the walk's node tests, stack and
+/// dependent loads are pure overhead.
+pub fn scan_pays(nodes: &[CwBvhNode], triangles: usize) -> bool {
+    let blocks = triangles.div_ceil(BLOCK_LANES);
+    // Beyond this, no tree is worse than the scan (and the estimate is not needed).
+    const MAX_BLOCKS: usize = 16;
+    if blocks > MAX_BLOCKS {
+        return false;
+    }
+    let Some(root) = nodes.first() else { return true };
+    let area = |lo: Vec3A, hi: Vec3A| {
+        let e = (hi - lo).max(Vec3A::ZERO);
+        e.x * e.y + e.y * e.z + e.z * e.x
+    };
+    let child_box = |node: &CwBvhNode, slot: usize| {
+        let extent = |axis: usize| f32::from_bits(u32::from(node.e[axis]) << 23);
+        let q = |planes: [&[u8; 8]; 3]| {
+            Vec3A::new(f32::from(planes[0][slot]), f32::from(planes[1][slot]), f32::from(planes[2][slot]))
+        };
+        let scale = Vec3A::new(extent(0), extent(1), extent(2));
+        let p = Vec3A::from(node.p);
+        (
+            p + q([&node.child_min_x, &node.child_min_y, &node.child_min_z]) * scale,
+            p + q([&node.child_max_x, &node.child_max_y, &node.child_max_z]) * scale,
+        )
+    };
+    // The root's box: all its children's.
+    let (mut lo, mut hi) = (Vec3A::INFINITY, Vec3A::NEG_INFINITY);
+    for slot in (0..8).filter(|&slot| root.child_meta[slot] != 0) {
+        let (l, h) = child_box(root, slot);
+        (lo, hi) = (lo.min(l), hi.max(h));
+    }
+    // Expected cost of a walk that has reached node `index` (box area
+    // `outer`): depth-first with an explicit stack, the tree being a tree.
+    let mut cost = 0.0;
+    let mut pending = vec![(0usize, area(lo, hi), 1.0f32)];
+    while let Some((index, outer, reach)) = pending.pop() {
+        let Some(node) = nodes.get(index) else { continue };
+        cost += reach * NODE_COST;
+        let mut miss_block = [1.0f32; MAX_BLOCKS];
+        for slot in 0..8 {
+            let meta = node.child_meta[slot];
+            if meta == 0 {
+                continue;
+            }
+            let (l, h) = child_box(node, slot);
+            let hit = if outer > 0.0 { (area(l, h) / outer).clamp(0.0, 1.0) } else { 1.0 };
+            if meta & 0x18 == 0x18 {
+                let rank = u32::from(meta & 0x1f).saturating_sub(24);
+                let below = u32::from(node.imask) & ((1u32 << rank) - 1);
+                pending.push(((node.child_base_idx + below.count_ones()) as usize, area(l, h), reach * hit));
+            } else {
+                let first = (node.primitive_base_idx + u32::from(meta & 0x1f)) as usize;
+                for tri in first..first + (meta >> 5).count_ones() as usize {
+                    if let Some(miss) = miss_block.get_mut(tri / BLOCK_LANES) {
+                        *miss *= 1.0 - hit;
+                    }
+                }
+            }
+        }
+        cost += reach * miss_block.iter().map(|miss| 1.0 - miss).sum::<f32>();
+    }
+    blocks as f32 <= cost
+}
+
+/// Whether the kernel scans the scene's blocks instead of walking its tree
+/// (set by the host from [`scan_pays`]; the same for every device, since
+/// it is in the arena).
+#[inline(always)]
+fn scanned(kg: &KernelGlobals<'_>) -> bool {
+    kg.integrator[0].scan_triangles != 0
+}
+
+/// The lanes of block `block` that hold one of the `count` triangles (the
+/// last block's others are padding, never tested).
+#[inline(always)]
+fn block_lanes(count: usize, block: usize) -> u32 {
+    match count.saturating_sub(block * BLOCK_LANES) {
+        rest if rest >= BLOCK_LANES => 0xff,
+        rest => (1u32 << rest) - 1,
+    }
+}
+
+/// [`RayTests::scan_closest`] over the scene's triangles.
+#[inline(always)]
+fn scan_closest(test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
+    test.scan_closest(kg.triangle_blocks, kg.triangle_count(), o, d, tmax)
+}
+
+/// [`RayTests::scan_any`] over the scene's triangles.
+#[inline(always)]
+fn scan_any(test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
+    test.scan_any(kg.triangle_blocks, kg.triangle_count(), o, d, tmax)
+}
+
 /// The closest hit along o + t d for t in (0, tmax).
 #[inline]
 pub fn intersect_closest(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
@@ -756,6 +992,9 @@ pub(crate) fn intersect_closest_with(
     d: Vec3A,
     tmax: f32,
 ) -> Option<Hit> {
+    if scanned(kg) {
+        return scan_closest(test, kg, o, d, tmax);
+    }
     let mut best = None;
     let mut t_best = tmax;
     traverse(
@@ -771,6 +1010,9 @@ pub(crate) fn intersect_closest_with(
 /// [`occluded`] with a chosen node test.
 #[inline(always)]
 pub(crate) fn occluded_with(test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
+    if scanned(kg) {
+        return scan_any(test, kg, o, d, tmax);
+    }
     let mut hit = false;
     let mut t_max = tmax;
     traverse(test, kg.bvh_nodes, &NodeRay::new(o, d), &mut t_max, any_leaf(test, kg.triangle_blocks, o, d, &mut hit));
@@ -798,6 +1040,12 @@ pub(crate) fn trace_pair(
     d: Vec3A,
     shadow: &ShadowQuery,
 ) -> (Option<Hit>, bool) {
+    if scanned(kg) {
+        return (
+            scan_closest(test, kg, o, d, f32::INFINITY),
+            scan_any(test, kg, shadow.origin, shadow.dir, shadow.tmax),
+        );
+    }
     walk_pair(test, kg.bvh_nodes, kg.triangle_blocks, o, d, shadow)
 }
 
@@ -844,6 +1092,13 @@ pub(crate) fn trace_two(
     a: RayAndShadow<'_>,
     b: RayAndShadow<'_>,
 ) -> ((Option<Hit>, bool), (Option<Hit>, bool)) {
+    if scanned(kg) {
+        let one = |(o, d, shadow): RayAndShadow<'_>| {
+            let blocked = shadow.is_some_and(|s| scan_any(test, kg, s.origin, s.dir, s.tmax));
+            (scan_closest(test, kg, o, d, f32::INFINITY), blocked)
+        };
+        return (one(a), one(b));
+    }
     let (nodes, tris) = (kg.bvh_nodes, kg.triangle_blocks);
     // A missing shadow ray is a walk that is over before it starts.
     let none = ShadowQuery { origin: a.0, dir: a.1, tmax: 0.0 };
@@ -1100,6 +1355,86 @@ mod tests {
             Some(avx2) => check_paired_walks(avx2),
             None => eprintln!("no AVX2 on this CPU: the AVX2 walks are not checked"),
         }
+    }
+
+    /// The scans against their definition: the nearest hit among all
+    /// triangles, the lowest primitive among equal distances (copies of one
+    /// triangle in two blocks), padding lanes never tested (the last block's
+    /// spare lanes hold a triangle every ray below hits).
+    fn check_scans(test: impl RayTests) {
+        let (_, mut tris) = soup();
+        let copy = KTriangle { v0: [-0.5, -0.5, 0.5, 0.0], e1: [1.0, 0.0, 0.0, 0.0], e2: [0.0, 1.0, 0.0, 0.0] };
+        tris.truncate(29);
+        tris.splice(3..3, [copy; 2]);
+        tris.push(copy);
+        let count = tris.len();
+        assert_eq!(count % 8, 0);
+        let mut blocks = KTriangleBlock::pack(&tris);
+        let wall = KTriangle { v0: [-9.0, -9.0, -0.5, 0.0], e1: [30.0, 0.0, 0.0, 0.0], e2: [0.0, 30.0, 0.0, 0.0] };
+        let spare = count - 3;
+        blocks.last_mut().unwrap().set_lane(BLOCK_LANES - 3, &wall);
+        let straight = (0..50).map(|i| (Vec3A::new(-0.4 + 0.016 * i as f32, 0.1, -2.0), Vec3A::Z));
+        let (mut hits, mut copies) = (0, 0);
+        for (o, d) in rays(2000).into_iter().chain(straight) {
+            for tmax in [f32::INFINITY, 1.0, 1e-3] {
+                let want = tris[..spare]
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, t)| {
+                        intersect_triangle(t, o, d, tmax).map(|(t, u, v)| Hit { t, prim: i as u32, u, v })
+                    })
+                    .min_by(|a, b| a.t.total_cmp(&b.t).then(a.prim.cmp(&b.prim)));
+                assert_eq!(test.scan_closest(&blocks, spare, o, d, tmax), want, "ray {o} {d} tmax {tmax}");
+                assert_eq!(test.scan_any(&blocks, spare, o, d, tmax), want.is_some(), "ray {o} {d} tmax {tmax}");
+                hits += want.is_some() as u32;
+                copies += want.is_some_and(|h| h.prim == 3) as u32;
+            }
+        }
+        assert!(hits > 250 && copies >= 40, "{hits} hits, {copies} on the first copy");
+    }
+
+    #[test]
+    fn scans_find_the_nearest_lowest_triangle() {
+        check_scans(Baseline);
+        #[cfg(target_arch = "x86_64")]
+        match Avx2::detect() {
+            Some(avx2) => check_scans(avx2),
+            None => eprintln!("no AVX2 on this CPU: the AVX2 scans are not checked"),
+        }
+    }
+
+    /// A box of four walls around the origin: every child box spans the
+    /// scene, so a walk culls nothing and the scan pays; a spread of small
+    /// triangles far apart is culled well by its tree, so it does not.
+    #[test]
+    fn scan_pays_only_where_the_tree_culls_nothing() {
+        let build =
+            |tris: &[Triangle]| build_cwbvh_from_tris(tris, BvhBuildParams::medium_build(), &mut Default::default());
+        let quad = |a: [f32; 3], b: [f32; 3], c: [f32; 3], d: [f32; 3]| {
+            [
+                Triangle { v0: a.into(), v1: b.into(), v2: c.into() },
+                Triangle { v0: a.into(), v1: c.into(), v2: d.into() },
+            ]
+        };
+        let mut walls = Vec::new();
+        walls.extend(quad([-1.0, -1.0, -1.0], [1.0, -1.0, -1.0], [1.0, -1.0, 1.0], [-1.0, -1.0, 1.0]));
+        walls.extend(quad([-1.0, 1.0, -1.0], [1.0, 1.0, -1.0], [1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]));
+        walls.extend(quad([-1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, 1.0, 1.0], [-1.0, -1.0, 1.0]));
+        walls.extend(quad([1.0, -1.0, -1.0], [1.0, 1.0, -1.0], [1.0, 1.0, 1.0], [1.0, -1.0, 1.0]));
+        let cw = build(&walls);
+        assert!(scan_pays(&cw.nodes, walls.len()));
+        let mut rng = XorShift64(7);
+        let spread: Vec<Triangle> = (0..40)
+            .map(|_| {
+                let c = point(&mut rng, -10.0, 10.0);
+                let (a, b) = (c + Vec3A::new(0.1, 0.0, 0.0), c + Vec3A::new(0.0, 0.1, 0.05));
+                Triangle { v0: c, v1: a, v2: b }
+            })
+            .collect();
+        let cw = build(&spread);
+        assert!(cw.nodes.len() > 1 && !scan_pays(&cw.nodes, spread.len()));
+        // Past the size limit nothing is scanned; without a tree, nothing is walked.
+        assert!(!scan_pays(&[], 17 * BLOCK_LANES) && scan_pays(&[], 0));
     }
 
     #[test]
