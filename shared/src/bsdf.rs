@@ -65,7 +65,9 @@ impl Bsdf {
     /// `(f(wo, wi) |cos θi|, pdf)`: the cosine-weighted BSDF value and the
     /// solid-angle density (1/sr) with which [`Bsdf::sample`] picks `wi`.
     /// Delta lobes give `(0, 0)`, as do directions outside a lobe's support.
-    #[inline]
+    /// Inlined: the diffuse case is a few instructions, less than the call
+    /// (the conductor's stays a call).
+    #[inline(always)]
     pub fn eval(&self, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
         match *self {
             Bsdf::Diffuse { albedo } => {
@@ -200,7 +202,7 @@ fn half_vector(wo: Vec3, wi: Vec3) -> (Vec3, f32) {
 //   pdf      = G1(wo) D / (4 zo)         = D / (2 (zo + so)),
 //   weight   = F G2 / G1(wo)             = F zi (zo + so) / (so zi + si zo).
 
-#[inline]
+#[inline(never)]
 fn conductor_eval(f0: Vec3, alpha: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
     if !(wo.z > 0.0 && wi.z > 0.0) {
         return (Vec3::ZERO, 0.0);

@@ -257,6 +257,14 @@ pub fn power_heuristic(nf: f32, f_pdf: f32, ng: f32, g_pdf: f32) -> f32 {
     1.0 / (1.0 + r * r)
 }
 
+/// `v == Vec3::ZERO` (every component +0 or -0; NaN is not zero) without
+/// a compare and branch per component: the bits of the three components
+/// with the sign shifted out.
+#[inline(always)]
+pub fn is_black(v: Vec3) -> bool {
+    (v.x.to_bits() | v.y.to_bits() | v.z.to_bits()) << 1 == 0
+}
+
 /// Samples a tabulated piecewise-constant distribution.
 ///
 /// `cdf` holds `n + 1` non-decreasing values with `cdf[0] == 0` and
@@ -727,6 +735,22 @@ pub(crate) mod tests {
     /// The branch-free disk and triangle maps give the bits of their
     /// two-case definitions, on random points and on the lines where the
     /// cases meet (diagonals, axes, the square's border).
+    #[test]
+    fn is_black_is_equality_with_zero() {
+        let values = [0.0, -0.0, 1.0, -1.0, f32::MIN_POSITIVE, -1e-45, f32::INFINITY, f32::NAN, -f32::NAN];
+        let mut black = 0;
+        for &x in &values {
+            for &y in &values {
+                for &z in &values {
+                    let v = Vec3::new(x, y, z);
+                    assert_eq!(is_black(v), v == Vec3::ZERO, "{v}");
+                    black += is_black(v) as u32;
+                }
+            }
+        }
+        assert_eq!(black, 8);
+    }
+
     #[test]
     fn branch_free_maps_match_their_cases() {
         let disk = |u: Vec2| {

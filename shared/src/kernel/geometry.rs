@@ -51,12 +51,43 @@ pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoin
 /// Move a ray origin off the surface along `n` (the side the new ray leaves
 /// on), by a few ulps far from the origin and a fixed distance near it.
 /// After Wächter and Binder, "A Fast and Robust Method for Avoiding
-/// Self-Intersection", Ray Tracing Gems (2019), chapter 6.
+/// Self-Intersection", Ray Tracing Gems (2019), chapter 6. `n` is a unit
+/// normal (components in [-1, 1], or NaN); on x86_64 the three axes go in
+/// one SSE2 vector, with the values of [`offset_ray_origin_scalar`].
 #[inline]
 pub fn offset_ray_origin(p: Vec3A, n: Vec3A) -> Vec3A {
-    const ORIGIN: f32 = 1.0 / 32.0;
-    const FLOAT_SCALE: f32 = 1.0 / 65536.0;
-    const INT_SCALE: f32 = 256.0;
+    #[cfg(target_arch = "x86_64")]
+    {
+        use core::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86_64 baseline, so every x86_64 CPU
+        // runs these instructions; none of them reads or writes memory.
+        unsafe {
+            let (p, n) = (__m128::from(p), __m128::from(n));
+            let near = _mm_add_ps(p, _mm_mul_ps(_mm_set1_ps(FLOAT_SCALE), n));
+            // `as i32` truncates toward zero, as `cvttps2dq` does for values
+            // in range (these are within +-256); NaN converts to 0.
+            let scaled = _mm_mul_ps(_mm_set1_ps(INT_SCALE), n);
+            let of = _mm_cvttps_epi32(_mm_and_ps(scaled, _mm_cmpord_ps(scaled, scaled)));
+            // Negated where p < 0: (of ^ m) - m with m all ones there.
+            let m = _mm_castps_si128(_mm_cmplt_ps(p, _mm_setzero_ps()));
+            let of = _mm_sub_epi32(_mm_xor_si128(of, m), m);
+            let far = _mm_castsi128_ps(_mm_add_epi32(_mm_castps_si128(p), of));
+            let is_near = _mm_cmplt_ps(_mm_andnot_ps(_mm_set1_ps(-0.0), p), _mm_set1_ps(ORIGIN));
+            Vec3A::from(_mm_or_ps(_mm_and_ps(is_near, near), _mm_andnot_ps(is_near, far)))
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    offset_ray_origin_scalar(p, n)
+}
+
+const ORIGIN: f32 = 1.0 / 32.0;
+const FLOAT_SCALE: f32 = 1.0 / 65536.0;
+const INT_SCALE: f32 = 256.0;
+
+/// [`offset_ray_origin`] one axis at a time: the definition.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline]
+fn offset_ray_origin_scalar(p: Vec3A, n: Vec3A) -> Vec3A {
     // Both candidates are computed and one selected: which applies changes
     // from ray to ray, and a branch on it would be mispredicted often.
     let nudge = |p: f32, n: f32| -> f32 {
@@ -71,4 +102,38 @@ pub fn offset_ray_origin(p: Vec3A, n: Vec3A) -> Vec3A {
         }
     };
     Vec3A::new(nudge(p.x, n.x), nudge(p.y, n.y), nudge(p.z, n.z))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampling::XorShift64;
+
+    /// The vector form against the definition, bit for bit: random points
+    /// at every scale and sign, unit normals, and the special values.
+    #[test]
+    fn offset_matches_its_definition() {
+        let mut rng = XorShift64(99);
+        let special = [0.0, -0.0, ORIGIN, -ORIGIN, 1.0, -1.0, f32::MIN_POSITIVE, 1e-30, f32::NAN, -f32::NAN];
+        let mut checked = 0;
+        for i in 0..100_000 {
+            let mut coord = || {
+                let scale = 2f32.powi((rng.next_f32() * 40.0) as i32 - 20);
+                (rng.next_f32() * 2.0 - 1.0) * scale
+            };
+            let mut p = Vec3A::new(coord(), coord(), coord());
+            let mut n =
+                Vec3A::new(rng.next_f32() - 0.5, rng.next_f32() - 0.5, rng.next_f32() - 0.5).normalize_or(Vec3A::Y);
+            if i % 10 == 0 {
+                p.x = special[i / 10 % special.len()];
+                n.y = special[i / 100 % special.len()].clamp(-1.0, 1.0);
+                n.z = if i % 20 == 0 { f32::NAN } else { -0.0 };
+            }
+            let (got, want) = (offset_ray_origin(p, n), offset_ray_origin_scalar(p, n));
+            let bits = |v: Vec3A| v.to_array().map(f32::to_bits);
+            assert_eq!(bits(got), bits(want), "p {p} n {n}");
+            checked += (got != p) as u32;
+        }
+        assert!(checked > 99_000, "{checked} origins moved");
+    }
 }

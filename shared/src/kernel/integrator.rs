@@ -10,7 +10,7 @@ use super::texture::{eval_texture, WrapV};
 use crate::bsdf::Bsdf;
 use crate::film::PixelAccum;
 use crate::layout::{material_kind, KernelGlobals, NONE};
-use crate::sampling::{power_heuristic, Frame};
+use crate::sampling::{is_black, power_heuristic, Frame};
 use crate::sobol;
 use glam::{Vec2, Vec3, Vec3A};
 use std::cell::Cell;
@@ -327,7 +327,7 @@ impl Path {
         // The environment where nothing is hit.
         let Some(hit) = hit else {
             let le = env_radiance(kg, d);
-            if le != Vec3::ZERO {
+            if !is_black(le) {
                 let w = if self.prev_delta { 1.0 } else { power_heuristic(1.0, self.prev_pdf, 1.0, env_pdf(kg, d)) };
                 self.radiance += self.throughput * le * w;
             }
@@ -337,7 +337,7 @@ impl Path {
 
         // Emission seen by this ray, weighted against light sampling.
         let le = emission(kg, sp.material, sp.uv, sp.front);
-        if le != Vec3::ZERO {
+        if !is_black(le) {
             let w = if self.prev_delta {
                 1.0
             } else {
@@ -379,7 +379,7 @@ impl Path {
             if let Some(ls) = sample_light(kg, sp.p, u_pick, dims.get2(base + sobol::LIGHT_U)) {
                 let same_side = ls.wi.dot(ng) > 0.0;
                 let (f, bsdf_pdf) = bsdf.eval(wo_local, frame.to_local(ls.wi.into()));
-                if same_side && f != Vec3::ZERO {
+                if same_side && !is_black(f) {
                     let origin = offset_ray_origin(sp.p, ng);
                     let tmax = if ls.dist.is_finite() { ls.dist * (1.0 - 1e-4) } else { f32::INFINITY };
                     // A delta light cannot be hit by a BSDF ray: full weight.
@@ -399,7 +399,7 @@ impl Path {
         // transmission on the other: anything else leaks light.
         let leaves_front = wi.dot(ng) > 0.0;
         let reflects = bs.wi.z * wo_local.z > 0.0;
-        if leaves_front != (reflects == (wo.dot(ng) > 0.0)) || bs.weight == Vec3::ZERO {
+        if leaves_front != (reflects == (wo.dot(ng) > 0.0)) || is_black(bs.weight) {
             return false;
         }
         self.throughput *= bs.weight;

@@ -11,7 +11,8 @@
 use super::texture::{eval_texture, WrapV};
 use crate::layout::{light_kind, material_flags, KernelGlobals, NONE};
 use crate::sampling::{
-    acos, atan2, sample_cdf, sample_uniform_sphere, sample_uniform_triangle, sin_cos_turns, uniform_sphere_pdf,
+    acos, atan2, is_black, sample_cdf, sample_uniform_sphere, sample_uniform_triangle, sin_cos_turns,
+    uniform_sphere_pdf,
 };
 use glam::{Vec2, Vec3, Vec3A, Vec4};
 use std::f32::consts::PI;
@@ -54,7 +55,7 @@ pub fn spot_falloff(cos_angle: f32, cos_inner: f32, cos_outer: f32) -> f32 {
 pub fn emission(kg: &KernelGlobals<'_>, m: u32, uv: Vec2, front: bool) -> Vec3 {
     let mat = &kg.materials[m as usize];
     let e = Vec3::from_slice(&mat.emission[..3]);
-    if e == Vec3::ZERO || (!front && mat.flags & material_flags::EMISSION_TWO_SIDED == 0) {
+    if is_black(e) || (!front && mat.flags & material_flags::EMISSION_TWO_SIDED == 0) {
         return Vec3::ZERO;
     }
     if mat.emission_texture == NONE {
@@ -178,7 +179,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
             let uv_at = |i: usize| Vec2::from_array(kg.uvs[tv.v[i] as usize]);
             let uv = (1.0 - b1 - b2) * uv_at(0) + b1 * uv_at(1) + b2 * uv_at(2);
             let radiance = emission(kg, tv.material, uv, cos_light > 0.0);
-            if radiance == Vec3::ZERO || cos_light == 0.0 {
+            if is_black(radiance) || cos_light == 0.0 {
                 return None;
             }
             let pdf = pmf * dist2 / (area * cos_light.abs());
@@ -198,14 +199,14 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
                 intensity *= spot_falloff(cos_angle, light.cos_inner, light.cos_outer);
             }
             let radiance = intensity / dist2;
-            if radiance == Vec3::ZERO || !radiance.is_finite() {
+            if is_black(radiance) || !radiance.is_finite() {
                 return None;
             }
             Some(LightSample { wi, dist, radiance, pdf: pmf, delta: true })
         }
         light_kind::DIRECTIONAL => {
             let radiance = Vec3::from_array(light.intensity);
-            if radiance == Vec3::ZERO || pmf <= 0.0 {
+            if is_black(radiance) || pmf <= 0.0 {
                 return None;
             }
             let wi = -Vec3A::from_array(light.direction);
