@@ -16,7 +16,7 @@ use glam::{Vec2, Vec3, Vec3A};
 use std::cell::Cell;
 
 /// Random numbers of one pixel sample: dimension `d` of Sobol point `index`,
-/// rotated by the pixel's hash.
+/// rotated by the pixel's hash, taken a bounce's dimensions at a time.
 struct SampleDims<'a> {
     directions: &'a [u32],
     /// The point's row of the arena's points table; empty past the table.
@@ -25,50 +25,88 @@ struct SampleDims<'a> {
     index: u32,
 }
 
-/// Dimensions whose Cranley-Patterson shift is cached per pixel (15 bounces).
-const CACHED_DIMS: usize = 128;
+/// Bounces whose Cranley-Patterson shifts are cached per pixel.
+const CACHED_BOUNCES: usize = 15;
 
-/// A pixel's Cranley-Patterson shifts, computed on first use and kept for
-/// all its samples (the shift depends on the pixel and dimension only, so
-/// the values are exactly those of `sobol::dimension_shift`). A cached
-/// entry is the shift with bit 32 set; 0 marks one not computed yet.
+/// The dimensions of one bounce.
+const BOUNCE_DIMS: usize = sobol::DIMS_PER_BOUNCE as usize;
+
+/// The first dimension of bounce `bounce`.
+#[inline(always)]
+fn bounce_base(bounce: u32) -> u32 {
+    sobol::DIMS_BASE + sobol::DIMS_PER_BOUNCE * bounce
+}
+
+/// A pixel's Cranley-Patterson shifts: the camera's at once, a bounce's on
+/// its first use, kept for all the pixel's samples (the shift depends on the
+/// pixel and dimension only, so the values are exactly those of
+/// `sobol::dimension_shift`).
 pub(crate) struct PixelShifts {
     pixel_hash: u32,
-    cached: [Cell<u64>; CACHED_DIMS],
+    camera: [u32; sobol::DIMS_BASE as usize],
+    /// Bit `b` set when `bounces[b]` holds bounce `b`'s shifts.
+    filled: Cell<u32>,
+    bounces: [Cell<[u32; BOUNCE_DIMS]>; CACHED_BOUNCES],
 }
 
 impl PixelShifts {
     pub(crate) fn new(pixel_hash: u32) -> PixelShifts {
-        PixelShifts { pixel_hash, cached: std::array::from_fn(|_| Cell::new(0)) }
+        PixelShifts {
+            pixel_hash,
+            camera: std::array::from_fn(|d| sobol::dimension_shift(pixel_hash, d as u32)),
+            filled: Cell::new(0),
+            bounces: std::array::from_fn(|_| Cell::new([0; BOUNCE_DIMS])),
+        }
     }
 
+    /// The shifts of bounce `bounce`'s dimensions.
     #[inline]
-    fn get(&self, dim: u32) -> u32 {
-        let Some(entry) = self.cached.get(dim as usize) else {
-            return sobol::dimension_shift(self.pixel_hash, dim);
+    fn bounce(&self, bounce: u32) -> [u32; BOUNCE_DIMS] {
+        let first = bounce_base(bounce);
+        let compute = || std::array::from_fn(|i| sobol::dimension_shift(self.pixel_hash, first + i as u32));
+        let Some(cached) = self.bounces.get(bounce as usize) else {
+            return compute();
         };
-        let known = entry.get();
-        if known != 0 {
-            return known as u32;
+        let bit = 1 << bounce;
+        if self.filled.get() & bit == 0 {
+            cached.set(compute());
+            self.filled.set(self.filled.get() | bit);
         }
-        let shift = sobol::dimension_shift(self.pixel_hash, dim);
-        entry.set(u64::from(shift) | 1 << 32);
-        shift
+        cached.get()
     }
 }
 
 impl SampleDims<'_> {
+    /// The unshifted points of dimensions `first..first + N`: a slice of the
+    /// table's row, or computed past it.
     #[inline(always)]
-    fn get(&self, dim: u32) -> f32 {
-        let point = match self.row.get(dim as usize) {
-            Some(&point) => point,
-            None => sobol::sobol(self.directions, self.index, dim),
-        };
-        sobol::to_unit(point.wrapping_add(self.shifts.get(dim)))
+    fn points<const N: usize>(&self, first: u32) -> [u32; N] {
+        let tabulated = self.row.get(first as usize..first as usize + N).and_then(|p| <[u32; N]>::try_from(p).ok());
+        tabulated
+            .unwrap_or_else(|| std::array::from_fn(|i| sobol::sobol(self.directions, self.index, first + i as u32)))
     }
+
+    /// The shifted points in [0, 1), all lanes at once (integer additions
+    /// and exact conversions: the values of one dimension at a time).
     #[inline(always)]
-    fn get2(&self, dim: u32) -> Vec2 {
-        Vec2::new(self.get(dim), self.get(dim + 1))
+    fn unit<const N: usize>(points: [u32; N], shifts: [u32; N]) -> [f32; N] {
+        let mut out = [0.0; N];
+        for i in 0..N {
+            out[i] = sobol::to_unit(points[i].wrapping_add(shifts[i]));
+        }
+        out
+    }
+
+    /// The camera's dimensions: subpixel position, then lens position.
+    #[inline(always)]
+    fn camera(&self) -> [f32; sobol::DIMS_BASE as usize] {
+        Self::unit(self.points(0), self.shifts.camera)
+    }
+
+    /// Bounce `bounce`'s dimensions (indexed by `sobol::BSDF_U` and the like).
+    #[inline(always)]
+    fn bounce(&self, bounce: u32) -> [f32; BOUNCE_DIMS] {
+        Self::unit(self.points(bounce_base(bounce)), self.shifts.bounce(bounce))
     }
 }
 
@@ -278,7 +316,9 @@ struct Path {
 impl Path {
     #[inline(always)]
     fn start(kg: &KernelGlobals<'_>, dims: &SampleDims<'_>, x: u32, y: u32) -> Path {
-        let (o, d) = camera_ray(&kg.camera[0], x, y, dims.get2(sobol::FILTER_U), dims.get2(sobol::LENS_U));
+        let c = dims.camera();
+        let pair = |d: u32| Vec2::new(c[d as usize], c[d as usize + 1]);
+        let (o, d) = camera_ray(&kg.camera[0], x, y, pair(sobol::FILTER_U), pair(sobol::LENS_U));
         Path {
             o,
             d,
@@ -349,7 +389,8 @@ impl Path {
         if self.bounce >= integ.max_bounces {
             return false;
         }
-        let base = sobol::DIMS_BASE + sobol::DIMS_PER_BOUNCE * self.bounce;
+        let u = dims.bounce(self.bounce);
+        let pair = |d: u32| Vec2::new(u[d as usize], u[d as usize + 1]);
 
         // Build the BSDF in a shading frame on the side the ray came from
         // (glass keeps the outside frame and sees which side from wo).
@@ -375,8 +416,8 @@ impl Path {
         // Sample direct light (next-event estimation), weighted against BSDF
         // sampling; its shadow ray is traced with the next ray.
         if !bsdf.is_delta() {
-            let u_pick = dims.get(base + sobol::LIGHT_PICK);
-            if let Some(ls) = sample_light(kg, sp.p, u_pick, dims.get2(base + sobol::LIGHT_U)) {
+            let u_pick = u[sobol::LIGHT_PICK as usize];
+            if let Some(ls) = sample_light(kg, sp.p, u_pick, pair(sobol::LIGHT_U)) {
                 let same_side = ls.wi.dot(ng) > 0.0;
                 let (f, bsdf_pdf) = bsdf.eval(wo_local, frame.to_local(ls.wi.into()));
                 if same_side && !is_black(f) {
@@ -391,7 +432,7 @@ impl Path {
         }
 
         // Sample the BSDF for the next direction.
-        let Some(bs) = bsdf.sample(wo_local, dims.get2(base + sobol::BSDF_U), dims.get(base + sobol::BSDF_LOBE)) else {
+        let Some(bs) = bsdf.sample(wo_local, pair(sobol::BSDF_U), u[sobol::BSDF_LOBE as usize]) else {
             return false;
         };
         let wi = Vec3A::from(frame.to_world(bs.wi));
@@ -410,7 +451,7 @@ impl Path {
         // Possibly end the path with Russian roulette.
         if self.bounce > integ.rr_start_bounce {
             let q = max_component(self.throughput).min(1.0);
-            if q.is_nan() || q <= 0.0 || dims.get(base + sobol::TERMINATE) >= q {
+            if q.is_nan() || q <= 0.0 || u[sobol::TERMINATE as usize] >= q {
                 return false;
             }
             self.throughput /= q;
