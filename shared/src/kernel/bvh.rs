@@ -567,14 +567,21 @@ fn block_test_avx2(
     (t, u, v, and(and(det_ok, u_ok), and(v_ok, t_ok)))
 }
 
-/// The lanes (all bits set) of block `block` that hold one of `count` triangles.
+/// The blocks of `count` triangles split into those with all eight lanes
+/// in use and the last one, partly filled, with its lanes in use (all bits
+/// set): the full blocks are tested without a lane mask.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[inline]
-fn lanes_avx2(count: usize, block: usize) -> core::arch::x86_64::__m256 {
+fn split_blocks(
+    blocks: &[KTriangleBlock],
+    count: usize,
+) -> (&[KTriangleBlock], Option<(&KTriangleBlock, core::arch::x86_64::__m256)>) {
     use core::arch::x86_64::*;
-    let rest = count.saturating_sub(block * BLOCK_LANES).min(BLOCK_LANES) as i32;
-    _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_set1_epi32(rest), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7)))
+    let (full, rest) = (count / BLOCK_LANES, count % BLOCK_LANES);
+    let (head, tail) = blocks.split_at(full.min(blocks.len()));
+    let lanes = _mm256_cmpgt_epi32(_mm256_set1_epi32(rest as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    (head, tail.first().filter(|_| rest != 0).map(|last| (last, _mm256_castsi256_ps(lanes))))
 }
 
 /// [`scan_closest`] with AVX2: each lane keeps the nearest hit of its
@@ -588,14 +595,22 @@ fn scan_closest_avx2(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A
     use core::arch::x86_64::*;
     let ray = RayV::new(o, d);
     let (mut best_t, mut best_u, mut best_v) = (_mm256_set1_ps(tmax), _mm256_setzero_ps(), _mm256_setzero_ps());
-    let mut best_block = _mm256_set1_epi32(-1);
-    for (b, block) in blocks.iter().enumerate() {
+    let (mut best_block, mut index) = (_mm256_set1_epi32(-1), _mm256_setzero_si256());
+    let mut take = |block: &KTriangleBlock, lanes: Option<__m256>| {
         let (t, u, v, inside) = block_test_avx2(block, &ray, best_t);
-        let take = _mm256_and_ps(inside, lanes_avx2(count, b));
+        let take = lanes.map_or(inside, |lanes| _mm256_and_ps(inside, lanes));
         best_t = _mm256_blendv_ps(best_t, t, take);
         best_u = _mm256_blendv_ps(best_u, u, take);
         best_v = _mm256_blendv_ps(best_v, v, take);
-        best_block = _mm256_blendv_epi8(best_block, _mm256_set1_epi32(b as i32), _mm256_castps_si256(take));
+        best_block = _mm256_blendv_epi8(best_block, index, _mm256_castps_si256(take));
+        index = _mm256_add_epi32(index, _mm256_set1_epi32(1));
+    };
+    let (full, last) = split_blocks(blocks, count);
+    for block in full {
+        take(block, None);
+    }
+    if let Some((block, lanes)) = last {
+        take(block, Some(lanes));
     }
     let found = _mm256_cmpgt_epi32(best_block, _mm256_set1_epi32(-1));
     if _mm256_movemask_epi8(found) == 0 {
@@ -624,10 +639,11 @@ fn scan_closest_avx2(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A
 fn scan_any_avx2(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
     use core::arch::x86_64::*;
     let (ray, far) = (RayV::new(o, d), _mm256_set1_ps(tmax));
-    blocks.iter().enumerate().any(|(b, block)| {
-        let inside = block_test_avx2(block, &ray, far).3;
-        _mm256_movemask_ps(_mm256_and_ps(inside, lanes_avx2(count, b))) != 0
-    })
+    let (full, last) = split_blocks(blocks, count);
+    full.iter().any(|block| _mm256_movemask_ps(block_test_avx2(block, &ray, far).3) != 0)
+        || last.is_some_and(|(block, lanes)| {
+            _mm256_movemask_ps(_mm256_and_ps(block_test_avx2(block, &ray, far).3, lanes)) != 0
+        })
 }
 
 /// [`RayTests::closest_in_block`] with AVX2: the eight tests at once, then
@@ -945,7 +961,7 @@ pub fn scan_pays(nodes: &[CwBvhNode], triangles: usize) -> bool {
 /// (set by the host from [`scan_pays`]; the same for every device, since
 /// it is in the arena).
 #[inline(always)]
-fn scanned(kg: &KernelGlobals<'_>) -> bool {
+pub(crate) fn scanned(kg: &KernelGlobals<'_>) -> bool {
     kg.integrator[0].scan_triangles != 0
 }
 
@@ -1085,14 +1101,16 @@ pub(crate) type RayAndShadow<'a> = (Vec3A, Vec3A, Option<&'a ShadowQuery>);
 /// turns, a node of each live walk per round: up to four chains of
 /// dependent loads for the core to overlap. The answers are exactly those
 /// of [`intersect_closest_with`] and [`occluded_with`] for each ray.
+/// `scan` is [`scanned`]`(kg)`, which the caller reads once.
 #[inline(always)]
 pub(crate) fn trace_two(
     test: impl RayTests,
     kg: &KernelGlobals<'_>,
+    scan: bool,
     a: RayAndShadow<'_>,
     b: RayAndShadow<'_>,
 ) -> ((Option<Hit>, bool), (Option<Hit>, bool)) {
-    if scanned(kg) {
+    if scan {
         let one = |(o, d, shadow): RayAndShadow<'_>| {
             let blocked = shadow.is_some_and(|s| scan_any(test, kg, s.origin, s.dir, s.tmax));
             (scan_closest(test, kg, o, d, f32::INFINITY), blocked)

@@ -2,7 +2,9 @@
 //! multiple importance sampling (power heuristic) and Russian roulette, all
 //! random numbers from the Cranley-Patterson rotated Sobol sequence.
 
-use super::bvh::{intersect_closest_with, occluded_with, trace_pair, trace_two, Baseline, Hit, RayTests, ShadowQuery};
+use super::bvh::{
+    intersect_closest_with, occluded_with, scanned, trace_pair, trace_two, Baseline, Hit, RayTests, ShadowQuery,
+};
 use super::camera::camera_ray;
 use super::geometry::{offset_ray_origin, surface_point};
 use super::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
@@ -55,7 +57,7 @@ impl PixelShifts {
             pixel_hash,
             camera: std::array::from_fn(|d| sobol::dimension_shift(pixel_hash, d as u32)),
             filled: Cell::new(0),
-            bounces: std::array::from_fn(|_| Cell::new([0; BOUNCE_DIMS])),
+            bounces: [const { Cell::new([0; BOUNCE_DIMS]) }; CACHED_BOUNCES],
         }
     }
 
@@ -241,6 +243,7 @@ fn path_trace_samples(
     acc: &mut PixelAccum,
 ) {
     let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
+    let scan = scanned(kg);
     let mut next = start;
     let mut begin = || {
         (next < end).then(|| {
@@ -255,6 +258,7 @@ fn path_trace_samples(
         let ((hit_a, blocked_a), (hit_b, blocked_b)) = trace_two(
             test,
             kg,
+            scan,
             (path_a.o, path_a.d, path_a.pending.as_ref().map(|p| &p.0)),
             (path_b.o, path_b.d, path_b.pending.as_ref().map(|p| &p.0)),
         );
