@@ -1256,6 +1256,29 @@ mod tests {
             .collect()
     }
 
+    /// The triangle test's distances and barycentrics on a known triangle,
+    /// from both sides, and its misses.
+    #[test]
+    fn triangle_test_finds_distance_and_barycentrics() {
+        let tri = KTriangle { v0: [1.0, 2.0, 3.0, 0.0], e1: [2.0, 0.0, 0.0, 0.0], e2: [0.0, 4.0, 0.0, 0.0] };
+        let at = |u: f32, v: f32| Vec3A::new(1.0 + 2.0 * u, 2.0 + 4.0 * v, 3.0);
+        for (u, v) in [(0.25, 0.5), (0.1, 0.1), (0.7, 0.2)] {
+            for (side, dir) in [(-2.0, Vec3A::Z), (5.0, -Vec3A::Z)] {
+                let o = at(u, v) + Vec3A::new(0.0, 0.0, side);
+                let (t, hu, hv) = intersect_triangle(&tri, o, dir, f32::INFINITY).expect("hit");
+                assert!(
+                    (t - side.abs()).abs() < 1e-6 && (hu - u).abs() < 1e-6 && (hv - v).abs() < 1e-6,
+                    "{t} {hu} {hv}"
+                );
+                assert!(intersect_triangle(&tri, o, dir, side.abs() * 0.99).is_none());
+                assert!(intersect_triangle(&tri, o, -dir, f32::INFINITY).is_none());
+            }
+        }
+        for (u, v) in [(-0.1, 0.5), (0.5, -0.1), (0.6, 0.5)] {
+            assert!(intersect_triangle(&tri, at(u, v) - Vec3A::Z, Vec3A::Z, f32::INFINITY).is_none(), "{u} {v}");
+        }
+    }
+
     #[test]
     fn simd_node_test_agrees_with_scalar() {
         let (nodes, _) = soup();
