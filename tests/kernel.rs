@@ -184,6 +184,41 @@ fn every_instruction_set_gives_the_same_bits() {
     }
 }
 
+/// The Cornell box is scanned (every ray tests all its triangle blocks) and
+/// tatra walked, as the host's surface area estimate decides; forcing the
+/// walk on the Cornell box finds the same hits: the same image, but for
+/// rays through an edge shared by two triangles at exactly the same
+/// distance (the scan takes the lower triangle, the walk the first it
+/// visits), of which there may be a few.
+#[test]
+fn scanning_and_walking_find_the_same_hits() {
+    use phitrace_shared::arena::{decode, encode};
+    use phitrace_shared::film::PixelAccum;
+    use phitrace_shared::kernel::path_trace;
+    let (tatra, _) = phitrace::build::build(&builtin::tatra::tatra(0.003), &settings(8, 8, 8)).unwrap();
+    assert_eq!(tatra.integrator[0].scan_triangles, 0, "tatra is walked");
+    let (scanned, _) = phitrace::build::build(&builtin::cornell(), &settings(32, 32, 8)).unwrap();
+    assert_eq!(scanned.integrator[0].scan_triangles, 1, "the Cornell box is scanned");
+    let mut walked = scanned.clone();
+    walked.integrator[0].scan_triangles = 0;
+    let image = |kd: &phitrace_shared::layout::KernelData| -> Vec<PixelAccum> {
+        let arena = encode(&kd.view());
+        let kg = decode(arena.as_bytes()).unwrap();
+        (0..32 * 32)
+            .map(|i| {
+                let mut acc = PixelAccum::default();
+                path_trace(&kg, i % 32, i / 32, 0, 16, &mut acc);
+                acc
+            })
+            .collect()
+    };
+    let (a, b) = (image(&scanned), image(&walked));
+    assert!(a.iter().filter(|p| p.rgb != [0; 3]).count() > 900, "the image is mostly black");
+    let differ = a.iter().zip(&b).filter(|(a, b)| a != b).count();
+    eprintln!("{differ} of {} pixels differ", a.len());
+    assert!(differ <= a.len() / 100, "{differ} pixels differ between the scan and the walk");
+}
+
 /// The arena's table of the first Sobol points only caches what the
 /// direction numbers give: an arena without it renders the same bits,
 /// for samples inside the table, past it and across its end.
