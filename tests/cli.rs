@@ -118,7 +118,14 @@ fn info_lists_sections() {
     let o = phitrace(&["info", "builtin:cornell"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = String::from_utf8_lossy(&o.stdout);
-    for s in ["triangles  32", "lights     2 (2 emissive triangles)", "bvh_nodes", "sobol_directions", "materials"] {
+    for s in [
+        "triangles  32",
+        "lights     2 (2 emissive triangles)",
+        "traversal  every ray tests all 4 triangle blocks",
+        "bvh_nodes",
+        "sobol_directions",
+        "materials",
+    ] {
         assert!(out.contains(s), "'{s}' missing from:\n{out}");
     }
 }
