@@ -896,7 +896,7 @@ pub const NODE_COST: f32 = 2.0;
 /// dependent loads are pure overhead.
 pub fn scan_pays(nodes: &[CwBvhNode], triangles: usize) -> bool {
     let blocks = triangles.div_ceil(BLOCK_LANES);
-    // Beyond this, no tree is worse than the scan (and the estimate is not needed).
+    // Past this many blocks the scan is not considered.
     const MAX_BLOCKS: usize = 16;
     if blocks > MAX_BLOCKS {
         return false;
@@ -924,12 +924,15 @@ pub fn scan_pays(nodes: &[CwBvhNode], triangles: usize) -> bool {
         let (l, h) = child_box(root, slot);
         (lo, hi) = (lo.min(l), hi.max(h));
     }
-    // Expected cost of a walk that has reached node `index` (box area
-    // `outer`): depth-first with an explicit stack, the tree being a tree.
+    // Each node's share of the walk's expected cost: (node, its box's
+    // area, the probability that the walk reaches it), depth first. A tree
+    // visits each node once; more visits mean the nodes are not a tree.
     let mut cost = 0.0;
     let mut pending = vec![(0usize, area(lo, hi), 1.0f32)];
+    let mut visits = 0;
     while let Some((index, outer, reach)) = pending.pop() {
-        let Some(node) = nodes.get(index) else { continue };
+        visits += 1;
+        let Some(node) = nodes.get(index).filter(|_| visits <= nodes.len()) else { return false };
         cost += reach * NODE_COST;
         let mut miss_block = [1.0f32; MAX_BLOCKS];
         for slot in 0..8 {
@@ -942,9 +945,9 @@ pub fn scan_pays(nodes: &[CwBvhNode], triangles: usize) -> bool {
             if meta & 0x18 == 0x18 {
                 let rank = u32::from(meta & 0x1f).saturating_sub(24);
                 let below = u32::from(node.imask) & ((1u32 << rank) - 1);
-                pending.push(((node.child_base_idx + below.count_ones()) as usize, area(l, h), reach * hit));
+                pending.push((node.child_base_idx as usize + below.count_ones() as usize, area(l, h), reach * hit));
             } else {
-                let first = (node.primitive_base_idx + u32::from(meta & 0x1f)) as usize;
+                let first = node.primitive_base_idx as usize + usize::from(meta & 0x1f);
                 for tri in first..first + (meta >> 5).count_ones() as usize {
                     if let Some(miss) = miss_block.get_mut(tri / BLOCK_LANES) {
                         *miss *= 1.0 - hit;
@@ -1476,6 +1479,15 @@ mod tests {
         assert!(cw.nodes.len() > 1 && !scan_pays(&cw.nodes, spread.len()));
         // Past the size limit nothing is scanned; without a tree, nothing is walked.
         assert!(!scan_pays(&[], 17 * BLOCK_LANES) && scan_pays(&[], 0));
+        // Nodes that are not a tree (a child that is its own parent, a child
+        // past the array) end the estimate: walked.
+        let mut cyclic = build(&walls).nodes;
+        cyclic.truncate(1);
+        let root = &mut cyclic[0];
+        (root.child_meta[0], root.imask, root.child_base_idx) = (0b0011_1000, 1, 0);
+        assert!(!scan_pays(&cyclic, walls.len()));
+        cyclic[0].child_base_idx = 5;
+        assert!(!scan_pays(&cyclic, walls.len()));
     }
 
     #[test]
