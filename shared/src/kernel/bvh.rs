@@ -1165,6 +1165,19 @@ mod tests {
     use crate::sampling::XorShift64;
     use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
 
+    /// Runs `$check` with the baseline tests and, where this CPU has AVX2,
+    /// with the AVX2 ones (`$what` names what goes unchecked without it).
+    macro_rules! check_with_every_ray_tests {
+        ($check:ident, $what:literal) => {{
+            $check(Baseline);
+            #[cfg(target_arch = "x86_64")]
+            match Avx2::detect() {
+                Some(avx2) => $check(avx2),
+                None => eprintln!(concat!("no AVX2 on this CPU: the AVX2 ", $what, " are not checked")),
+            }
+        }};
+    }
+
     /// A point in [lo, hi)^3.
     fn point(rng: &mut XorShift64, lo: f32, hi: f32) -> Vec3A {
         Vec3A::new(rng.next_f32(), rng.next_f32(), rng.next_f32()) * (hi - lo) + Vec3A::splat(lo)
@@ -1353,12 +1366,7 @@ mod tests {
 
     #[test]
     fn block_tests_answer_as_lane_by_lane() {
-        check_block_tests(Baseline);
-        #[cfg(target_arch = "x86_64")]
-        match Avx2::detect() {
-            Some(avx2) => check_block_tests(avx2),
-            None => eprintln!("no AVX2 on this CPU: the AVX2 block test is not checked"),
-        }
+        check_with_every_ray_tests!(check_block_tests, "block tests");
     }
 
     /// Walks in turns with `test` and the block tests against the baseline
@@ -1393,12 +1401,7 @@ mod tests {
 
     #[test]
     fn paired_walks_answer_as_single_ones() {
-        check_paired_walks(Baseline);
-        #[cfg(target_arch = "x86_64")]
-        match Avx2::detect() {
-            Some(avx2) => check_paired_walks(avx2),
-            None => eprintln!("no AVX2 on this CPU: the AVX2 walks are not checked"),
-        }
+        check_with_every_ray_tests!(check_paired_walks, "walks");
     }
 
     /// The scans against their definition: the nearest hit among all
@@ -1439,12 +1442,7 @@ mod tests {
 
     #[test]
     fn scans_find_the_nearest_lowest_triangle() {
-        check_scans(Baseline);
-        #[cfg(target_arch = "x86_64")]
-        match Avx2::detect() {
-            Some(avx2) => check_scans(avx2),
-            None => eprintln!("no AVX2 on this CPU: the AVX2 scans are not checked"),
-        }
+        check_with_every_ray_tests!(check_scans, "scans");
     }
 
     /// A box of four walls around the origin: every child box spans the
