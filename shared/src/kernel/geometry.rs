@@ -53,7 +53,8 @@ pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoin
 /// After Wächter and Binder, "A Fast and Robust Method for Avoiding
 /// Self-Intersection", Ray Tracing Gems (2019), chapter 6. `n` is a unit
 /// normal (components in [-1, 1], or NaN); on x86_64 the three axes go in
-/// one SSE2 vector, with the values of [`offset_ray_origin_scalar`].
+/// one SSE2 vector, with the values of the per-axis definition
+/// (`offset_ray_origin_scalar`, which a test compares bit for bit).
 #[inline]
 pub fn offset_ray_origin(p: Vec3A, n: Vec3A) -> Vec3A {
     #[cfg(target_arch = "x86_64")]
