@@ -101,7 +101,7 @@ impl KTriangleBlock {
     }
 
     /// Put `t` in `lane`.
-    pub fn set_lane(&mut self, lane: usize, t: &KTriangle) {
+    pub(crate) fn set_lane(&mut self, lane: usize, t: &KTriangle) {
         for axis in 0..3 {
             self.v0[axis][lane] = t.v0[axis];
             self.e1[axis][lane] = t.e1[axis];

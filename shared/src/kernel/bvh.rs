@@ -25,6 +25,10 @@
 //! nearest picked by a minimum across lanes (no branch per triangle, the
 //! branch predictor's worst case in the kernel). Arena validation bounds the tree
 //! depth by [`MAX_BVH_DEPTH`], the size of the traversal stack.
+//!
+//! A scene so small that its tree culls nothing (the host decides with
+//! [`scan_pays`] and records it in the arena) is not walked: every ray
+//! tests all its blocks (`scan_closest`, `scan_any`).
 
 use crate::arena::MAX_BVH_DEPTH;
 use crate::layout::{CwBvhNode, KTriangle, KTriangleBlock, KernelGlobals, BLOCK_LANES};
