@@ -122,6 +122,11 @@ fn info_lists_sections() {
         "triangles  32",
         "lights     2 (2 emissive triangles)",
         "traversal  every ray tests all 4 triangle blocks",
+        if phitrace_shared::kernel::Isa::best().has_fma() {
+            "arithmetic triangle tests with fused multiply-adds"
+        } else {
+            "arithmetic triangle tests with separate multiplications and additions"
+        },
         "bvh_nodes",
         "sobol_directions",
         "materials",

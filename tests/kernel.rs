@@ -148,7 +148,9 @@ fn glass_furnace_renders_one() {
 
 /// Every instruction set the kernel is compiled for gives the same bits:
 /// the baseline and the x86-64-v3 kernel on a scene with textures, an HDR
-/// environment and glass, and on the Cornell box (area light, MIS).
+/// environment and glass, and on the Cornell box (area light, MIS), for
+/// both triangle arithmetics (fused multiply-adds, emulated on the
+/// baseline; separate multiplications and additions).
 #[test]
 fn every_instruction_set_gives_the_same_bits() {
     use phitrace_shared::arena::{decode, encode};
@@ -161,9 +163,18 @@ fn every_instruction_set_gives_the_same_bits() {
     if isas.len() < 2 {
         eprintln!("this CPU runs only the baseline kernel: nothing to compare");
     }
-    for scene in [builtin::tatra::tatra(0.003), builtin::cornell()] {
-        let (kd, _) = phitrace::build::build(&scene, &settings(24, 24, 8)).unwrap();
-        let arena = encode(&kd.view());
+    let scenes = [builtin::tatra::tatra(0.003), builtin::cornell()];
+    let builds = scenes.iter().map(|scene| phitrace::build::build(scene, &settings(24, 24, 8)).unwrap().0);
+    // Both triangle arithmetics, whichever the host would pick here.
+    let arenas = builds.flat_map(|kd| {
+        [0, 1].map(|fused| {
+            let mut kd = kd.clone();
+            kd.integrator[0].fused_triangle_test = fused;
+            encode(&kd.view())
+        })
+    });
+    let mut images_of_each_arithmetic = Vec::new();
+    for arena in arenas.collect::<Vec<_>>() {
         let kg = decode(arena.as_bytes()).unwrap();
         let image = |isa: Isa| -> Vec<PixelAccum> {
             (0..24 * 24)
@@ -181,6 +192,12 @@ fn every_instruction_set_gives_the_same_bits() {
             let differ = reference.iter().zip(&other).filter(|(a, b)| a != b).count();
             assert_eq!(differ, 0, "{isa:?}: {differ} pixels differ from the baseline kernel");
         }
+        images_of_each_arithmetic.push(reference);
+    }
+    // The arithmetic is a real choice: fused and separate products round
+    // differently, and some pixels show it.
+    for pair in images_of_each_arithmetic.chunks_exact(2) {
+        assert!(pair[0] != pair[1], "the fused and separate triangle tests render the same bits");
     }
 }
 

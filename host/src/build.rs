@@ -11,6 +11,7 @@ use glam::{Vec3, Vec3A};
 use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
 use phitrace_shared::kernel::bvh::scan_pays;
 use phitrace_shared::kernel::camera::camera_frame;
+use phitrace_shared::kernel::integrator::Isa;
 use phitrace_shared::kernel::texture::srgb_to_linear;
 use phitrace_shared::layout::*;
 use phitrace_shared::sampling::{build_cdf, sin_cos_turns};
@@ -217,7 +218,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         total_light_power: total_power,
         sobol_points: points,
         scan_triangles: u32::from(scan_pays(&kd.bvh_nodes, kd.tri_verts.len())),
-        pad: 0,
+        fused_triangle_test: u32::from(Isa::best().has_fma()),
     }];
     kd.sobol_points = qmc::points_table(&directions, points);
     kd.sobol_directions = directions;

@@ -714,6 +714,12 @@ fn run_info(args: InfoArgs) -> Result<(), String> {
     if kd.integrator[0].scan_triangles != 0 {
         println!("traversal  every ray tests all {} triangle blocks (cheaper than the tree)", kd.triangle_blocks.len());
     }
+    let arithmetic = if kd.integrator[0].fused_triangle_test != 0 {
+        "fused multiply-adds (this CPU has them)"
+    } else {
+        "separate multiplications and additions (this CPU has no fused multiply-add)"
+    };
+    println!("arithmetic triangle tests with {arithmetic}");
     println!("arena      {} bytes", arena.len());
     for s in section_table(arena.as_bytes()).map_err(|e| e.to_string())? {
         println!("  {:<20} {:>10} elements {:>12} bytes", s.id.name(), s.count, s.len);

@@ -26,7 +26,7 @@ use crate::sobol;
 use thiserror::Error;
 
 pub const MAGIC: [u8; 8] = *b"PHITRACE";
-pub const FORMAT_VERSION: u32 = 4;
+pub const FORMAT_VERSION: u32 = 5;
 /// Every section starts on a cache line.
 pub const SECTION_ALIGN: usize = 64;
 pub const PREAMBLE_LEN: usize = 32;
@@ -337,6 +337,9 @@ pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
     }
     if integ.scan_triangles > 1 {
         return Err(invalid(S::Integrator, 0, "scan_triangles must be 0 or 1"));
+    }
+    if integ.fused_triangle_test > 1 {
+        return Err(invalid(S::Integrator, 0, "fused_triangle_test must be 0 or 1"));
     }
     if kg.sobol_points.len() != points as usize * dims {
         return Err(ArenaError::WrongCount {
@@ -737,7 +740,7 @@ mod tests {
             total_light_power: 1.0,
             sobol_points: 4,
             scan_triangles: 0,
-            pad: 0,
+            fused_triangle_test: 0,
         }];
         kd.sobol_directions = (0..dims * 32).map(|i| 1 << (31 - i % 32)).collect();
         kd.sobol_points = sobol::points_table(&kd.sobol_directions, 4);
@@ -944,6 +947,10 @@ mod tests {
         assert!(matches!(
             refuse(|kd| kd.integrator[0].scan_triangles = 2),
             ArenaError::Invalid { section: S::Integrator, what, .. } if what.contains("scan_triangles")
+        ));
+        assert!(matches!(
+            refuse(|kd| kd.integrator[0].fused_triangle_test = 2),
+            ArenaError::Invalid { section: S::Integrator, what, .. } if what.contains("fused_triangle_test")
         ));
         assert!(matches!(
             refuse(|kd| kd.env_marginal_cdf.truncate(2)),

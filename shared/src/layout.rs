@@ -64,7 +64,11 @@ pub struct KIntegrator {
     /// 1: rays test every triangle block instead of walking the BVH (a
     /// scene so small that the tree saves nothing, `kernel::bvh::scan_pays`); 0: the walk.
     pub scan_triangles: u32,
-    pub pad: u32,
+    /// 1: the triangle test's cross and dot products are fused
+    /// multiply-adds (`kernel::bvh`, fastest where the CPU has the
+    /// instruction); 0: separate multiplications and additions. Every CPU
+    /// gives the same bits for either.
+    pub fused_triangle_test: u32,
 }
 
 /// Triangle geometry for intersection: first vertex and two edges.

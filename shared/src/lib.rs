@@ -14,5 +14,6 @@ pub mod sobol;
 pub use arena::{decode, encode, ArenaBuf, ArenaError};
 pub use layout::{KernelData, KernelGlobals, SectionId};
 pub mod film;
+pub mod fused;
 pub mod kernel;
 pub mod protocol;

@@ -31,6 +31,7 @@
 //! tests all its blocks (`scan_closest`, `scan_any`).
 
 use crate::arena::MAX_BVH_DEPTH;
+use crate::fused::mul_add;
 use crate::layout::{CwBvhNode, KTriangle, KTriangleBlock, KernelGlobals, BLOCK_LANES};
 use core::mem::MaybeUninit;
 use glam::{Vec3A, Vec4};
@@ -48,21 +49,39 @@ pub struct Hit {
 /// computed and the tests combined without branches: whether a ray passes
 /// a triangle's edges changes from test to test and would defeat the branch
 /// predictor (the values, and so the bits, are those of the early-exit form).
+/// With `fused` the cross and dot products are fused multiply-adds
+/// ([`fused_cross`], [`fused_dot`]); otherwise glam's SSE2 ones.
 #[inline(always)]
-fn intersect_triangle(tri: &KTriangle, o: Vec3A, d: Vec3A, tmax: f32) -> Option<(f32, f32, f32)> {
+fn intersect_triangle(tri: &KTriangle, o: Vec3A, d: Vec3A, tmax: f32, fused: bool) -> Option<(f32, f32, f32)> {
     let v0 = Vec3A::from_vec4(Vec4::from_array(tri.v0));
     let e1 = Vec3A::from_vec4(Vec4::from_array(tri.e1));
     let e2 = Vec3A::from_vec4(Vec4::from_array(tri.e2));
-    let p = d.cross(e2);
-    let det = e1.dot(p);
+    let cross = if fused { fused_cross } else { Vec3A::cross };
+    let dot = if fused { fused_dot } else { Vec3A::dot };
+    let p = cross(d, e2);
+    let det = dot(e1, p);
     let inv = 1.0 / det;
     let s = o - v0;
-    let u = s.dot(p) * inv;
-    let q = s.cross(e1);
-    let v = d.dot(q) * inv;
-    let t = e2.dot(q) * inv;
+    let u = dot(s, p) * inv;
+    let q = cross(s, e1);
+    let v = dot(d, q) * inv;
+    let t = dot(e2, q) * inv;
     let inside = (det.abs() >= 1e-20) & (0.0..=1.0).contains(&u) & (v >= 0.0) & (u + v <= 1.0);
     (inside & (t > 0.0) & (t < tmax)).then_some((t, u, v))
+}
+
+/// a x b with each component one multiplication and one fused
+/// multiply-subtract: x = a.y b.z - (a.z b.y), and so on.
+#[inline(always)]
+fn fused_cross(a: Vec3A, b: Vec3A) -> Vec3A {
+    Vec3A::new(mul_add(a.y, b.z, -(a.z * b.y)), mul_add(a.z, b.x, -(a.x * b.z)), mul_add(a.x, b.y, -(a.y * b.x)))
+}
+
+/// a . b as z z' + (y y' + x x'), one multiplication and two fused
+/// multiply-adds.
+#[inline(always)]
+fn fused_dot(a: Vec3A, b: Vec3A) -> f32 {
+    mul_add(a.z, b.z, mul_add(a.y, b.y, a.x * b.x))
 }
 
 /// `1 / x`, kept finite for zero and tiny components (as obvhs does), so
@@ -220,9 +239,16 @@ fn hit_mask(node: &CwBvhNode, ray: &NodeRay, mut slots: u32) -> u32 {
 
 /// How a ray is tested against a node (the child slots it meets, turned
 /// into traversal bits, [`hit_mask`]) and against the triangles of a block.
-/// Every implementation gives the same answers and bits; the kernel is
-/// instantiated once per implementation.
+/// Every implementation gives the same answers and bits for the same
+/// triangle arithmetic ([`RayTests::fused`]); the kernel is instantiated
+/// once per implementation.
 pub(crate) trait RayTests: Copy {
+    /// Whether the triangle tests use fused multiply-adds (the arena's
+    /// `fused_triangle_test`, [`intersect_triangle`]); what the tests
+    /// compare against.
+    #[cfg_attr(not(test), allow(dead_code))]
+    fn fused(self) -> bool;
+
     fn node_mask(self, node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32;
 
     /// The nearest of the triangles in `lanes` (bits) of `block` that
@@ -265,11 +291,21 @@ pub(crate) trait RayTests: Copy {
 }
 
 /// The baseline tests: SSE2 on x86_64 (four children, or four triangles of
-/// a block, per vector), scalar elsewhere.
+/// a block, per vector), scalar elsewhere. SSE2 has no fused multiply-add:
+/// fused triangle tests go one lane at a time through [`mul_add`] (the
+/// hardware instruction where the build targets one, an exact emulation
+/// otherwise, several times slower).
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct Baseline;
+pub(crate) struct Baseline {
+    pub(crate) fused: bool,
+}
 
 impl RayTests for Baseline {
+    #[inline(always)]
+    fn fused(self) -> bool {
+        self.fused
+    }
+
     #[inline(always)]
     fn node_mask(self, node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
         hit_mask(node, ray, child_hit_slots(node, ray, tmax))
@@ -285,23 +321,24 @@ impl RayTests for Baseline {
         tmax: f32,
     ) -> Option<(u32, f32, f32, f32)> {
         #[cfg(target_arch = "x86_64")]
-        return closest_in_block_sse2(block, o, d, lanes, tmax);
-        #[cfg(not(target_arch = "x86_64"))]
-        return closest_in_block_lanes(block, o, d, lanes, tmax);
+        if !self.fused {
+            return closest_in_block_sse2(block, o, d, lanes, tmax);
+        }
+        closest_in_block_lanes(block, o, d, lanes, tmax, self.fused)
     }
 
     #[inline(always)]
     fn any_in_block(self, block: &KTriangleBlock, o: Vec3A, d: Vec3A, lanes: u32, tmax: f32) -> bool {
         #[cfg(target_arch = "x86_64")]
-        return block_hits_sse2(block, o, d, lanes, tmax).3 & lanes != 0;
-        #[cfg(not(target_arch = "x86_64"))]
-        return any_in_block_lanes(block, o, d, lanes, tmax);
+        if !self.fused {
+            return block_hits_sse2(block, o, d, lanes, tmax).3 & lanes != 0;
+        }
+        any_in_block_lanes(block, o, d, lanes, tmax, self.fused)
     }
 }
 
 /// [`RayTests::closest_in_block`] one lane at a time, in order
-/// ([`intersect_triangle`]): the baseline off x86_64.
-#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+/// ([`intersect_triangle`]): the baseline off x86_64, and for fused tests.
 #[inline(always)]
 fn closest_in_block_lanes(
     block: &KTriangleBlock,
@@ -309,12 +346,13 @@ fn closest_in_block_lanes(
     d: Vec3A,
     mut lanes: u32,
     mut tmax: f32,
+    fused: bool,
 ) -> Option<(u32, f32, f32, f32)> {
     let mut best = None;
     while lanes != 0 {
         let lane = lanes.trailing_zeros();
         lanes &= lanes - 1;
-        if let Some((t, u, v)) = intersect_triangle(&block.lane(lane as usize), o, d, tmax) {
+        if let Some((t, u, v)) = intersect_triangle(&block.lane(lane as usize), o, d, tmax, fused) {
             tmax = t;
             best = Some((lane, t, u, v));
         }
@@ -323,13 +361,12 @@ fn closest_in_block_lanes(
 }
 
 /// [`RayTests::any_in_block`] one lane at a time.
-#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
 #[inline(always)]
-fn any_in_block_lanes(block: &KTriangleBlock, o: Vec3A, d: Vec3A, mut lanes: u32, tmax: f32) -> bool {
+fn any_in_block_lanes(block: &KTriangleBlock, o: Vec3A, d: Vec3A, mut lanes: u32, tmax: f32, fused: bool) -> bool {
     while lanes != 0 {
         let lane = lanes.trailing_zeros();
         lanes &= lanes - 1;
-        if intersect_triangle(&block.lane(lane as usize), o, d, tmax).is_some() {
+        if intersect_triangle(&block.lane(lane as usize), o, d, tmax, fused).is_some() {
             return true;
         }
     }
@@ -434,26 +471,45 @@ fn closest_in_block_sse2(
 /// The AVX2 tests: all eight children of a node in one vector, and the
 /// traversal bits built in the vector too (a variable shift per child and
 /// an OR across lanes instead of a loop over the hit children); all eight
-/// triangles of a block at once. A value of this type exists only on a CPU
-/// with AVX2 ([`Avx2::detect`]).
+/// triangles of a block at once, with FMA's fused multiply-adds for fused
+/// tests. A value of this type exists only on a CPU with AVX2 and FMA
+/// ([`Avx2::detect`]).
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct Avx2(());
+pub(crate) struct Avx2 {
+    fused: bool,
+}
 
 #[cfg(target_arch = "x86_64")]
 impl Avx2 {
-    /// The token, when this CPU runs AVX2.
-    pub(crate) fn detect() -> Option<Avx2> {
-        std::arch::is_x86_feature_detected!("avx2").then_some(Avx2(()))
+    /// The token for triangle tests `fused` or not, when this CPU runs
+    /// AVX2 and FMA.
+    pub(crate) fn detect(fused: bool) -> Option<Avx2> {
+        let has = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        has.then_some(Avx2 { fused })
     }
+}
+
+/// Calls `$f::<true>` or `$f::<false>` as the token's triangle tests are
+/// fused or not.
+#[cfg(target_arch = "x86_64")]
+macro_rules! with_fused {
+    ($token:expr, $f:ident($($arg:expr),*)) => {
+        if $token.fused { $f::<true>($($arg),*) } else { $f::<false>($($arg),*) }
+    };
 }
 
 #[cfg(target_arch = "x86_64")]
 impl RayTests for Avx2 {
     #[inline(always)]
+    fn fused(self) -> bool {
+        self.fused
+    }
+
+    #[inline(always)]
     fn node_mask(self, node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
         // SAFETY: an `Avx2` value is only made by `Avx2::detect`, after the
-        // CPU reported AVX2, the one feature the function needs.
+        // CPU reported AVX2 and FMA, the features the function needs.
         unsafe { node_mask_avx2(node, ray, tmax) }
     }
 
@@ -466,44 +522,44 @@ impl RayTests for Avx2 {
         lanes: u32,
         tmax: f32,
     ) -> Option<(u32, f32, f32, f32)> {
-        // SAFETY: as above, the CPU has AVX2.
-        unsafe { closest_in_block_avx2(block, o, d, lanes, tmax) }
+        // SAFETY: as above, the CPU has AVX2 and FMA.
+        unsafe { with_fused!(self, closest_in_block_avx2(block, o, d, lanes, tmax)) }
     }
 
     #[inline(always)]
     fn any_in_block(self, block: &KTriangleBlock, o: Vec3A, d: Vec3A, lanes: u32, tmax: f32) -> bool {
-        // SAFETY: as above, the CPU has AVX2.
-        unsafe { block_hits_avx2(block, o, d, tmax).3 & lanes != 0 }
+        // SAFETY: as above, the CPU has AVX2 and FMA.
+        unsafe { with_fused!(self, block_hits_avx2(block, o, d, tmax)).3 & lanes != 0 }
     }
 
     #[inline(always)]
     fn scan_closest(self, blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
-        // SAFETY: as above, the CPU has AVX2.
-        unsafe { scan_closest_avx2(blocks, count, o, d, tmax) }
+        // SAFETY: as above, the CPU has AVX2 and FMA.
+        unsafe { with_fused!(self, scan_closest_avx2(blocks, count, o, d, tmax)) }
     }
 
     #[inline(always)]
     fn scan_any(self, blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
-        // SAFETY: as above, the CPU has AVX2.
-        unsafe { scan_any_avx2(blocks, count, o, d, tmax) }
+        // SAFETY: as above, the CPU has AVX2 and FMA.
+        unsafe { with_fused!(self, scan_any_avx2(blocks, count, o, d, tmax)) }
     }
 }
 
 /// [`intersect_triangle`] for the eight triangles of `block`: t, u, v and
-/// the hit bits. The same operations per lane in the same order as glam's
-/// SSE2 cross and dot products there (no fused multiply-add), so the same
-/// values and bits.
+/// the hit bits. The same operations per lane in the same order as there
+/// (glam's SSE2 cross and dot products, or with `FUSED` [`fused_cross`]
+/// and [`fused_dot`]), so the same values and bits.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
-fn block_hits_avx2(
+fn block_hits_avx2<const FUSED: bool>(
     block: &KTriangleBlock,
     o: Vec3A,
     d: Vec3A,
     tmax: f32,
 ) -> (core::arch::x86_64::__m256, core::arch::x86_64::__m256, core::arch::x86_64::__m256, u32) {
     use core::arch::x86_64::*;
-    let (t, u, v, inside) = block_test_avx2(block, &RayV::new(o, d), _mm256_set1_ps(tmax));
+    let (t, u, v, inside) = block_test_avx2::<FUSED>(block, &RayV::new(o, d), _mm256_set1_ps(tmax));
     (t, u, v, _mm256_movemask_ps(inside) as u32)
 }
 
@@ -517,7 +573,7 @@ struct RayV {
 
 #[cfg(target_arch = "x86_64")]
 impl RayV {
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,fma")]
     #[inline]
     fn new(o: Vec3A, d: Vec3A) -> RayV {
         use core::arch::x86_64::*;
@@ -529,9 +585,9 @@ impl RayV {
 /// [`block_hits_avx2`] with the ray in vectors and a distance limit per
 /// lane: t, u, v and the lanes hit (all bits set).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
-fn block_test_avx2(
+fn block_test_avx2<const FUSED: bool>(
     block: &KTriangleBlock,
     ray: &RayV,
     tmax: core::arch::x86_64::__m256,
@@ -542,15 +598,21 @@ fn block_test_avx2(
     let mul = |a, b| _mm256_mul_ps(a, b);
     let sub = |a, b| _mm256_sub_ps(a, b);
     let add = |a, b| _mm256_add_ps(a, b);
-    // glam: x = a.y b.z - a.z b.y (and so on), a . b = (x x' + y y') + z z'.
+    // glam: x = a.y b.z - a.z b.y (and so on), a . b = (x x' + y y') + z z';
+    // fused: x = fms(a.y, b.z, a.z b.y), a . b = fma(z, z', fma(y, y', x x')).
+    let fms = |a, b, c| _mm256_fmsub_ps(a, b, c);
+    let fma = |a, b, c| _mm256_fmadd_ps(a, b, c);
+    let diff = |a, b, c, d| if FUSED { fms(a, b, mul(c, d)) } else { sub(mul(a, b), mul(c, d)) };
     let cross = |a: V, b: V| -> V {
-        [
-            sub(mul(a[1], b[2]), mul(a[2], b[1])),
-            sub(mul(a[2], b[0]), mul(a[0], b[2])),
-            sub(mul(a[0], b[1]), mul(a[1], b[0])),
-        ]
+        [diff(a[1], b[2], a[2], b[1]), diff(a[2], b[0], a[0], b[2]), diff(a[0], b[1], a[1], b[0])]
     };
-    let dot = |a: V, b: V| add(add(mul(a[0], b[0]), mul(a[1], b[1])), mul(a[2], b[2]));
+    let dot = |a: V, b: V| {
+        if FUSED {
+            fma(a[2], b[2], fma(a[1], b[1], mul(a[0], b[0])))
+        } else {
+            add(add(mul(a[0], b[0]), mul(a[1], b[1])), mul(a[2], b[2]))
+        }
+    };
     let (v0, e1, e2) = (load(&block.v0), load(&block.e1), load(&block.e2));
     let (o, d) = (ray.o, ray.d);
     let p = cross(d, e2);
@@ -575,7 +637,7 @@ fn block_test_avx2(
 /// in use and the last one, partly filled, with its lanes in use (all bits
 /// set): the full blocks are tested without a lane mask.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
 fn split_blocks(
     blocks: &[KTriangleBlock],
@@ -593,15 +655,21 @@ fn split_blocks(
 /// one reduction at the end picks the nearest, lowest primitive among
 /// equal distances: the same hit as the scan block by block.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
-fn scan_closest_avx2(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
+fn scan_closest_avx2<const FUSED: bool>(
+    blocks: &[KTriangleBlock],
+    count: usize,
+    o: Vec3A,
+    d: Vec3A,
+    tmax: f32,
+) -> Option<Hit> {
     use core::arch::x86_64::*;
     let ray = RayV::new(o, d);
     let (mut best_t, mut best_u, mut best_v) = (_mm256_set1_ps(tmax), _mm256_setzero_ps(), _mm256_setzero_ps());
     let (mut best_block, mut index) = (_mm256_set1_epi32(-1), _mm256_setzero_si256());
     let mut take = |block: &KTriangleBlock, lanes: Option<__m256>| {
-        let (t, u, v, inside) = block_test_avx2(block, &ray, best_t);
+        let (t, u, v, inside) = block_test_avx2::<FUSED>(block, &ray, best_t);
         let take = lanes.map_or(inside, |lanes| _mm256_and_ps(inside, lanes));
         best_t = _mm256_blendv_ps(best_t, t, take);
         best_u = _mm256_blendv_ps(best_u, u, take);
@@ -638,15 +706,15 @@ fn scan_closest_avx2(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A
 
 /// [`scan_any`] with AVX2.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
-fn scan_any_avx2(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
+fn scan_any_avx2<const FUSED: bool>(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
     use core::arch::x86_64::*;
     let (ray, far) = (RayV::new(o, d), _mm256_set1_ps(tmax));
     let (full, last) = split_blocks(blocks, count);
-    full.iter().any(|block| _mm256_movemask_ps(block_test_avx2(block, &ray, far).3) != 0)
+    full.iter().any(|block| _mm256_movemask_ps(block_test_avx2::<FUSED>(block, &ray, far).3) != 0)
         || last.is_some_and(|(block, lanes)| {
-            _mm256_movemask_ps(_mm256_and_ps(block_test_avx2(block, &ray, far).3, lanes)) != 0
+            _mm256_movemask_ps(_mm256_and_ps(block_test_avx2::<FUSED>(block, &ray, far).3, lanes)) != 0
         })
 }
 
@@ -654,9 +722,9 @@ fn scan_any_avx2(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tm
 /// the nearest hit among `lanes` by a minimum across lanes; the lowest
 /// lane among equal distances, as the lane-by-lane loop keeps.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
-fn closest_in_block_avx2(
+fn closest_in_block_avx2<const FUSED: bool>(
     block: &KTriangleBlock,
     o: Vec3A,
     d: Vec3A,
@@ -664,7 +732,7 @@ fn closest_in_block_avx2(
     tmax: f32,
 ) -> Option<(u32, f32, f32, f32)> {
     use core::arch::x86_64::*;
-    let (t, u, v, hits) = block_hits_avx2(block, o, d, tmax);
+    let (t, u, v, hits) = block_hits_avx2::<FUSED>(block, o, d, tmax);
     let hits = hits & lanes;
     if hits == 0 {
         return None;
@@ -687,7 +755,7 @@ fn closest_in_block_avx2(
 /// ordered less-or-equal compare, as `maxps`/`minps`/`cmpleps`), so the
 /// same bits.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 #[inline]
 fn node_mask_avx2(node: &CwBvhNode, ray: &NodeRay, tmax: f32) -> u32 {
     use core::arch::x86_64::*;
@@ -972,6 +1040,12 @@ pub(crate) fn scanned(kg: &KernelGlobals<'_>) -> bool {
     kg.integrator[0].scan_triangles != 0
 }
 
+/// Whether the arena's triangle tests use fused multiply-adds.
+#[inline(always)]
+pub(crate) fn fused(kg: &KernelGlobals<'_>) -> bool {
+    kg.integrator[0].fused_triangle_test != 0
+}
+
 /// The lanes of block `block` that hold one of the `count` triangles (the
 /// last block's others are padding, never tested).
 #[inline(always)]
@@ -997,13 +1071,13 @@ fn scan_any(test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tma
 /// The closest hit along o + t d for t in (0, tmax).
 #[inline]
 pub fn intersect_closest(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
-    intersect_closest_with(Baseline, kg, o, d, tmax)
+    intersect_closest_with(Baseline { fused: fused(kg) }, kg, o, d, tmax)
 }
 
 /// Whether anything blocks o + t d for t in (0, tmax).
 #[inline]
 pub fn occluded(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
-    occluded_with(Baseline, kg, o, d, tmax)
+    occluded_with(Baseline { fused: fused(kg) }, kg, o, d, tmax)
 }
 
 /// [`intersect_closest`] with a chosen node test.
@@ -1104,6 +1178,18 @@ fn walk_pair(
 /// A ray to trace to its closest hit, and the shadow ray that goes with it.
 pub(crate) type RayAndShadow<'a> = (Vec3A, Vec3A, Option<&'a ShadowQuery>);
 
+/// The closest hit of a ray and whether its shadow ray is blocked, both
+/// by scanning.
+#[inline(always)]
+fn scan_ray_and_shadow(
+    test: impl RayTests,
+    kg: &KernelGlobals<'_>,
+    (o, d, shadow): RayAndShadow<'_>,
+) -> (Option<Hit>, bool) {
+    let blocked = shadow.is_some_and(|s| scan_any(test, kg, s.origin, s.dir, s.tmax));
+    (scan_closest(test, kg, o, d, f32::INFINITY), blocked)
+}
+
 /// Two rays with their shadow rays (of two independent paths) walked in
 /// turns, a node of each live walk per round: up to four chains of
 /// dependent loads for the core to overlap. The answers are exactly those
@@ -1118,11 +1204,7 @@ pub(crate) fn trace_two(
     b: RayAndShadow<'_>,
 ) -> ((Option<Hit>, bool), (Option<Hit>, bool)) {
     if scan {
-        let one = |(o, d, shadow): RayAndShadow<'_>| {
-            let blocked = shadow.is_some_and(|s| scan_any(test, kg, s.origin, s.dir, s.tmax));
-            (scan_closest(test, kg, o, d, f32::INFINITY), blocked)
-        };
-        return (one(a), one(b));
+        return (scan_ray_and_shadow(test, kg, a), scan_ray_and_shadow(test, kg, b));
     }
     let (nodes, tris) = (kg.bvh_nodes, kg.triangle_blocks);
     // A missing shadow ray is a walk that is over before it starts.
@@ -1169,18 +1251,24 @@ mod tests {
     use crate::sampling::XorShift64;
     use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
 
-    /// Runs `$check` with the baseline tests and, where this CPU has AVX2,
-    /// with the AVX2 ones (`$what` names what goes unchecked without it).
+    /// Runs `$check` with the baseline tests and, where this CPU has AVX2
+    /// and FMA, with the AVX2 ones (`$what` names what goes unchecked
+    /// without them), for both triangle arithmetics.
     macro_rules! check_with_every_ray_tests {
         ($check:ident, $what:literal) => {{
-            $check(Baseline);
-            #[cfg(target_arch = "x86_64")]
-            match Avx2::detect() {
-                Some(avx2) => $check(avx2),
-                None => eprintln!(concat!("no AVX2 on this CPU: the AVX2 ", $what, " are not checked")),
+            for fused in [false, true] {
+                $check(Baseline { fused });
+                #[cfg(target_arch = "x86_64")]
+                match Avx2::detect(fused) {
+                    Some(avx2) => $check(avx2),
+                    None => eprintln!(concat!("no AVX2 and FMA on this CPU: the AVX2 ", $what, " are not checked")),
+                }
             }
         }};
     }
+
+    /// The baseline tests with separate multiplications and additions.
+    const SEPARATE: Baseline = Baseline { fused: false };
 
     /// A point in [lo, hi)^3.
     fn point(rng: &mut XorShift64, lo: f32, hi: f32) -> Vec3A {
@@ -1220,13 +1308,14 @@ mod tests {
         tris: &'a [KTriangle],
         o: Vec3A,
         d: Vec3A,
+        fused: bool,
         best: &'a mut Option<Hit>,
     ) -> impl FnMut(u32, u32, &mut f32) -> bool + 'a {
         move |first, mut bits, tmax| {
             while bits != 0 {
                 let prim = first + bits.trailing_zeros();
                 bits &= bits - 1;
-                if let Some((t, u, v)) = intersect_triangle(&tris[prim as usize], o, d, *tmax) {
+                if let Some((t, u, v)) = intersect_triangle(&tris[prim as usize], o, d, *tmax, fused) {
                     *tmax = t;
                     *best = Some(Hit { t, prim, u, v });
                 }
@@ -1240,6 +1329,7 @@ mod tests {
         tris: &'a [KTriangle],
         o: Vec3A,
         d: Vec3A,
+        fused: bool,
         hit: &'a mut bool,
         tests: &'a mut usize,
     ) -> impl FnMut(u32, u32, &mut f32) -> bool + 'a {
@@ -1248,7 +1338,7 @@ mod tests {
                 let prim = first + bits.trailing_zeros();
                 bits &= bits - 1;
                 *tests += 1;
-                if intersect_triangle(&tris[prim as usize], o, d, *tmax).is_some() {
+                if intersect_triangle(&tris[prim as usize], o, d, *tmax, fused).is_some() {
                     *hit = true;
                     return true;
                 }
@@ -1277,9 +1367,15 @@ mod tests {
     }
 
     /// The triangle test's distances and barycentrics on a known triangle,
-    /// from both sides, and its misses.
+    /// from both sides, and its misses, in both arithmetics.
     #[test]
     fn triangle_test_finds_distance_and_barycentrics() {
+        for fused in [false, true] {
+            check_known_triangle(|tri, o, d, tmax| intersect_triangle(tri, o, d, tmax, fused));
+        }
+    }
+
+    fn check_known_triangle(intersect_triangle: impl Fn(&KTriangle, Vec3A, Vec3A, f32) -> Option<(f32, f32, f32)>) {
         let tri = KTriangle { v0: [1.0, 2.0, 3.0, 0.0], e1: [2.0, 0.0, 0.0, 0.0], e2: [0.0, 4.0, 0.0, 0.0] };
         let at = |u: f32, v: f32| Vec3A::new(1.0 + 2.0 * u, 2.0 + 4.0 * v, 3.0);
         for (u, v) in [(0.25, 0.5), (0.1, 0.1), (0.7, 0.2)] {
@@ -1315,8 +1411,8 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn avx2_node_test_agrees_with_baseline() {
-        let Some(avx2) = Avx2::detect() else {
-            eprintln!("no AVX2 on this CPU: nothing to compare");
+        let Some(avx2) = Avx2::detect(false) else {
+            eprintln!("no AVX2 and FMA on this CPU: nothing to compare");
             return;
         };
         let (nodes, _) = soup();
@@ -1325,7 +1421,7 @@ mod tests {
             let ray = NodeRay::new(o, d);
             for node in &nodes {
                 for tmax in [f32::INFINITY, 0.5, 1e-3] {
-                    let mask = Baseline.node_mask(node, &ray, tmax);
+                    let mask = SEPARATE.node_mask(node, &ray, tmax);
                     assert_eq!(avx2.node_mask(node, &ray, tmax), mask);
                     nonzero += (mask != 0) as u32;
                 }
@@ -1350,7 +1446,8 @@ mod tests {
                 for lanes in [0xff, 0x5a, 0xa5, 0x0f, 0xf0, 0x3c, 0x01, 0x80, 0x00] {
                     for tmax in [f32::INFINITY, 0.8, 1e-3] {
                         let mut want = None;
-                        reference_closest(&tris, o, d, &mut want)((b * 8) as u32, lanes, &mut { tmax });
+                        let fused = test.fused();
+                        reference_closest(&tris, o, d, fused, &mut want)((b * 8) as u32, lanes, &mut { tmax });
                         let want = want.map(|h| (h.prim - (b * 8) as u32, h.t, h.u, h.v));
                         assert_eq!(test.closest_in_block(block, o, d, lanes, tmax), want, "block {b} lanes {lanes:#x}");
                         assert_eq!(test.any_in_block(block, o, d, lanes, tmax), want.is_some());
@@ -1386,15 +1483,16 @@ mod tests {
                 let shadow = ShadowQuery { origin: so, dir: sd, tmax: range };
                 let mut best = None;
                 traverse(
-                    Baseline,
+                    SEPARATE,
                     &nodes,
                     &NodeRay::new(o, d),
                     &mut { f32::INFINITY },
-                    reference_closest(&tris, o, d, &mut best),
+                    reference_closest(&tris, o, d, test.fused(), &mut best),
                 );
                 let (mut any, mut tests) = (false, 0);
                 let ray = NodeRay::new(so, sd);
-                traverse(Baseline, &nodes, &ray, &mut { range }, reference_any(&tris, so, sd, &mut any, &mut tests));
+                let reference = reference_any(&tris, so, sd, test.fused(), &mut any, &mut tests);
+                traverse(SEPARATE, &nodes, &ray, &mut { range }, reference);
                 assert_eq!(walk_pair(test, &nodes, &blocks, o, d, &shadow), (best, any), "rays {o} {d}, {so} {sd}");
                 hits += best.is_some() as u32;
                 blocked += any as u32;
@@ -1432,7 +1530,7 @@ mod tests {
                     .iter()
                     .enumerate()
                     .filter_map(|(i, t)| {
-                        intersect_triangle(t, o, d, tmax).map(|(t, u, v)| Hit { t, prim: i as u32, u, v })
+                        intersect_triangle(t, o, d, tmax, test.fused()).map(|(t, u, v)| Hit { t, prim: i as u32, u, v })
                     })
                     .min_by(|a, b| a.t.total_cmp(&b.t).then(a.prim.cmp(&b.prim)));
                 assert_eq!(test.scan_closest(&blocks, spare, o, d, tmax), want, "ray {o} {d} tmax {tmax}");
@@ -1502,17 +1600,17 @@ mod tests {
             let brute = tris
                 .iter()
                 .enumerate()
-                .filter_map(|(i, t)| intersect_triangle(t, o, d, f32::INFINITY).map(|h| (h.0, i as u32)))
+                .filter_map(|(i, t)| intersect_triangle(t, o, d, f32::INFINITY, false).map(|h| (h.0, i as u32)))
                 .min_by(|a, b| a.0.total_cmp(&b.0));
             let mut found = None;
-            traverse(Baseline, &nodes, &ray, &mut { f32::INFINITY }, reference_closest(&tris, o, d, &mut found));
+            traverse(SEPARATE, &nodes, &ray, &mut { f32::INFINITY }, reference_closest(&tris, o, d, false, &mut found));
             assert_eq!(found.map(|f| f.t.to_bits()), brute.map(|b| b.0.to_bits()), "ray {o} {d}");
             hits += found.is_some() as u32;
             // Any hit within a shorter range: stops early, same answer.
             let range = 0.7;
-            let brute_blocked = tris.iter().any(|t| intersect_triangle(t, o, d, range).is_some());
+            let brute_blocked = tris.iter().any(|t| intersect_triangle(t, o, d, range, false).is_some());
             let (mut any, mut tests) = (false, 0);
-            traverse(Baseline, &nodes, &ray, &mut { range }, reference_any(&tris, o, d, &mut any, &mut tests));
+            traverse(SEPARATE, &nodes, &ray, &mut { range }, reference_any(&tris, o, d, false, &mut any, &mut tests));
             assert_eq!(any, brute_blocked, "shadow ray {o} {d}");
             blocked += any as u32;
             assert!(tests < tris.len() / 4, "{tests} triangle tests for one shadow ray");

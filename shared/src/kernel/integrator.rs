@@ -147,6 +147,16 @@ impl Isa {
         Isa::Baseline
     }
 
+    /// Whether the set has a fused multiply-add instruction: the host then
+    /// builds arenas whose triangle tests use it (`fused_triangle_test`).
+    pub fn has_fma(self) -> bool {
+        match self {
+            Isa::Baseline => cfg!(any(target_arch = "aarch64", target_feature = "fma")),
+            #[cfg(target_arch = "x86_64")]
+            Isa::X86_64V3 => true,
+        }
+    }
+
     /// Whether this CPU runs the set.
     pub fn supported(self) -> bool {
         match self {
@@ -164,14 +174,16 @@ impl Isa {
     }
 }
 
-/// Evaluates `$body` with `$test` bound to the ray tests of `$isa`: the
-/// AVX2 tests, inside [`in_v3`], where `$isa` is x86-64-v3 and this CPU runs
-/// it; the baseline ones otherwise. `$body` is compiled once per set.
+/// Evaluates `$body` with `$test` bound to the ray tests of `$isa` for the
+/// triangle arithmetic of `$kg`: the AVX2 tests, inside [`in_v3`], where
+/// `$isa` is x86-64-v3 and this CPU runs it; the baseline ones otherwise.
+/// `$body` is compiled once per set.
 macro_rules! with_ray_tests {
-    ($isa:expr, |$test:ident| $body:expr) => {
+    ($isa:expr, $kg:expr, |$test:ident| $body:expr) => {{
+        let fused = super::bvh::fused($kg);
         match $isa {
             #[cfg(target_arch = "x86_64")]
-            isa @ Isa::X86_64V3 if isa.supported() => match super::bvh::Avx2::detect() {
+            isa @ Isa::X86_64V3 if isa.supported() => match super::bvh::Avx2::detect(fused) {
                 // SAFETY: the CPU has every feature `in_v3` is compiled for
                 // (checked by `supported` just above).
                 Some(avx2) => unsafe {
@@ -182,16 +194,16 @@ macro_rules! with_ray_tests {
                     )
                 },
                 None => {
-                    let $test = Baseline;
+                    let $test = Baseline { fused };
                     $body
                 }
             },
             _ => {
-                let $test = Baseline;
+                let $test = Baseline { fused };
                 $body
             }
         }
-    };
+    }};
 }
 
 /// The x86-64-v3 entry: `kernel` is inlined here, so everything it inlines
@@ -205,7 +217,7 @@ fn in_v3<R>(avx2: super::bvh::Avx2, kernel: impl FnOnce(super::bvh::Avx2) -> R) 
 /// [`path_trace`] in a chosen instruction set; a set this CPU lacks falls
 /// back to the baseline.
 pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
-    with_ray_tests!(isa, |test| path_trace_samples(test, kg, x, y, start, end, acc))
+    with_ray_tests!(isa, kg, |test| path_trace_samples(test, kg, x, y, start, end, acc))
 }
 
 /// How many of `rays` (origin, unit direction) hit a surface: closest-hit
@@ -213,7 +225,7 @@ pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u
 /// traced in the chosen instruction set with its ray tests, as the path
 /// loop traces them; for throughput measurements.
 pub fn count_hits(isa: Isa, kg: &KernelGlobals<'_>, rays: &[(Vec3A, Vec3A)], shadow: Option<f32>) -> usize {
-    with_ray_tests!(isa, |test| count_hits_with(test, kg, rays, shadow))
+    with_ray_tests!(isa, kg, |test| count_hits_with(test, kg, rays, shadow))
 }
 
 #[inline(always)]
