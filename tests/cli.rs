@@ -113,6 +113,56 @@ fn exr_matches_the_library_render_bit_for_bit() {
     assert_eq!(film.to_rgba(), px);
 }
 
+/// `--arithmetic` picks the triangle test's arithmetic: `separate` and
+/// `fused` render different bits (the products round differently), and
+/// each is the library's render of an arena with that arithmetic; `auto`
+/// is whichever this CPU does fast.
+#[test]
+fn arithmetic_option_picks_the_triangle_tests() {
+    let dir = tempfile::tempdir().unwrap();
+    let render = |arithmetic: &str| {
+        let exr = dir.path().join(format!("{arithmetic}.exr"));
+        let args = ["render", "builtin:cornell", "--res", "24x24", "--samples", "4", "--device", "cpu:1", "-q"];
+        let o = phitrace(&[&args[..], &["--arithmetic", arithmetic, "-o", exr.to_str().unwrap()]].concat());
+        assert!(o.status.success(), "{}", stderr(&o));
+        read_exr(&exr).unwrap().2
+    };
+    let (separate, fused, auto) = (render("separate"), render("fused"), render("auto"));
+    assert!(separate != fused, "fused and separate triangle tests rendered the same bits");
+    let fast = if phitrace_shared::kernel::Isa::best().has_fma() { &fused } else { &separate };
+    assert!(&auto == fast, "auto is not the arithmetic this CPU does fast");
+    for (arithmetic, image) in [
+        (phitrace::build::TriangleArithmetic::Separate, &separate),
+        (phitrace::build::TriangleArithmetic::Fused, &fused),
+    ] {
+        let s = phitrace::build::KernelSettings { width: 24, height: 24, arithmetic, ..Default::default() };
+        let (kd, _) = phitrace::build::build(&phitrace::builtin::cornell(), &s).unwrap();
+        assert_eq!(
+            kd.integrator[0].fused_triangle_test,
+            u32::from(arithmetic == phitrace::build::TriangleArithmetic::Fused)
+        );
+        let arena = phitrace_shared::encode(&kd.view());
+        let opts = phitrace::render::RenderOptions {
+            pin: phitrace::render::Pin::Off,
+            ..phitrace::render::RenderOptions::new("omp:1".parse().unwrap(), 4)
+        };
+        let (film, _) = phitrace::render::render(arena.as_bytes(), &opts, &Default::default()).unwrap();
+        assert!(&film.to_rgba() == image, "{arithmetic:?}: the command line's image is not the library's");
+    }
+    let o = phitrace(&["info", "builtin:cornell", "--arithmetic", "separate"]);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("arithmetic triangle tests with separate multiplications"));
+    let o = phitrace(&[
+        "render",
+        "builtin:cornell",
+        "--arithmetic",
+        "fast",
+        "-o",
+        dir.path().join("x.exr").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success() && stderr(&o).contains("invalid value 'fast' for '--arithmetic"), "{}", stderr(&o));
+    assert!(!dir.path().join("x.exr").exists());
+}
+
 #[test]
 fn info_lists_sections() {
     let o = phitrace(&["info", "builtin:cornell"]);

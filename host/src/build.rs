@@ -29,11 +29,47 @@ pub struct KernelSettings {
     pub seed: u32,
     /// Bounce from which Russian roulette may end a path.
     pub rr_start_bounce: u32,
+    /// How the triangle test multiplies and adds (part of what an image's
+    /// bits depend on).
+    pub arithmetic: TriangleArithmetic,
 }
 
 impl Default for KernelSettings {
     fn default() -> Self {
-        KernelSettings { width: 512, height: 512, max_bounces: 8, seed: 0, rr_start_bounce: 3 }
+        KernelSettings {
+            width: 512,
+            height: 512,
+            max_bounces: 8,
+            seed: 0,
+            rr_start_bounce: 3,
+            arithmetic: TriangleArithmetic::Auto,
+        }
+    }
+}
+
+/// The triangle test's arithmetic (`KIntegrator::fused_triangle_test`).
+/// Every CPU renders either to the same bits; `Fused` is fast where the CPU
+/// has fused multiply-add and emulated, several times slower, where not.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TriangleArithmetic {
+    /// Fused where this CPU has the instruction, separate otherwise.
+    #[default]
+    Auto,
+    /// Fused multiply-adds.
+    Fused,
+    /// Separate multiplications and additions: the images of CPUs without
+    /// fused multiply-add, on any CPU.
+    Separate,
+}
+
+impl TriangleArithmetic {
+    /// Whether the arena's triangle tests are fused.
+    pub fn fused(self) -> bool {
+        match self {
+            TriangleArithmetic::Auto => Isa::best().has_fma(),
+            TriangleArithmetic::Fused => true,
+            TriangleArithmetic::Separate => false,
+        }
     }
 }
 
@@ -218,7 +254,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         total_light_power: total_power,
         sobol_points: points,
         scan_triangles: u32::from(scan_pays(&kd.bvh_nodes, kd.tri_verts.len())),
-        fused_triangle_test: u32::from(Isa::best().has_fma()),
+        fused_triangle_test: u32::from(settings.arithmetic.fused()),
     }];
     kd.sobol_points = qmc::points_table(&directions, points);
     kd.sobol_directions = directions;

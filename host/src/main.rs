@@ -1,7 +1,7 @@
 //! `phitrace`: render built-in scenes with the host devices of the paper.
 
 use clap::{Args, Parser, Subcommand};
-use phitrace::build::{build, BuildStats, KernelSettings};
+use phitrace::build::{build, BuildStats, KernelSettings, TriangleArithmetic};
 use phitrace::device::{Device, DeviceSpec};
 use phitrace::output::{check_writable, write_image, write_text};
 use phitrace::render::{
@@ -117,6 +117,28 @@ struct SceneArgs {
     /// Seed of the per-pixel sample rotation.
     #[arg(long, default_value_t = 0)]
     seed: u32,
+    /// The triangle test's arithmetic: fused multiply-adds where this CPU has them (auto), always
+    /// (fused; emulated, several times slower, without them), or never (separate: the same images
+    /// as on CPUs without fused multiply-add). Every CPU renders each to the same bits.
+    #[arg(long, value_enum, default_value_t = ArithmeticArg::Auto)]
+    arithmetic: ArithmeticArg,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum ArithmeticArg {
+    Auto,
+    Fused,
+    Separate,
+}
+
+impl From<ArithmeticArg> for TriangleArithmetic {
+    fn from(a: ArithmeticArg) -> TriangleArithmetic {
+        match a {
+            ArithmeticArg::Auto => TriangleArithmetic::Auto,
+            ArithmeticArg::Fused => TriangleArithmetic::Fused,
+            ArithmeticArg::Separate => TriangleArithmetic::Separate,
+        }
+    }
 }
 
 #[derive(Args)]
@@ -357,6 +379,7 @@ fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
         height: h,
         max_bounces: render.bounces.unwrap_or(args.bounces),
         seed: render.seed.unwrap_or(args.seed),
+        arithmetic: args.arithmetic.into(),
         ..Default::default()
     })
 }
@@ -715,11 +738,16 @@ fn run_info(args: InfoArgs) -> Result<(), String> {
         println!("traversal  every ray tests all {} triangle blocks (cheaper than the tree)", kd.triangle_blocks.len());
     }
     let arithmetic = if kd.integrator[0].fused_triangle_test != 0 {
-        "fused multiply-adds (this CPU has them)"
+        "fused multiply-adds"
     } else {
-        "separate multiplications and additions (this CPU has no fused multiply-add)"
+        "separate multiplications and additions"
     };
-    println!("arithmetic triangle tests with {arithmetic}");
+    let why = match (args.scene.arithmetic, phitrace_shared::kernel::Isa::best().has_fma()) {
+        (ArithmeticArg::Auto, true) => " (this CPU has fused multiply-add)",
+        (ArithmeticArg::Auto, false) => " (this CPU has no fused multiply-add)",
+        _ => " (--arithmetic)",
+    };
+    println!("arithmetic triangle tests with {arithmetic}{why}");
     println!("arena      {} bytes", arena.len());
     for s in section_table(arena.as_bytes()).map_err(|e| e.to_string())? {
         println!("  {:<20} {:>10} elements {:>12} bytes", s.id.name(), s.count, s.len);
