@@ -62,19 +62,26 @@ impl PixelShifts {
     }
 
     /// The shifts of bounce `bounce`'s dimensions.
-    #[inline]
+    #[inline(always)]
     fn bounce(&self, bounce: u32) -> [u32; BOUNCE_DIMS] {
-        let first = bounce_base(bounce);
-        let compute = || std::array::from_fn(|i| sobol::dimension_shift(self.pixel_hash, first + i as u32));
-        let Some(cached) = self.bounces.get(bounce as usize) else {
-            return compute();
-        };
-        let bit = 1 << bounce;
-        if self.filled.get() & bit == 0 {
-            cached.set(compute());
-            self.filled.set(self.filled.get() | bit);
+        match self.bounces.get(bounce as usize) {
+            Some(cached) if self.filled.get() & (1 << bounce) != 0 => cached.get(),
+            _ => self.fill(bounce),
         }
-        cached.get()
+    }
+
+    /// [`PixelShifts::bounce`] on a bounce's first use in the pixel (or
+    /// past the cache): the shifts computed, and cached where they fit.
+    #[cold]
+    #[inline(never)]
+    fn fill(&self, bounce: u32) -> [u32; BOUNCE_DIMS] {
+        let first = bounce_base(bounce);
+        let shifts = std::array::from_fn(|i| sobol::dimension_shift(self.pixel_hash, first + i as u32));
+        if let Some(cached) = self.bounces.get(bounce as usize) {
+            cached.set(shifts);
+            self.filled.set(self.filled.get() | 1 << bounce);
+        }
+        shifts
     }
 }
 
