@@ -29,6 +29,11 @@
 //! A scene so small that its tree culls nothing (the host decides with
 //! [`scan_pays`] and records it in the arena) is not walked: every ray
 //! tests all its blocks (`scan_closest`, `scan_any`).
+//!
+//! The triangle test's cross and dot products are fused multiply-adds or
+//! separate operations as the arena says (`fused_triangle_test`); the
+//! baseline, which has no fused instruction, tests a fused arena's blocks
+//! lane by lane through the exact emulation of [`crate::fused`].
 
 use crate::arena::MAX_BVH_DEPTH;
 use crate::fused::mul_add;
