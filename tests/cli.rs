@@ -151,6 +151,20 @@ fn arithmetic_option_picks_the_triangle_tests() {
     }
     let o = phitrace(&["info", "builtin:cornell", "--arithmetic", "separate"]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("arithmetic triangle tests with separate multiplications"));
+    // A scene file's setting applies unless the command line gives one.
+    let toml = dir.path().join("scene.toml");
+    let info = |extra: &[&str]| {
+        let o = phitrace(&[&["info", toml.to_str().unwrap()][..], extra].concat());
+        (o.status.success(), String::from_utf8_lossy(&o.stdout).into_owned(), stderr(&o))
+    };
+    std::fs::write(&toml, "model = \"builtin:cornell\"\n[render]\narithmetic = \"separate\"\n").unwrap();
+    let (ok, out, err) = info(&[]);
+    assert!(ok && out.contains("with separate multiplications"), "{out}{err}");
+    let (ok, out, err) = info(&["--arithmetic", "fused"]);
+    assert!(ok && out.contains("with fused multiply-adds"), "{out}{err}");
+    std::fs::write(&toml, "model = \"builtin:cornell\"\n[render]\narithmetic = \"fast\"\n").unwrap();
+    let (ok, _, err) = info(&[]);
+    assert!(!ok && err.contains("[render] arithmetic 'fast' must be"), "{err}");
     let o = phitrace(&[
         "render",
         "builtin:cornell",

@@ -323,6 +323,7 @@ fn scene_spec(args: &SceneArgs) -> Result<SceneSpec, String> {
             resolution: given("res", true).then_some(args.res),
             bounces: given("bounces", true).then_some(args.bounces),
             seed: given("seed", true).then_some(args.seed),
+            arithmetic: given("arithmetic", true).then_some(args.arithmetic.into()),
             ..Default::default()
         },
     };
@@ -379,7 +380,7 @@ fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
         height: h,
         max_bounces: render.bounces.unwrap_or(args.bounces),
         seed: render.seed.unwrap_or(args.seed),
-        arithmetic: args.arithmetic.into(),
+        arithmetic: render.arithmetic.unwrap_or(args.arithmetic.into()),
         ..Default::default()
     })
 }

@@ -18,6 +18,7 @@
 //! [`SceneSpec::overridden_by`] merges them (the command line wins) and
 //! [`load`] turns the result into a [`Scene`].
 
+use crate::build::TriangleArithmetic;
 use crate::builtin;
 use crate::import::{self, frame_bounding_box, ImportOptions, ImportReport};
 use crate::scene::{Environment, Scene};
@@ -66,8 +67,9 @@ pub struct EnvironmentSpec {
     pub rotation_deg: Option<f32>,
 }
 
-/// Render settings of a scene file. `resolution`, `bounces` and `seed` go
-/// into the kernel settings; `samples` and `tile` are for the renderer.
+/// Render settings of a scene file. `resolution`, `bounces`, `seed` and
+/// `arithmetic` go into the kernel settings; `samples` and `tile` are for
+/// the renderer.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RenderSpec {
     pub resolution: Option<(u32, u32)>,
@@ -75,6 +77,7 @@ pub struct RenderSpec {
     pub bounces: Option<u32>,
     pub seed: Option<u32>,
     pub tile: Option<(u32, u32)>,
+    pub arithmetic: Option<TriangleArithmetic>,
 }
 
 impl SceneSpec {
@@ -110,6 +113,7 @@ impl SceneSpec {
                 bounces: tr.bounces.or(r.bounces),
                 seed: tr.seed.or(r.seed),
                 tile: tr.tile.or(r.tile),
+                arithmetic: tr.arithmetic.or(r.arithmetic),
             },
         }
     }
@@ -245,6 +249,7 @@ struct FileRender {
     bounces: Option<u32>,
     seed: Option<u32>,
     tile: Option<Size>,
+    arithmetic: Option<String>,
 }
 
 /// Read a scene file: paths in it are resolved against its folder. Unknown
@@ -296,12 +301,22 @@ pub fn parse(text: &str, folder: &Path) -> Result<SceneSpec, String> {
         };
     }
     if let Some(r) = f.render {
+        let arithmetic = match r.arithmetic.as_deref() {
+            None => None,
+            Some("auto") => Some(TriangleArithmetic::Auto),
+            Some("fused") => Some(TriangleArithmetic::Fused),
+            Some("separate") => Some(TriangleArithmetic::Separate),
+            Some(other) => {
+                return Err(format!("[render] arithmetic '{other}' must be \"auto\", \"fused\" or \"separate\""))
+            }
+        };
         spec.render = RenderSpec {
             resolution: r.resolution.map(|[w, h]| (w, h)),
             samples: r.samples,
             bounces: r.bounces,
             seed: r.seed,
             tile: r.tile.as_ref().map(Size::pair),
+            arithmetic,
         };
     }
     spec.validate()?;
