@@ -50,7 +50,7 @@ impl Default for KernelSettings {
 /// The triangle test's arithmetic (`KIntegrator::fused_triangle_test`).
 /// Every CPU renders either to the same bits; `Fused` is fast where the CPU
 /// has fused multiply-add and emulated, several times slower, where not.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum TriangleArithmetic {
     /// Fused where this CPU has the instruction, separate otherwise.
     #[default]

@@ -120,25 +120,8 @@ struct SceneArgs {
     /// The triangle test's arithmetic: fused multiply-adds where this CPU has them (auto), always
     /// (fused; emulated, several times slower, without them), or never (separate: the same images
     /// as on CPUs without fused multiply-add). Every CPU renders each to the same bits.
-    #[arg(long, value_enum, default_value_t = ArithmeticArg::Auto)]
-    arithmetic: ArithmeticArg,
-}
-
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum ArithmeticArg {
-    Auto,
-    Fused,
-    Separate,
-}
-
-impl From<ArithmeticArg> for TriangleArithmetic {
-    fn from(a: ArithmeticArg) -> TriangleArithmetic {
-        match a {
-            ArithmeticArg::Auto => TriangleArithmetic::Auto,
-            ArithmeticArg::Fused => TriangleArithmetic::Fused,
-            ArithmeticArg::Separate => TriangleArithmetic::Separate,
-        }
-    }
+    #[arg(long, value_enum, default_value_t = TriangleArithmetic::Auto)]
+    arithmetic: TriangleArithmetic,
 }
 
 #[derive(Args)]
@@ -323,7 +306,7 @@ fn scene_spec(args: &SceneArgs) -> Result<SceneSpec, String> {
             resolution: given("res", true).then_some(args.res),
             bounces: given("bounces", true).then_some(args.bounces),
             seed: given("seed", true).then_some(args.seed),
-            arithmetic: given("arithmetic", true).then_some(args.arithmetic.into()),
+            arithmetic: given("arithmetic", true).then_some(args.arithmetic),
             ..Default::default()
         },
     };
@@ -380,7 +363,7 @@ fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
         height: h,
         max_bounces: render.bounces.unwrap_or(args.bounces),
         seed: render.seed.unwrap_or(args.seed),
-        arithmetic: render.arithmetic.unwrap_or(args.arithmetic.into()),
+        arithmetic: render.arithmetic.unwrap_or(args.arithmetic),
         ..Default::default()
     })
 }
@@ -743,10 +726,10 @@ fn run_info(args: InfoArgs) -> Result<(), String> {
     } else {
         "separate multiplications and additions"
     };
-    let why = match (args.scene.arithmetic, phitrace_shared::kernel::Isa::best().has_fma()) {
-        (ArithmeticArg::Auto, true) => " (this CPU has fused multiply-add)",
-        (ArithmeticArg::Auto, false) => " (this CPU has no fused multiply-add)",
-        _ => " (--arithmetic)",
+    let why = match (settings.arithmetic, phitrace_shared::kernel::Isa::best().has_fma()) {
+        (TriangleArithmetic::Auto, true) => " (this CPU has fused multiply-add)",
+        (TriangleArithmetic::Auto, false) => " (this CPU has no fused multiply-add)",
+        _ => " (set by --arithmetic or the scene file)",
     };
     println!("arithmetic triangle tests with {arithmetic}{why}");
     println!("arena      {} bytes", arena.len());

@@ -301,13 +301,13 @@ pub fn parse(text: &str, folder: &Path) -> Result<SceneSpec, String> {
         };
     }
     if let Some(r) = f.render {
-        let arithmetic = match r.arithmetic.as_deref() {
+        // The names `--arithmetic` takes.
+        let arithmetic = match r.arithmetic.as_deref().map(|a| clap::ValueEnum::from_str(a, false)) {
             None => None,
-            Some("auto") => Some(TriangleArithmetic::Auto),
-            Some("fused") => Some(TriangleArithmetic::Fused),
-            Some("separate") => Some(TriangleArithmetic::Separate),
-            Some(other) => {
-                return Err(format!("[render] arithmetic '{other}' must be \"auto\", \"fused\" or \"separate\""))
+            Some(Ok(a)) => Some(a),
+            Some(Err(_)) => {
+                let other = r.arithmetic.unwrap_or_default();
+                return Err(format!("[render] arithmetic '{other}' must be \"auto\", \"fused\" or \"separate\""));
             }
         };
         spec.render = RenderSpec {
