@@ -173,14 +173,14 @@ pub fn sample_concentric_disk(u: Vec2) -> Vec2 {
 /// patterns order as the values do), else zero: the sign of the difference
 /// of the bit patterns, not a comparison that the compiler could branch on.
 #[inline(always)]
-fn mask_if_greater(a: f32, b: f32) -> u32 {
+pub(crate) fn mask_if_greater(a: f32, b: f32) -> u32 {
     ((b.to_bits() as i32).wrapping_sub(a.to_bits() as i32) >> 31) as u32
 }
 
 /// `(x, y)` where `mask` is all ones, `(y, x)` where it is zero, by bit
 /// operations.
 #[inline(always)]
-fn ordered(mask: u32, x: f32, y: f32) -> (f32, f32) {
+pub(crate) fn ordered(mask: u32, x: f32, y: f32) -> (f32, f32) {
     let (x, y) = (x.to_bits(), y.to_bits());
     let swap = (x ^ y) & !mask;
     (f32::from_bits(x ^ swap), f32::from_bits(y ^ swap))

@@ -81,28 +81,31 @@ pub fn offset_ray_origin(p: Vec3A, n: Vec3A) -> Vec3A {
     offset_ray_origin_scalar(p, n)
 }
 
-const ORIGIN: f32 = 1.0 / 32.0;
-const FLOAT_SCALE: f32 = 1.0 / 65536.0;
-const INT_SCALE: f32 = 256.0;
+pub(crate) const ORIGIN: f32 = 1.0 / 32.0;
+pub(crate) const FLOAT_SCALE: f32 = 1.0 / 65536.0;
+pub(crate) const INT_SCALE: f32 = 256.0;
 
 /// [`offset_ray_origin`] one axis at a time: the definition.
 #[cfg_attr(target_arch = "x86_64", allow(dead_code))]
 #[inline]
 fn offset_ray_origin_scalar(p: Vec3A, n: Vec3A) -> Vec3A {
-    // Both candidates are computed and one selected: which applies changes
-    // from ray to ray, and a branch on it would be mispredicted often.
-    let nudge = |p: f32, n: f32| -> f32 {
-        let near = p + FLOAT_SCALE * n;
-        let of = (INT_SCALE * n) as i32;
-        let of = if p < 0.0 { -of } else { of };
-        let far = f32::from_bits((p.to_bits() as i32).wrapping_add(of) as u32);
-        if p.abs() < ORIGIN {
-            near
-        } else {
-            far
-        }
-    };
     Vec3A::new(nudge(p.x, n.x), nudge(p.y, n.y), nudge(p.z, n.z))
+}
+
+/// One axis of [`offset_ray_origin`]. Both candidates are computed and one
+/// selected: which applies changes from ray to ray, and a branch on it
+/// would be mispredicted often.
+#[inline(always)]
+pub(crate) fn nudge(p: f32, n: f32) -> f32 {
+    let near = p + FLOAT_SCALE * n;
+    let of = (INT_SCALE * n) as i32;
+    let of = if p < 0.0 { -of } else { of };
+    let far = f32::from_bits((p.to_bits() as i32).wrapping_add(of) as u32);
+    if p.abs() < ORIGIN {
+        near
+    } else {
+        far
+    }
 }
 
 #[cfg(test)]

@@ -6,13 +6,14 @@ use super::bvh::{
     intersect_closest_with, occluded_with, scanned, trace_pair, trace_two, Baseline, Hit, RayTests, ShadowQuery,
 };
 use super::camera::camera_ray;
+use super::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3, LANES};
 use super::geometry::{offset_ray_origin, surface_point};
 use super::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
 use super::texture::{eval_texture, WrapV};
 use crate::bsdf::Bsdf;
 use crate::film::PixelAccum;
-use crate::layout::{material_kind, KernelGlobals, NONE};
-use crate::sampling::{is_black, power_heuristic, Frame};
+use crate::layout::{light_kind, material_flags, material_kind, KernelGlobals, NONE};
+use crate::sampling::{is_black, power_heuristic, sample_cdf, Frame};
 use crate::sobol;
 use glam::{Vec2, Vec3, Vec3A};
 use std::cell::Cell;
@@ -224,7 +225,36 @@ fn in_v3<R>(avx2: super::bvh::Avx2, kernel: impl FnOnce(super::bvh::Avx2) -> R) 
 /// [`path_trace`] in a chosen instruction set; a set this CPU lacks falls
 /// back to the baseline.
 pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
-    with_ray_tests!(isa, kg, |test| path_trace_samples(test, kg, x, y, start, end, acc))
+    path_trace_shading(isa, Shading::Lanes, kg, x, y, start, end, acc)
+}
+
+/// How the kernel shades its paths. Both give the same bits; the choice is
+/// there for tests and measurements.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shading {
+    /// [`LANES`] paths in flight, the common diffuse bounces shaded in
+    /// vectors (the default).
+    Lanes,
+    /// Two paths in flight, each shaded on its own.
+    OnePath,
+}
+
+/// [`path_trace_isa`] with a chosen way of shading.
+#[allow(clippy::too_many_arguments)]
+pub fn path_trace_shading(
+    isa: Isa,
+    shading: Shading,
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    start: u32,
+    end: u32,
+    acc: &mut PixelAccum,
+) {
+    match shading {
+        Shading::Lanes => with_ray_tests!(isa, kg, |test| path_trace_lanes(test, kg, x, y, start, end, acc)),
+        Shading::OnePath => with_ray_tests!(isa, kg, |test| path_trace_samples(test, kg, x, y, start, end, acc)),
+    }
 }
 
 /// How many of `rays` (origin, unit direction) hit a surface: closest-hit
@@ -297,6 +327,112 @@ fn path_trace_samples(
         path.run_alone(test, kg, &dims);
         acc.add_sample(path.finish(test, kg).to_array());
     }
+}
+
+/// The sample loop with [`LANES`] paths in flight: all traced (two at a
+/// time, as in [`path_trace_samples`]), then the bounces that the lane code
+/// covers shaded at once ([`lanes::shade_diffuse`]) and the others one
+/// path at a time. A path that ends gives its slot to the pixel's next
+/// sample. Each sample's value is that of [`path_trace_samples`].
+#[inline(always)]
+fn path_trace_lanes(
+    test: impl RayTests,
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    start: u32,
+    end: u32,
+    acc: &mut PixelAccum,
+) {
+    let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
+    let scan = scanned(kg);
+    let mut next = start;
+    let mut begin = || {
+        (next < end).then(|| {
+            let dims = SampleDims::new(kg, next, &shifts);
+            next += 1;
+            let path = Path::start(kg, &dims, x, y);
+            (dims, path)
+        })
+    };
+    let mut slots: [Option<(SampleDims<'_>, Path)>; LANES] = std::array::from_fn(|_| begin());
+    let mut hits = DiffuseHits::default();
+    let mut bounces = DiffuseBounces::default();
+    loop {
+        // Trace every path in flight, two at a time.
+        let mut traced = [(None, false); LANES];
+        let mut waiting = None;
+        for i in 0..LANES {
+            let Some((_, path)) = &slots[i] else { continue };
+            match waiting.take() {
+                None => waiting = Some(i),
+                Some(j) => {
+                    let other = &slots[j].as_ref().expect("a waiting slot holds a path").1;
+                    (traced[j], traced[i]) = trace_two(
+                        test,
+                        kg,
+                        scan,
+                        (other.o, other.d, other.pending.as_ref().map(|p| &p.0)),
+                        (path.o, path.d, path.pending.as_ref().map(|p| &p.0)),
+                    );
+                }
+            }
+        }
+        if let Some(j) = waiting {
+            traced[j] = slots[j].as_ref().expect("a waiting slot holds a path").1.trace(test, kg);
+        }
+
+        // Shade: the lane code's bounces gathered, the others done here.
+        let mut gathered = [false; LANES];
+        let mut any = false;
+        for (i, slot) in slots.iter_mut().enumerate() {
+            let Some((dims, path)) = slot else { continue };
+            let (hit, blocked) = traced[i];
+            path.settle_shadow(blocked);
+            let live = match &hit {
+                Some(hit) if path.gather_diffuse(kg, dims, hit, &mut hits, i) => {
+                    gathered[i] = true;
+                    any = true;
+                    continue;
+                }
+                _ => path.advance_hit(kg, dims, hit),
+            };
+            if !live {
+                end_path(test, kg, slot, acc, &mut begin);
+            }
+        }
+        if !any {
+            if slots.iter().all(Option::is_none) {
+                return;
+            }
+            continue;
+        }
+        lanes::shade_diffuse(&hits, &mut bounces);
+        for (i, slot) in slots.iter_mut().enumerate() {
+            if gathered[i] {
+                let (_, path) = slot.as_mut().expect("a gathered slot holds a path");
+                if !path.scatter_diffuse(&bounces, i) {
+                    end_path(test, kg, slot, acc, &mut begin);
+                }
+            }
+        }
+    }
+}
+
+/// The path in `slot` has ended: its radiance into `acc`, and the slot to
+/// the next sample (empty when there is none).
+#[inline(always)]
+fn end_path<'a>(
+    test: impl RayTests,
+    kg: &KernelGlobals<'_>,
+    slot: &mut Option<(SampleDims<'a>, Path)>,
+    acc: &mut PixelAccum,
+    begin: &mut impl FnMut() -> Option<(SampleDims<'a>, Path)>,
+) {
+    if let Some((_, path)) = slot.take() {
+        acc.add_sample(path.finish(test, kg).to_array());
+    }
+    *slot = begin();
 }
 
 #[inline]
@@ -380,13 +516,26 @@ impl Path {
     /// when the path has ended.
     #[inline(always)]
     fn advance(&mut self, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>, hit: Option<Hit>, blocked: bool) -> bool {
-        let integ = &kg.integrator[0];
-        let d = self.d;
+        self.settle_shadow(blocked);
+        self.advance_hit(kg, dims, hit)
+    }
+
+    /// The pending shadow ray was traced: add what it brings unless it is
+    /// `blocked`.
+    #[inline(always)]
+    fn settle_shadow(&mut self, blocked: bool) {
         if let Some((_, light)) = self.pending.take() {
             if !blocked {
                 self.radiance += light;
             }
         }
+    }
+
+    /// [`Path::advance`] once the shadow ray is settled.
+    #[inline(always)]
+    fn advance_hit(&mut self, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>, hit: Option<Hit>) -> bool {
+        let integ = &kg.integrator[0];
+        let d = self.d;
         // The environment where nothing is hit.
         let Some(hit) = hit else {
             let le = env_radiance(kg, d);
@@ -481,6 +630,102 @@ impl Path {
         }
         self.o = offset_ray_origin(sp.p, if leaves_front { ng } else { -ng });
         self.d = wi;
+        true
+    }
+
+    /// Put the bounce at `hit` into lane `lane` of `hits` where the lane
+    /// code shades it (see [`lanes`](super::lanes)): a diffuse surface
+    /// without texture or emission, a bounce below the limit, and an
+    /// emissive triangle without texture picked for next-event estimation.
+    /// False, with nothing written, for every other bounce.
+    #[inline(always)]
+    fn gather_diffuse(
+        &self,
+        kg: &KernelGlobals<'_>,
+        dims: &SampleDims<'_>,
+        hit: &Hit,
+        hits: &mut DiffuseHits,
+        lane: usize,
+    ) -> bool {
+        let integ = &kg.integrator[0];
+        if self.bounce >= integ.max_bounces || kg.lights.is_empty() {
+            return false;
+        }
+        let prim = hit.prim as usize;
+        let tv = &kg.tri_verts[prim];
+        let mat = &kg.materials[tv.material as usize];
+        if mat.kind == material_kind::DIELECTRIC
+            || mat.kind == material_kind::CONDUCTOR
+            || mat.base_color_texture != NONE
+            || !is_black(Vec3::from_slice(&mat.emission[..3]))
+        {
+            return false;
+        }
+        let u = dims.bounce(self.bounce);
+        let (index, pmf, _) = sample_cdf(kg.light_cdf, u[sobol::LIGHT_PICK as usize]);
+        let Some(light) = kg.lights.get(index) else {
+            return false;
+        };
+        if light.kind != light_kind::TRIANGLE {
+            return false;
+        }
+        let light_prim = light.index as usize;
+        let light_mat = &kg.materials[kg.tri_verts[light_prim].material as usize];
+        let emission = Vec3::from_slice(&light_mat.emission[..3]);
+        if light_mat.emission_texture != NONE || is_black(emission) {
+            return false;
+        }
+
+        let put = |a: &mut Lanes3, v: [f32; 3]| {
+            for (c, x) in a.iter_mut().zip(v) {
+                c[lane] = x;
+            }
+        };
+        let xyz = |v: [f32; 4]| [v[0], v[1], v[2]];
+        let tri = kg.triangle(prim);
+        put(&mut hits.v0, xyz(tri.v0));
+        put(&mut hits.e1, xyz(tri.e1));
+        put(&mut hits.e2, xyz(tri.e2));
+        put(&mut hits.n0, kg.normals[tv.v[0] as usize]);
+        put(&mut hits.n1, kg.normals[tv.v[1] as usize]);
+        put(&mut hits.n2, kg.normals[tv.v[2] as usize]);
+        put(&mut hits.albedo, xyz(mat.base_color));
+        put(&mut hits.d, self.d.to_array());
+        put(&mut hits.throughput, self.throughput.to_array());
+        hits.u[lane] = hit.u;
+        hits.v[lane] = hit.v;
+        for (k, x) in u.into_iter().enumerate() {
+            hits.dims[k][lane] = x;
+        }
+        hits.roulette[lane] = if self.bounce + 1 > integ.rr_start_bounce { !0 } else { 0 };
+        let light_tri = kg.triangle(light_prim);
+        put(&mut hits.light_v0, xyz(light_tri.v0));
+        put(&mut hits.light_e1, xyz(light_tri.e1));
+        put(&mut hits.light_e2, xyz(light_tri.e2));
+        hits.light_pmf[lane] = pmf;
+        put(&mut hits.light_emission, emission.to_array());
+        hits.light_two_sided[lane] = if light_mat.flags & material_flags::EMISSION_TWO_SIDED != 0 { !0 } else { 0 };
+        true
+    }
+
+    /// Take the lane code's bounce from lane `lane` of `out` (gathered by
+    /// [`Path::gather_diffuse`]). False when the path has ended.
+    #[inline(always)]
+    fn scatter_diffuse(&mut self, out: &DiffuseBounces, lane: usize) -> bool {
+        let at = |a: &Lanes3| Vec3A::new(a[0][lane], a[1][lane], a[2][lane]);
+        if out.shadow[lane] != 0 {
+            let query = ShadowQuery { origin: at(&out.shadow_origin), dir: at(&out.shadow_dir), tmax: out.shadow_tmax[lane] };
+            self.pending = Some((query, at(&out.shadow_light).into()));
+        }
+        if out.live[lane] == 0 {
+            return false;
+        }
+        self.o = at(&out.o);
+        self.d = at(&out.d);
+        self.throughput = at(&out.throughput).into();
+        self.prev_pdf = out.pdf[lane];
+        self.prev_delta = false;
+        self.bounce += 1;
         true
     }
 

@@ -11,7 +11,8 @@ pub mod bvh;
 pub mod camera;
 pub mod geometry;
 pub mod integrator;
+mod lanes;
 pub mod light;
 pub mod texture;
 
-pub use integrator::{count_hits, path_trace, path_trace_isa, Isa};
+pub use integrator::{count_hits, path_trace, path_trace_isa, path_trace_shading, Isa, Shading};
