@@ -339,13 +339,15 @@ fn a_sample_does_not_depend_on_its_partner() {
 /// Paths are shaded eight at a time where the bounce is a diffuse one that
 /// the lane code covers, one at a time elsewhere: both ways give the same
 /// bits, in every instruction set, on the Cornell box (nearly every bounce
-/// in lanes), on tatra (textures and the environment: one path at a time)
-/// and on a scene that mixes them, and the lane code does run.
+/// in lanes) and on tatra (textures and the environment: one path at a
+/// time), for pixels one at a time and for rows (whose paths share the
+/// lanes across pixels), and the lane code does run (a row of pixels with
+/// one sample each is the lanes' hardest case: every slot a new pixel).
 #[test]
 fn shading_in_lanes_gives_the_same_bits() {
     use phitrace_shared::arena::{decode, encode};
     use phitrace_shared::film::PixelAccum;
-    use phitrace_shared::kernel::{path_trace_shading, Isa, Shading};
+    use phitrace_shared::kernel::{path_trace_row_shading, path_trace_shading, Isa, Shading};
     let mut isas = vec![Isa::Baseline];
     #[cfg(target_arch = "x86_64")]
     isas.push(Isa::X86_64V3);
@@ -355,19 +357,42 @@ fn shading_in_lanes_gives_the_same_bits() {
         let arena = encode(&kd.view());
         let kg = decode(arena.as_bytes()).unwrap();
         for &isa in &isas {
-            let image = |shading| -> Vec<PixelAccum> {
-                (0..20 * 20)
-                    .map(|i| {
-                        let mut acc = PixelAccum::default();
-                        path_trace_shading(isa, shading, &kg, i % 20, i / 20, 5, 30, &mut acc);
-                        acc
-                    })
-                    .collect()
-            };
-            let (lanes, one) = (image(Shading::Lanes), image(Shading::OnePath));
-            assert!(one.iter().filter(|a| a.rgb != [0; 3]).count() > 300, "the image is mostly black");
-            let differ = lanes.iter().zip(&one).filter(|(a, b)| a != b).count();
-            assert_eq!(differ, 0, "{isa:?}: {differ} pixels differ");
+            for (start, end) in [(5, 30), (7, 8), (0, 0)] {
+                let pixels = |shading| -> Vec<PixelAccum> {
+                    (0..20 * 20)
+                        .map(|i| {
+                            let mut acc = PixelAccum::default();
+                            path_trace_shading(isa, shading, &kg, i % 20, i / 20, start, end, &mut acc);
+                            acc
+                        })
+                        .collect()
+                };
+                let rows = |shading| -> Vec<PixelAccum> {
+                    let mut image = vec![PixelAccum::default(); 20 * 20];
+                    for (y, row) in image.chunks_mut(20).enumerate() {
+                        // Two spans per row, the second starting mid-row.
+                        let (left, right) = row.split_at_mut(7);
+                        path_trace_row_shading(isa, shading, &kg, 0, y as u32, start, end, left);
+                        path_trace_row_shading(isa, shading, &kg, 7, y as u32, start, end, right);
+                    }
+                    image
+                };
+                let one = pixels(Shading::OnePath);
+                let lit = one.iter().filter(|a| a.rgb != [0; 3]).count();
+                if end > start {
+                    assert!(lit > 20 * 20 * 3 / 4 / (end - start).min(4) as usize, "{lit} lit pixels");
+                } else {
+                    assert!(one.iter().all(|a| a.samples == 0));
+                }
+                for (name, other) in [
+                    ("pixels", pixels(Shading::Lanes)),
+                    ("rows", rows(Shading::Lanes)),
+                    ("one-path rows", rows(Shading::OnePath)),
+                ] {
+                    let differ = other.iter().zip(&one).filter(|(a, b)| a != b).count();
+                    assert_eq!(differ, 0, "{isa:?}, samples {start}..{end}, lanes over {name}: {differ} pixels differ");
+                }
+            }
         }
     }
 }

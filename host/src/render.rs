@@ -18,7 +18,7 @@ use crate::device::{Device, DeviceSpec};
 use crate::offload::{Coprocessor, CoprocessorConfig, Counters, OffloadError, Ticket};
 use phitrace_shared::arena::decode;
 use phitrace_shared::film::PixelAccum;
-use phitrace_shared::kernel::path_trace;
+use phitrace_shared::kernel::path_trace_row;
 use phitrace_shared::{ArenaError, KernelGlobals};
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -561,12 +561,12 @@ impl Progress {
     }
 }
 
-/// Render a tile's pixels for samples `start..end`, in scanline order.
+/// Render a tile's pixels for samples `start..end`, in scanline order, a
+/// row at a time (the kernel keeps its lanes full across a row's pixels).
 pub fn render_tile(kg: &KernelGlobals<'_>, tile: &Tile, start: u32, end: u32) -> Vec<PixelAccum> {
     let mut out = vec![PixelAccum::default(); tile.pixels() as usize];
-    for (i, acc) in out.iter_mut().enumerate() {
-        let (dx, dy) = (i as u32 % tile.w, i as u32 / tile.w);
-        path_trace(kg, tile.x + dx, tile.y + dy, start, end, acc);
+    for (dy, row) in out.chunks_mut(tile.w.max(1) as usize).enumerate() {
+        path_trace_row(kg, tile.x, tile.y + dy as u32, start, end, row);
     }
     out
 }

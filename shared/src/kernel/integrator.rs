@@ -6,13 +6,13 @@ use super::bvh::{
     intersect_closest_with, occluded_with, scanned, trace_pair, trace_two, Baseline, Hit, RayTests, ShadowQuery,
 };
 use super::camera::camera_ray;
-use super::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3, LANES};
 use super::geometry::{offset_ray_origin, surface_point};
+use super::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3, LANES};
 use super::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
 use super::texture::{eval_texture, WrapV};
 use crate::bsdf::Bsdf;
 use crate::film::PixelAccum;
-use crate::layout::{light_kind, material_flags, material_kind, KernelGlobals, NONE};
+use crate::layout::{light_kind, material_flags, material_kind, KMaterial, KernelGlobals, NONE};
 use crate::sampling::{is_black, power_heuristic, sample_cdf, Frame};
 use crate::sobol;
 use glam::{Vec2, Vec3, Vec3A};
@@ -45,8 +45,8 @@ fn bounce_base(bounce: u32) -> u32 {
 /// pixel and dimension only, so the values are exactly those of
 /// `sobol::dimension_shift`).
 pub(crate) struct PixelShifts {
-    pixel_hash: u32,
-    camera: [u32; sobol::DIMS_BASE as usize],
+    pixel_hash: Cell<u32>,
+    camera: Cell<[u32; sobol::DIMS_BASE as usize]>,
     /// Bit `b` set when `bounces[b]` holds bounce `b`'s shifts.
     filled: Cell<u32>,
     bounces: [Cell<[u32; BOUNCE_DIMS]>; CACHED_BOUNCES],
@@ -54,12 +54,22 @@ pub(crate) struct PixelShifts {
 
 impl PixelShifts {
     pub(crate) fn new(pixel_hash: u32) -> PixelShifts {
-        PixelShifts {
-            pixel_hash,
-            camera: std::array::from_fn(|d| sobol::dimension_shift(pixel_hash, d as u32)),
+        let shifts = PixelShifts {
+            pixel_hash: Cell::new(0),
+            camera: Cell::new([0; sobol::DIMS_BASE as usize]),
             filled: Cell::new(0),
             bounces: [const { Cell::new([0; BOUNCE_DIMS]) }; CACHED_BOUNCES],
-        }
+        };
+        shifts.reset(pixel_hash);
+        shifts
+    }
+
+    /// Make these the shifts of another pixel (no sample may still read
+    /// the old ones).
+    fn reset(&self, pixel_hash: u32) {
+        self.pixel_hash.set(pixel_hash);
+        self.camera.set(std::array::from_fn(|d| sobol::dimension_shift(pixel_hash, d as u32)));
+        self.filled.set(0);
     }
 
     /// The shifts of bounce `bounce`'s dimensions.
@@ -77,7 +87,7 @@ impl PixelShifts {
     #[inline(never)]
     fn fill(&self, bounce: u32) -> [u32; BOUNCE_DIMS] {
         let first = bounce_base(bounce);
-        let shifts = std::array::from_fn(|i| sobol::dimension_shift(self.pixel_hash, first + i as u32));
+        let shifts = std::array::from_fn(|i| sobol::dimension_shift(self.pixel_hash.get(), first + i as u32));
         if let Some(cached) = self.bounces.get(bounce as usize) {
             cached.set(shifts);
             self.filled.set(self.filled.get() | 1 << bounce);
@@ -110,7 +120,7 @@ impl SampleDims<'_> {
     /// The camera's dimensions: subpixel position, then lens position.
     #[inline(always)]
     fn camera(&self) -> [f32; sobol::DIMS_BASE as usize] {
-        Self::unit(self.points(0), self.shifts.camera)
+        Self::unit(self.points(0), self.shifts.camera.get())
     }
 
     /// Bounce `bounce`'s dimensions (indexed by `sobol::BSDF_U` and the like).
@@ -251,10 +261,56 @@ pub fn path_trace_shading(
     end: u32,
     acc: &mut PixelAccum,
 ) {
+    path_trace_row_shading(isa, shading, kg, x, y, start, end, std::slice::from_mut(acc))
+}
+
+/// [`path_trace`] for the pixels (x, y) to (x + n - 1, y), `n` the length
+/// of `accs` (`accs[i]` takes pixel (x + i, y)): the same values as a call
+/// per pixel, but the paths in flight are the row's, not one pixel's, so
+/// that the lanes stay full until the row's last paths.
+pub fn path_trace_row(kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, accs: &mut [PixelAccum]) {
+    path_trace_row_shading(Isa::best(), Shading::Lanes, kg, x, y, start, end, accs)
+}
+
+/// [`path_trace_row`] in a chosen instruction set and way of shading.
+#[allow(clippy::too_many_arguments)]
+pub fn path_trace_row_shading(
+    isa: Isa,
+    shading: Shading,
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    start: u32,
+    end: u32,
+    accs: &mut [PixelAccum],
+) {
     match shading {
-        Shading::Lanes => with_ray_tests!(isa, kg, |test| path_trace_lanes(test, kg, x, y, start, end, acc)),
-        Shading::OnePath => with_ray_tests!(isa, kg, |test| path_trace_samples(test, kg, x, y, start, end, acc)),
+        Shading::Lanes if lanes_apply(kg) => {
+            with_ray_tests!(isa, kg, |test| path_trace_lanes(test, kg, x, y, start, end, accs))
+        }
+        _ => with_ray_tests!(isa, kg, |test| {
+            for (i, acc) in accs.iter_mut().enumerate() {
+                path_trace_samples(test, kg, x + i as u32, y, start, end, acc)
+            }
+        }),
     }
+}
+
+/// Whether the lane code can shade any bounce of the scene: it has an
+/// emissive triangle and a diffuse material without texture or emission.
+/// Elsewhere (a scene lit by the environment alone, say) the lanes would
+/// only add their bookkeeping to the one-path code.
+fn lanes_apply(kg: &KernelGlobals<'_>) -> bool {
+    kg.lights.iter().any(|l| l.kind == light_kind::TRIANGLE) && kg.materials.iter().any(lane_material)
+}
+
+/// A material the lane code shades: diffuse, without texture or emission.
+#[inline(always)]
+fn lane_material(m: &KMaterial) -> bool {
+    m.kind != material_kind::DIELECTRIC
+        && m.kind != material_kind::CONDUCTOR
+        && m.base_color_texture == NONE
+        && is_black(Vec3::from_slice(&m.emission[..3]))
 }
 
 /// How many of `rays` (origin, unit direction) hit a surface: closest-hit
@@ -329,11 +385,13 @@ fn path_trace_samples(
     }
 }
 
-/// The sample loop with [`LANES`] paths in flight: all traced (two at a
-/// time, as in [`path_trace_samples`]), then the bounces that the lane code
-/// covers shaded at once ([`lanes::shade_diffuse`]) and the others one
-/// path at a time. A path that ends gives its slot to the pixel's next
-/// sample. Each sample's value is that of [`path_trace_samples`].
+/// The sample loop with [`LANES`] paths in flight, over a row of pixels
+/// (`accs[i]` takes pixel (x + i, y)): all traced (two at a time, as in
+/// [`path_trace_samples`]), then the bounces that the lane code covers
+/// shaded at once ([`lanes::shade_diffuse`]) and the others one path at a
+/// time. A path that ends gives its slot to the next sample, the pixel's
+/// or the next pixel's, so that the lanes stay full until the row's
+/// samples run out. Each sample's value is that of [`path_trace_samples`].
 #[inline(always)]
 fn path_trace_lanes(
     test: impl RayTests,
@@ -342,20 +400,23 @@ fn path_trace_lanes(
     y: u32,
     start: u32,
     end: u32,
-    acc: &mut PixelAccum,
+    accs: &mut [PixelAccum],
 ) {
-    let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
-    let scan = scanned(kg);
-    let mut next = start;
-    let mut begin = || {
-        (next < end).then(|| {
-            let dims = SampleDims::new(kg, next, &shifts);
-            next += 1;
-            let path = Path::start(kg, &dims, x, y);
-            (dims, path)
-        })
+    let ring: [PixelShifts; RING] = std::array::from_fn(|_| PixelShifts::new(0));
+    let mut issue = Issue {
+        kg,
+        x,
+        y,
+        start,
+        end,
+        pixels: accs.len() as u32,
+        pixel: 0,
+        sample: start,
+        shifts: None,
+        users: [0; RING],
     };
-    let mut slots: [Option<(SampleDims<'_>, Path)>; LANES] = std::array::from_fn(|_| begin());
+    let scan = scanned(kg);
+    let mut slots: [Option<Slot<'_>>; LANES] = std::array::from_fn(|_| issue.next(&ring));
     let mut hits = DiffuseHits::default();
     let mut bounces = DiffuseBounces::default();
     loop {
@@ -363,42 +424,42 @@ fn path_trace_lanes(
         let mut traced = [(None, false); LANES];
         let mut waiting = None;
         for i in 0..LANES {
-            let Some((_, path)) = &slots[i] else { continue };
+            let Some(slot) = &slots[i] else { continue };
             match waiting.take() {
                 None => waiting = Some(i),
                 Some(j) => {
-                    let other = &slots[j].as_ref().expect("a waiting slot holds a path").1;
+                    let (a, b) = (&slots[j].as_ref().expect("a waiting slot holds a path").path, &slot.path);
                     (traced[j], traced[i]) = trace_two(
                         test,
                         kg,
                         scan,
-                        (other.o, other.d, other.pending.as_ref().map(|p| &p.0)),
-                        (path.o, path.d, path.pending.as_ref().map(|p| &p.0)),
+                        (a.o, a.d, a.pending.as_ref().map(|p| &p.0)),
+                        (b.o, b.d, b.pending.as_ref().map(|p| &p.0)),
                     );
                 }
             }
         }
         if let Some(j) = waiting {
-            traced[j] = slots[j].as_ref().expect("a waiting slot holds a path").1.trace(test, kg);
+            traced[j] = slots[j].as_ref().expect("a waiting slot holds a path").path.trace(test, kg);
         }
 
         // Shade: the lane code's bounces gathered, the others done here.
         let mut gathered = [false; LANES];
         let mut any = false;
-        for (i, slot) in slots.iter_mut().enumerate() {
-            let Some((dims, path)) = slot else { continue };
+        for (i, entry) in slots.iter_mut().enumerate() {
+            let Some(slot) = entry else { continue };
             let (hit, blocked) = traced[i];
-            path.settle_shadow(blocked);
+            slot.path.settle_shadow(blocked);
             let live = match &hit {
-                Some(hit) if path.gather_diffuse(kg, dims, hit, &mut hits, i) => {
+                Some(hit) if slot.path.gather_diffuse(kg, &slot.dims, hit, &mut hits, i) => {
                     gathered[i] = true;
                     any = true;
                     continue;
                 }
-                _ => path.advance_hit(kg, dims, hit),
+                _ => slot.path.advance_hit(kg, &slot.dims, hit),
             };
             if !live {
-                end_path(test, kg, slot, acc, &mut begin);
+                end_path(test, kg, entry, accs, &mut issue, &ring);
             }
         }
         if !any {
@@ -408,31 +469,107 @@ fn path_trace_lanes(
             continue;
         }
         lanes::shade_diffuse(&hits, &mut bounces);
-        for (i, slot) in slots.iter_mut().enumerate() {
+        for (i, entry) in slots.iter_mut().enumerate() {
             if gathered[i] {
-                let (_, path) = slot.as_mut().expect("a gathered slot holds a path");
-                if !path.scatter_diffuse(&bounces, i) {
-                    end_path(test, kg, slot, acc, &mut begin);
+                let slot = entry.as_mut().expect("a gathered slot holds a path");
+                if !slot.path.scatter_diffuse(&bounces, i) {
+                    end_path(test, kg, entry, accs, &mut issue, &ring);
                 }
             }
         }
     }
 }
 
-/// The path in `slot` has ended: its radiance into `acc`, and the slot to
-/// the next sample (empty when there is none).
+/// Pixels whose shifts [`path_trace_lanes`] keeps at once: one more than
+/// the paths in flight, so that a pixel can always start while every slot
+/// holds a path of another pixel.
+const RING: usize = LANES + 1;
+
+/// A path in flight in [`path_trace_lanes`]: its sample, the pixel (index
+/// into the row) and the ring entry with the pixel's shifts.
+struct Slot<'a> {
+    dims: SampleDims<'a>,
+    path: Path,
+    pixel: u32,
+    shifts: usize,
+}
+
+/// The samples of a row of pixels, pixel after pixel, handed to the slots
+/// of [`path_trace_lanes`]; each pixel's shifts in an entry of the ring
+/// that no path in flight uses.
+struct Issue<'k, 'g> {
+    kg: &'k KernelGlobals<'g>,
+    x: u32,
+    y: u32,
+    start: u32,
+    end: u32,
+    pixels: u32,
+    /// The pixel being handed out, its next sample and its ring entry.
+    pixel: u32,
+    sample: u32,
+    shifts: Option<usize>,
+    /// Paths in flight per ring entry, plus one for the pixel being handed out.
+    users: [u8; RING],
+}
+
+impl<'g> Issue<'_, 'g> {
+    /// The next sample's path; `None` when the row's samples have run out.
+    #[inline(always)]
+    fn next<'r>(&mut self, ring: &'r [PixelShifts; RING]) -> Option<Slot<'r>>
+    where
+        'g: 'r,
+    {
+        if self.start >= self.end {
+            return None;
+        }
+        loop {
+            if self.pixel >= self.pixels {
+                return None;
+            }
+            if self.sample < self.end {
+                break;
+            }
+            if let Some(k) = self.shifts.take() {
+                self.users[k] -= 1;
+            }
+            self.pixel += 1;
+            self.sample = self.start;
+        }
+        let (x, y) = (self.x + self.pixel, self.y);
+        let k = match self.shifts {
+            Some(k) => k,
+            None => {
+                let k = self.users.iter().position(|&u| u == 0).expect("the ring has an unused entry");
+                ring[k].reset(sobol::pixel_hash(x, y, self.kg.integrator[0].seed));
+                self.users[k] = 1;
+                self.shifts = Some(k);
+                k
+            }
+        };
+        self.users[k] += 1;
+        let dims = SampleDims::new(self.kg, self.sample, &ring[k]);
+        self.sample += 1;
+        let path = Path::start(self.kg, &dims, x, y);
+        Some(Slot { dims, path, pixel: self.pixel, shifts: k })
+    }
+}
+
+/// The path in `entry` has ended: its radiance into its pixel's `accs`
+/// entry, and the slot to the next sample (empty when there is none).
 #[inline(always)]
-fn end_path<'a>(
+fn end_path<'r, 'g: 'r>(
     test: impl RayTests,
     kg: &KernelGlobals<'_>,
-    slot: &mut Option<(SampleDims<'a>, Path)>,
-    acc: &mut PixelAccum,
-    begin: &mut impl FnMut() -> Option<(SampleDims<'a>, Path)>,
+    entry: &mut Option<Slot<'r>>,
+    accs: &mut [PixelAccum],
+    issue: &mut Issue<'_, 'g>,
+    ring: &'r [PixelShifts; RING],
 ) {
-    if let Some((_, path)) = slot.take() {
-        acc.add_sample(path.finish(test, kg).to_array());
+    if let Some(slot) = entry.take() {
+        accs[slot.pixel as usize].add_sample(slot.path.finish(test, kg).to_array());
+        issue.users[slot.shifts] -= 1;
     }
-    *slot = begin();
+    *entry = issue.next(ring);
 }
 
 #[inline]
@@ -654,11 +791,7 @@ impl Path {
         let prim = hit.prim as usize;
         let tv = &kg.tri_verts[prim];
         let mat = &kg.materials[tv.material as usize];
-        if mat.kind == material_kind::DIELECTRIC
-            || mat.kind == material_kind::CONDUCTOR
-            || mat.base_color_texture != NONE
-            || !is_black(Vec3::from_slice(&mat.emission[..3]))
-        {
+        if !lane_material(mat) {
             return false;
         }
         let u = dims.bounce(self.bounce);
@@ -714,7 +847,8 @@ impl Path {
     fn scatter_diffuse(&mut self, out: &DiffuseBounces, lane: usize) -> bool {
         let at = |a: &Lanes3| Vec3A::new(a[0][lane], a[1][lane], a[2][lane]);
         if out.shadow[lane] != 0 {
-            let query = ShadowQuery { origin: at(&out.shadow_origin), dir: at(&out.shadow_dir), tmax: out.shadow_tmax[lane] };
+            let query =
+                ShadowQuery { origin: at(&out.shadow_origin), dir: at(&out.shadow_dir), tmax: out.shadow_tmax[lane] };
             self.pending = Some((query, at(&out.shadow_light).into()));
         }
         if out.live[lane] == 0 {

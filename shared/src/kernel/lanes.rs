@@ -329,11 +329,7 @@ impl V3 {
     /// glam's cross product (each product pair in its order).
     #[inline(always)]
     fn cross(self, o: V3) -> V3 {
-        V3 {
-            x: self.y * o.z - o.y * self.z,
-            y: self.z * o.x - o.z * self.x,
-            z: self.x * o.y - o.x * self.y,
-        }
+        V3 { x: self.y * o.z - o.y * self.z, y: self.z * o.x - o.z * self.x, z: self.x * o.y - o.x * self.y }
     }
 
     #[inline(always)]
