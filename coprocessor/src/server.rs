@@ -1,6 +1,7 @@
 //! The coprocessor process: attach to the arena the host hands over, keep it
 //! resident, and render tiles against it with many threads, each taking
-//! pixels one at a time from an atomic counter (`schedule(dynamic, 1)`).
+//! runs of eight pixels of a row from an atomic counter (`schedule(dynamic,
+//! 8)`, a run ending with its row), so that the kernel's lanes stay full.
 //!
 //! The loop is single-threaded over commands; a tile is rendered by the
 //! whole pool (this thread included) before the next command is read, so
@@ -10,7 +11,7 @@ use crate::channel::{Channel, Message};
 use memmap2::{Mmap, MmapOptions, MmapRaw};
 use phitrace_shared::arena::{checksum, decode, view_validated};
 use phitrace_shared::film::PixelAccum;
-use phitrace_shared::kernel::path_trace;
+use phitrace_shared::kernel::path_trace_row;
 use phitrace_shared::protocol::{kind, Frame, TraceCommand};
 use std::fs::File;
 use std::os::fd::OwnedFd;
@@ -40,6 +41,10 @@ struct FilmSegment {
     height: u32,
 }
 
+/// Pixels a thread takes at once: a run of a tile row (fewer at the row's
+/// end), whose samples share the kernel's lanes.
+const RUN: usize = 8;
+
 /// One tile being rendered by the pool.
 struct Job {
     arena: Arc<Resident>,
@@ -53,31 +58,38 @@ struct Job {
 }
 
 impl Job {
-    /// Take pixels until none are left, writing each into the film segment.
+    /// Take runs of pixels until none are left, writing each into the film
+    /// segment.
     fn work(&self) {
         let Ok(kg) = view_validated(&self.arena.map) else { return };
         let c = self.cmd;
-        let n = c.w as usize * c.h as usize;
+        let (w, n) = (c.w as usize, c.w as usize * c.h as usize);
+        let runs_per_row = w.div_ceil(RUN);
         let base = self.film.map.as_mut_ptr() as *mut PixelAccum;
         loop {
             let i = self.next.fetch_add(1, Ordering::Relaxed);
-            if i >= n {
+            if i >= runs_per_row * c.h as usize {
                 break;
             }
-            let (x, y) = (c.x + (i % c.w as usize) as u32, c.y + (i / c.w as usize) as u32);
-            let mut acc = PixelAccum::default();
-            path_trace(&kg, x, y, c.start, c.end, &mut acc);
+            let (col, row) = ((i % runs_per_row) * RUN, i / runs_per_row);
+            let len = RUN.min(w - col);
+            let (x, y) = (c.x + col as u32, c.y + row as u32);
+            let mut accs = [PixelAccum::default(); RUN];
+            path_trace_row(&kg, x, y, c.start, c.end, &mut accs[..len]);
             let index = y as usize * self.film.width as usize + x as usize;
-            // SAFETY: the tile lies inside the film's width x height (checked
-            // when the command was decoded) and the segment holds exactly
-            // width * height pixels (checked at ALLOC), so the write is in
-            // bounds and aligned (the mapping is page-aligned, pixels are 32
-            // bytes). Each pixel index is taken by exactly one thread through
-            // the atomic counter, and the host reads this tile only after
-            // TRACE_DONE, which is sent after every thread has finished.
-            unsafe { base.add(index).write(acc) };
-            // Release: the write above is visible to whoever sees the count.
-            if self.written.fetch_add(1, Ordering::AcqRel) + 1 == n {
+            for (k, acc) in accs[..len].iter().enumerate() {
+                // SAFETY: the tile lies inside the film's width x height
+                // (checked when the command was decoded), the run inside the
+                // tile's row, and the segment holds exactly width * height
+                // pixels (checked at ALLOC), so the write is in bounds and
+                // aligned (the mapping is page-aligned, pixels are 32 bytes).
+                // Each run is taken by exactly one thread through the atomic
+                // counter, and the host reads this tile only after
+                // TRACE_DONE, which is sent after every thread has finished.
+                unsafe { base.add(index + k).write(*acc) };
+            }
+            // Release: the writes above are visible to whoever sees the count.
+            if self.written.fetch_add(len, Ordering::AcqRel) + len == n {
                 *self.done.lock().unwrap() = true;
                 self.all_written.notify_all();
             }

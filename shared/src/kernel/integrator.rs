@@ -242,7 +242,7 @@ pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u
 /// there for tests and measurements.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Shading {
-    /// [`LANES`] paths in flight, the common diffuse bounces shaded in
+    /// Eight paths in flight, the common diffuse bounces shaded in
     /// vectors (the default).
     Lanes,
     /// Two paths in flight, each shaded on its own.

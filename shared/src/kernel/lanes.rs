@@ -368,13 +368,13 @@ impl LaneFrame {
     }
 
     #[inline(always)]
-    fn to_local(&self, v: V3) -> V3 {
+    fn to_local(self, v: V3) -> V3 {
         V3 { x: v.dot(self.t), y: v.dot(self.b), z: v.dot(self.n) }
     }
 
     /// `t * v.x + b * v.y + n * v.z`.
     #[inline(always)]
-    fn to_world(&self, v: V3) -> V3 {
+    fn to_world(self, v: V3) -> V3 {
         self.t.scale(v.x).add(self.b.scale(v.y)).add(self.n.scale(v.z))
     }
 }
@@ -535,4 +535,130 @@ pub(crate) fn shade_diffuse(h: &DiffuseHits, out: &mut DiffuseBounces) {
     out.pdf = (bs_wi.z * F::splat(FRAC_1_PI)).0;
     offset_ray_origin(p, leaves_front.select3(ng, ng.neg())).store(&mut out.o);
     wi.store(&mut out.d);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernel::geometry::nudge;
+    use crate::sampling::Frame;
+    use crate::sampling::XorShift64;
+    use glam::{Vec2, Vec3};
+
+    /// Lane functions against the scalar ones, bit for bit, on `n` inputs
+    /// drawn by `input` (eight at a time, one per lane).
+    fn check<I: Copy + std::fmt::Debug, O: PartialEq + std::fmt::Debug>(
+        n: usize,
+        mut input: impl FnMut(usize) -> I,
+        lane: impl Fn([I; LANES]) -> [O; LANES],
+        scalar: impl Fn(I) -> O,
+    ) {
+        for round in 0..n / LANES {
+            let inputs: [I; LANES] = lanes(|i| input(round * LANES + i));
+            let got = lane(inputs);
+            for (i, got) in got.into_iter().enumerate() {
+                assert_eq!(got, scalar(inputs[i]), "input {:?}", inputs[i]);
+            }
+        }
+    }
+
+    fn bits3(v: Vec3) -> [u32; 3] {
+        v.to_array().map(f32::to_bits)
+    }
+
+    fn v3(vs: &[Vec3; LANES]) -> V3 {
+        V3 { x: F(lanes(|i| vs[i].x)), y: F(lanes(|i| vs[i].y)), z: F(lanes(|i| vs[i].z)) }
+    }
+
+    fn unv3(v: V3) -> [[u32; 3]; LANES] {
+        lanes(|i| bits3(Vec3::new(v.x.0[i], v.y.0[i], v.z.0[i])))
+    }
+
+    const SPECIAL: [f32; 10] = [0.0, -0.0, 1.0, -1.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 1e-40, 3e38, 0.5];
+
+    #[test]
+    fn nudge_matches_the_definition() {
+        let mut rng = XorShift64(5);
+        check(
+            80_000,
+            |k| {
+                let scale = 2f32.powi((rng.next_f32() * 40.0) as i32 - 20);
+                let p = (rng.next_f32() * 2.0 - 1.0) * scale;
+                let n = if k % 16 == 0 {
+                    SPECIAL[k / 16 % SPECIAL.len()].clamp(-1.0, 1.0)
+                } else {
+                    rng.next_f32() * 2.0 - 1.0
+                };
+                let p = if k % 16 == 8 { SPECIAL[k / 16 % SPECIAL.len()] } else { p };
+                (p, if k % 64 == 0 { f32::NAN } else { n })
+            },
+            |x| {
+                let (p, n) = (F(lanes(|i| x[i].0)), F(lanes(|i| x[i].1)));
+                super::nudge(p, n).bits()
+            },
+            |(p, n)| nudge(p, n).to_bits(),
+        );
+    }
+
+    #[test]
+    fn power_heuristic_matches_the_scalar_one() {
+        let mut rng = XorShift64(6);
+        check(
+            40_000,
+            |k| {
+                let mut pick = |j: usize| {
+                    if (k >> j) % 4 == 0 {
+                        SPECIAL[(k >> (j + 2)) % SPECIAL.len()]
+                    } else {
+                        rng.next_f32() * 10.0
+                    }
+                };
+                (pick(0), pick(5))
+            },
+            |x| power_heuristic(F(lanes(|i| x[i].0)), F(lanes(|i| x[i].1))).bits(),
+            |(f, g)| sampling::power_heuristic(1.0, f, 1.0, g).to_bits(),
+        );
+    }
+
+    #[test]
+    fn cosine_sampling_matches_the_scalar_one() {
+        let mut rng = XorShift64(7);
+        let edges = [0.0, 0.5, 0.25, 0.75, 1.0 - f32::EPSILON / 2.0];
+        check(
+            80_000,
+            |k| {
+                let ux = if k % 7 == 0 { edges[k / 7 % edges.len()] } else { rng.next_f32() };
+                let uy = if k % 5 == 0 { edges[k / 5 % edges.len()] } else { rng.next_f32() };
+                Vec2::new(ux, uy)
+            },
+            |u| unv3(sample_cosine_hemisphere(F(lanes(|i| u[i].x)), F(lanes(|i| u[i].y)))),
+            |u| bits3(sampling::sample_cosine_hemisphere(u)),
+        );
+    }
+
+    #[test]
+    fn frames_match_the_scalar_ones() {
+        let mut rng = XorShift64(8);
+        let poles = [Vec3::Z, -Vec3::Z, Vec3::X, Vec3::new(0.0, 0.0, -0.0), Vec3::new(1e-20, 0.0, -1.0)];
+        check(
+            40_000,
+            |k| {
+                let n =
+                    Vec3::new(rng.next_f32() - 0.5, rng.next_f32() - 0.5, rng.next_f32() - 0.5).normalize_or(Vec3::Y);
+                let n = if k % 9 == 0 { poles[k / 9 % poles.len()] } else { n };
+                let v = Vec3::new(rng.next_f32() - 0.5, rng.next_f32() - 0.5, rng.next_f32() - 0.5);
+                (n, v)
+            },
+            |x| {
+                let frame = LaneFrame::from_normal(v3(&lanes(|i| x[i].0)));
+                let v = v3(&lanes(|i| x[i].1));
+                let (local, world) = (unv3(frame.to_local(v)), unv3(frame.to_world(v)));
+                lanes(|i| (local[i], world[i]))
+            },
+            |(n, v)| {
+                let frame = Frame::from_normal(n);
+                (bits3(frame.to_local(v)), bits3(frame.to_world(v)))
+            },
+        );
+    }
 }
