@@ -280,25 +280,48 @@ pub fn is_black(v: Vec3) -> bool {
 /// sample"). Binary search, `O(log n)`, no allocation.
 #[inline]
 pub fn sample_cdf(cdf: &[f32], u: f32) -> (usize, f32, f32) {
-    let n = cdf.len().saturating_sub(1);
-    if n == 0 {
-        return (0, 0.0, 0.0);
+    match CdfSampler::new(cdf) {
+        Some(sampler) => sampler.sample(u),
+        None => (0, 0.0, 0.0),
     }
-    let top = cdf[n];
-    // Largest float strictly below `top`, so that `u < cdf[n]` always holds.
-    let u_max = if top > 0.0 && top.is_finite() { f32::from_bits(top.to_bits() - 1) } else { 0.0 };
-    // `f32::max` returns the other operand for NaN: NaN maps to 0.
-    let u = u.max(0.0).min(u_max);
-    // Count of cdf[1..n] entries <= u: the bin whose [cdf[i], cdf[i+1])
-    // contains u, skipping zero-width bins. Always in [0, n-1].
-    let i = cdf[1..n].partition_point(|&c| c <= u);
-    let lo = cdf[i];
-    let pmf = cdf[i + 1] - lo;
-    if pmf > 0.0 {
-        let r = ((u - lo) / pmf).clamp(0.0, ONE_MINUS_EPSILON);
-        (i, pmf, r)
-    } else {
-        (i, 0.0, 0.0)
+}
+
+/// [`sample_cdf`] for many draws from one table: what depends on the
+/// table alone taken once.
+#[derive(Clone, Copy, Debug)]
+pub struct CdfSampler<'a> {
+    cdf: &'a [f32],
+    /// Largest float strictly below the last entry (0 when that is not
+    /// positive and finite), so that a clamped `u` is always below it.
+    u_max: f32,
+}
+
+impl<'a> CdfSampler<'a> {
+    /// `None` for a table of fewer than 2 entries.
+    #[inline]
+    pub fn new(cdf: &'a [f32]) -> Option<CdfSampler<'a>> {
+        let top = *cdf.get(1..)?.last()?;
+        let u_max = if top > 0.0 && top.is_finite() { f32::from_bits(top.to_bits() - 1) } else { 0.0 };
+        Some(CdfSampler { cdf, u_max })
+    }
+
+    /// [`sample_cdf`]`(cdf, u)`.
+    #[inline]
+    pub fn sample(&self, u: f32) -> (usize, f32, f32) {
+        let (cdf, n) = (self.cdf, self.cdf.len() - 1);
+        // `f32::max` returns the other operand for NaN: NaN maps to 0.
+        let u = u.max(0.0).min(self.u_max);
+        // Count of cdf[1..n] entries <= u: the bin whose [cdf[i], cdf[i+1])
+        // contains u, skipping zero-width bins. Always in [0, n-1].
+        let i = cdf[1..n].partition_point(|&c| c <= u);
+        let lo = cdf[i];
+        let pmf = cdf[i + 1] - lo;
+        if pmf > 0.0 {
+            let r = ((u - lo) / pmf).clamp(0.0, ONE_MINUS_EPSILON);
+            (i, pmf, r)
+        } else {
+            (i, 0.0, 0.0)
+        }
     }
 }
 

@@ -13,7 +13,7 @@ use super::texture::{eval_texture, WrapV};
 use crate::bsdf::Bsdf;
 use crate::film::PixelAccum;
 use crate::layout::{light_kind, material_flags, material_kind, KMaterial, KernelGlobals, NONE};
-use crate::sampling::{is_black, power_heuristic, sample_cdf, Frame};
+use crate::sampling::{is_black, power_heuristic, CdfSampler, Frame};
 use crate::sobol;
 use glam::{Vec2, Vec3, Vec3A};
 use std::cell::Cell;
@@ -417,6 +417,7 @@ fn path_trace_lanes(
     };
     let scan = scanned(kg);
     let mut slots: [Option<Slot<'_>>; LANES] = std::array::from_fn(|_| issue.next(&ring));
+    let mut ctx = LaneContext::new(kg);
     let mut hits = DiffuseHits::default();
     let mut bounces = DiffuseBounces::default();
     loop {
@@ -451,7 +452,7 @@ fn path_trace_lanes(
             let (hit, blocked) = traced[i];
             slot.path.settle_shadow(blocked);
             let live = match &hit {
-                Some(hit) if slot.path.gather_diffuse(kg, &slot.dims, hit, &mut hits, i) => {
+                Some(hit) if slot.path.gather_diffuse(kg, &mut ctx, &slot.dims, hit, &mut hits, i) => {
                     gathered[i] = true;
                     any = true;
                     continue;
@@ -477,6 +478,83 @@ fn path_trace_lanes(
                 }
             }
         }
+    }
+}
+
+/// What [`path_trace_lanes`] reads once per call for its gathers: the
+/// light table's sampler and the lights picked so far.
+struct LaneContext<'a> {
+    /// `None` for a scene without lights (a table of fewer than 2 entries).
+    light_pick: Option<CdfSampler<'a>>,
+    /// Lights by index modulo [`LIGHT_CACHE`], with the index + 1 (0: none).
+    light_keys: [u32; LIGHT_CACHE],
+    lights: [Option<LaneLight>; LIGHT_CACHE],
+}
+
+/// Entries of [`LaneContext`]'s light cache.
+const LIGHT_CACHE: usize = 8;
+
+/// An emissive triangle as the lane code samples it.
+#[derive(Clone, Copy, Debug)]
+struct LaneLight {
+    v0: [f32; 3],
+    e1: [f32; 3],
+    e2: [f32; 3],
+    /// Not black.
+    emission: [f32; 3],
+    /// All bits set where the material emits on both sides.
+    two_sided: u32,
+}
+
+impl<'a> LaneContext<'a> {
+    fn new(kg: &KernelGlobals<'a>) -> LaneContext<'a> {
+        LaneContext {
+            light_pick: CdfSampler::new(kg.light_cdf),
+            light_keys: [0; LIGHT_CACHE],
+            lights: [None; LIGHT_CACHE],
+        }
+    }
+
+    /// The light that `sample_light` picks with `u_pick` and the probability
+    /// of picking it, where the lane code samples it: an emissive triangle
+    /// whose material has no emission texture. `None` otherwise (the bounce
+    /// goes through the one-path code).
+    #[inline(always)]
+    fn pick_light(&mut self, kg: &KernelGlobals<'_>, u_pick: f32) -> Option<(LaneLight, f32)> {
+        if kg.lights.is_empty() {
+            return None;
+        }
+        let (index, pmf, _) = self.light_pick.map_or((0, 0.0, 0.0), |s| s.sample(u_pick));
+        let slot = index % LIGHT_CACHE;
+        if self.light_keys[slot] != index as u32 + 1 {
+            self.light_keys[slot] = index as u32 + 1;
+            self.lights[slot] = Self::lane_light(kg, index);
+        }
+        self.lights[slot].map(|light| (light, pmf))
+    }
+
+    /// Light `index` as the lane code needs it, if it samples that light.
+    #[cold]
+    fn lane_light(kg: &KernelGlobals<'_>, index: usize) -> Option<LaneLight> {
+        let light = kg.lights.get(index)?;
+        if light.kind != light_kind::TRIANGLE {
+            return None;
+        }
+        let prim = light.index as usize;
+        let mat = &kg.materials[kg.tri_verts[prim].material as usize];
+        let emission = Vec3::from_slice(&mat.emission[..3]);
+        if mat.emission_texture != NONE || is_black(emission) {
+            return None;
+        }
+        let tri = kg.triangle(prim);
+        let xyz = |v: [f32; 4]| [v[0], v[1], v[2]];
+        Some(LaneLight {
+            v0: xyz(tri.v0),
+            e1: xyz(tri.e1),
+            e2: xyz(tri.e2),
+            emission: emission.to_array(),
+            two_sided: if mat.flags & material_flags::EMISSION_TWO_SIDED != 0 { !0 } else { 0 },
+        })
     }
 }
 
@@ -779,13 +857,14 @@ impl Path {
     fn gather_diffuse(
         &self,
         kg: &KernelGlobals<'_>,
+        ctx: &mut LaneContext<'_>,
         dims: &SampleDims<'_>,
         hit: &Hit,
         hits: &mut DiffuseHits,
         lane: usize,
     ) -> bool {
         let integ = &kg.integrator[0];
-        if self.bounce >= integ.max_bounces || kg.lights.is_empty() {
+        if self.bounce >= integ.max_bounces {
             return false;
         }
         let prim = hit.prim as usize;
@@ -795,19 +874,9 @@ impl Path {
             return false;
         }
         let u = dims.bounce(self.bounce);
-        let (index, pmf, _) = sample_cdf(kg.light_cdf, u[sobol::LIGHT_PICK as usize]);
-        let Some(light) = kg.lights.get(index) else {
+        let Some((light, pmf)) = ctx.pick_light(kg, u[sobol::LIGHT_PICK as usize]) else {
             return false;
         };
-        if light.kind != light_kind::TRIANGLE {
-            return false;
-        }
-        let light_prim = light.index as usize;
-        let light_mat = &kg.materials[kg.tri_verts[light_prim].material as usize];
-        let emission = Vec3::from_slice(&light_mat.emission[..3]);
-        if light_mat.emission_texture != NONE || is_black(emission) {
-            return false;
-        }
 
         let put = |a: &mut Lanes3, v: [f32; 3]| {
             for (c, x) in a.iter_mut().zip(v) {
@@ -831,13 +900,12 @@ impl Path {
             hits.dims[k][lane] = x;
         }
         hits.roulette[lane] = if self.bounce + 1 > integ.rr_start_bounce { !0 } else { 0 };
-        let light_tri = kg.triangle(light_prim);
-        put(&mut hits.light_v0, xyz(light_tri.v0));
-        put(&mut hits.light_e1, xyz(light_tri.e1));
-        put(&mut hits.light_e2, xyz(light_tri.e2));
+        put(&mut hits.light_v0, light.v0);
+        put(&mut hits.light_e1, light.e1);
+        put(&mut hits.light_e2, light.e2);
         hits.light_pmf[lane] = pmf;
-        put(&mut hits.light_emission, emission.to_array());
-        hits.light_two_sided[lane] = if light_mat.flags & material_flags::EMISSION_TWO_SIDED != 0 { !0 } else { 0 };
+        put(&mut hits.light_emission, light.emission);
+        hits.light_two_sided[lane] = light.two_sided;
         true
     }
 
