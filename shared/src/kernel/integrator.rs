@@ -126,7 +126,14 @@ impl SampleDims<'_> {
     /// Bounce `bounce`'s dimensions (indexed by `sobol::BSDF_U` and the like).
     #[inline(always)]
     fn bounce(&self, bounce: u32) -> [f32; BOUNCE_DIMS] {
-        Self::unit(self.points(bounce_base(bounce)), self.shifts.bounce(bounce))
+        let (points, shifts) = self.bounce_points(bounce);
+        Self::unit(points, shifts)
+    }
+
+    /// [`SampleDims::bounce`] before the shift: the points and the shifts.
+    #[inline(always)]
+    fn bounce_points(&self, bounce: u32) -> ([u32; BOUNCE_DIMS], [u32; BOUNCE_DIMS]) {
+        (self.points(bounce_base(bounce)), self.shifts.bounce(bounce))
     }
 }
 
@@ -873,8 +880,9 @@ impl Path {
         if !lane_material(mat) {
             return false;
         }
-        let u = dims.bounce(self.bounce);
-        let Some((light, pmf)) = ctx.pick_light(kg, u[sobol::LIGHT_PICK as usize]) else {
+        let (points, shifts) = dims.bounce_points(self.bounce);
+        let pick = sobol::LIGHT_PICK as usize;
+        let Some((light, pmf)) = ctx.pick_light(kg, sobol::to_unit(points[pick].wrapping_add(shifts[pick]))) else {
             return false;
         };
 
@@ -896,8 +904,9 @@ impl Path {
         put(&mut hits.throughput, self.throughput.to_array());
         hits.u[lane] = hit.u;
         hits.v[lane] = hit.v;
-        for (k, x) in u.into_iter().enumerate() {
-            hits.dims[k][lane] = x;
+        for k in lanes::LANE_DIMS.map(|k| k as usize) {
+            hits.points[k][lane] = points[k];
+            hits.shifts[k][lane] = shifts[k];
         }
         hits.roulette[lane] = if self.bounce + 1 > integ.rr_start_bounce { !0 } else { 0 };
         put(&mut hits.light_v0, light.v0);

@@ -34,6 +34,10 @@ pub(crate) type Lanes = [f32; LANES];
 /// One vector quantity of every lane: `[x, y, z]`, each an array of lanes.
 pub(crate) type Lanes3 = [Lanes; 3];
 
+/// The dimensions of a bounce that [`shade_diffuse`] reads (the light
+/// pick is made before, by the one-path code's table search).
+pub(crate) const LANE_DIMS: [u32; 5] = [sobol::BSDF_U, sobol::BSDF_V, sobol::LIGHT_U, sobol::LIGHT_V, sobol::TERMINATE];
+
 /// One condition of every lane: all bits set where it holds, none where
 /// it does not (the form that vector comparisons give and selects take).
 pub(crate) type Mask = [u32; LANES];
@@ -60,8 +64,11 @@ pub(crate) struct DiffuseHits {
     /// The ray's (unit) direction.
     pub d: Lanes3,
     pub throughput: Lanes3,
-    /// The bounce's random numbers (indexed by `sobol::BSDF_U` and the like).
-    pub dims: [Lanes; BOUNCE_DIMS],
+    /// The bounce's Sobol points and their Cranley-Patterson shifts
+    /// (indexed by `sobol::BSDF_U` and the like; only the dimensions in
+    /// [`LANE_DIMS`] are read).
+    pub points: [[u32; LANES]; BOUNCE_DIMS],
+    pub shifts: [[u32; LANES]; BOUNCE_DIMS],
     /// Whether Russian roulette applies after this bounce.
     pub roulette: Mask,
     /// The picked light triangle, its probability and emitted radiance (not
@@ -480,7 +487,11 @@ pub(crate) fn shade_diffuse(h: &DiffuseHits, out: &mut DiffuseBounces) {
     let frame = LaneFrame::from_normal(same_sign.select3(ns, ng));
     let wo_local = frame.to_local(wo);
     let albedo = V3::load(&h.albedo);
-    let dim = |k: u32| F(h.dims[k as usize]);
+    // The shifted points in [0, 1), as `SampleDims::bounce` makes them.
+    let dim = |k: u32| {
+        let (points, shifts) = (&h.points[k as usize], &h.shifts[k as usize]);
+        F(lanes(|i| sobol::to_unit(points[i].wrapping_add(shifts[i]))))
+    };
     let throughput = V3::load(&h.throughput);
 
     // The light sample (`sample_light` for a triangle).
