@@ -347,7 +347,7 @@ fn a_sample_does_not_depend_on_its_partner() {
 fn shading_in_lanes_gives_the_same_bits() {
     use phitrace_shared::arena::{decode, encode};
     use phitrace_shared::film::PixelAccum;
-    use phitrace_shared::kernel::{path_trace_row_shading, path_trace_shading, Isa, Shading};
+    use phitrace_shared::kernel::{path_trace_row_shading, Isa, Shading};
     let mut isas = vec![Isa::Baseline];
     #[cfg(target_arch = "x86_64")]
     isas.push(Isa::X86_64V3);
@@ -361,9 +361,9 @@ fn shading_in_lanes_gives_the_same_bits() {
                 let pixels = |shading| -> Vec<PixelAccum> {
                     (0..20 * 20)
                         .map(|i| {
-                            let mut acc = PixelAccum::default();
-                            path_trace_shading(isa, shading, &kg, i % 20, i / 20, start, end, &mut acc);
-                            acc
+                            let mut acc = [PixelAccum::default()];
+                            path_trace_row_shading(isa, shading, &kg, i % 20, i / 20, start, end, &mut acc);
+                            acc[0]
                         })
                         .collect()
                 };

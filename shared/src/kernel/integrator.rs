@@ -242,7 +242,7 @@ fn in_v3<R>(avx2: super::bvh::Avx2, kernel: impl FnOnce(super::bvh::Avx2) -> R) 
 /// [`path_trace`] in a chosen instruction set; a set this CPU lacks falls
 /// back to the baseline.
 pub fn path_trace_isa(isa: Isa, kg: &KernelGlobals<'_>, x: u32, y: u32, start: u32, end: u32, acc: &mut PixelAccum) {
-    path_trace_shading(isa, Shading::Lanes, kg, x, y, start, end, acc)
+    path_trace_row_shading(isa, Shading::Lanes, kg, x, y, start, end, std::slice::from_mut(acc))
 }
 
 /// How the kernel shades its paths. Both give the same bits; the choice is
@@ -254,21 +254,6 @@ pub enum Shading {
     Lanes,
     /// Two paths in flight, each shaded on its own.
     OnePath,
-}
-
-/// [`path_trace_isa`] with a chosen way of shading.
-#[allow(clippy::too_many_arguments)]
-pub fn path_trace_shading(
-    isa: Isa,
-    shading: Shading,
-    kg: &KernelGlobals<'_>,
-    x: u32,
-    y: u32,
-    start: u32,
-    end: u32,
-    acc: &mut PixelAccum,
-) {
-    path_trace_row_shading(isa, shading, kg, x, y, start, end, std::slice::from_mut(acc))
 }
 
 /// [`path_trace`] for the pixels (x, y) to (x + n - 1, y), `n` the length

@@ -15,6 +15,4 @@ mod lanes;
 pub mod light;
 pub mod texture;
 
-pub use integrator::{
-    count_hits, path_trace, path_trace_isa, path_trace_row, path_trace_row_shading, path_trace_shading, Isa, Shading,
-};
+pub use integrator::{count_hits, path_trace, path_trace_isa, path_trace_row, path_trace_row_shading, Isa, Shading};
