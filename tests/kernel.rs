@@ -339,8 +339,9 @@ fn a_sample_does_not_depend_on_its_partner() {
 /// Paths are shaded eight at a time where the bounce is a diffuse one that
 /// the lane code covers, one at a time elsewhere: both ways give the same
 /// bits, in every instruction set, on the Cornell box (nearly every bounce
-/// in lanes) and on tatra (textures and the environment: one path at a
-/// time), for pixels one at a time and for rows (whose paths share the
+/// in lanes), on the Cornell box with a texture on its walls (looked up
+/// when a bounce is gathered), and on tatra (the environment: one path at
+/// a time), for pixels one at a time and for rows (whose paths share the
 /// lanes across pixels), and the lane code does run (a row of pixels with
 /// one sample each is the lanes' hardest case: every slot a new pixel).
 #[test]
@@ -348,12 +349,30 @@ fn shading_in_lanes_gives_the_same_bits() {
     use phitrace_shared::arena::{decode, encode};
     use phitrace_shared::film::PixelAccum;
     use phitrace_shared::kernel::{path_trace_row_shading, Isa, Shading};
+    use phitrace_shared::layout::{texture_format, KTexture};
     let mut isas = vec![Isa::Baseline];
     #[cfg(target_arch = "x86_64")]
     isas.push(Isa::X86_64V3);
     isas.retain(|isa| isa.supported());
-    for scene in [builtin::cornell(), builtin::tatra::tatra(0.003)] {
-        let (kd, _) = phitrace::build::build(&scene, &settings(20, 20, 8)).unwrap();
+    let (cornell, _) = phitrace::build::build(&builtin::cornell(), &settings(20, 20, 8)).unwrap();
+    // A 2x2 sRGB texture on the white walls, with texture coordinates that
+    // differ from vertex to vertex (the scene has none of its own).
+    let mut textured = cornell.clone();
+    textured.textures.push(KTexture {
+        offset: 0,
+        width: 2,
+        height: 2,
+        format: texture_format::RGBA8_SRGB,
+        pad: [0; 3],
+    });
+    textured.byte_texels = vec![[250, 40, 40, 255], [40, 250, 40, 255], [40, 40, 250, 255], [200, 200, 200, 255]];
+    for (i, uv) in textured.uvs.iter_mut().enumerate() {
+        *uv = [(i as f32 * 0.37) % 1.0, (i as f32 * 0.61) % 1.0];
+    }
+    textured.materials[0].base_color_texture = 0;
+    let (tatra, _) = phitrace::build::build(&builtin::tatra::tatra(0.003), &settings(20, 20, 8)).unwrap();
+    let mut images_of_cornell = Vec::new();
+    for kd in [cornell, textured, tatra] {
         let arena = encode(&kd.view());
         let kg = decode(arena.as_bytes()).unwrap();
         for &isa in &isas {
@@ -392,7 +411,12 @@ fn shading_in_lanes_gives_the_same_bits() {
                     let differ = other.iter().zip(&one).filter(|(a, b)| a != b).count();
                     assert_eq!(differ, 0, "{isa:?}, samples {start}..{end}, lanes over {name}: {differ} pixels differ");
                 }
+                if (start, end) == (5, 30) && isa == Isa::Baseline {
+                    images_of_cornell.push(one);
+                }
             }
         }
     }
+    // The texture is seen: the textured box renders differently.
+    assert!(images_of_cornell[0] != images_of_cornell[1], "the texture changes nothing");
 }

@@ -289,19 +289,19 @@ pub fn path_trace_row_shading(
 }
 
 /// Whether the lane code can shade any bounce of the scene: it has an
-/// emissive triangle and a diffuse material without texture or emission.
+/// emissive triangle and a diffuse material without emission.
 /// Elsewhere (a scene lit by the environment alone, say) the lanes would
 /// only add their bookkeeping to the one-path code.
 fn lanes_apply(kg: &KernelGlobals<'_>) -> bool {
     kg.lights.iter().any(|l| l.kind == light_kind::TRIANGLE) && kg.materials.iter().any(lane_material)
 }
 
-/// A material the lane code shades: diffuse, without texture or emission.
+/// A material the lane code shades: diffuse, without emission (a base
+/// colour texture is looked up when the bounce is gathered).
 #[inline(always)]
 fn lane_material(m: &KMaterial) -> bool {
     m.kind != material_kind::DIELECTRIC
         && m.kind != material_kind::CONDUCTOR
-        && m.base_color_texture == NONE
         && is_black(Vec3::from_slice(&m.emission[..3]))
 }
 
@@ -842,8 +842,9 @@ impl Path {
 
     /// Put the bounce at `hit` into lane `lane` of `hits` where the lane
     /// code shades it (see [`lanes`](super::lanes)): a diffuse surface
-    /// without texture or emission, a bounce below the limit, and an
-    /// emissive triangle without texture picked for next-event estimation.
+    /// without emission (its base colour texture looked up here), a bounce
+    /// below the limit, and an emissive triangle without emission texture
+    /// picked for next-event estimation.
     /// False, with nothing written, for every other bounce.
     #[inline(always)]
     fn gather_diffuse(
@@ -884,7 +885,16 @@ impl Path {
         put(&mut hits.n0, kg.normals[tv.v[0] as usize]);
         put(&mut hits.n1, kg.normals[tv.v[1] as usize]);
         put(&mut hits.n2, kg.normals[tv.v[2] as usize]);
-        put(&mut hits.albedo, xyz(mat.base_color));
+        // The albedo as `advance_hit` forms it: the texture at the hit's
+        // coordinates (interpolated as `surface_point` does) times the colour.
+        let mut color = Vec3::from_slice(&mat.base_color[..3]);
+        if mat.base_color_texture != NONE {
+            let (u, v) = (hit.u, hit.v);
+            let t = |i: usize| Vec2::from_array(kg.uvs[tv.v[i] as usize]);
+            let uv = (1.0 - u - v) * t(0) + u * t(1) + v * t(2);
+            color *= eval_texture(kg, mat.base_color_texture, uv, WrapV::Repeat).truncate();
+        }
+        put(&mut hits.albedo, color.to_array());
         put(&mut hits.d, self.d.to_array());
         put(&mut hits.throughput, self.throughput.to_array());
         hits.u[lane] = hit.u;

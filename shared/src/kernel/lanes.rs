@@ -1,5 +1,5 @@
 //! Eight paths shaded at once: the bounce of a path that hit a diffuse,
-//! untextured, non-emitting surface and picked an emissive triangle for
+//! non-emitting surface and picked an emissive triangle for
 //! next-event estimation, the common case of interior scenes, computed for
 //! eight paths in one instruction stream.
 //!
@@ -60,6 +60,7 @@ pub(crate) struct DiffuseHits {
     pub n0: Lanes3,
     pub n1: Lanes3,
     pub n2: Lanes3,
+    /// The base colour (times its texture at the hit).
     pub albedo: Lanes3,
     /// The ray's (unit) direction.
     pub d: Lanes3,
