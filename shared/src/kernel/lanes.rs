@@ -390,9 +390,8 @@ impl LaneFrame {
 /// `sampling::sin_cos_quarter` per lane.
 #[inline(always)]
 fn sin_cos_quarter(x: F) -> (F, F) {
-    let s = F(lanes(|i| sampling::sin_cos_quarter(x.0[i]).0));
-    let c = F(lanes(|i| sampling::sin_cos_quarter(x.0[i]).1));
-    (s, c)
+    let sc: [(f32, f32); LANES] = lanes(|i| sampling::sin_cos_quarter(x.0[i]));
+    (F(lanes(|i| sc[i].0)), F(lanes(|i| sc[i].1)))
 }
 
 /// `sampling::sample_cosine_hemisphere` per lane.
