@@ -156,10 +156,7 @@ fn every_instruction_set_gives_the_same_bits() {
     use phitrace_shared::arena::{decode, encode};
     use phitrace_shared::film::PixelAccum;
     use phitrace_shared::kernel::{path_trace_isa, Isa};
-    let mut isas = vec![Isa::Baseline];
-    #[cfg(target_arch = "x86_64")]
-    isas.push(Isa::X86_64V3);
-    isas.retain(|isa| isa.supported());
+    let isas = supported_isas();
     if isas.len() < 2 {
         eprintln!("this CPU runs only the baseline kernel: nothing to compare");
     }
@@ -276,7 +273,7 @@ fn ray_counts_agree_across_instruction_sets() {
     use glam::Vec3A;
     use phitrace_shared::arena::{decode, encode};
     use phitrace_shared::kernel::bvh::{intersect_closest, occluded};
-    use phitrace_shared::kernel::{count_hits, Isa};
+    use phitrace_shared::kernel::count_hits;
     use phitrace_shared::sampling::XorShift64;
     let (kd, _) = phitrace::build::build(&builtin::tatra::tatra(0.003), &settings(16, 16, 2)).unwrap();
     let arena = encode(&kd.view());
@@ -293,10 +290,7 @@ fn ray_counts_agree_across_instruction_sets() {
     let blocked = rays.iter().filter(|(o, d)| occluded(&kg, *o, *d, 3.0)).count();
     assert!(closest > 400 && closest < 3600, "{closest} of 4000 rays hit");
     assert!(blocked > 100 && blocked < closest, "{blocked} of 4000 rays blocked");
-    let mut isas = vec![Isa::Baseline];
-    #[cfg(target_arch = "x86_64")]
-    isas.push(Isa::X86_64V3);
-    for isa in isas.into_iter().filter(|isa| isa.supported()) {
+    for isa in supported_isas() {
         assert_eq!(count_hits(isa, &kg, &rays, None), closest, "{isa:?}");
         assert_eq!(count_hits(isa, &kg, &rays, Some(3.0)), blocked, "{isa:?}");
     }
@@ -350,10 +344,7 @@ fn shading_in_lanes_gives_the_same_bits() {
     use phitrace_shared::film::PixelAccum;
     use phitrace_shared::kernel::{path_trace_row_shading, Isa, Shading};
     use phitrace_shared::layout::{texture_format, KTexture};
-    let mut isas = vec![Isa::Baseline];
-    #[cfg(target_arch = "x86_64")]
-    isas.push(Isa::X86_64V3);
-    isas.retain(|isa| isa.supported());
+    let isas = supported_isas();
     let (cornell, _) = phitrace::build::build(&builtin::cornell(), &settings(20, 20, 8)).unwrap();
     // A 2x2 sRGB texture on the white walls, with texture coordinates that
     // differ from vertex to vertex (the scene has none of its own).
@@ -419,4 +410,14 @@ fn shading_in_lanes_gives_the_same_bits() {
     }
     // The texture is seen: the textured box renders differently.
     assert!(images_of_cornell[0] != images_of_cornell[1], "the texture changes nothing");
+}
+
+/// The kernel's instruction sets that this CPU runs, the baseline first.
+fn supported_isas() -> Vec<phitrace_shared::kernel::Isa> {
+    use phitrace_shared::kernel::Isa;
+    let mut isas = vec![Isa::Baseline];
+    #[cfg(target_arch = "x86_64")]
+    isas.push(Isa::X86_64V3);
+    isas.retain(|isa| isa.supported());
+    isas
 }
