@@ -26,7 +26,7 @@ use crate::sobol;
 use thiserror::Error;
 
 pub const MAGIC: [u8; 8] = *b"PHITRACE";
-pub const FORMAT_VERSION: u32 = 5;
+pub const FORMAT_VERSION: u32 = 6;
 /// Every section starts on a cache line.
 pub const SECTION_ALIGN: usize = 64;
 pub const PREAMBLE_LEN: usize = 32;

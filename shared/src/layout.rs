@@ -80,6 +80,16 @@ pub struct KTriangle {
     pub e2: [f32; 4],
 }
 
+impl KTriangle {
+    /// The unnormalised geometric normal e1 x e2, as the arena stores it
+    /// for the triangle test (each component one rounded product
+    /// difference, computed the same way on every machine).
+    pub fn normal(&self) -> [f32; 3] {
+        let (a, b) = (self.e1, self.e2);
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    }
+}
+
 /// Intersection geometry of eight consecutive triangles (BVH order): lane
 /// `i` of block `b` is triangle `8 b + i`, one array of eight per
 /// coordinate (`v0[0]` holds the x of the eight first vertices), so that
@@ -91,6 +101,8 @@ pub struct KTriangleBlock {
     pub v0: [[f32; BLOCK_LANES]; 3],
     pub e1: [[f32; BLOCK_LANES]; 3],
     pub e2: [[f32; BLOCK_LANES]; 3],
+    /// [`KTriangle::normal`] of each lane: the triangle test's plane.
+    pub n: [[f32; BLOCK_LANES]; 3],
 }
 
 /// Triangles per [`KTriangleBlock`] (one AVX2 vector of `f32`).
@@ -104,12 +116,20 @@ impl KTriangleBlock {
         KTriangle { v0: get(&self.v0), e1: get(&self.e1), e2: get(&self.e2) }
     }
 
-    /// Put `t` in `lane`.
+    /// The stored normal of the triangle in `lane`.
+    #[inline(always)]
+    pub fn normal(&self, lane: usize) -> [f32; 3] {
+        [self.n[0][lane], self.n[1][lane], self.n[2][lane]]
+    }
+
+    /// Put `t` in `lane`, with its normal.
     pub(crate) fn set_lane(&mut self, lane: usize, t: &KTriangle) {
+        let n = t.normal();
         for axis in 0..3 {
             self.v0[axis][lane] = t.v0[axis];
             self.e1[axis][lane] = t.e1[axis];
             self.e2[axis][lane] = t.e2[axis];
+            self.n[axis][lane] = n[axis];
         }
     }
 
@@ -266,7 +286,7 @@ const _: () = {
     assert!(core::mem::size_of::<KCamera>() == 96);
     assert!(core::mem::size_of::<KIntegrator>() == 32);
     assert!(core::mem::size_of::<KTriangle>() == 48);
-    assert!(core::mem::size_of::<KTriangleBlock>() == 288);
+    assert!(core::mem::size_of::<KTriangleBlock>() == 384);
     assert!(core::mem::size_of::<KTriVerts>() == 16);
     assert!(core::mem::size_of::<KMaterial>() == 64);
     assert!(core::mem::size_of::<KTexture>() == 32);

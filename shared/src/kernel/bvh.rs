@@ -50,29 +50,65 @@ pub struct Hit {
     pub v: f32,
 }
 
-/// Möller-Trumbore, two-sided; hits with t in (0, tmax). Every quantity is
-/// computed and the tests combined without branches: whether a ray passes
-/// a triangle's edges changes from test to test and would defeat the branch
-/// predictor (the values, and so the bits, are those of the early-exit form).
-/// With `fused` the cross and dot products are fused multiply-adds
-/// ([`fused_cross`], [`fused_dot`]); otherwise glam's SSE2 ones.
+/// Möller-Trumbore, two-sided, in the form with the triangle's plane
+/// stored (`n` = e1 x e2, as in Embree): with s = v0 - o and r = d x s,
+/// the determinant is d . n, the barycentrics (e2 . r) / -(d . n) and
+/// (e1 . r) / (d . n), the distance (s . n) / (d . n): five dot products and
+/// one cross product per ray and triangle (Möller and Trumbore's form takes
+/// two cross products). Hits have t in (0, tmax).
+///
+/// Every quantity is computed and the tests combined without branches
+/// (whether a ray passes a triangle's edges changes from test to test and
+/// would defeat the branch predictor). The sign tests are on the bits, as
+/// the vector forms do them with integer compares (off the multiply
+/// pipes): u and v need a clear sign bit (-0 fails), t a positive one
+/// (+0 fails); u <= 1 follows from v >= 0 and u + v <= 1, and a NaN
+/// anywhere fails u + v <= 1 or t < tmax. With `fused` the cross and dot
+/// products are fused multiply-adds ([`fused_cross`], [`fused_dot`]);
+/// otherwise one rounding per product and per sum ([`cross`], [`dot`]).
 #[inline(always)]
-fn intersect_triangle(tri: &KTriangle, o: Vec3A, d: Vec3A, tmax: f32, fused: bool) -> Option<(f32, f32, f32)> {
+fn intersect_triangle(
+    tri: &KTriangle,
+    n: [f32; 3],
+    o: Vec3A,
+    d: Vec3A,
+    tmax: f32,
+    fused: bool,
+) -> Option<(f32, f32, f32)> {
     let v0 = Vec3A::from_vec4(Vec4::from_array(tri.v0));
     let e1 = Vec3A::from_vec4(Vec4::from_array(tri.e1));
     let e2 = Vec3A::from_vec4(Vec4::from_array(tri.e2));
-    let cross = if fused { fused_cross } else { Vec3A::cross };
-    let dot = if fused { fused_dot } else { Vec3A::dot };
-    let p = cross(d, e2);
-    let det = dot(e1, p);
+    let n = Vec3A::from_array(n);
+    let cross = if fused { fused_cross } else { cross };
+    let dot = if fused { fused_dot } else { dot };
+    let s = v0 - o;
+    let det = dot(d, n);
+    let r = cross(d, s);
     let inv = 1.0 / det;
-    let s = o - v0;
-    let u = dot(s, p) * inv;
-    let q = cross(s, e1);
-    let v = dot(d, q) * inv;
-    let t = dot(e2, q) * inv;
-    let inside = (det.abs() >= 1e-20) & (0.0..=1.0).contains(&u) & (v >= 0.0) & (u + v <= 1.0);
-    (inside & (t > 0.0) & (t < tmax)).then_some((t, u, v))
+    let u = dot(e2, r) * -inv;
+    let v = dot(e1, r) * inv;
+    let t = dot(s, n) * inv;
+    let det_ok = (det.to_bits() & 0x7fff_ffff) as i32 >= MIN_DET_BITS;
+    let signs_ok = ((u.to_bits() | v.to_bits()) as i32) >= 0;
+    let t_ok = (t.to_bits() as i32) > 0 && t < tmax;
+    (det_ok & signs_ok & (u + v <= 1.0) & t_ok).then_some((t, u, v))
+}
+
+/// The bits of the smallest determinant magnitude a hit may have (1e-20),
+/// compared as integers.
+const MIN_DET_BITS: i32 = 0x1e3c_e508;
+
+/// a x b with one rounding per product and per difference:
+/// x = a.y b.z - a.z b.y, and so on.
+#[inline(always)]
+fn cross(a: Vec3A, b: Vec3A) -> Vec3A {
+    Vec3A::new(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x)
+}
+
+/// a . b as (x x' + y y') + z z'.
+#[inline(always)]
+fn dot(a: Vec3A, b: Vec3A) -> f32 {
+    (a.x * b.x + a.y * b.y) + a.z * b.z
 }
 
 /// a x b with each component one multiplication and one fused
@@ -357,7 +393,8 @@ fn closest_in_block_lanes(
     while lanes != 0 {
         let lane = lanes.trailing_zeros();
         lanes &= lanes - 1;
-        if let Some((t, u, v)) = intersect_triangle(&block.lane(lane as usize), o, d, tmax, fused) {
+        let l = lane as usize;
+        if let Some((t, u, v)) = intersect_triangle(&block.lane(l), block.normal(l), o, d, tmax, fused) {
             tmax = t;
             best = Some((lane, t, u, v));
         }
@@ -371,7 +408,8 @@ fn any_in_block_lanes(block: &KTriangleBlock, o: Vec3A, d: Vec3A, mut lanes: u32
     while lanes != 0 {
         let lane = lanes.trailing_zeros();
         lanes &= lanes - 1;
-        if intersect_triangle(&block.lane(lane as usize), o, d, tmax, fused).is_some() {
+        let l = lane as usize;
+        if intersect_triangle(&block.lane(l), block.normal(l), o, d, tmax, fused).is_some() {
             return true;
         }
     }
@@ -398,8 +436,13 @@ fn block_hits_sse2(
         type V = [__m128; 3];
         let splat = |v: Vec3A| -> V { [_mm_set1_ps(v.x), _mm_set1_ps(v.y), _mm_set1_ps(v.z)] };
         let (o, d) = (splat(o), splat(d));
-        let (abs_mask, tiny, zero, one, far) =
-            (_mm_set1_ps(-0.0), _mm_set1_ps(1e-20), _mm_setzero_ps(), _mm_set1_ps(1.0), _mm_set1_ps(tmax));
+        let (sign, min_det, zero, one, far) = (
+            _mm_set1_ps(-0.0),
+            _mm_set1_epi32(MIN_DET_BITS - 1),
+            _mm_setzero_ps(),
+            _mm_set1_ps(1.0),
+            _mm_set1_ps(tmax),
+        );
         let half = |h: usize| {
             let load = |c: &[[f32; BLOCK_LANES]; 3]| -> V { c.map(|row| bytemuck::cast::<_, [__m128; 2]>(row)[h]) };
             let cross = |a: V, b: V| -> V {
@@ -412,20 +455,21 @@ fn block_hits_sse2(
             let dot = |a: V, b: V| {
                 _mm_add_ps(_mm_add_ps(_mm_mul_ps(a[0], b[0]), _mm_mul_ps(a[1], b[1])), _mm_mul_ps(a[2], b[2]))
             };
-            let (v0, e1, e2) = (load(&block.v0), load(&block.e1), load(&block.e2));
-            let p = cross(d, e2);
-            let det = dot(e1, p);
+            let (v0, e1, e2, n) = (load(&block.v0), load(&block.e1), load(&block.e2), load(&block.n));
+            let s = [_mm_sub_ps(v0[0], o[0]), _mm_sub_ps(v0[1], o[1]), _mm_sub_ps(v0[2], o[2])];
+            let det = dot(d, n);
+            let r = cross(d, s);
             let inv = _mm_div_ps(one, det);
-            let s = [_mm_sub_ps(o[0], v0[0]), _mm_sub_ps(o[1], v0[1]), _mm_sub_ps(o[2], v0[2])];
-            let u = _mm_mul_ps(dot(s, p), inv);
-            let q = cross(s, e1);
-            let v = _mm_mul_ps(dot(d, q), inv);
-            let t = _mm_mul_ps(dot(e2, q), inv);
-            let det_ok = _mm_cmpge_ps(_mm_andnot_ps(abs_mask, det), tiny);
-            let u_ok = _mm_and_ps(_mm_cmpge_ps(u, zero), _mm_cmple_ps(u, one));
-            let v_ok = _mm_and_ps(_mm_cmpge_ps(v, zero), _mm_cmple_ps(_mm_add_ps(u, v), one));
-            let t_ok = _mm_and_ps(_mm_cmpgt_ps(t, zero), _mm_cmplt_ps(t, far));
-            let inside = _mm_and_ps(_mm_and_ps(det_ok, u_ok), _mm_and_ps(v_ok, t_ok));
+            let u = _mm_mul_ps(dot(e2, r), _mm_xor_ps(inv, sign));
+            let v = _mm_mul_ps(dot(e1, r), inv);
+            let t = _mm_mul_ps(dot(s, n), inv);
+            let bits = _mm_castps_si128;
+            let det_ok = _mm_cmpgt_epi32(_mm_andnot_si128(bits(sign), bits(det)), min_det);
+            let signs_ok = _mm_cmpgt_epi32(_mm_or_si128(bits(u), bits(v)), _mm_set1_epi32(-1));
+            let t_pos = _mm_cmpgt_epi32(bits(t), _mm_setzero_si128());
+            let ints = _mm_castsi128_ps(_mm_and_si128(_mm_and_si128(det_ok, signs_ok), t_pos));
+            let floats = _mm_and_ps(_mm_cmple_ps(_mm_add_ps(u, v), one), _mm_cmplt_ps(t, far));
+            let inside = _mm_and_ps(ints, floats);
             (t, u, v, _mm_movemask_ps(inside) as u32)
         };
         let none = (zero, zero, zero, 0);
@@ -618,24 +662,27 @@ fn block_test_avx2<const FUSED: bool>(
             add(add(mul(a[0], b[0]), mul(a[1], b[1])), mul(a[2], b[2]))
         }
     };
-    let (v0, e1, e2) = (load(&block.v0), load(&block.e1), load(&block.e2));
+    let (v0, e1, e2, n) = (load(&block.v0), load(&block.e1), load(&block.e2), load(&block.n));
     let (o, d) = (ray.o, ray.d);
-    let p = cross(d, e2);
-    let det = dot(e1, p);
+    let s = [sub(v0[0], o[0]), sub(v0[1], o[1]), sub(v0[2], o[2])];
+    let det = dot(d, n);
+    let r = cross(d, s);
     let inv = _mm256_div_ps(_mm256_set1_ps(1.0), det);
-    let s = [sub(o[0], v0[0]), sub(o[1], v0[1]), sub(o[2], v0[2])];
-    let u = mul(dot(s, p), inv);
-    let q = cross(s, e1);
-    let v = mul(dot(d, q), inv);
-    let t = mul(dot(e2, q), inv);
-    let abs_det = _mm256_andnot_ps(_mm256_set1_ps(-0.0), det);
-    let (zero, one) = (_mm256_setzero_ps(), _mm256_set1_ps(1.0));
-    let and = |a, b| _mm256_and_ps(a, b);
-    let det_ok = _mm256_cmp_ps::<_CMP_GE_OQ>(abs_det, _mm256_set1_ps(1e-20));
-    let u_ok = and(_mm256_cmp_ps::<_CMP_GE_OQ>(u, zero), _mm256_cmp_ps::<_CMP_LE_OQ>(u, one));
-    let v_ok = and(_mm256_cmp_ps::<_CMP_GE_OQ>(v, zero), _mm256_cmp_ps::<_CMP_LE_OQ>(add(u, v), one));
-    let t_ok = and(_mm256_cmp_ps::<_CMP_GT_OQ>(t, zero), _mm256_cmp_ps::<_CMP_LT_OQ>(t, tmax));
-    (t, u, v, and(and(det_ok, u_ok), and(v_ok, t_ok)))
+    let sign = _mm256_set1_ps(-0.0);
+    let u = mul(dot(e2, r), _mm256_xor_ps(inv, sign));
+    let v = mul(dot(e1, r), inv);
+    let t = mul(dot(s, n), inv);
+    // The sign tests on the bits, with integer compares (see `intersect_triangle`).
+    let bits = _mm256_castps_si256;
+    let det_ok = _mm256_cmpgt_epi32(_mm256_andnot_si256(bits(sign), bits(det)), _mm256_set1_epi32(MIN_DET_BITS - 1));
+    let signs_ok = _mm256_cmpgt_epi32(_mm256_or_si256(bits(u), bits(v)), _mm256_set1_epi32(-1));
+    let t_pos = _mm256_cmpgt_epi32(bits(t), _mm256_setzero_si256());
+    let ints = _mm256_castsi256_ps(_mm256_and_si256(_mm256_and_si256(det_ok, signs_ok), t_pos));
+    let floats = _mm256_and_ps(
+        _mm256_cmp_ps::<_CMP_LE_OQ>(add(u, v), _mm256_set1_ps(1.0)),
+        _mm256_cmp_ps::<_CMP_LT_OQ>(t, tmax),
+    );
+    (t, u, v, _mm256_and_ps(ints, floats))
 }
 
 /// The blocks of `count` triangles split into those with all eight lanes
@@ -1320,7 +1367,9 @@ mod tests {
             while bits != 0 {
                 let prim = first + bits.trailing_zeros();
                 bits &= bits - 1;
-                if let Some((t, u, v)) = intersect_triangle(&tris[prim as usize], o, d, *tmax, fused) {
+                if let Some((t, u, v)) =
+                    intersect_triangle(&tris[prim as usize], tris[prim as usize].normal(), o, d, *tmax, fused)
+                {
                     *tmax = t;
                     *best = Some(Hit { t, prim, u, v });
                 }
@@ -1343,7 +1392,8 @@ mod tests {
                 let prim = first + bits.trailing_zeros();
                 bits &= bits - 1;
                 *tests += 1;
-                if intersect_triangle(&tris[prim as usize], o, d, *tmax, fused).is_some() {
+                if intersect_triangle(&tris[prim as usize], tris[prim as usize].normal(), o, d, *tmax, fused).is_some()
+                {
                     *hit = true;
                     return true;
                 }
@@ -1376,7 +1426,7 @@ mod tests {
     #[test]
     fn triangle_test_finds_distance_and_barycentrics() {
         for fused in [false, true] {
-            check_known_triangle(|tri, o, d, tmax| intersect_triangle(tri, o, d, tmax, fused));
+            check_known_triangle(|tri, o, d, tmax| intersect_triangle(tri, tri.normal(), o, d, tmax, fused));
         }
     }
 
@@ -1535,7 +1585,12 @@ mod tests {
                     .iter()
                     .enumerate()
                     .filter_map(|(i, t)| {
-                        intersect_triangle(t, o, d, tmax, test.fused()).map(|(t, u, v)| Hit { t, prim: i as u32, u, v })
+                        intersect_triangle(t, t.normal(), o, d, tmax, test.fused()).map(|(t, u, v)| Hit {
+                            t,
+                            prim: i as u32,
+                            u,
+                            v,
+                        })
                     })
                     .min_by(|a, b| a.t.total_cmp(&b.t).then(a.prim.cmp(&b.prim)));
                 assert_eq!(test.scan_closest(&blocks, spare, o, d, tmax), want, "ray {o} {d} tmax {tmax}");
@@ -1605,7 +1660,9 @@ mod tests {
             let brute = tris
                 .iter()
                 .enumerate()
-                .filter_map(|(i, t)| intersect_triangle(t, o, d, f32::INFINITY, false).map(|h| (h.0, i as u32)))
+                .filter_map(|(i, t)| {
+                    intersect_triangle(t, t.normal(), o, d, f32::INFINITY, false).map(|h| (h.0, i as u32))
+                })
                 .min_by(|a, b| a.0.total_cmp(&b.0));
             let mut found = None;
             traverse(SEPARATE, &nodes, &ray, &mut { f32::INFINITY }, reference_closest(&tris, o, d, false, &mut found));
@@ -1613,7 +1670,7 @@ mod tests {
             hits += found.is_some() as u32;
             // Any hit within a shorter range: stops early, same answer.
             let range = 0.7;
-            let brute_blocked = tris.iter().any(|t| intersect_triangle(t, o, d, range, false).is_some());
+            let brute_blocked = tris.iter().any(|t| intersect_triangle(t, t.normal(), o, d, range, false).is_some());
             let (mut any, mut tests) = (false, 0);
             traverse(SEPARATE, &nodes, &ray, &mut { range }, reference_any(&tris, o, d, false, &mut any, &mut tests));
             assert_eq!(any, brute_blocked, "shadow ray {o} {d}");
