@@ -125,11 +125,11 @@ impl KTriangleBlock {
     /// Put `t` in `lane`, with its normal.
     pub(crate) fn set_lane(&mut self, lane: usize, t: &KTriangle) {
         let n = t.normal();
-        for axis in 0..3 {
+        for (axis, &n) in n.iter().enumerate() {
             self.v0[axis][lane] = t.v0[axis];
             self.e1[axis][lane] = t.e1[axis];
             self.e2[axis][lane] = t.e2[axis];
-            self.n[axis][lane] = n[axis];
+            self.n[axis][lane] = n;
         }
     }
 
