@@ -90,7 +90,7 @@ fn intersect_triangle(
     let t = dot(s, n) * inv;
     let det_ok = (det.to_bits() & 0x7fff_ffff) as i32 >= MIN_DET_BITS;
     let signs_ok = ((u.to_bits() | v.to_bits()) as i32) >= 0;
-    let t_ok = (t.to_bits() as i32) > 0 && t < tmax;
+    let t_ok = ((t.to_bits() as i32) > 0) & (t < tmax);
     (det_ok & signs_ok & (u + v <= 1.0) & t_ok).then_some((t, u, v))
 }
 
@@ -596,7 +596,7 @@ impl RayTests for Avx2 {
 
 /// [`intersect_triangle`] for the eight triangles of `block`: t, u, v and
 /// the hit bits. The same operations per lane in the same order as there
-/// (glam's SSE2 cross and dot products, or with `FUSED` [`fused_cross`]
+/// ([`cross`] and [`dot`], or with `FUSED` [`fused_cross`]
 /// and [`fused_dot`]), so the same values and bits.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
@@ -647,7 +647,7 @@ fn block_test_avx2<const FUSED: bool>(
     let mul = |a, b| _mm256_mul_ps(a, b);
     let sub = |a, b| _mm256_sub_ps(a, b);
     let add = |a, b| _mm256_add_ps(a, b);
-    // glam: x = a.y b.z - a.z b.y (and so on), a . b = (x x' + y y') + z z';
+    // [`cross`] and [`dot`]: x = a.y b.z - a.z b.y (and so on), a . b = (x x' + y y') + z z';
     // fused: x = fms(a.y, b.z, a.z b.y), a . b = fma(z, z', fma(y, y', x x')).
     let fms = |a, b, c| _mm256_fmsub_ps(a, b, c);
     let fma = |a, b, c| _mm256_fmadd_ps(a, b, c);
