@@ -94,9 +94,9 @@ fn intersect_triangle(
     (det_ok & signs_ok & (u + v <= 1.0) & t_ok).then_some((t, u, v))
 }
 
-/// The bits of the smallest determinant magnitude a hit may have (1e-20),
-/// compared as integers.
-const MIN_DET_BITS: i32 = 0x1e3c_e508;
+/// The bits of the smallest determinant magnitude a hit may have,
+/// compared as integers (positive floats order as their bits do).
+const MIN_DET_BITS: i32 = 1e-20f32.to_bits() as i32;
 
 /// a x b with one rounding per product and per difference:
 /// x = a.y b.z - a.z b.y, and so on.
