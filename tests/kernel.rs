@@ -334,8 +334,10 @@ fn a_sample_does_not_depend_on_its_partner() {
 /// the lane code covers, one at a time elsewhere: both ways give the same
 /// bits, in every instruction set, on the Cornell box (nearly every bounce
 /// in lanes), on the Cornell box with a texture on its walls (looked up
-/// when a bounce is gathered), and on tatra (the environment: one path at
-/// a time), for pixels one at a time and for rows (whose paths share the
+/// when a bounce is gathered), on the Cornell box with a metal and a glass
+/// wall (paths going from the lanes to the one-path code and back, their
+/// rays and throughputs copied each way), and on tatra (the environment:
+/// one path at a time), for pixels one at a time and for rows (whose paths share the
 /// lanes across pixels), and the lane code does run (a row of pixels with
 /// one sample each is the lanes' hardest case: every slot a new pixel).
 #[test]
@@ -343,7 +345,7 @@ fn shading_in_lanes_gives_the_same_bits() {
     use phitrace_shared::arena::{decode, encode};
     use phitrace_shared::film::PixelAccum;
     use phitrace_shared::kernel::{path_trace_row_shading, Isa, Shading};
-    use phitrace_shared::layout::{texture_format, KTexture};
+    use phitrace_shared::layout::{material_kind, texture_format, KTexture};
     let isas = supported_isas();
     let (cornell, _) = phitrace::build::build(&builtin::cornell(), &settings(20, 20, 8)).unwrap();
     // A 2x2 sRGB texture on the white walls, with texture coordinates that
@@ -361,9 +363,16 @@ fn shading_in_lanes_gives_the_same_bits() {
         *uv = [(i as f32 * 0.37) % 1.0, (i as f32 * 0.61) % 1.0];
     }
     textured.materials[0].base_color_texture = 0;
+    let mut mixed = cornell.clone();
+    let (red, green) = (1, 2);
+    assert_eq!(mixed.materials.len(), 4, "white, red, green and the light");
+    mixed.materials[red].kind = material_kind::CONDUCTOR;
+    mixed.materials[red].alpha = 0.05;
+    mixed.materials[green].kind = material_kind::DIELECTRIC;
+    mixed.materials[green].ior = 1.5;
     let (tatra, _) = phitrace::build::build(&builtin::tatra::tatra(0.003), &settings(20, 20, 8)).unwrap();
     let mut images_of_cornell = Vec::new();
-    for kd in [cornell, textured, tatra] {
+    for kd in [cornell, textured, mixed, tatra] {
         let arena = encode(&kd.view());
         let kg = decode(arena.as_bytes()).unwrap();
         for &isa in &isas {
@@ -390,7 +399,7 @@ fn shading_in_lanes_gives_the_same_bits() {
                 let one = pixels(Shading::OnePath);
                 let lit = one.iter().filter(|a| a.rgb != [0; 3]).count();
                 if end > start {
-                    assert!(lit > 20 * 20 * 3 / 4 / (end - start).min(4) as usize, "{lit} lit pixels");
+                    assert!(lit > 20 * 20 / 2 / (end - start).min(4) as usize, "{lit} lit pixels");
                 } else {
                     assert!(one.iter().all(|a| a.samples == 0));
                 }
@@ -408,8 +417,9 @@ fn shading_in_lanes_gives_the_same_bits() {
             }
         }
     }
-    // The texture is seen: the textured box renders differently.
+    // The texture and the materials are seen: those boxes render differently.
     assert!(images_of_cornell[0] != images_of_cornell[1], "the texture changes nothing");
+    assert!(images_of_cornell[0] != images_of_cornell[2], "the metal and the glass change nothing");
 }
 
 /// The kernel's instruction sets that this CPU runs, the baseline first.

@@ -63,7 +63,10 @@ pub struct Hit {
 /// the vector forms do them with integer compares (off the multiply
 /// pipes): u and v need a clear sign bit (-0 fails), t a positive one
 /// (+0 fails); u <= 1 follows from v >= 0 and u + v <= 1, and a NaN
-/// anywhere fails u + v <= 1 or t < tmax. With `fused` the cross and dot
+/// anywhere fails u + v <= 1 or t < tmax. A zero determinant (the ray in
+/// the plane's direction, or a triangle without area) needs no test of its
+/// own: 1 / det is then infinite, so u and v are each infinite or NaN, and
+/// no such pair has clear sign bits and a sum of at most 1. With `fused` the cross and dot
 /// products are fused multiply-adds ([`fused_cross`], [`fused_dot`]);
 /// otherwise one rounding per product and per sum ([`cross`], [`dot`]).
 #[inline(always)]
@@ -88,15 +91,10 @@ fn intersect_triangle(
     let u = dot(e2, r) * -inv;
     let v = dot(e1, r) * inv;
     let t = dot(s, n) * inv;
-    let det_ok = (det.to_bits() & 0x7fff_ffff) as i32 >= MIN_DET_BITS;
     let signs_ok = ((u.to_bits() | v.to_bits()) as i32) >= 0;
     let t_ok = ((t.to_bits() as i32) > 0) & (t < tmax);
-    (det_ok & signs_ok & (u + v <= 1.0) & t_ok).then_some((t, u, v))
+    (signs_ok & (u + v <= 1.0) & t_ok).then_some((t, u, v))
 }
-
-/// The bits of the smallest determinant magnitude a hit may have,
-/// compared as integers (positive floats order as their bits do).
-const MIN_DET_BITS: i32 = 1e-20f32.to_bits() as i32;
 
 /// a x b with one rounding per product and per difference:
 /// x = a.y b.z - a.z b.y, and so on.
@@ -436,13 +434,7 @@ fn block_hits_sse2(
         type V = [__m128; 3];
         let splat = |v: Vec3A| -> V { [_mm_set1_ps(v.x), _mm_set1_ps(v.y), _mm_set1_ps(v.z)] };
         let (o, d) = (splat(o), splat(d));
-        let (sign, min_det, zero, one, far) = (
-            _mm_set1_ps(-0.0),
-            _mm_set1_epi32(MIN_DET_BITS - 1),
-            _mm_setzero_ps(),
-            _mm_set1_ps(1.0),
-            _mm_set1_ps(tmax),
-        );
+        let (sign, zero, one, far) = (_mm_set1_ps(-0.0), _mm_setzero_ps(), _mm_set1_ps(1.0), _mm_set1_ps(tmax));
         let half = |h: usize| {
             let load = |c: &[[f32; BLOCK_LANES]; 3]| -> V { c.map(|row| bytemuck::cast::<_, [__m128; 2]>(row)[h]) };
             let cross = |a: V, b: V| -> V {
@@ -464,10 +456,9 @@ fn block_hits_sse2(
             let v = _mm_mul_ps(dot(e1, r), inv);
             let t = _mm_mul_ps(dot(s, n), inv);
             let bits = _mm_castps_si128;
-            let det_ok = _mm_cmpgt_epi32(_mm_andnot_si128(bits(sign), bits(det)), min_det);
             let signs_ok = _mm_cmpgt_epi32(_mm_or_si128(bits(u), bits(v)), _mm_set1_epi32(-1));
             let t_pos = _mm_cmpgt_epi32(bits(t), _mm_setzero_si128());
-            let ints = _mm_castsi128_ps(_mm_and_si128(_mm_and_si128(det_ok, signs_ok), t_pos));
+            let ints = _mm_castsi128_ps(_mm_and_si128(signs_ok, t_pos));
             let floats = _mm_and_ps(_mm_cmple_ps(_mm_add_ps(u, v), one), _mm_cmplt_ps(t, far));
             let inside = _mm_and_ps(ints, floats);
             (t, u, v, _mm_movemask_ps(inside) as u32)
@@ -674,10 +665,9 @@ fn block_test_avx2<const FUSED: bool>(
     let t = mul(dot(s, n), inv);
     // The sign tests on the bits, with integer compares (see `intersect_triangle`).
     let bits = _mm256_castps_si256;
-    let det_ok = _mm256_cmpgt_epi32(_mm256_andnot_si256(bits(sign), bits(det)), _mm256_set1_epi32(MIN_DET_BITS - 1));
     let signs_ok = _mm256_cmpgt_epi32(_mm256_or_si256(bits(u), bits(v)), _mm256_set1_epi32(-1));
     let t_pos = _mm256_cmpgt_epi32(bits(t), _mm256_setzero_si256());
-    let ints = _mm256_castsi256_ps(_mm256_and_si256(_mm256_and_si256(det_ok, signs_ok), t_pos));
+    let ints = _mm256_castsi256_ps(_mm256_and_si256(signs_ok, t_pos));
     let floats = _mm256_and_ps(
         _mm256_cmp_ps::<_CMP_LE_OQ>(add(u, v), _mm256_set1_ps(1.0)),
         _mm256_cmp_ps::<_CMP_LT_OQ>(t, tmax),
@@ -1523,6 +1513,40 @@ mod tests {
     #[test]
     fn block_tests_answer_as_lane_by_lane() {
         check_with_every_ray_tests!(check_block_tests, "block tests");
+    }
+
+    /// A zero determinant misses with no test of its own (a ray in the
+    /// triangle's plane, a triangle whose vertices lie on a line), and a
+    /// tiny one is an ordinary hit (a triangle of 1e-12 on a side, whose
+    /// determinant is about 1e-24), in the reference and in every block test.
+    fn check_zero_determinants(test: impl RayTests) {
+        let flat = KTriangle { v0: [1.0, 2.0, 3.0, 0.0], e1: [2.0, 0.0, 0.0, 0.0], e2: [0.0, 4.0, 0.0, 0.0] };
+        let line = KTriangle { v0: [1.0, 2.0, 3.0, 0.0], e1: [2.0, 0.0, 0.0, 0.0], e2: [4.0, 0.0, 0.0, 0.0] };
+        let tiny = KTriangle { v0: [0.0, 0.0, 3.0, 0.0], e1: [1e-12, 0.0, 0.0, 0.0], e2: [0.0, 1e-12, 0.0, 0.0] };
+        let blocks = KTriangleBlock::pack(&[flat, line, tiny]);
+        let (all, fused) = (0b111, test.fused());
+        let misses = [
+            (0, Vec3A::new(0.0, 2.5, 3.0), Vec3A::X),
+            (0, Vec3A::new(1.5, 0.0, 3.0), Vec3A::new(0.0, 0.6, 0.8).cross(Vec3A::Z).normalize()),
+            (1, Vec3A::new(2.0, 2.0, 5.0), -Vec3A::Z),
+            (1, Vec3A::new(2.0, 2.0, 1.0), Vec3A::Z),
+        ];
+        for (lane, o, d) in misses {
+            let tri = [flat, line][lane];
+            assert_eq!(intersect_triangle(&tri, tri.normal(), o, d, f32::INFINITY, fused), None, "{o} {d}");
+            assert_eq!(test.closest_in_block(&blocks[0], o, d, 1 << lane, f32::INFINITY), None, "{o} {d}");
+            assert!(!test.any_in_block(&blocks[0], o, d, 1 << lane, f32::INFINITY), "{o} {d}");
+        }
+        let o = Vec3A::new(2.5e-13, 2.5e-13, 5.0);
+        let (t, u, v) = intersect_triangle(&tiny, tiny.normal(), o, -Vec3A::Z, f32::INFINITY, fused).expect("a hit");
+        assert!(tiny.normal()[2].abs() < 1e-20 && t == 2.0 && (u - 0.25).abs() < 1e-3 && (v - 0.25).abs() < 1e-3);
+        assert_eq!(test.closest_in_block(&blocks[0], o, -Vec3A::Z, all, f32::INFINITY), Some((2, t, u, v)));
+        assert!(test.any_in_block(&blocks[0], o, -Vec3A::Z, all, f32::INFINITY));
+    }
+
+    #[test]
+    fn zero_determinants_miss_and_tiny_ones_hit() {
+        check_with_every_ray_tests!(check_zero_determinants, "block tests");
     }
 
     /// Walks in turns with `test` and the block tests against the baseline

@@ -381,7 +381,9 @@ fn path_trace_samples(
 /// (`accs[i]` takes pixel (x + i, y)): all traced (two at a time, as in
 /// [`path_trace_samples`]), then the bounces that the lane code covers
 /// shaded at once ([`lanes::shade_diffuse`]) and the others one path at a
-/// time. A path that ends gives its slot to the next sample, the pixel's
+/// time. A path shaded in the lanes keeps its ray and throughput there
+/// (slot `i` in lane `i`) until a bounce of the one-path code needs them.
+/// A path that ends gives its slot to the next sample, the pixel's
 /// or the next pixel's, so that the lanes stay full until the row's
 /// samples run out. Each sample's value is that of [`path_trace_samples`].
 #[inline(always)]
@@ -410,8 +412,7 @@ fn path_trace_lanes(
     let scan = scanned(kg);
     let mut slots: [Option<Slot<'_>>; LANES] = std::array::from_fn(|_| issue.next(&ring));
     let mut ctx = LaneContext::new(kg);
-    let mut hits = DiffuseHits::default();
-    let mut bounces = DiffuseBounces::default();
+    let mut buffers = LaneBuffers::default();
     loop {
         // Trace every path in flight, two at a time.
         let mut traced = [(None, false); LANES];
@@ -421,19 +422,19 @@ fn path_trace_lanes(
             match waiting.take() {
                 None => waiting = Some(i),
                 Some(j) => {
-                    let (a, b) = (&slots[j].as_ref().expect("a waiting slot holds a path").path, &slot.path);
-                    (traced[j], traced[i]) = trace_two(
-                        test,
-                        kg,
-                        scan,
-                        (a.o, a.d, a.pending.as_ref().map(|p| &p.0)),
-                        (b.o, b.d, b.pending.as_ref().map(|p| &p.0)),
-                    );
+                    let a = slots[j].as_ref().expect("a waiting slot holds a path").path.ray(&buffers.state, j);
+                    let b = slot.path.ray(&buffers.state, i);
+                    (traced[j], traced[i]) =
+                        trace_two(test, kg, scan, (a.0, a.1, a.2.as_ref()), (b.0, b.1, b.2.as_ref()));
                 }
             }
         }
         if let Some(j) = waiting {
-            traced[j] = slots[j].as_ref().expect("a waiting slot holds a path").path.trace(test, kg);
+            let (o, d, shadow) = slots[j].as_ref().expect("a waiting slot holds a path").path.ray(&buffers.state, j);
+            traced[j] = match &shadow {
+                None => (intersect_closest_with(test, kg, o, d, f32::INFINITY), false),
+                Some(shadow) => trace_pair(test, kg, o, d, shadow),
+            };
         }
 
         // Shade: the lane code's bounces gathered, the others done here.
@@ -442,14 +443,17 @@ fn path_trace_lanes(
         for (i, entry) in slots.iter_mut().enumerate() {
             let Some(slot) = entry else { continue };
             let (hit, blocked) = traced[i];
-            slot.path.settle_shadow(blocked);
+            slot.path.settle_shadow_in(&buffers.state, i, blocked);
             let live = match &hit {
-                Some(hit) if slot.path.gather_diffuse(kg, &mut ctx, &slot.dims, hit, &mut hits, i) => {
+                Some(hit) if slot.path.gather_diffuse(kg, &mut ctx, &slot.dims, hit, &mut buffers, i) => {
                     gathered[i] = true;
                     any = true;
                     continue;
                 }
-                _ => slot.path.advance_hit(kg, &slot.dims, hit),
+                _ => {
+                    slot.path.leave_lanes(&buffers.state, i);
+                    slot.path.advance_hit(kg, &slot.dims, hit)
+                }
             };
             if !live {
                 end_path(test, kg, entry, accs, &mut issue, &ring);
@@ -461,16 +465,24 @@ fn path_trace_lanes(
             }
             continue;
         }
-        lanes::shade_diffuse(&hits, &mut bounces);
+        lanes::shade_diffuse(&buffers.hits, &mut buffers.state);
         for (i, entry) in slots.iter_mut().enumerate() {
             if gathered[i] {
                 let slot = entry.as_mut().expect("a gathered slot holds a path");
-                if !slot.path.scatter_diffuse(&bounces, i) {
+                if !slot.path.stay_in_lanes(&buffers.state, i) {
                     end_path(test, kg, entry, accs, &mut issue, &ring);
                 }
             }
         }
     }
+}
+
+/// The lanes of [`path_trace_lanes`]: the hits gathered for the lane code
+/// and the state of the paths in the lanes.
+#[derive(Default)]
+struct LaneBuffers {
+    hits: DiffuseHits,
+    state: DiffuseBounces,
 }
 
 /// What [`path_trace_lanes`] reads once per call for its gathers: the
@@ -677,6 +689,11 @@ struct Path {
     /// together with the next ray (the two are independent), added before
     /// anything that ray finds, so the sum keeps its order.
     pending: Option<(ShadowQuery, Vec3)>,
+    /// In [`path_trace_lanes`]: the ray (`o`, `d`), `throughput`,
+    /// `prev_pdf` (with `prev_delta` false) and the pending shadow ray are
+    /// not these fields but the slot's lane of the loop's
+    /// [`DiffuseBounces`], where the last (lane) bounce left them.
+    in_lanes: bool,
 }
 
 impl Path {
@@ -694,6 +711,7 @@ impl Path {
             prev_delta: true,
             bounce: 0,
             pending: None,
+            in_lanes: false,
         }
     }
 
@@ -725,6 +743,58 @@ impl Path {
     fn advance(&mut self, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>, hit: Option<Hit>, blocked: bool) -> bool {
         self.settle_shadow(blocked);
         self.advance_hit(kg, dims, hit)
+    }
+
+    /// The ray to trace next and the pending shadow ray: the fields, or
+    /// lane `lane` of `state` where the path is in the lanes.
+    #[inline(always)]
+    fn ray(&self, state: &DiffuseBounces, lane: usize) -> (Vec3A, Vec3A, Option<ShadowQuery>) {
+        if self.in_lanes {
+            self.ray_in_lanes(state, lane)
+        } else {
+            (self.o, self.d, self.pending.as_ref().map(|p| p.0))
+        }
+    }
+
+    /// The ray and shadow ray in lane `lane` of `state`.
+    #[inline(always)]
+    fn ray_in_lanes(&self, state: &DiffuseBounces, lane: usize) -> (Vec3A, Vec3A, Option<ShadowQuery>) {
+        let at = |a: &Lanes3| Vec3A::new(a[0][lane], a[1][lane], a[2][lane]);
+        let shadow = (state.shadow[lane] != 0).then(|| ShadowQuery {
+            origin: at(&state.shadow_origin),
+            dir: at(&state.shadow_dir),
+            tmax: state.shadow_tmax[lane],
+        });
+        (at(&state.o), at(&state.d), shadow)
+    }
+
+    /// [`Path::settle_shadow`] for a path that may be in the lanes.
+    #[inline(always)]
+    fn settle_shadow_in(&mut self, state: &DiffuseBounces, lane: usize, blocked: bool) {
+        if !self.in_lanes {
+            return self.settle_shadow(blocked);
+        }
+        if state.shadow[lane] != 0 && !blocked {
+            let light = &state.shadow_light;
+            self.radiance += Vec3::new(light[0][lane], light[1][lane], light[2][lane]);
+        }
+    }
+
+    /// A path in the lanes (its shadow ray settled) takes its ray,
+    /// throughput and density from lane `lane` of `state` into its fields,
+    /// for the one-path code.
+    #[inline(always)]
+    fn leave_lanes(&mut self, state: &DiffuseBounces, lane: usize) {
+        if !self.in_lanes {
+            return;
+        }
+        let at = |a: &Lanes3| Vec3A::new(a[0][lane], a[1][lane], a[2][lane]);
+        self.o = at(&state.o);
+        self.d = at(&state.d);
+        self.throughput = at(&state.throughput).into();
+        self.prev_pdf = state.pdf[lane];
+        self.prev_delta = false;
+        self.in_lanes = false;
     }
 
     /// The pending shadow ray was traced: add what it brings unless it is
@@ -840,12 +910,14 @@ impl Path {
         true
     }
 
-    /// Put the bounce at `hit` into lane `lane` of `hits` where the lane
-    /// code shades it (see [`lanes`](super::lanes)): a diffuse surface
-    /// without emission (its base colour texture looked up here), a bounce
-    /// below the limit, and an emissive triangle without emission texture
-    /// picked for next-event estimation.
-    /// False, with nothing written, for every other bounce.
+    /// Put the bounce at `hit` into lane `lane` of the buffers' hits where
+    /// the lane code shades it (see [`lanes`](super::lanes)), and the
+    /// path's ray direction and throughput into its state there unless the
+    /// path is in the lanes already: a diffuse surface without emission
+    /// (its base colour texture looked up here), a bounce below the limit,
+    /// and an emissive triangle without emission texture picked for
+    /// next-event estimation. False, with nothing written, for every other
+    /// bounce.
     #[inline(always)]
     fn gather_diffuse(
         &self,
@@ -853,7 +925,7 @@ impl Path {
         ctx: &mut LaneContext<'_>,
         dims: &SampleDims<'_>,
         hit: &Hit,
-        hits: &mut DiffuseHits,
+        buffers: &mut LaneBuffers,
         lane: usize,
     ) -> bool {
         let integ = &kg.integrator[0];
@@ -872,6 +944,7 @@ impl Path {
             return false;
         };
 
+        let (hits, state) = (&mut buffers.hits, &mut buffers.state);
         let put = |a: &mut Lanes3, v: [f32; 3]| {
             for (c, x) in a.iter_mut().zip(v) {
                 c[lane] = x;
@@ -895,8 +968,10 @@ impl Path {
             color *= eval_texture(kg, mat.base_color_texture, uv, WrapV::Repeat).truncate();
         }
         put(&mut hits.albedo, color.to_array());
-        put(&mut hits.d, self.d.to_array());
-        put(&mut hits.throughput, self.throughput.to_array());
+        if !self.in_lanes {
+            put(&mut state.d, self.d.to_array());
+            put(&mut state.throughput, self.throughput.to_array());
+        }
         hits.u[lane] = hit.u;
         hits.v[lane] = hit.v;
         for k in lanes::LANE_DIMS.map(|k| k as usize) {
@@ -913,24 +988,22 @@ impl Path {
         true
     }
 
-    /// Take the lane code's bounce from lane `lane` of `out` (gathered by
-    /// [`Path::gather_diffuse`]). False when the path has ended.
+    /// The lane code shaded the path's bounce (gathered by
+    /// [`Path::gather_diffuse`]) into lane `lane` of `state`: where the
+    /// path goes on, it stays there (in the lanes); where it has ended, its
+    /// shadow ray (if any) is taken out for [`Path::finish`] and the answer
+    /// is false.
     #[inline(always)]
-    fn scatter_diffuse(&mut self, out: &DiffuseBounces, lane: usize) -> bool {
-        let at = |a: &Lanes3| Vec3A::new(a[0][lane], a[1][lane], a[2][lane]);
-        if out.shadow[lane] != 0 {
-            let query =
-                ShadowQuery { origin: at(&out.shadow_origin), dir: at(&out.shadow_dir), tmax: out.shadow_tmax[lane] };
-            self.pending = Some((query, at(&out.shadow_light).into()));
-        }
-        if out.live[lane] == 0 {
+    fn stay_in_lanes(&mut self, state: &DiffuseBounces, lane: usize) -> bool {
+        if state.live[lane] == 0 {
+            self.in_lanes = false;
+            if let (_, _, Some(query)) = self.ray_in_lanes(state, lane) {
+                let light = &state.shadow_light;
+                self.pending = Some((query, Vec3::new(light[0][lane], light[1][lane], light[2][lane])));
+            }
             return false;
         }
-        self.o = at(&out.o);
-        self.d = at(&out.d);
-        self.throughput = at(&out.throughput).into();
-        self.prev_pdf = out.pdf[lane];
-        self.prev_delta = false;
+        self.in_lanes = true;
         self.bounce += 1;
         true
     }

@@ -3,11 +3,14 @@
 //! next-event estimation, the common case of interior scenes, computed for
 //! eight paths in one instruction stream.
 //!
-//! The integrator gathers each such path's hit, state and random numbers
-//! into lane `i` of a [`DiffuseHits`] (one array of eight per quantity),
+//! The integrator gathers each such path's hit and random numbers into
+//! lane `i` of a [`DiffuseHits`] (one array of eight per quantity), and
 //! [`shade_diffuse`] computes all lanes in one loop that the compiler
-//! vectorizes (AVX2: one 256-bit vector per quantity; SSE2: two), and the
-//! integrator scatters the [`DiffuseBounces`] back into the paths. Every
+//! vectorizes (AVX2: one 256-bit vector per quantity; SSE2: two). The
+//! path's ray and throughput stay in lane `i` of a [`DiffuseBounces`] from
+//! one lane bounce to the next: the integrator traces the rays from there
+//! and copies them into the path only where a bounce goes through the
+//! one-path code (and into the lane where a path comes from it). Every
 //! other hit goes through the one-path code.
 //!
 //! A lane's arithmetic is the one-path code's, operation for operation, so
@@ -62,9 +65,6 @@ pub(crate) struct DiffuseHits {
     pub n2: Lanes3,
     /// The base colour (times its texture at the hit).
     pub albedo: Lanes3,
-    /// The ray's (unit) direction.
-    pub d: Lanes3,
-    pub throughput: Lanes3,
     /// The bounce's Sobol points and their Cranley-Patterson shifts
     /// (indexed by `sobol::BSDF_U` and the like; only the dimensions in
     /// [`LANE_DIMS`] are read).
@@ -82,8 +82,10 @@ pub(crate) struct DiffuseHits {
     pub light_two_sided: Mask,
 }
 
-/// What shading a lane gives: the next ray where the path goes on, and the
-/// shadow ray with what it brings where the light sample counts.
+/// The state of the paths in the lanes. Before [`shade_diffuse`], `d` and
+/// `throughput` are those of the ray that made the hit; after it, the
+/// next ray where the path goes on, and the shadow ray with what it brings
+/// where the light sample counts.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct DiffuseBounces {
     /// The path goes on with ray (`o`, `d`), `throughput` and MIS `pdf`.
@@ -455,14 +457,15 @@ fn nudge(p: F, n: F) -> F {
     p.abs().lt(F::splat(ORIGIN)).select(near, far)
 }
 
-/// Shade every lane of `hits`: `Path::advance` of the one-path code for a
-/// diffuse hit, with its early returns as conditions. Lanes that hold no
-/// gathered path give values that the caller ignores.
+/// Shade every lane of `h`, whose ray directions and throughputs are those
+/// in `out`: `Path::advance` of the one-path code for a diffuse hit, with
+/// its early returns as conditions; the next rays into `out`. Lanes that
+/// hold no gathered path give values that the caller ignores.
 #[inline(always)]
 pub(crate) fn shade_diffuse(h: &DiffuseHits, out: &mut DiffuseBounces) {
     let (zero, one) = (F::splat(0.0), F::splat(1.0));
+    let (d, throughput) = (V3::load(&out.d), V3::load(&out.throughput));
     // The surface point (`surface_point`).
-    let d = V3::load(&h.d);
     let (u, v) = (F(h.u), F(h.v));
     let (e1, e2) = (V3::load(&h.e1), V3::load(&h.e2));
     let w = one - u - v;
@@ -492,7 +495,6 @@ pub(crate) fn shade_diffuse(h: &DiffuseHits, out: &mut DiffuseBounces) {
         let (points, shifts) = (&h.points[k as usize], &h.shifts[k as usize]);
         F(lanes(|i| sobol::to_unit(points[i].wrapping_add(shifts[i]))))
     };
-    let throughput = V3::load(&h.throughput);
 
     // The light sample (`sample_light` for a triangle).
     let (lu, lv) = (dim(sobol::LIGHT_U), dim(sobol::LIGHT_V));
