@@ -696,9 +696,15 @@ fn split_blocks(
 /// triangles (the first among equal distances, so the lowest block), and
 /// one reduction at the end picks the nearest, lowest primitive among
 /// equal distances: the same hit as the scan block by block.
+///
+/// Kept out of line (as is [`scan_any_avx2`]): inlined into the path loop,
+/// the block loop's registers depend on the code around it, and an
+/// unrelated change there once moved its accumulators to the stack and
+/// cost a quarter of the frame's time; out of line it compiles the same
+/// whatever the caller, for a few instructions of call per scan.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[inline]
+#[inline(never)]
 fn scan_closest_avx2<const FUSED: bool>(
     blocks: &[KTriangleBlock],
     count: usize,
@@ -749,7 +755,7 @@ fn scan_closest_avx2<const FUSED: bool>(
 /// [`scan_any`] with AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-#[inline]
+#[inline(never)]
 fn scan_any_avx2<const FUSED: bool>(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
     use core::arch::x86_64::*;
     let (ray, far) = (RayV::new(o, d), _mm256_set1_ps(tmax));

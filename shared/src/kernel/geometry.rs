@@ -1,7 +1,7 @@
 //! Hit points: position, normals, texture coordinates, and robust ray spawning.
 
 use super::bvh::Hit;
-use crate::layout::KernelGlobals;
+use crate::layout::{KernelGlobals, BLOCK_LANES};
 use glam::{Vec2, Vec3A, Vec4};
 
 /// What the integrator needs to know about a surface hit.
@@ -20,24 +20,37 @@ pub struct SurfacePoint {
     pub area: f32,
 }
 
-/// Fill in the surface at `hit` for a ray with direction `d`. `hit.prim` must
-/// come from traversal of the same KernelGlobals (validated indices).
+/// The hit point v0 + u e1 + v e2, the triangle's normal e1 x e2 as the
+/// arena stores it (unnormalised) and the vertex normals interpolated
+/// (unnormalised) with weights 1 - u - v, u and v. `hit.prim` must come from
+/// traversal of the same KernelGlobals (validated indices).
 #[inline(always)]
-pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoint {
+pub fn hit_geometry(kg: &KernelGlobals<'_>, hit: &Hit) -> (Vec3A, Vec3A, Vec3A) {
     let prim = hit.prim as usize;
-    let tri = kg.triangle(prim);
+    let block = &kg.triangle_blocks[prim / BLOCK_LANES];
+    let lane = prim % BLOCK_LANES;
+    let tri = block.lane(lane);
     let tv = &kg.tri_verts[prim];
     let v0 = Vec3A::from_vec4(Vec4::from_array(tri.v0));
     let e1 = Vec3A::from_vec4(Vec4::from_array(tri.e1));
     let e2 = Vec3A::from_vec4(Vec4::from_array(tri.e2));
     let (u, v) = (hit.u, hit.v);
     let w = 1.0 - u - v;
-    let p = v0 + u * e1 + v * e2;
-    let cross = e1.cross(e2);
+    let n = |i: usize| Vec3A::from_array(kg.normals[tv.v[i] as usize]);
+    (v0 + u * e1 + v * e2, Vec3A::from_array(block.normal(lane)), w * n(0) + u * n(1) + v * n(2))
+}
+
+/// Fill in the surface at `hit` for a ray with direction `d`. `hit.prim` must
+/// come from traversal of the same KernelGlobals (validated indices).
+#[inline(always)]
+pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoint {
+    let tv = &kg.tri_verts[hit.prim as usize];
+    let (u, v) = (hit.u, hit.v);
+    let w = 1.0 - u - v;
+    let (p, cross, ns) = hit_geometry(kg, hit);
     let len = cross.length();
     let ng = if len > 0.0 { cross / len } else { Vec3A::Z };
-    let n = |i: usize| Vec3A::from_array(kg.normals[tv.v[i] as usize]);
-    let mut ns = (w * n(0) + u * n(1) + v * n(2)).normalize_or_zero();
+    let mut ns = ns.normalize_or_zero();
     if ns == Vec3A::ZERO {
         ns = ng;
     } else if ns.dot(ng) < 0.0 {

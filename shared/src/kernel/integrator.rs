@@ -6,7 +6,7 @@ use super::bvh::{
     intersect_closest_with, occluded_with, scanned, trace_pair, trace_two, Baseline, Hit, RayTests, ShadowQuery,
 };
 use super::camera::camera_ray;
-use super::geometry::{offset_ray_origin, surface_point};
+use super::geometry::{hit_geometry, offset_ray_origin, surface_point};
 use super::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3, LANES};
 use super::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
 use super::texture::{eval_texture, WrapV};
@@ -938,9 +938,8 @@ impl Path {
         if !lane_material(mat) {
             return false;
         }
-        let (points, shifts) = dims.bounce_points(self.bounce);
-        let pick = sobol::LIGHT_PICK as usize;
-        let Some((light, pmf)) = ctx.pick_light(kg, sobol::to_unit(points[pick].wrapping_add(shifts[pick]))) else {
+        let units = dims.bounce(self.bounce);
+        let Some((light, pmf)) = ctx.pick_light(kg, units[sobol::LIGHT_PICK as usize]) else {
             return false;
         };
 
@@ -950,14 +949,10 @@ impl Path {
                 c[lane] = x;
             }
         };
-        let xyz = |v: [f32; 4]| [v[0], v[1], v[2]];
-        let tri = kg.triangle(prim);
-        put(&mut hits.v0, xyz(tri.v0));
-        put(&mut hits.e1, xyz(tri.e1));
-        put(&mut hits.e2, xyz(tri.e2));
-        put(&mut hits.n0, kg.normals[tv.v[0] as usize]);
-        put(&mut hits.n1, kg.normals[tv.v[1] as usize]);
-        put(&mut hits.n2, kg.normals[tv.v[2] as usize]);
+        let (p, n, ns) = hit_geometry(kg, hit);
+        put(&mut hits.p, p.to_array());
+        put(&mut hits.n, n.to_array());
+        put(&mut hits.ns, ns.to_array());
         // The albedo as `advance_hit` forms it: the texture at the hit's
         // coordinates (interpolated as `surface_point` does) times the colour.
         let mut color = Vec3::from_slice(&mat.base_color[..3]);
@@ -972,11 +967,8 @@ impl Path {
             put(&mut state.d, self.d.to_array());
             put(&mut state.throughput, self.throughput.to_array());
         }
-        hits.u[lane] = hit.u;
-        hits.v[lane] = hit.v;
         for k in lanes::LANE_DIMS.map(|k| k as usize) {
-            hits.points[k][lane] = points[k];
-            hits.shifts[k][lane] = shifts[k];
+            hits.dims[k][lane] = units[k];
         }
         hits.roulette[lane] = if self.bounce + 1 > integ.rr_start_bounce { !0 } else { 0 };
         put(&mut hits.light_v0, light.v0);

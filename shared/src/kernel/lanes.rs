@@ -23,6 +23,8 @@
 //! ends: every quantity is computed, and the flags say which apply, so the
 //! loop has no branches that keep it from being vectorized.
 
+#[cfg(doc)]
+use super::geometry::hit_geometry;
 use super::geometry::{FLOAT_SCALE, INT_SCALE, ORIGIN};
 use crate::sampling;
 use crate::sobol;
@@ -52,24 +54,17 @@ const BOUNCE_DIMS: usize = sobol::DIMS_PER_BOUNCE as usize;
 /// path, its bounce's random numbers and the light it picked.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct DiffuseHits {
-    /// Barycentrics of the hit.
-    pub u: Lanes,
-    pub v: Lanes,
-    /// The hit triangle: first vertex and the two edges from it.
-    pub v0: Lanes3,
-    pub e1: Lanes3,
-    pub e2: Lanes3,
-    /// The hit triangle's vertex normals.
-    pub n0: Lanes3,
-    pub n1: Lanes3,
-    pub n2: Lanes3,
+    /// The hit point, the triangle's stored normal e1 x e2 and the
+    /// interpolation of its vertex normals, as [`hit_geometry`] gives them.
+    pub p: Lanes3,
+    pub n: Lanes3,
+    pub ns: Lanes3,
     /// The base colour (times its texture at the hit).
     pub albedo: Lanes3,
-    /// The bounce's Sobol points and their Cranley-Patterson shifts
-    /// (indexed by `sobol::BSDF_U` and the like; only the dimensions in
-    /// [`LANE_DIMS`] are read).
-    pub points: [[u32; LANES]; BOUNCE_DIMS],
-    pub shifts: [[u32; LANES]; BOUNCE_DIMS],
+    /// The bounce's random numbers in [0, 1), shifted as
+    /// `SampleDims::bounce` shifts them (indexed by `sobol::BSDF_U` and the
+    /// like; only the dimensions in [`LANE_DIMS`] are read).
+    pub dims: [Lanes; BOUNCE_DIMS],
     /// Whether Russian roulette applies after this bounce.
     pub roulette: Mask,
     /// The picked light triangle, its probability and emitted radiance (not
@@ -466,14 +461,10 @@ pub(crate) fn shade_diffuse(h: &DiffuseHits, out: &mut DiffuseBounces) {
     let (zero, one) = (F::splat(0.0), F::splat(1.0));
     let (d, throughput) = (V3::load(&out.d), V3::load(&out.throughput));
     // The surface point (`surface_point`).
-    let (u, v) = (F(h.u), F(h.v));
-    let (e1, e2) = (V3::load(&h.e1), V3::load(&h.e2));
-    let w = one - u - v;
-    let p = V3::load(&h.v0).add(e1.scale(u)).add(e2.scale(v));
-    let cross = e1.cross(e2);
+    let (p, cross) = (V3::load(&h.p), V3::load(&h.n));
     let len = cross.length();
     let ng = len.gt(zero).select3(cross.div(len), V3::splat(0.0, 0.0, 1.0));
-    let ns = V3::load(&h.n0).scale(w).add(V3::load(&h.n1).scale(u)).add(V3::load(&h.n2).scale(v));
+    let ns = V3::load(&h.ns);
     let rcp = one / ns.length();
     let ns = (rcp.is_finite() & rcp.gt(zero)).select3(ns.scale(rcp), V3::splat(0.0, 0.0, 0.0));
     let degenerate = ns.x.eq(zero) & ns.y.eq(zero) & ns.z.eq(zero);
@@ -490,11 +481,7 @@ pub(crate) fn shade_diffuse(h: &DiffuseHits, out: &mut DiffuseBounces) {
     let frame = LaneFrame::from_normal(same_sign.select3(ns, ng));
     let wo_local = frame.to_local(wo);
     let albedo = V3::load(&h.albedo);
-    // The shifted points in [0, 1), as `SampleDims::bounce` makes them.
-    let dim = |k: u32| {
-        let (points, shifts) = (&h.points[k as usize], &h.shifts[k as usize]);
-        F(lanes(|i| sobol::to_unit(points[i].wrapping_add(shifts[i]))))
-    };
+    let dim = |k: u32| F(h.dims[k as usize]);
 
     // The light sample (`sample_light` for a triangle).
     let (lu, lv) = (dim(sobol::LIGHT_U), dim(sobol::LIGHT_V));
