@@ -732,24 +732,25 @@ fn scan_closest_avx2<const FUSED: bool>(
     if let Some((block, lanes)) = last {
         take(block, Some(lanes));
     }
-    let found = _mm256_cmpgt_epi32(best_block, _mm256_set1_epi32(-1));
-    if _mm256_movemask_epi8(found) == 0 {
+    if _mm256_movemask_epi8(_mm256_cmpgt_epi32(best_block, _mm256_set1_epi32(-1))) == 0 {
         return None;
     }
-    let t_found = _mm256_blendv_ps(_mm256_set1_ps(f32::INFINITY), best_t, _mm256_castsi256_ps(found));
-    let m = _mm256_min_ps(t_found, _mm256_permute2f128_ps::<1>(t_found, t_found));
+    // The nearest distance: a lane that found nothing holds tmax, beyond
+    // every hit. The lanes at that distance are nearly always one; among
+    // several, the lowest primitive.
+    let m = _mm256_min_ps(best_t, _mm256_permute2f128_ps::<1>(best_t, best_t));
     let m = _mm256_min_ps(m, _mm256_permute_ps::<0b01_00_11_10>(m));
     let m = _mm256_min_ps(m, _mm256_permute_ps::<0b10_11_00_01>(m));
-    let nearest = _mm256_and_si256(_mm256_castps_si256(_mm256_cmp_ps::<_CMP_EQ_OQ>(t_found, m)), found);
-    let prim = _mm256_add_epi32(_mm256_slli_epi32::<3>(best_block), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
-    let prim = _mm256_blendv_epi8(_mm256_set1_epi32(i32::MAX), prim, nearest);
-    let p = _mm256_min_epi32(prim, _mm256_permute2x128_si256::<1>(prim, prim));
-    let p = _mm256_min_epi32(p, _mm256_shuffle_epi32::<0b01_00_11_10>(p));
-    let p = _mm256_min_epi32(p, _mm256_shuffle_epi32::<0b10_11_00_01>(p));
-    let prim = _mm256_cvtsi256_si32(p) as u32;
-    let index = _mm256_set1_epi32((prim % BLOCK_LANES as u32) as i32);
-    let pick = |x: __m256| _mm256_cvtss_f32(_mm256_permutevar8x32_ps(x, index));
-    Some(Hit { t: pick(best_t), prim, u: pick(best_u), v: pick(best_v) })
+    let nearest = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(best_t, m)) as u32;
+    let blocks: [u32; BLOCK_LANES] = bytemuck::cast(best_block);
+    let prim_of = |lane: u32| blocks[lane as usize] * BLOCK_LANES as u32 + lane;
+    let lane = if nearest.is_power_of_two() {
+        nearest.trailing_zeros()
+    } else {
+        (0..BLOCK_LANES as u32).filter(|&l| nearest & 1 << l != 0).min_by_key(|&l| prim_of(l)).unwrap_or(0)
+    };
+    let pick = |x: __m256| bytemuck::cast::<__m256, [f32; BLOCK_LANES]>(x)[lane as usize];
+    Some(Hit { t: pick(best_t), prim: prim_of(lane), u: pick(best_u), v: pick(best_v) })
 }
 
 /// [`scan_any`] with AVX2.
@@ -1598,8 +1599,11 @@ mod tests {
     fn check_scans(test: impl RayTests) {
         let (_, mut tris) = soup();
         let copy = KTriangle { v0: [-0.5, -0.5, 0.5, 0.0], e1: [1.0, 0.0, 0.0, 0.0], e2: [0.0, 1.0, 0.0, 0.0] };
-        tris.truncate(29);
+        // Copies at 3 and 4 (block 0) and 9 (block 1, lane 1: a lower lane
+        // than the nearest, lowest primitive's), and past the range.
+        tris.truncate(28);
         tris.splice(3..3, [copy; 2]);
+        tris.insert(9, copy);
         tris.push(copy);
         let count = tris.len();
         assert_eq!(count % 8, 0);
