@@ -742,14 +742,19 @@ fn scan_closest_avx2<const FUSED: bool>(
     let m = _mm256_min_ps(m, _mm256_permute_ps::<0b01_00_11_10>(m));
     let m = _mm256_min_ps(m, _mm256_permute_ps::<0b10_11_00_01>(m));
     let nearest = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(best_t, m)) as u32;
-    let blocks: [u32; BLOCK_LANES] = bytemuck::cast(best_block);
-    let prim_of = |lane: u32| blocks[lane as usize] * BLOCK_LANES as u32 + lane;
+    // Lanes picked by permutes (a store and loads of single lanes would wait
+    // for the store: the loads cannot take their value from it).
+    let block_of = |lane: u32| {
+        _mm256_cvtsi256_si32(_mm256_permutevar8x32_epi32(best_block, _mm256_set1_epi32(lane as i32))) as u32
+    };
+    let prim_of = |lane: u32| block_of(lane) * BLOCK_LANES as u32 + lane;
     let lane = if nearest.is_power_of_two() {
         nearest.trailing_zeros()
     } else {
         (0..BLOCK_LANES as u32).filter(|&l| nearest & 1 << l != 0).min_by_key(|&l| prim_of(l)).unwrap_or(0)
     };
-    let pick = |x: __m256| bytemuck::cast::<__m256, [f32; BLOCK_LANES]>(x)[lane as usize];
+    let index = _mm256_set1_epi32(lane as i32);
+    let pick = |x: __m256| _mm256_cvtss_f32(_mm256_permutevar8x32_ps(x, index));
     Some(Hit { t: pick(best_t), prim: prim_of(lane), u: pick(best_u), v: pick(best_v) })
 }
 
