@@ -431,10 +431,7 @@ fn path_trace_lanes(
         }
         if let Some(j) = waiting {
             let (o, d, shadow) = slots[j].as_ref().expect("a waiting slot holds a path").path.ray(&buffers.state, j);
-            traced[j] = match &shadow {
-                None => (intersect_closest_with(test, kg, o, d, f32::INFINITY), false),
-                Some(shadow) => trace_pair(test, kg, o, d, shadow),
-            };
+            traced[j] = trace_ray(test, kg, o, d, shadow.as_ref());
         }
 
         // Shade: the lane code's bounces gathered, the others done here.
@@ -475,6 +472,38 @@ fn path_trace_lanes(
             }
         }
     }
+}
+
+/// The closest hit of a ray and whether its shadow ray (if any) is
+/// blocked, the two walked in turns.
+#[inline(always)]
+fn trace_ray(
+    test: impl RayTests,
+    kg: &KernelGlobals<'_>,
+    o: Vec3A,
+    d: Vec3A,
+    shadow: Option<&ShadowQuery>,
+) -> (Option<Hit>, bool) {
+    match shadow {
+        None => (intersect_closest_with(test, kg, o, d, f32::INFINITY), false),
+        Some(shadow) => trace_pair(test, kg, o, d, shadow),
+    }
+}
+
+/// Lane `lane` of a vector quantity of the lanes.
+#[inline(always)]
+fn lane_vec(a: &Lanes3, lane: usize) -> Vec3A {
+    Vec3A::new(a[0][lane], a[1][lane], a[2][lane])
+}
+
+/// The shadow ray that lane `lane` of `state` holds, if any.
+#[inline(always)]
+fn lane_shadow(state: &DiffuseBounces, lane: usize) -> Option<ShadowQuery> {
+    (state.shadow[lane] != 0).then(|| ShadowQuery {
+        origin: lane_vec(&state.shadow_origin, lane),
+        dir: lane_vec(&state.shadow_dir, lane),
+        tmax: state.shadow_tmax[lane],
+    })
 }
 
 /// The lanes of [`path_trace_lanes`]: the hits gathered for the lane code
@@ -719,10 +748,7 @@ impl Path {
     /// any) is blocked, the two walked in turns.
     #[inline(always)]
     fn trace(&self, test: impl RayTests, kg: &KernelGlobals<'_>) -> (Option<Hit>, bool) {
-        match &self.pending {
-            None => (intersect_closest_with(test, kg, self.o, self.d, f32::INFINITY), false),
-            Some((shadow, _)) => trace_pair(test, kg, self.o, self.d, shadow),
-        }
+        trace_ray(test, kg, self.o, self.d, self.pending.as_ref().map(|p| &p.0))
     }
 
     /// Trace and advance the path until it ends.
@@ -750,22 +776,10 @@ impl Path {
     #[inline(always)]
     fn ray(&self, state: &DiffuseBounces, lane: usize) -> (Vec3A, Vec3A, Option<ShadowQuery>) {
         if self.in_lanes {
-            self.ray_in_lanes(state, lane)
+            (lane_vec(&state.o, lane), lane_vec(&state.d, lane), lane_shadow(state, lane))
         } else {
             (self.o, self.d, self.pending.as_ref().map(|p| p.0))
         }
-    }
-
-    /// The ray and shadow ray in lane `lane` of `state`.
-    #[inline(always)]
-    fn ray_in_lanes(&self, state: &DiffuseBounces, lane: usize) -> (Vec3A, Vec3A, Option<ShadowQuery>) {
-        let at = |a: &Lanes3| Vec3A::new(a[0][lane], a[1][lane], a[2][lane]);
-        let shadow = (state.shadow[lane] != 0).then(|| ShadowQuery {
-            origin: at(&state.shadow_origin),
-            dir: at(&state.shadow_dir),
-            tmax: state.shadow_tmax[lane],
-        });
-        (at(&state.o), at(&state.d), shadow)
     }
 
     /// [`Path::settle_shadow`] for a path that may be in the lanes.
@@ -775,8 +789,7 @@ impl Path {
             return self.settle_shadow(blocked);
         }
         if state.shadow[lane] != 0 && !blocked {
-            let light = &state.shadow_light;
-            self.radiance += Vec3::new(light[0][lane], light[1][lane], light[2][lane]);
+            self.radiance += Vec3::from(lane_vec(&state.shadow_light, lane));
         }
     }
 
@@ -788,10 +801,9 @@ impl Path {
         if !self.in_lanes {
             return;
         }
-        let at = |a: &Lanes3| Vec3A::new(a[0][lane], a[1][lane], a[2][lane]);
-        self.o = at(&state.o);
-        self.d = at(&state.d);
-        self.throughput = at(&state.throughput).into();
+        self.o = lane_vec(&state.o, lane);
+        self.d = lane_vec(&state.d, lane);
+        self.throughput = lane_vec(&state.throughput, lane).into();
         self.prev_pdf = state.pdf[lane];
         self.prev_delta = false;
         self.in_lanes = false;
@@ -989,10 +1001,7 @@ impl Path {
     fn stay_in_lanes(&mut self, state: &DiffuseBounces, lane: usize) -> bool {
         if state.live[lane] == 0 {
             self.in_lanes = false;
-            if let (_, _, Some(query)) = self.ray_in_lanes(state, lane) {
-                let light = &state.shadow_light;
-                self.pending = Some((query, Vec3::new(light[0][lane], light[1][lane], light[2][lane])));
-            }
+            self.pending = lane_shadow(state, lane).map(|query| (query, lane_vec(&state.shadow_light, lane).into()));
             return false;
         }
         self.in_lanes = true;
