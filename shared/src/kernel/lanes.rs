@@ -23,8 +23,6 @@
 //! ends: every quantity is computed, and the flags say which apply, so the
 //! loop has no branches that keep it from being vectorized.
 
-#[cfg(doc)]
-use super::geometry::hit_geometry;
 use super::geometry::{FLOAT_SCALE, INT_SCALE, ORIGIN};
 use crate::sampling;
 use crate::sobol;
@@ -55,7 +53,8 @@ const BOUNCE_DIMS: usize = sobol::DIMS_PER_BOUNCE as usize;
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct DiffuseHits {
     /// The hit point, the triangle's stored normal e1 x e2 and the
-    /// interpolation of its vertex normals, as [`hit_geometry`] gives them.
+    /// interpolation of its vertex normals, as
+    /// [`hit_geometry`](super::geometry::hit_geometry) gives them.
     pub p: Lanes3,
     pub n: Lanes3,
     pub ns: Lanes3,
