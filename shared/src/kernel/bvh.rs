@@ -1539,7 +1539,7 @@ mod tests {
         let (all, fused) = (0b111, test.fused());
         let misses = [
             (0, Vec3A::new(0.0, 2.5, 3.0), Vec3A::X),
-            (0, Vec3A::new(1.5, 0.0, 3.0), Vec3A::new(0.0, 0.6, 0.8).cross(Vec3A::Z).normalize()),
+            (0, Vec3A::new(1.5, 1.0, 3.0), Vec3A::new(0.6, 0.8, 0.0)),
             (1, Vec3A::new(2.0, 2.0, 5.0), -Vec3A::Z),
             (1, Vec3A::new(2.0, 2.0, 1.0), Vec3A::Z),
         ];

@@ -126,14 +126,7 @@ impl SampleDims<'_> {
     /// Bounce `bounce`'s dimensions (indexed by `sobol::BSDF_U` and the like).
     #[inline(always)]
     fn bounce(&self, bounce: u32) -> [f32; BOUNCE_DIMS] {
-        let (points, shifts) = self.bounce_points(bounce);
-        Self::unit(points, shifts)
-    }
-
-    /// [`SampleDims::bounce`] before the shift: the points and the shifts.
-    #[inline(always)]
-    fn bounce_points(&self, bounce: u32) -> ([u32; BOUNCE_DIMS], [u32; BOUNCE_DIMS]) {
-        (self.points(bounce_base(bounce)), self.shifts.bounce(bounce))
+        Self::unit(self.points(bounce_base(bounce)), self.shifts.bounce(bounce))
     }
 }
 

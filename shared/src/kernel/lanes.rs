@@ -48,8 +48,9 @@ pub(crate) type Mask = [u32; LANES];
 /// The dimensions of one bounce.
 const BOUNCE_DIMS: usize = sobol::DIMS_PER_BOUNCE as usize;
 
-/// What shading needs of a path that hit a diffuse surface: the hit, the
-/// path, its bounce's random numbers and the light it picked.
+/// What shading needs of a path that hit a diffuse surface, besides its
+/// state in [`DiffuseBounces`]: the hit, its bounce's random numbers and
+/// the light it picked.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct DiffuseHits {
     /// The hit point, the triangle's stored normal e1 x e2 and the
