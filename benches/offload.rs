@@ -14,9 +14,9 @@ use phitrace::build::{build, KernelSettings};
 use phitrace::builtin;
 use phitrace::offload::{Coprocessor, CoprocessorConfig};
 use phitrace::render::{render, CoprocessorOptions, Progress, RenderOptions, Tile};
-use phitrace_coprocessor::channel::Channel;
+use phitrace_protocol::Channel;
+use phitrace_protocol::Frame;
 use phitrace_shared::encode;
-use phitrace_shared::protocol::Frame;
 use std::time::Instant;
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
@@ -29,7 +29,7 @@ fn echo() {
     use std::os::fd::AsFd;
     let ch = Channel::from_fd(std::io::stdin().as_fd().try_clone_to_owned().unwrap());
     while let Ok(Some(m)) = ch.recv() {
-        if ch.send(&m.frame, &[], &[]).is_err() {
+        if ch.send_frame(&m.frame, &[], &[]).is_err() {
             break;
         }
     }
@@ -107,7 +107,7 @@ fn main() {
     let frame = Frame::new(1, 0, &[]);
     for _ in 0..n {
         let t = Instant::now();
-        ours.send(&frame, &[], &[]).unwrap();
+        ours.send_frame(&frame, &[], &[]).unwrap();
         ours.recv().unwrap().unwrap();
         bare_us.push(t.elapsed().as_secs_f64() * 1e6);
     }

@@ -284,13 +284,12 @@ fn scene_file_render_settings_apply_unless_given_on_the_command_line() {
         assert!(o.status.success(), "{}", stderr(&o));
         std::fs::read_to_string(&stats).unwrap()
     };
-    let json = run(&[]);
+    let parsed = |text: String| -> serde_json::Value { serde_json::from_str(&text).expect("the stats are JSON") };
+    let json = parsed(run(&[]));
     assert!(
-        json.contains("\"samples_per_pixel\": 3")
-            && json.contains("\"tile\": [8, 8]")
-            && json.contains("\"width\": 20"),
+        json["samples_per_pixel"] == 3 && json["tile"] == serde_json::json!([8, 8]) && json["width"] == 20,
         "{json}"
     );
-    let json = run(&["--samples", "5", "--tile", "4"]);
-    assert!(json.contains("\"samples_per_pixel\": 5") && json.contains("\"tile\": [4, 4]"), "{json}");
+    let json = parsed(run(&["--samples", "5", "--tile", "4"]));
+    assert!(json["samples_per_pixel"] == 5 && json["tile"] == serde_json::json!([4, 4]), "{json}");
 }

@@ -7,8 +7,8 @@ use phitrace::build::build;
 use phitrace::builtin;
 use phitrace::offload::{Coprocessor, CoprocessorConfig, OffloadError};
 use phitrace::render::{render_tile, Tile};
+use phitrace_protocol::{kind, Frame};
 use phitrace_shared::arena::{checksum, stored_checksum, ArenaBuf};
-use phitrace_shared::protocol::{kind, Frame};
 use phitrace_shared::{decode, encode, SectionId};
 use std::time::{Duration, Instant};
 

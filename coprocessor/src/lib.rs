@@ -3,10 +3,10 @@
 //! the pixels of a tile taken dynamically, in runs of eight of a row, from
 //! an atomic counter by its threads (OpenMP's `schedule(dynamic, 8)`).
 //!
-//! `channel` is the control socket both sides use; `server` is the process.
-//! It depends on `phitrace-shared` and OS crates only, never on host code.
+//! [`server`] is the process: its command loop and thread pool. It speaks
+//! the offload protocol of `phitrace-protocol` and depends on that,
+//! `phitrace-shared` and OS crates only, never on host code.
 
-pub mod channel;
 pub mod server;
 
 pub use server::{serve, ServerConfig};

@@ -7,12 +7,12 @@
 //! whole pool (this thread included) before the next command is read, so
 //! commands complete in order.
 
-use crate::channel::{Channel, Message};
 use memmap2::{Mmap, MmapOptions, MmapRaw};
+use phitrace_protocol::{Channel, Command, Received, Reply};
 use phitrace_shared::arena::{checksum, decode, view_validated};
 use phitrace_shared::film::PixelAccum;
 use phitrace_shared::kernel::path_trace_row;
-use phitrace_shared::protocol::{kind, Frame, TraceCommand};
+use phitrace_shared::tile::Tile;
 use std::fs::File;
 use std::os::fd::OwnedFd;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -45,11 +45,13 @@ struct FilmSegment {
 /// end), whose samples share the kernel's lanes.
 const RUN: usize = 8;
 
-/// One tile being rendered by the pool.
+/// One tile being rendered by the pool: samples `start..end` of `tile`.
 struct Job {
     arena: Arc<Resident>,
     film: Arc<FilmSegment>,
-    cmd: TraceCommand,
+    tile: Tile,
+    start: u32,
+    end: u32,
     next: AtomicUsize,
     /// Pixels written so far; the tile is done when all are.
     written: AtomicUsize,
@@ -62,7 +64,7 @@ impl Job {
     /// segment.
     fn work(&self) {
         let Ok(kg) = view_validated(&self.arena.map) else { return };
-        let c = self.cmd;
+        let c = self.tile;
         let (w, n) = (c.w as usize, c.w as usize * c.h as usize);
         let runs_per_row = w.div_ceil(RUN);
         let base = self.film.map.as_mut_ptr() as *mut PixelAccum;
@@ -75,11 +77,11 @@ impl Job {
             let len = RUN.min(w - col);
             let (x, y) = (c.x + col as u32, c.y + row as u32);
             let mut accs = [PixelAccum::default(); RUN];
-            path_trace_row(&kg, x, y, c.start, c.end, &mut accs[..len]);
+            path_trace_row(&kg, x, y, self.start, self.end, &mut accs[..len]);
             let index = y as usize * self.film.width as usize + x as usize;
             for (k, acc) in accs[..len].iter().enumerate() {
                 // SAFETY: the tile lies inside the film's width x height
-                // (checked when the command was decoded), the run inside the
+                // (checked before the job was posted), the run inside the
                 // tile's row, and the segment holds exactly width * height
                 // pixels (checked at ALLOC), so the write is in bounds and
                 // aligned (the mapping is page-aligned, pixels are 32 bytes).
@@ -98,7 +100,7 @@ impl Job {
 
     /// Block until every pixel of the tile has been written.
     fn wait_written(&self) {
-        let n = self.cmd.w as usize * self.cmd.h as usize;
+        let n = self.tile.pixels() as usize;
         if self.written.load(Ordering::Acquire) == n {
             return;
         }
@@ -109,9 +111,20 @@ impl Job {
     }
 }
 
+/// What the pool's threads watch: the job of the latest tile and whether
+/// to exit.
+#[derive(Default)]
+struct Slot {
+    /// Counts the jobs posted; a thread works on each generation once.
+    generation: u64,
+    /// The tile being rendered; `None` once it is complete.
+    job: Option<Arc<Job>>,
+    exit: bool,
+}
+
 /// Persistent render threads, woken per tile.
 struct Pool {
-    slot: Mutex<(u64, Option<Arc<Job>>, bool)>,
+    slot: Mutex<Slot>,
     wake: Condvar,
 }
 
@@ -124,14 +137,14 @@ impl Pool {
         loop {
             let job = {
                 let mut slot = self.slot.lock().unwrap();
-                while slot.0 == seen && !slot.2 {
+                while slot.generation == seen && !slot.exit {
                     slot = self.wake.wait(slot).unwrap();
                 }
-                if slot.2 {
+                if slot.exit {
                     return;
                 }
-                seen = slot.0;
-                slot.1.clone()
+                seen = slot.generation;
+                slot.job.clone()
             };
             if let Some(job) = job {
                 job.work();
@@ -148,20 +161,20 @@ pub fn serve(channel: Channel, config: ServerConfig) -> Result<(), String> {
     if let Some(&core) = config.cores.first() {
         core_affinity::set_for_current(core_affinity::CoreId { id: core });
     }
-    let pool = Pool { slot: Mutex::new((0, None, false)), wake: Condvar::new() };
+    let pool = Pool { slot: Mutex::new(Slot::default()), wake: Condvar::new() };
     std::thread::scope(|scope| {
         for t in 1..threads {
             let core = (!config.cores.is_empty()).then(|| config.cores[t % config.cores.len()]);
             let pool = &pool;
             scope.spawn(move || pool.worker(core));
         }
-        let hello = Frame::new(kind::HELLO, 0, &[threads as u64, config.cores.len() as u64, std::process::id() as u64]);
+        let hello = Reply::Hello { threads: threads as u32, cores: config.cores.len() as u32, pid: std::process::id() };
         let result = channel
-            .send(&hello, &[], &[])
+            .send_reply(&hello)
             .map_err(|e| format!("cannot greet the host: {e}"))
             .and_then(|()| command_loop(&channel, &pool));
         let mut slot = pool.slot.lock().unwrap();
-        slot.2 = true;
+        slot.exit = true;
         pool.wake.notify_all();
         drop(slot);
         result
@@ -177,18 +190,19 @@ fn command_loop(channel: &Channel, pool: &Pool) -> Result<(), String> {
             Ok(None) => return Ok(()),
             Err(e) => return Err(format!("reading a command: {e}")),
         };
-        let f = msg.frame;
-        let reply = match f.kind {
-            kind::ALLOC => {
+        let (ticket, refused) = (msg.frame.ticket, msg.frame.kind);
+        let reply = match msg.command() {
+            Err(e) => Err(e.to_string()),
+            Ok(Command::Alloc { arena_len, checksum: _, film_len, width, height }) => {
                 arena = None;
                 film = None;
-                alloc(msg).map(|(a, fl, crc)| {
+                alloc(msg, arena_len, film_len, width, height).map(|(a, fl, crc)| {
                     arena = Some(Arc::new(a));
                     film = Some(Arc::new(fl));
-                    Frame::new(kind::ALLOC_OK, 0, &[crc as u64])
+                    Reply::AllocOk { checksum: crc }
                 })
             }
-            kind::UPDATE => match arena.take() {
+            Ok(Command::Update { .. }) => match arena.take() {
                 None => Err("UPDATE before ALLOC: no arena is resident".to_string()),
                 // The host rewrote a section in place while no tile was in
                 // flight; validate everything again before rendering from it.
@@ -196,13 +210,13 @@ fn command_loop(channel: &Channel, pool: &Pool) -> Result<(), String> {
                     Ok(_) => {
                         let crc = checksum(&a.map);
                         arena = Some(a);
-                        Ok(Frame::new(kind::UPDATE_OK, 0, &[crc as u64]))
+                        Ok(Reply::UpdateOk { checksum: crc })
                     }
                     Err(e) => Err(format!("updated arena refused: {e}")),
                 },
             },
-            kind::TRACE => trace(pool, &arena, &film, &f),
-            kind::FREE => {
+            Ok(Command::Trace { ticket, tile, start, end }) => trace(pool, &arena, &film, ticket, tile, start, end),
+            Ok(Command::Free) => {
                 // A pool thread that woke late may still hold the last job
                 // for a moment; unmap only when nobody does.
                 if let Some(a) = arena.take() {
@@ -211,17 +225,13 @@ fn command_loop(channel: &Channel, pool: &Pool) -> Result<(), String> {
                 if let Some(f) = film.take() {
                     release(f);
                 }
-                Ok(Frame::new(kind::FREE_OK, 0, &[]))
+                Ok(Reply::FreeOk)
             }
-            kind::PING => Ok(Frame::new(kind::PONG, f.ticket, &[])),
-            kind::SHUTDOWN => return Ok(()),
-            k => Err(format!("unknown command kind {k}")),
+            Ok(Command::Ping) => Ok(Reply::Pong),
+            Ok(Command::Shutdown) => return Ok(()),
         };
-        let sent = match reply {
-            Ok(frame) => channel.send(&frame, &[], &[]),
-            Err(text) => channel.send_text(&Frame::new(kind::ERROR, f.ticket, &[f.kind as u64]), &text),
-        };
-        if let Err(e) = sent {
+        let reply = reply.unwrap_or_else(|message| Reply::Error { ticket, refused, message });
+        if let Err(e) = channel.send_reply(&reply) {
             return Err(format!("replying to the host: {e}"));
         }
     }
@@ -242,8 +252,13 @@ fn release<T>(mut segment: Arc<T>) {
 }
 
 /// Map the arena and film segments handed over with `ALLOC` and validate the arena.
-fn alloc(mut msg: Message) -> Result<(Resident, FilmSegment, u32), String> {
-    let a = msg.frame.args;
+fn alloc(
+    mut msg: Received,
+    arena_len_announced: u64,
+    film_len_announced: u64,
+    width: u32,
+    height: u32,
+) -> Result<(Resident, FilmSegment, u32), String> {
     if msg.fds.len() != 2 {
         return Err(format!("ALLOC carries {} descriptors, expected 2 (arena, film)", msg.fds.len()));
     }
@@ -252,12 +267,12 @@ fn alloc(mut msg: Message) -> Result<(Resident, FilmSegment, u32), String> {
     let (arena_file, film_file) = (File::from(arena_fd), File::from(film_fd));
     let size = |f: &File| f.metadata().map(|m| m.len()).map_err(|e| format!("cannot stat a segment: {e}"));
     let (arena_len, film_len) = (size(&arena_file)?, size(&film_file)?);
-    if arena_len != a[0] {
-        return Err(format!("arena segment holds {arena_len} bytes, the host announced {}", a[0]));
+    if arena_len != arena_len_announced {
+        return Err(format!("arena segment holds {arena_len} bytes, the host announced {arena_len_announced}"));
     }
-    let (width, height) = (a[3], a[4]);
-    let want_film = width.checked_mul(height).and_then(|p| p.checked_mul(std::mem::size_of::<PixelAccum>() as u64));
-    if width > u32::MAX as u64 || height > u32::MAX as u64 || want_film != Some(film_len) || film_len != a[2] {
+    let pixels = u64::from(width) * u64::from(height);
+    let want_film = pixels.checked_mul(std::mem::size_of::<PixelAccum>() as u64);
+    if want_film != Some(film_len) || film_len != film_len_announced {
         return Err(format!("film segment of {film_len} bytes does not hold {width}x{height} pixels"));
     }
     // SAFETY: the arena segment is a memfd the host created for this arena
@@ -269,35 +284,42 @@ fn alloc(mut msg: Message) -> Result<(Resident, FilmSegment, u32), String> {
         unsafe { MmapOptions::new().populate().map(&arena_file) }.map_err(|e| format!("cannot map the arena: {e}"))?;
     let film_map = MmapOptions::new().map_raw(&film_file).map_err(|e| format!("cannot map the film: {e}"))?;
     let kg = decode(&map).map_err(|e| format!("arena refused: {e}"))?;
-    if kg.camera[0].width as u64 != width || kg.camera[0].height as u64 != height {
+    if kg.camera[0].width != width || kg.camera[0].height != height {
         return Err(format!(
             "film is {width}x{height} but the arena's camera renders {}x{}",
             kg.camera[0].width, kg.camera[0].height
         ));
     }
     let crc = checksum(&map);
-    Ok((
-        Resident { map, _file: arena_file },
-        FilmSegment { map: film_map, width: width as u32, height: height as u32 },
-        crc,
-    ))
+    Ok((Resident { map, _file: arena_file }, FilmSegment { map: film_map, width, height }, crc))
 }
 
 fn trace(
     pool: &Pool,
     arena: &Option<Arc<Resident>>,
     film: &Option<Arc<FilmSegment>>,
-    f: &Frame,
-) -> Result<Frame, String> {
+    ticket: u64,
+    tile: Tile,
+    start: u32,
+    end: u32,
+) -> Result<Reply, String> {
     let (Some(arena), Some(film)) = (arena, film) else {
-        return Err(format!("tile {}: no arena is resident (TRACE before ALLOC or after FREE)", f.ticket));
+        return Err(format!("tile {ticket}: no arena is resident (TRACE before ALLOC or after FREE)"));
     };
-    let cmd = TraceCommand::from_frame(f, film.width, film.height).map_err(|e| format!("tile {}: {e}", f.ticket))?;
+    if !tile.inside(film.width, film.height) {
+        let Tile { x, y, w, h } = tile;
+        return Err(format!(
+            "tile {ticket}: tile {w}x{h} at ({x}, {y}) lies outside the {}x{} image",
+            film.width, film.height
+        ));
+    }
     let started = Instant::now();
     let job = Arc::new(Job {
         arena: arena.clone(),
         film: film.clone(),
-        cmd,
+        tile,
+        start,
+        end,
         next: AtomicUsize::new(0),
         written: AtomicUsize::new(0),
         done: Mutex::new(false),
@@ -305,14 +327,14 @@ fn trace(
     });
     {
         let mut slot = pool.slot.lock().unwrap();
-        slot.0 += 1;
-        slot.1 = Some(job.clone());
+        slot.generation += 1;
+        slot.job = Some(job.clone());
         pool.wake.notify_all();
     }
     // Threads that wake after the last pixel was taken find nothing to do;
     // the tile is complete once every pixel is written.
     job.work();
     job.wait_written();
-    pool.slot.lock().unwrap().1 = None;
-    Ok(Frame::new(kind::TRACE_DONE, f.ticket, &[started.elapsed().as_nanos() as u64]))
+    pool.slot.lock().unwrap().job = None;
+    Ok(Reply::TraceDone { ticket, busy_nanos: started.elapsed().as_nanos() as u64 })
 }

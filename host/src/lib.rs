@@ -1,9 +1,9 @@
 //! Phitrace host: scene import and built-in scenes, KernelGlobals building,
-//! host devices and the film, image output.
+//! the devices and their scheduler, the offload client, image output, and
+//! the session that wires them into one render.
 
 pub mod build;
 pub mod builtin;
-pub mod device;
 pub mod export;
 pub mod import;
 pub mod offload;
@@ -12,4 +12,6 @@ pub mod paper;
 pub mod render;
 pub mod scene;
 pub mod scene_file;
+pub mod session;
 pub mod sobol_table;
+pub mod summary;

@@ -28,14 +28,14 @@
 
 use crate::build::{build, BuildError, KernelSettings};
 use crate::builtin;
-use crate::device::{Device, DeviceSpec};
 use crate::offload::{Coprocessor, CoprocessorConfig};
 use crate::render::{plan_controllers, render, CoprocessorOptions, Pin, Progress, RenderError, RenderOptions, Tile};
+use crate::render::{Device, DeviceSpec};
 use glam::{Vec2, Vec3A};
-use phitrace_coprocessor::channel::Channel;
+use phitrace_protocol::Channel;
+use phitrace_protocol::Frame;
 use phitrace_shared::kernel::camera::camera_ray;
 use phitrace_shared::kernel::{count_hits, Isa};
-use phitrace_shared::protocol::Frame;
 use phitrace_shared::sampling::XorShift64;
 use phitrace_shared::{decode, encode, ArenaBuf, KernelGlobals};
 use std::fmt::Write as _;
@@ -1035,7 +1035,7 @@ fn micro_rows(
     let echo = std::thread::spawn(move || {
         let ch = Channel::from_fd(theirs);
         while let Ok(Some(m)) = ch.recv() {
-            if ch.send(&m.frame, &[], &[]).is_err() {
+            if ch.send_frame(&m.frame, &[], &[]).is_err() {
                 break;
             }
         }
@@ -1044,7 +1044,7 @@ fn micro_rows(
     let mut bare_us = Vec::with_capacity(trips);
     for _ in 0..trips {
         let t = Instant::now();
-        ours.send(&frame, &[], &[]).map_err(|e| err("ping-pong")(&e))?;
+        ours.send_frame(&frame, &[], &[]).map_err(|e| err("ping-pong")(&e))?;
         ours.recv().map_err(|e| err("ping-pong")(&e))?;
         bare_us.push(t.elapsed().as_secs_f64() * 1e6);
     }

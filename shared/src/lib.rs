@@ -2,7 +2,8 @@
 //!
 //! KernelGlobals layout and the flat arena ([`layout`], [`arena`]), the Sobol
 //! quasi-Monte Carlo sampler ([`sobol`]), BSDFs and sampling helpers
-//! ([`bsdf`], [`sampling`]), and the path-tracing kernel ([`kernel`]).
+//! ([`bsdf`], [`sampling`]), the path-tracing kernel ([`kernel`]), the film's
+//! fixed-point pixels ([`film`]) and the rectangles devices render ([`tile`]).
 //! No threads, no processes, no files, no clocks: only data and math.
 
 pub mod arena;
@@ -16,4 +17,4 @@ pub use layout::{KernelData, KernelGlobals, SectionId};
 pub mod film;
 pub mod fused;
 pub mod kernel;
-pub mod protocol;
+pub mod tile;

@@ -1,11 +1,10 @@
 //! Shared helpers of the integration tests.
 #![allow(dead_code)]
 
-use phitrace::build::{build, KernelSettings};
-use phitrace::device::DeviceSpec;
-use phitrace::render::{render, CoprocessorOptions, Film, Progress, RenderOptions};
+use phitrace::build::KernelSettings;
+use phitrace::render::{CoprocessorOptions, DeviceSpec, Film, Pin, RenderOptions};
 use phitrace::scene::Scene;
-use phitrace_shared::arena::{decode, encode};
+use phitrace::session::Session;
 
 pub fn settings(width: u32, height: u32, max_bounces: u32) -> KernelSettings {
     KernelSettings { width, height, max_bounces, ..Default::default() }
@@ -15,18 +14,15 @@ pub fn options(device: &str, samples: u32, tile: u32) -> RenderOptions {
     RenderOptions {
         tile: (tile, tile),
         subtile: (8, 8),
-        pin: phitrace::render::Pin::Off,
+        pin: Pin::Off,
         coprocessor: CoprocessorOptions { program: Some(env!("CARGO_BIN_EXE_phitrace").into()), ..Default::default() },
         ..RenderOptions::new(device.parse::<DeviceSpec>().unwrap(), samples)
     }
 }
 
-/// Build, encode, decode and render, as the CLI does.
+/// Build, encode, validate and render, as the CLI does.
 pub fn render_scene(scene: &Scene, settings: &KernelSettings, opts: &RenderOptions) -> Film {
-    let (kd, _) = build(scene, settings).expect("scene builds");
-    let arena = encode(&kd.view());
-    decode(arena.as_bytes()).expect("arena decodes");
-    render(arena.as_bytes(), opts, &Progress::default()).expect("render succeeds").0
+    Session::new(scene, settings).expect("scene builds").film(opts).expect("render succeeds")
 }
 
 /// Mean and standard error of the mean of one channel over all pixels.

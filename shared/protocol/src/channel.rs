@@ -1,11 +1,14 @@
 //! One end of the host-coprocessor control channel: a `SOCK_SEQPACKET`
-//! Unix socket carrying [`Frame`]s, payloads and file descriptors.
+//! Unix socket carrying one message per datagram, with file descriptors
+//! (`SCM_RIGHTS`) where a message hands over segments.
 //!
-//! Datagrams keep message boundaries; a peer that exits (or crashes) closes
-//! its end, which the other side reads as end-of-file. Sends use
+//! Datagrams keep message boundaries; a peer that exits (or crashes)
+//! closes its end, which the other side reads as end-of-file. Sends use
 //! `MSG_NOSIGNAL`, so writing to a dead peer is an error, not a SIGPIPE.
+//! Received descriptors are close-on-exec.
 
-use phitrace_shared::protocol::{Frame, FRAME_LEN, MAX_PAYLOAD};
+use crate::frame::{Frame, FRAME_LEN, MAX_PAYLOAD};
+use crate::message::{Command, DecodeError, Reply};
 use rustix::net::{
     recvmsg, sendmsg, socketpair, AddressFamily, RecvAncillaryBuffer, RecvAncillaryMessage, RecvFlags,
     SendAncillaryBuffer, SendAncillaryMessage, SendFlags, SocketFlags, SocketType,
@@ -18,15 +21,25 @@ use std::time::Duration;
 /// Most descriptors one message may carry.
 pub const MAX_FDS: usize = 4;
 
-/// A received message.
+/// A received datagram: its frame, payload and descriptors, decoded on
+/// demand as the message the receiver expects.
 #[derive(Debug)]
-pub struct Message {
+pub struct Received {
     pub frame: Frame,
     pub payload: Vec<u8>,
     pub fds: Vec<OwnedFd>,
 }
 
-impl Message {
+impl Received {
+    pub fn command(&self) -> Result<Command, DecodeError> {
+        Command::decode(&self.frame, &self.payload)
+    }
+
+    pub fn reply(&self) -> Result<Reply, DecodeError> {
+        Reply::decode(&self.frame, &self.payload)
+    }
+
+    /// The payload as text (an `ERROR`'s message).
     pub fn text(&self) -> String {
         String::from_utf8_lossy(&self.payload).into_owned()
     }
@@ -56,7 +69,18 @@ impl Channel {
         Ok(())
     }
 
-    pub fn send(&self, frame: &Frame, payload: &[u8], fds: &[BorrowedFd<'_>]) -> io::Result<()> {
+    pub fn send_command(&self, command: &Command, fds: &[BorrowedFd<'_>]) -> io::Result<()> {
+        self.send_frame(&command.encode(), &[], fds)
+    }
+
+    pub fn send_reply(&self, reply: &Reply) -> io::Result<()> {
+        let (frame, payload) = reply.encode();
+        self.send_frame(&frame, payload, &[])
+    }
+
+    /// Send a frame as it is: the typed senders above use it; tests send
+    /// malformed frames with it.
+    pub fn send_frame(&self, frame: &Frame, payload: &[u8], fds: &[BorrowedFd<'_>]) -> io::Result<()> {
         let payload = &payload[..payload.len().min(MAX_PAYLOAD)];
         let mut frame = *frame;
         frame.len = payload.len() as u32;
@@ -74,13 +98,8 @@ impl Channel {
         Ok(())
     }
 
-    /// Send a frame with an error text.
-    pub fn send_text(&self, frame: &Frame, text: &str) -> io::Result<()> {
-        self.send(frame, text.as_bytes(), &[])
-    }
-
     /// The next message, or `None` when the peer has closed its end.
-    pub fn recv(&self) -> io::Result<Option<Message>> {
+    pub fn recv(&self) -> io::Result<Option<Received>> {
         let mut buf = vec![0u8; FRAME_LEN + MAX_PAYLOAD + 1];
         let mut space = [MaybeUninit::uninit(); rustix::cmsg_space!(ScmRights(MAX_FDS))];
         let mut control = RecvAncillaryBuffer::new(&mut space);
@@ -102,10 +121,31 @@ impl Channel {
             return Ok(None);
         }
         let (frame, payload) = Frame::parse(&buf[..got.bytes]).map_err(io::Error::other)?;
-        Ok(Some(Message { frame, payload: payload.to_vec(), fds }))
+        Ok(Some(Received { frame, payload: payload.to_vec(), fds }))
     }
 
     pub fn as_fd(&self) -> BorrowedFd<'_> {
         self.fd.as_fd()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use phitrace_shared::tile::Tile;
+
+    #[test]
+    fn typed_messages_cross_the_socket() {
+        let (ours, theirs) = Channel::pair().unwrap();
+        let theirs = Channel::from_fd(theirs);
+        let trace = Command::Trace { ticket: 3, tile: Tile { x: 0, y: 1, w: 2, h: 3 }, start: 0, end: 4 };
+        ours.send_command(&trace, &[]).unwrap();
+        assert_eq!(theirs.recv().unwrap().unwrap().command(), Ok(trace));
+        let error = Reply::Error { ticket: 3, refused: crate::kind::TRACE, message: "no".into() };
+        theirs.send_reply(&error).unwrap();
+        let got = ours.recv().unwrap().unwrap();
+        assert_eq!((got.reply(), got.text()), (Ok(error), "no".to_string()));
+        drop(theirs);
+        assert!(ours.recv().unwrap().is_none(), "a closed peer reads as end-of-file");
     }
 }

@@ -9,22 +9,25 @@
 //! | `wait` | [`Coprocessor::wait`] |
 //! | `mic_free_kg`: `free_if(1)` | [`Coprocessor::free_kg`] |
 //!
-//! Segments are anonymous memfds handed to the child over the control socket
-//! (`SCM_RIGHTS`): nothing is named in `/dev/shm`, nothing outlives the two
-//! processes. The protocol is described in `docs/offload-protocol.md`.
+//! Segments are anonymous memfds ([`segment`]) handed to the child over the
+//! control socket (`SCM_RIGHTS`): nothing is named in `/dev/shm`, nothing
+//! outlives the two processes. The messages are the typed ones of
+//! `phitrace-protocol`; `docs/offload-protocol.md` describes the protocol.
+//! Tested against the real process in `tests/offload.rs` and `tests/faults.rs`.
 
-use crate::render::Tile;
-use memmap2::{MmapMut, MmapOptions, MmapRaw};
-use phitrace_coprocessor::channel::{Channel, Message};
+mod segment;
+
+use memmap2::{MmapMut, MmapRaw};
+use phitrace_protocol::{Channel, Command, Frame, Received, Reply};
 use phitrace_shared::arena::{seal, section_table};
 use phitrace_shared::film::PixelAccum;
-use phitrace_shared::protocol::{kind, Frame, TraceCommand};
+use phitrace_shared::tile::Tile;
 use phitrace_shared::SectionId;
 use std::collections::HashMap;
 use std::fs::File;
 use std::os::fd::AsFd;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -113,14 +116,6 @@ pub struct Coprocessor {
     dead: Option<String>,
 }
 
-fn memfd(name: &str, len: u64, who: &str) -> Result<File, OffloadError> {
-    let mem = |source| OffloadError::Memory { name: who.into(), source };
-    let fd = rustix::fs::memfd_create(name, rustix::fs::MemfdFlags::CLOEXEC).map_err(|e| mem(e.into()))?;
-    let file = File::from(fd);
-    file.set_len(len).map_err(mem)?;
-    Ok(file)
-}
-
 impl Coprocessor {
     /// Start the coprocessor process and wait until it is ready.
     pub fn spawn(config: &CoprocessorConfig) -> Result<Coprocessor, OffloadError> {
@@ -128,7 +123,7 @@ impl Coprocessor {
         let (channel, theirs) =
             Channel::pair().map_err(|source| OffloadError::Memory { name: name.clone(), source })?;
         let cores: Vec<String> = config.cores.iter().map(|c| c.to_string()).collect();
-        let mut cmd = Command::new(&config.program);
+        let mut cmd = std::process::Command::new(&config.program);
         cmd.arg("coprocessor").arg("--threads").arg(config.threads.max(1).to_string());
         if !cores.is_empty() {
             cmd.arg("--cores").arg(cores.join(","));
@@ -156,11 +151,10 @@ impl Coprocessor {
             threads: config.threads,
             dead: None,
         };
-        let hello = cop.recv_reply(Duration::from_secs(20), "starting")?;
-        if hello.frame.kind != kind::HELLO {
-            return Err(cop.protocol(format!("expected HELLO, got message kind {}", hello.frame.kind)));
+        match cop.recv_reply(Duration::from_secs(20), "starting")? {
+            Reply::Hello { threads, .. } => cop.threads = threads as usize,
+            other => return Err(cop.protocol(format!("expected HELLO, got {other:?}"))),
         }
-        cop.threads = hello.frame.args[0] as usize;
         Ok(cop)
     }
 
@@ -240,8 +234,15 @@ impl Coprocessor {
         }
     }
 
-    /// The next message, noticing within `poll` of it that the child died.
-    fn recv_reply(&mut self, limit: Duration, during: &str) -> Result<Message, OffloadError> {
+    /// The next reply, noticing within the channel's read timeout that the
+    /// child died.
+    fn recv_reply(&mut self, limit: Duration, during: &str) -> Result<Reply, OffloadError> {
+        let received = self.recv_message(limit, during)?;
+        received.reply().map_err(|e| self.protocol(format!("while {during}: {e}")))
+    }
+
+    /// The next message as received.
+    fn recv_message(&mut self, limit: Duration, during: &str) -> Result<Received, OffloadError> {
         let deadline = Instant::now() + limit;
         loop {
             match self.channel.recv() {
@@ -266,8 +267,22 @@ impl Coprocessor {
         }
     }
 
-    fn send(&mut self, frame: &Frame, fds: &[std::os::fd::BorrowedFd<'_>], during: &str) -> Result<(), OffloadError> {
-        match self.channel.send(frame, &[], fds) {
+    fn send(
+        &mut self,
+        command: &Command,
+        fds: &[std::os::fd::BorrowedFd<'_>],
+        during: &str,
+    ) -> Result<(), OffloadError> {
+        self.send_frame(&command.encode(), fds, during)
+    }
+
+    fn send_frame(
+        &mut self,
+        frame: &Frame,
+        fds: &[std::os::fd::BorrowedFd<'_>],
+        during: &str,
+    ) -> Result<(), OffloadError> {
+        match self.channel.send_frame(frame, &[], fds) {
             Ok(()) => Ok(()),
             Err(e)
                 if e.kind() == std::io::ErrorKind::BrokenPipe
@@ -280,29 +295,32 @@ impl Coprocessor {
     }
 
     /// Wait for the reply to a synchronous command, collecting tile
-    /// completions that arrive first.
-    fn reply_to(&mut self, expected: u32, what: &str) -> Result<Frame, OffloadError> {
+    /// completions that arrive first; an `ERROR` not about a tile is the
+    /// command's refusal.
+    fn reply_to(&mut self, what: &str) -> Result<Reply, OffloadError> {
         loop {
-            let m = self.recv_reply(Duration::from_secs(600), what)?;
-            match m.frame.kind {
-                k if k == expected => return Ok(m.frame),
-                kind::TRACE_DONE | kind::ERROR if m.frame.ticket != 0 => self.complete(m),
-                kind::ERROR => {
-                    return Err(OffloadError::Refused { name: self.name.clone(), what: what.into(), message: m.text() })
+            match self.recv_reply(Duration::from_secs(600), what)? {
+                Reply::TraceDone { ticket, busy_nanos } => self.complete(ticket, Ok(busy_nanos)),
+                Reply::Error { ticket, message, .. } if ticket != 0 => self.complete(ticket, Err(message)),
+                Reply::Error { message, .. } => {
+                    return Err(OffloadError::Refused { name: self.name.clone(), what: what.into(), message })
                 }
-                k => return Err(self.protocol(format!("unexpected message kind {k} while {what}"))),
+                reply => return Ok(reply),
             }
         }
     }
 
-    fn complete(&mut self, m: Message) {
-        let t = m.frame.ticket;
-        if m.frame.kind == kind::TRACE_DONE {
-            self.counters.busy_seconds += m.frame.args[0] as f64 * 1e-9;
-            self.finished.insert(t, Ok(()));
-        } else {
-            self.finished.insert(t, Err(m.text()));
+    /// Note how tile `ticket` ended: its busy nanoseconds, or why it failed.
+    fn complete(&mut self, ticket: u64, outcome: Result<u64, String>) {
+        if let Ok(nanos) = outcome {
+            self.counters.busy_seconds += nanos as f64 * 1e-9;
         }
+        self.finished.insert(ticket, outcome.map(|_| ()));
+    }
+
+    /// The reply `what` expects, or a protocol error naming what came instead.
+    fn expect<T>(&self, reply: Reply, what: &str, pick: impl FnOnce(&Reply) -> Option<T>) -> Result<T, OffloadError> {
+        pick(&reply).ok_or_else(|| self.protocol(format!("unexpected reply {reply:?} to {what}")))
     }
 
     /// Copy `arena` into a fresh shared segment and make it resident: the
@@ -316,8 +334,9 @@ impl Coprocessor {
         // faulted in, so the copy runs at memory speed).
         let previous = self.resident.take();
         if previous.is_some() {
-            self.send(&Frame::new(kind::FREE, 0, &[]), &[], "freeing the previous arena")?;
-            self.reply_to(kind::FREE_OK, "freeing the previous arena")?;
+            self.send(&Command::Free, &[], "freeing the previous arena")?;
+            let reply = self.reply_to("freeing the previous arena")?;
+            self.expect(reply, "FREE", |r| matches!(r, Reply::FreeOk).then_some(()))?;
         }
         let infos =
             section_table(arena).map_err(|e| self.protocol(format!("the arena to allocate is malformed: {e}")))?;
@@ -337,15 +356,8 @@ impl Coprocessor {
                 (p._arena_file, p.arena, p._film_file, p.film)
             }
             _ => {
-                let arena_file = memfd("phitrace-arena", arena.len() as u64, &self.name)?;
-                let film_file = memfd("phitrace-film", film_bytes, &self.name)?;
-                // SAFETY: the memfd was created just now and is shared only
-                // with the coprocessor, which maps it after ALLOC and reads it
-                // only while the host does not write (writes happen here,
-                // before ALLOC, and in `update`, which requires that no tile
-                // is in flight).
-                let map = unsafe { MmapOptions::new().populate().map_mut(&arena_file) }.map_err(mem)?;
-                let film = MmapOptions::new().map_raw(&film_file).map_err(mem)?;
+                let (arena_file, map) = segment::arena(arena.len() as u64).map_err(mem)?;
+                let (film_file, film) = segment::film(film_bytes).map_err(mem)?;
                 (arena_file, map, film_file, film)
             }
         };
@@ -353,18 +365,24 @@ impl Coprocessor {
         map.copy_from_slice(arena);
         let seconds = started.elapsed().as_secs_f64();
         let crc = phitrace_shared::arena::stored_checksum(arena).unwrap_or(0);
-        let frame = Frame::new(
-            kind::ALLOC,
-            0,
-            &[arena.len() as u64, crc as u64, film_bytes, cam.width as u64, cam.height as u64],
-        );
-        self.send(&frame, &[arena_file.as_fd(), film_file.as_fd()], "allocating the arena")?;
-        let reply = self.reply_to(kind::ALLOC_OK, "the arena")?;
+        let alloc = Command::Alloc {
+            arena_len: arena.len() as u64,
+            checksum: crc,
+            film_len: film_bytes,
+            width: cam.width,
+            height: cam.height,
+        };
+        self.send(&alloc, &[arena_file.as_fd(), film_file.as_fd()], "allocating the arena")?;
+        let reply = self.reply_to("the arena")?;
+        let checksum = self.expect(reply, "ALLOC", |r| match *r {
+            Reply::AllocOk { checksum } => Some(checksum),
+            _ => None,
+        })?;
         self.counters.alloc_bytes += arena.len() as u64;
         self.counters.transfer_seconds += seconds;
         self.resident =
             Some(Resident { arena: map, _arena_file: arena_file, film, _film_file: film_file, width: cam.width });
-        Ok(reply.args[0] as u32)
+        Ok(checksum)
     }
 
     /// Replace the bytes of one section of the resident arena (same length),
@@ -399,9 +417,16 @@ impl Coprocessor {
         let crc = phitrace_shared::arena::stored_checksum(&res.arena).unwrap_or(0);
         self.counters.transfer_seconds += started.elapsed().as_secs_f64();
         self.counters.update_bytes += bytes.len() as u64;
-        self.send(&Frame::new(kind::UPDATE, 0, &[section as u64, crc as u64]), &[], "updating")?;
-        match self.reply_to(kind::UPDATE_OK, &format!("the update of section {section}")) {
-            Ok(f) => Ok(f.args[0] as u32),
+        self.send(&Command::Update { section, checksum: crc }, &[], "updating")?;
+        let what = format!("the update of section {section}");
+        let checksum = self.reply_to(&what).and_then(|reply| {
+            self.expect(reply, &what, |r| match *r {
+                Reply::UpdateOk { checksum } => Some(checksum),
+                _ => None,
+            })
+        });
+        match checksum {
+            Ok(c) => Ok(c),
             Err(e) => {
                 // The coprocessor dropped the arena it could not validate.
                 self.resident = None;
@@ -421,8 +446,7 @@ impl Coprocessor {
         }
         let t = self.next_ticket;
         self.next_ticket += 1;
-        let cmd = TraceCommand { x: tile.x, y: tile.y, w: tile.w, h: tile.h, start, end };
-        self.send(&Frame::new(kind::TRACE, t, &cmd.args()), &[], &format!("submitting tile {t}"))?;
+        self.send(&Command::Trace { ticket: t, tile, start, end }, &[], &format!("submitting tile {t}"))?;
         self.in_flight.insert(t, tile);
         self.counters.tiles_no_copy += 1;
         Ok(Ticket(t))
@@ -437,19 +461,18 @@ impl Coprocessor {
         while !self.finished.contains_key(&ticket.0) {
             self.check_alive()?;
             let during = format!(" tile {} ({}x{} at {}, {})", ticket.0, tile.w, tile.h, tile.x, tile.y);
-            let m = match self.recv_reply(Duration::from_secs(24 * 3600), &format!("rendering{during}")) {
-                Ok(m) => m,
+            let reply = match self.recv_reply(Duration::from_secs(24 * 3600), &format!("rendering{during}")) {
+                Ok(r) => r,
                 Err(e) => {
                     self.in_flight.clear();
                     return Err(e);
                 }
             };
-            match m.frame.kind {
-                kind::TRACE_DONE | kind::ERROR if m.frame.ticket != 0 => self.complete(m),
-                k => {
-                    return Err(
-                        self.protocol(format!("unexpected message kind {k} while waiting for tile {}", ticket.0))
-                    )
+            match reply {
+                Reply::TraceDone { ticket, busy_nanos } => self.complete(ticket, Ok(busy_nanos)),
+                Reply::Error { ticket, message, .. } if ticket != 0 => self.complete(ticket, Err(message)),
+                other => {
+                    return Err(self.protocol(format!("unexpected reply {other:?} while waiting for tile {}", ticket.0)))
                 }
             }
         }
@@ -478,8 +501,9 @@ impl Coprocessor {
         if self.resident.is_none() {
             return Err(OffloadError::NotAllocated { name: self.name.clone() });
         }
-        self.send(&Frame::new(kind::FREE, 0, &[]), &[], "freeing")?;
-        self.reply_to(kind::FREE_OK, "freeing")?;
+        self.send(&Command::Free, &[], "freeing")?;
+        let reply = self.reply_to("freeing")?;
+        self.expect(reply, "FREE", |r| matches!(r, Reply::FreeOk).then_some(()))?;
         self.resident = None;
         Ok(())
     }
@@ -487,16 +511,17 @@ impl Coprocessor {
     /// One empty round trip (for latency measurements).
     pub fn ping(&mut self) -> Result<(), OffloadError> {
         self.check_alive()?;
-        self.send(&Frame::new(kind::PING, 0, &[]), &[], "pinging")?;
-        self.reply_to(kind::PONG, "pinging").map(|_| ())
+        self.send(&Command::Ping, &[], "pinging")?;
+        let reply = self.reply_to("pinging")?;
+        self.expect(reply, "PING", |r| matches!(r, Reply::Pong).then_some(()))
     }
 
-    /// Send an arbitrary frame and return the reply: for tests of how the
-    /// coprocessor treats malformed commands.
+    /// Send an arbitrary frame and return the reply as received: for tests
+    /// of how the coprocessor treats malformed commands.
     #[doc(hidden)]
-    pub fn raw_command(&mut self, frame: &Frame) -> Result<Message, OffloadError> {
-        self.send(frame, &[], "sending a raw command")?;
-        self.recv_reply(Duration::from_secs(60), "waiting for a raw reply")
+    pub fn raw_command(&mut self, frame: &Frame) -> Result<Received, OffloadError> {
+        self.send_frame(frame, &[], "sending a raw command")?;
+        self.recv_message(Duration::from_secs(60), "waiting for a raw reply")
     }
 }
 
@@ -506,7 +531,7 @@ impl Drop for Coprocessor {
     fn drop(&mut self) {
         let Some(mut child) = self.child.take() else { return };
         self.resident = None;
-        let _ = self.channel.send(&Frame::new(kind::SHUTDOWN, 0, &[]), &[], &[]);
+        let _ = self.channel.send_command(&Command::Shutdown, &[]);
         let deadline = Instant::now() + Duration::from_secs(2);
         loop {
             match child.try_wait() {

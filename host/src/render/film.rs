@@ -1,0 +1,63 @@
+//! The film: the frame's fixed-point pixel sums, and which controller
+//! rendered each pixel (for tile maps). Units merge in any order to the
+//! same bits (`phitrace_shared::film`). Tested by every bit-identity test
+//! of devices and splits (`tests/devices.rs`, `tests/hybrid.rs`).
+
+use super::schedule::Unit;
+use phitrace_shared::film::PixelAccum;
+use phitrace_shared::tile::Tile;
+
+/// The image being rendered: a fixed-point sum per pixel.
+#[derive(Clone, Debug)]
+pub struct Film {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<PixelAccum>,
+}
+
+impl Film {
+    pub fn new(width: u32, height: u32) -> Film {
+        Film { width, height, pixels: vec![PixelAccum::default(); width as usize * height as usize] }
+    }
+
+    /// Add a rendered tile (its pixels in scanline order).
+    pub fn merge_tile(&mut self, tile: &Tile, pixels: &[PixelAccum]) {
+        for (row, src) in pixels.chunks_exact(tile.w as usize).enumerate() {
+            let start = (tile.y as usize + row) * self.width as usize + tile.x as usize;
+            for (dst, s) in self.pixels[start..start + tile.w as usize].iter_mut().zip(src) {
+                dst.merge(s);
+            }
+        }
+    }
+
+    /// Mean radiance per pixel, linear RGBA f32, rows from the top.
+    pub fn to_rgba(&self) -> Vec<[f32; 4]> {
+        self.pixels.iter().map(PixelAccum::mean).collect()
+    }
+}
+
+/// The film and, per pixel, which controller gave it the most samples in one unit.
+pub(crate) struct Output {
+    pub(crate) film: Film,
+    pub(crate) owner: Vec<(u16, u32)>,
+}
+
+impl Output {
+    pub(crate) fn new(width: u32, height: u32) -> Output {
+        Output { film: Film::new(width, height), owner: vec![(u16::MAX, 0); width as usize * height as usize] }
+    }
+
+    pub(crate) fn merge(&mut self, device: usize, unit: &Unit, px: &[PixelAccum]) {
+        self.film.merge_tile(&unit.tile, px);
+        let n = unit.end - unit.start;
+        let w = self.film.width as usize;
+        for y in unit.tile.y..unit.tile.y + unit.tile.h {
+            let row = y as usize * w;
+            for o in &mut self.owner[row + unit.tile.x as usize..row + (unit.tile.x + unit.tile.w) as usize] {
+                if n > o.1 || (n == o.1 && (device as u16) < o.0) {
+                    *o = (device as u16, n);
+                }
+            }
+        }
+    }
+}

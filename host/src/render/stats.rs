@@ -1,0 +1,65 @@
+//! What a render reports: per controller (units, pixels, samples, busy
+//! seconds, what its offload runtime copied, why it stopped) and for the
+//! frame, and the live progress counters a display reads.
+
+use crate::offload::Counters;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// What one controller did.
+#[derive(Clone, Debug, Default)]
+pub struct DeviceStats {
+    pub name: String,
+    pub threads: u32,
+    /// Logical CPUs the device's threads were pinned to (empty: not pinned).
+    pub cores: Vec<usize>,
+    /// Work units (tiles or pieces of tiles) completed.
+    pub tiles: u64,
+    pub pixels: u64,
+    pub samples: u64,
+    pub busy_seconds: f64,
+    /// What a coprocessor's runtime copied and ran.
+    pub offload: Option<Counters>,
+    /// Why the device stopped early, if it did.
+    pub failed: Option<String>,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct RenderStats {
+    pub seconds: f64,
+    pub samples: u64,
+    pub devices: Vec<DeviceStats>,
+    pub pinned: bool,
+    /// Work units of the frame, and how many were rendered more than once
+    /// (never, unless something is wrong).
+    pub units: usize,
+    pub units_repeated: usize,
+    /// Things the user should know (a coprocessor died and its work moved).
+    pub warnings: Vec<String>,
+}
+
+impl RenderStats {
+    pub fn msamples_per_second(&self) -> f64 {
+        self.samples as f64 / self.seconds.max(1e-9) / 1e6
+    }
+}
+
+/// Progress shared with a reporter: camera samples finished so far, in all
+/// and per controller (in [`plan_controllers`] order).
+#[derive(Debug, Default)]
+pub struct Progress {
+    pub samples_done: AtomicU64,
+    pub per_device: Vec<AtomicU64>,
+}
+
+impl Progress {
+    pub fn for_controllers(n: usize) -> Progress {
+        Progress { samples_done: AtomicU64::new(0), per_device: (0..n).map(|_| AtomicU64::new(0)).collect() }
+    }
+
+    pub(crate) fn add(&self, device: usize, samples: u64) {
+        self.samples_done.fetch_add(samples, Ordering::Relaxed);
+        if let Some(d) = self.per_device.get(device) {
+            d.fetch_add(samples, Ordering::Relaxed);
+        }
+    }
+}
