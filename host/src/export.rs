@@ -25,6 +25,7 @@ use crate::output::write_image;
 use crate::scene::{unit_normal, Environment, LightKind, MaterialKind, Mesh, Scene, TextureData};
 use glam::{Mat3, Quat, Vec2, Vec3};
 use phitrace_shared::kernel::camera::camera_frame;
+use serde_json::{json, Map, Value};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
@@ -117,7 +118,8 @@ pub fn export(scene: &Scene, glb: &Path, opts: &ExportOptions) -> Result<ExportR
 }
 
 /// An f32 written so that parsing it as f64 and rounding to f32 gives the
-/// same bits back (the f64 shortest form of the f32's exact value).
+/// same bits back (the f64 shortest form of the f32's exact value); 0 for
+/// a value that is not finite.
 fn num(x: f32) -> String {
     let s = format!("{:?}", x as f64);
     if x.is_finite() {
@@ -131,27 +133,18 @@ fn vec3(v: Vec3) -> String {
     format!("[{}, {}, {}]", num(v.x), num(v.y), num(v.z))
 }
 
-/// A JSON string literal.
-fn json_str(s: &str) -> String {
-    let mut out = String::with_capacity(s.len() + 2);
-    out.push('"');
-    for c in s.chars() {
-        match c {
-            '"' => out.push_str("\\\""),
-            '\\' => out.push_str("\\\\"),
-            c if (c as u32) < 0x20 => {
-                let _ = write!(out, "\\u{:04x}", c as u32);
-            }
-            c => out.push(c),
-        }
-    }
-    out.push('"');
-    out
+/// [`num`] as a JSON number: the f32's exact value as an f64.
+fn jnum(x: f32) -> Value {
+    Value::from(if x.is_finite() { x as f64 } else { 0.0 })
 }
 
-/// A TOML basic string: JSON's escapes are valid TOML.
+fn jvec3(v: Vec3) -> Value {
+    json!([jnum(v.x), jnum(v.y), jnum(v.z)])
+}
+
+/// A TOML string literal.
 fn toml_str(s: &str) -> String {
-    json_str(s)
+    toml::Value::String(s.into()).to_string()
 }
 
 fn scene_file_text(scene: &Scene, glb: &str, env: Option<&str>, opts: &ExportOptions) -> String {
@@ -195,8 +188,8 @@ fn scene_file_text(scene: &Scene, glb: &str, env: Option<&str>, opts: &ExportOpt
 #[derive(Default)]
 struct Bin {
     data: Vec<u8>,
-    views: Vec<String>,
-    accessors: Vec<String>,
+    views: Vec<Value>,
+    accessors: Vec<Value>,
 }
 
 impl Bin {
@@ -205,10 +198,12 @@ impl Bin {
         while self.data.len() % 4 != 0 {
             self.data.push(0);
         }
-        let offset = self.data.len();
+        let mut view = json!({"buffer": 0, "byteOffset": self.data.len(), "byteLength": bytes.len()});
+        if let Some(t) = target {
+            view["target"] = t.into();
+        }
         self.data.extend_from_slice(bytes);
-        let target = target.map(|t| format!(",\"target\":{t}")).unwrap_or_default();
-        self.views.push(format!("{{\"buffer\":0,\"byteOffset\":{offset},\"byteLength\":{}{target}}}", bytes.len()));
+        self.views.push(view);
         self.views.len() - 1
     }
 
@@ -218,7 +213,8 @@ impl Bin {
             2 => "VEC2",
             _ => "VEC3",
         };
-        let mut extra = String::new();
+        let mut accessor =
+            json!({"bufferView": view, "componentType": 5126, "count": values.len() / dims, "type": ty});
         if minmax {
             let mut lo = vec![f32::INFINITY; dims];
             let mut hi = vec![f32::NEG_INFINITY; dims];
@@ -228,22 +224,16 @@ impl Bin {
                     hi[i] = hi[i].max(v[i]);
                 }
             }
-            let list = |v: &[f32]| v.iter().map(|&x| num(x)).collect::<Vec<_>>().join(",");
-            extra = format!(",\"min\":[{}],\"max\":[{}]", list(&lo), list(&hi));
+            accessor["min"] = lo.iter().map(|&x| jnum(x)).collect();
+            accessor["max"] = hi.iter().map(|&x| jnum(x)).collect();
         }
-        self.accessors.push(format!(
-            "{{\"bufferView\":{view},\"componentType\":5126,\"count\":{},\"type\":\"{ty}\"{extra}}}",
-            values.len() / dims
-        ));
+        self.accessors.push(accessor);
         self.accessors.len() - 1
     }
 
     fn indices(&mut self, values: &[u32]) -> usize {
         let view = self.view(bytemuck::cast_slice(values), Some(34963));
-        self.accessors.push(format!(
-            "{{\"bufferView\":{view},\"componentType\":5125,\"count\":{},\"type\":\"SCALAR\"}}",
-            values.len()
-        ));
+        self.accessors.push(json!({"bufferView": view, "componentType": 5125, "count": values.len(), "type": "SCALAR"}));
         self.accessors.len() - 1
     }
 }
@@ -334,56 +324,52 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         }
         let png = png_bytes(tex.width, tex.height, texels)?;
         let view = bin.view(&png, None);
-        images.push(format!("{{\"name\":{},\"mimeType\":\"image/png\",\"bufferView\":{view}}}", json_str(&tex.name)));
-        textures.push(format!("{{\"source\":{},\"sampler\":0}}", images.len() - 1));
+        images.push(json!({"name": tex.name, "mimeType": "image/png", "bufferView": view}));
+        textures.push(json!({"source": images.len() - 1, "sampler": 0}));
         texture_of[t as usize] = Some(textures.len() - 1);
         Ok(Some(textures.len() - 1))
     };
 
     let mut materials = Vec::new();
     for m in &scene.materials {
-        let mut pbr = format!(
-            "\"baseColorFactor\":[{},{},{},1.0],\"metallicFactor\":{},\"roughnessFactor\":{}",
-            num(m.base_color.x),
-            num(m.base_color.y),
-            num(m.base_color.z),
-            if m.kind == MaterialKind::Conductor { "1.0" } else { "0.0" },
-            num(m.roughness)
-        );
+        let metallic = if m.kind == MaterialKind::Conductor { 1.0 } else { 0.0 };
+        let mut pbr = json!({
+            "baseColorFactor": [jnum(m.base_color.x), jnum(m.base_color.y), jnum(m.base_color.z), 1.0],
+            "metallicFactor": metallic,
+            "roughnessFactor": jnum(m.roughness),
+        });
         if let Some(i) = texture_ref(m.base_color_texture, "baseColorTexture", &m.name, report)? {
-            let _ = write!(pbr, ",\"baseColorTexture\":{{\"index\":{i}}}");
+            pbr["baseColorTexture"] = json!({"index": i});
         }
-        let mut s = format!("{{\"name\":{},\"pbrMetallicRoughness\":{{{pbr}}}", json_str(&m.name));
-        let mut exts = Vec::new();
+        let mut material = json!({"name": m.name, "pbrMetallicRoughness": pbr});
+        let mut exts = Map::new();
         let peak = m.emission.max_element();
         if peak > 0.0 && m.emission.is_finite() {
             // A power-of-two strength keeps factor * strength exact.
             let strength = if peak > 1.0 { 2f32.powi(peak.log2().ceil() as i32) } else { 1.0 };
             let strength = if m.emission.max_element() / strength > 1.0 { strength * 2.0 } else { strength };
-            let f = m.emission / strength;
-            let _ = write!(s, ",\"emissiveFactor\":{}", vec3(f));
+            material["emissiveFactor"] = jvec3(m.emission / strength);
             if strength > 1.0 {
-                exts.push(format!("\"KHR_materials_emissive_strength\":{{\"emissiveStrength\":{}}}", num(strength)));
+                exts.insert("KHR_materials_emissive_strength".into(), json!({"emissiveStrength": jnum(strength)}));
                 use_ext("KHR_materials_emissive_strength", &mut ext_used);
             }
         }
         if let Some(i) = texture_ref(m.emission_texture, "emissiveTexture", &m.name, report)? {
-            let _ = write!(s, ",\"emissiveTexture\":{{\"index\":{i}}}");
+            material["emissiveTexture"] = json!({"index": i});
         }
         if m.kind == MaterialKind::Dielectric {
-            exts.push("\"KHR_materials_transmission\":{\"transmissionFactor\":1.0}".into());
-            exts.push(format!("\"KHR_materials_ior\":{{\"ior\":{}}}", num(m.ior)));
+            exts.insert("KHR_materials_transmission".into(), json!({"transmissionFactor": 1.0}));
+            exts.insert("KHR_materials_ior".into(), json!({"ior": jnum(m.ior)}));
             use_ext("KHR_materials_transmission", &mut ext_used);
             use_ext("KHR_materials_ior", &mut ext_used);
         }
         if m.emission_two_sided {
-            s.push_str(",\"doubleSided\":true");
+            material["doubleSided"] = true.into();
         }
         if !exts.is_empty() {
-            let _ = write!(s, ",\"extensions\":{{{}}}", exts.join(","));
+            material["extensions"] = exts.into();
         }
-        s.push('}');
-        materials.push(s);
+        materials.push(material);
     }
 
     // Meshes, one node each, in scene order (the importer keeps it, so the
@@ -404,18 +390,14 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         let (p, n, uv, idx) = mesh_streams(mesh);
         let pa = bin.floats(bytemuck::cast_slice(&p), 3, true);
         let na = bin.floats(bytemuck::cast_slice(&n), 3, false);
-        let mut attrs = format!("\"POSITION\":{pa},\"NORMAL\":{na}");
+        let mut attributes = json!({"POSITION": pa, "NORMAL": na});
         if let Some(uv) = &uv {
-            let ta = bin.floats(bytemuck::cast_slice(uv), 2, false);
-            let _ = write!(attrs, ",\"TEXCOORD_0\":{ta}");
+            attributes["TEXCOORD_0"] = bin.floats(bytemuck::cast_slice(uv), 2, false).into();
         }
-        let ia = bin.indices(&idx);
-        meshes.push(format!(
-            "{{\"name\":{},\"primitives\":[{{\"attributes\":{{{attrs}}},\"indices\":{ia},\"material\":{},\"mode\":4}}]}}",
-            json_str(&mesh.name),
-            mesh.material
-        ));
-        nodes.push(format!("{{\"name\":{},\"mesh\":{}}}", json_str(&mesh.name), meshes.len() - 1));
+        let indices = bin.indices(&idx);
+        let primitive = json!({"attributes": attributes, "indices": indices, "material": mesh.material, "mode": 4});
+        meshes.push(json!({"name": mesh.name, "primitives": [primitive]}));
+        nodes.push(json!({"name": mesh.name, "mesh": meshes.len() - 1}));
     }
 
     // The camera: looks down its node's -z with +y up.
@@ -423,17 +405,13 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
     let (forward, right, up) = camera_frame(c.position, c.look_at, c.up);
     let rotation = Quat::from_mat3(&Mat3::from_cols(right, up, -forward)).normalize();
     let aspect = opts.resolution.map_or(1.0, |(w, h)| w as f32 / h as f32);
-    let cameras = [format!(
-        "{{\"name\":\"camera\",\"type\":\"perspective\",\"perspective\":{{\"yfov\":{},\"aspectRatio\":{},\"znear\":0.001}}}}",
-        num(c.vfov_deg.to_radians()),
-        num(aspect)
-    )];
-    let quat = |q: Quat| format!("[{},{},{},{}]", num(q.x), num(q.y), num(q.z), num(q.w));
-    nodes.push(format!(
-        "{{\"name\":\"camera\",\"camera\":0,\"translation\":{},\"rotation\":{}}}",
-        vec3(c.position),
-        quat(rotation)
-    ));
+    let cameras = json!([{
+        "name": "camera",
+        "type": "perspective",
+        "perspective": {"yfov": jnum(c.vfov_deg.to_radians()), "aspectRatio": jnum(aspect), "znear": 0.001},
+    }]);
+    let quat = |q: Quat| json!([jnum(q.x), jnum(q.y), jnum(q.z), jnum(q.w)]);
+    nodes.push(json!({"name": "camera", "camera": 0, "translation": jvec3(c.position), "rotation": quat(rotation)}));
     if c.aperture_radius > 0.0 {
         report
             .notes
@@ -443,33 +421,25 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
     // Punctual lights.
     let mut lights = Vec::new();
     for l in &scene.lights {
-        let (ty, spot) = match l.kind {
-            LightKind::Point => ("point", String::new()),
-            LightKind::Directional => ("directional", String::new()),
-            LightKind::Spot { inner_cone_angle, outer_cone_angle } => (
-                "spot",
-                format!(
-                    ",\"spot\":{{\"innerConeAngle\":{},\"outerConeAngle\":{}}}",
-                    num(inner_cone_angle),
-                    num(outer_cone_angle)
-                ),
-            ),
+        let mut light = json!({"name": l.name, "color": jvec3(l.color), "intensity": jnum(l.intensity)});
+        light["type"] = match l.kind {
+            LightKind::Point => "point".into(),
+            LightKind::Directional => "directional".into(),
+            LightKind::Spot { inner_cone_angle, outer_cone_angle } => {
+                light["spot"] =
+                    json!({"innerConeAngle": jnum(inner_cone_angle), "outerConeAngle": jnum(outer_cone_angle)});
+                "spot".into()
+            }
         };
-        lights.push(format!(
-            "{{\"name\":{},\"type\":\"{ty}\",\"color\":{},\"intensity\":{}{spot}}}",
-            json_str(&l.name),
-            vec3(l.color),
-            num(l.intensity)
-        ));
+        lights.push(light);
         let d = l.direction.normalize_or_zero();
         let rot = if d == Vec3::ZERO { Quat::IDENTITY } else { Quat::from_rotation_arc(-Vec3::Z, d) };
-        nodes.push(format!(
-            "{{\"name\":{},\"translation\":{},\"rotation\":{},\"extensions\":{{\"KHR_lights_punctual\":{{\"light\":{}}}}}}}",
-            json_str(&l.name),
-            vec3(l.position),
-            quat(rot),
-            lights.len() - 1
-        ));
+        nodes.push(json!({
+            "name": l.name,
+            "translation": jvec3(l.position),
+            "rotation": quat(rot),
+            "extensions": {"KHR_lights_punctual": {"light": lights.len() - 1}},
+        }));
     }
     if !lights.is_empty() {
         use_ext("KHR_lights_punctual", &mut ext_used);
@@ -478,34 +448,32 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
     while bin.data.len() % 4 != 0 {
         bin.data.push(0);
     }
-    let mut json = String::new();
-    let _ = write!(json, "{{\"asset\":{{\"version\":\"2.0\",\"generator\":\"phitrace export\"}}");
+    let mut doc = json!({"asset": {"version": "2.0", "generator": "phitrace export"}});
     if !ext_used.is_empty() {
-        let list: Vec<String> = ext_used.iter().map(|e| format!("\"{e}\"")).collect();
-        let _ = write!(json, ",\"extensionsUsed\":[{}]", list.join(","));
+        doc["extensionsUsed"] = ext_used.into();
     }
-    let all: Vec<String> = (0..nodes.len()).map(|i| i.to_string()).collect();
-    let _ =
-        write!(json, ",\"scene\":0,\"scenes\":[{{\"name\":{},\"nodes\":[{}]}}]", json_str(&scene.name), all.join(","));
-    let _ = write!(json, ",\"nodes\":[{}]", nodes.join(","));
-    let _ = write!(json, ",\"meshes\":[{}]", meshes.join(","));
+    doc["scene"] = 0.into();
+    doc["scenes"] = json!([{"name": scene.name, "nodes": (0..nodes.len()).collect::<Vec<_>>()}]);
+    doc["nodes"] = nodes.into();
+    doc["meshes"] = meshes.into();
     if !materials.is_empty() {
-        let _ = write!(json, ",\"materials\":[{}]", materials.join(","));
+        doc["materials"] = materials.into();
     }
     if !textures.is_empty() {
-        let _ = write!(json, ",\"samplers\":[{{\"wrapS\":10497,\"wrapT\":10497}}]");
-        let _ = write!(json, ",\"textures\":[{}],\"images\":[{}]", textures.join(","), images.join(","));
+        doc["samplers"] = json!([{"wrapS": 10497, "wrapT": 10497}]);
+        doc["textures"] = textures.into();
+        doc["images"] = images.into();
     }
-    let _ = write!(json, ",\"cameras\":[{}]", cameras.join(","));
+    doc["cameras"] = cameras;
     if !lights.is_empty() {
-        let _ = write!(json, ",\"extensions\":{{\"KHR_lights_punctual\":{{\"lights\":[{}]}}}}", lights.join(","));
+        doc["extensions"] = json!({"KHR_lights_punctual": {"lights": lights}});
     }
     if !bin.data.is_empty() {
-        let _ = write!(json, ",\"buffers\":[{{\"byteLength\":{}}}]", bin.data.len());
-        let _ = write!(json, ",\"bufferViews\":[{}]", bin.views.join(","));
-        let _ = write!(json, ",\"accessors\":[{}]", bin.accessors.join(","));
+        doc["buffers"] = json!([{"byteLength": bin.data.len()}]);
+        doc["bufferViews"] = bin.views.into();
+        doc["accessors"] = bin.accessors.into();
     }
-    json.push('}');
+    let json = doc.to_string();
     let mut json = json.into_bytes();
     while json.len() % 4 != 0 {
         json.push(b' ');
