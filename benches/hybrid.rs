@@ -12,10 +12,10 @@
 //! the machine hits all points alike instead of one spec's five runs.
 //! `--quick` (after `--`) renders a smaller frame in one round.
 
-use phitrace::build::{build, KernelSettings};
+use phitrace::build::KernelSettings;
 use phitrace::builtin;
-use phitrace::render::{render, CoprocessorOptions, Progress, RenderOptions};
-use phitrace_shared::encode;
+use phitrace::render::{CoprocessorOptions, Progress, RenderOptions};
+use phitrace::session::Session;
 
 /// The fastest of the runs: on a shared virtual machine, interference only
 /// ever adds time, so the minimum is the steadiest estimate.
@@ -29,16 +29,15 @@ fn main() {
     let cores = core_affinity::get_core_ids().map_or(1, |c| c.len()).max(1);
     let host = cores.saturating_sub(1).max(1);
     println!("machine: {cores} logical CPUs; cornell {res}x{res}, {spp} spp, 8 bounces; fastest of {runs}");
-    let (kd, _) =
-        build(&builtin::cornell(), &KernelSettings { width: res, height: res, ..Default::default() }).unwrap();
-    let arena = encode(&kd.view());
+    let session =
+        Session::new(&builtin::cornell(), &KernelSettings { width: res, height: res, ..Default::default() }).unwrap();
     let program = std::path::PathBuf::from(env!("CARGO_BIN_EXE_phitrace"));
     let render_once = |spec: &str, tile: u32| -> f64 {
         let mut opts = RenderOptions::new(spec.parse().unwrap(), spp);
         opts.tile = (tile, tile);
         opts.coprocessor =
             CoprocessorOptions { program: Some(program.clone()), cores: Some(cores - host), threads: None };
-        render(arena.as_bytes(), &opts, &Progress::default()).unwrap().1.seconds
+        session.render(&opts, &Progress::default()).unwrap().stats.seconds
     };
     let tiles = [16, 32, 64, 128, res];
     let host_spec = format!("omp:{host}");

@@ -10,13 +10,12 @@
 //!
 //! `--quick` (after `--`) uses smaller sizes and fewer repetitions.
 
-use phitrace::build::{build, KernelSettings};
+use phitrace::build::KernelSettings;
 use phitrace::builtin;
 use phitrace::offload::{Coprocessor, CoprocessorConfig};
-use phitrace::render::{render, CoprocessorOptions, Progress, RenderOptions, Tile};
-use phitrace_protocol::Channel;
-use phitrace_protocol::Frame;
-use phitrace_shared::encode;
+use phitrace::render::{CoprocessorOptions, Progress, RenderOptions, Tile};
+use phitrace::session::Session;
+use phitrace_protocol::{Channel, Frame};
 use std::time::Instant;
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
@@ -46,12 +45,10 @@ fn main() {
 
     // Arena transfer.
     let (res, detail) = if quick { (128, 0.2) } else { (256, 1.0) };
-    let (kd, _) =
-        build(&builtin::tatra::tatra(detail), &KernelSettings { width: res, height: res, ..Default::default() })
+    let session =
+        Session::new(&builtin::tatra::tatra(detail), &KernelSettings { width: res, height: res, ..Default::default() })
             .unwrap();
-    let arena = encode(&kd.view());
-    drop(kd);
-    let bytes = arena.as_bytes();
+    let bytes = session.arena();
     let runs = if quick { 2 } else { 5 };
     let mut cop = Coprocessor::spawn(&CoprocessorConfig {
         program: program.clone(),
@@ -121,7 +118,7 @@ fn main() {
     let spp = if quick { 4 } else { 16 };
     let mut opts = RenderOptions::new(format!("omp:{}", cores.len().max(1)).parse().unwrap(), spp);
     opts.coprocessor = CoprocessorOptions { program: Some(program), ..Default::default() };
-    let time = |opts: &RenderOptions| render(bytes, opts, &Progress::default()).unwrap().1.seconds;
+    let time = |opts: &RenderOptions| session.render(opts, &Progress::default()).unwrap().stats.seconds;
     let mut omp_s = vec![];
     let mut mic_s = vec![];
     for _ in 0..runs.min(3) {

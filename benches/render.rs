@@ -8,10 +8,10 @@
 //! Each figure is the median of several runs. Pass `--quick` (after `--`)
 //! for one run of each at a smaller size.
 
-use phitrace::build::{build, KernelSettings};
+use phitrace::build::KernelSettings;
 use phitrace::builtin;
-use phitrace::render::{render, Progress, RenderOptions};
-use phitrace_shared::{decode, encode};
+use phitrace::render::{Progress, RenderOptions};
+use phitrace::session::Session;
 use std::time::Instant;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -29,21 +29,21 @@ fn main() {
         let scene = builtin::builtin(name, detail).unwrap();
         let settings = KernelSettings { width: res, height: res, max_bounces: 8, ..Default::default() };
         let t0 = Instant::now();
-        let (kd, stats) = build(&scene, &settings).unwrap();
-        let build_s = t0.elapsed().as_secs_f64();
-        let arena = encode(&kd.view());
-        let kg = decode(arena.as_bytes()).unwrap();
+        let session = Session::new(&scene, &settings).unwrap();
+        let prepare_s = t0.elapsed().as_secs_f64();
+        let kg = session.view();
         println!(
-            "{name}: {} triangles, build {build_s:.3} s (BVH {:.3} s), arena {:.1} MiB",
-            stats.triangles,
-            stats.bvh_seconds,
-            arena.len() as f64 / 1048576.0
+            "{name}: {} triangles, build {:.3} s (BVH {:.3} s), arena {:.1} MiB, prepared in {prepare_s:.3} s",
+            session.build.triangles,
+            session.build.total_seconds,
+            session.build.bvh_seconds,
+            session.arena().len() as f64 / 1048576.0
         );
         for device in ["omp:2", "cpu:2"] {
             let opts =
                 RenderOptions { tile: (32, 32), subtile: (16, 16), ..RenderOptions::new(device.parse().unwrap(), spp) };
             let rates: Vec<f64> = (0..runs)
-                .map(|_| render(arena.as_bytes(), &opts, &Progress::default()).unwrap().1.msamples_per_second())
+                .map(|_| session.render(&opts, &Progress::default()).unwrap().stats.msamples_per_second())
                 .collect();
             println!(
                 "  {device}: {:.3} Msamples/s (median of {runs}, min {:.3}, max {:.3})",

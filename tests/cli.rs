@@ -100,8 +100,7 @@ fn exr_matches_the_library_render_bit_for_bit() {
     assert!(o.status.success(), "{}", stderr(&o));
     let (_, _, px) = read_exr(&exr).unwrap();
     let s = phitrace::build::KernelSettings { width: 16, height: 16, max_bounces: 2, ..Default::default() };
-    let (kd, _) = phitrace::build::build(&phitrace::builtin::furnace(), &s).unwrap();
-    let arena = phitrace_shared::encode(&kd.view());
+    let session = phitrace::session::Session::new(&phitrace::builtin::furnace(), &s).unwrap();
     let opts = phitrace::render::RenderOptions {
         tile: (5, 5),
         subtile: (2, 2),
@@ -109,7 +108,7 @@ fn exr_matches_the_library_render_bit_for_bit() {
         pin: phitrace::render::Pin::Off,
         ..phitrace::render::RenderOptions::new("omp:1".parse().unwrap(), 3)
     };
-    let (film, _) = phitrace::render::render(arena.as_bytes(), &opts, &Default::default()).unwrap();
+    let film = session.film(&opts).unwrap();
     assert_eq!(film.to_rgba(), px);
 }
 
@@ -136,17 +135,16 @@ fn arithmetic_option_picks_the_triangle_tests() {
         (phitrace::build::TriangleArithmetic::Fused, &fused),
     ] {
         let s = phitrace::build::KernelSettings { width: 24, height: 24, arithmetic, ..Default::default() };
-        let (kd, _) = phitrace::build::build(&phitrace::builtin::cornell(), &s).unwrap();
+        let session = phitrace::session::Session::new(&phitrace::builtin::cornell(), &s).unwrap();
         assert_eq!(
-            kd.integrator[0].fused_triangle_test,
+            session.view().integrator[0].fused_triangle_test,
             u32::from(arithmetic == phitrace::build::TriangleArithmetic::Fused)
         );
-        let arena = phitrace_shared::encode(&kd.view());
         let opts = phitrace::render::RenderOptions {
             pin: phitrace::render::Pin::Off,
             ..phitrace::render::RenderOptions::new("omp:1".parse().unwrap(), 4)
         };
-        let (film, _) = phitrace::render::render(arena.as_bytes(), &opts, &Default::default()).unwrap();
+        let film = session.film(&opts).unwrap();
         assert!(&film.to_rgba() == image, "{arithmetic:?}: the command line's image is not the library's");
     }
     let o = phitrace(&["info", "builtin:cornell", "--arithmetic", "separate"]);

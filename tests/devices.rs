@@ -63,11 +63,9 @@ fn seed_changes_the_noise_but_not_the_mean() {
 /// thread count (its threads oversubscribe the 2 cores here on purpose).
 #[test]
 fn coprocessor_tile_loop_matches_the_host() {
-    use phitrace::build::build;
     use phitrace::offload::{Coprocessor, CoprocessorConfig};
-    let (kd, _) = build(&builtin::cornell(), &settings(24, 20, 4)).unwrap();
-    let arena = phitrace_shared::encode(&kd.view());
-    let kg = phitrace_shared::decode(arena.as_bytes()).unwrap();
+    let session = phitrace::session::Session::new(&builtin::cornell(), &settings(24, 20, 4)).unwrap();
+    let kg = session.view();
     let tile = phitrace::render::Tile { x: 3, y: 2, w: 17, h: 13 };
     let host = phitrace::render::render_tile(&kg, &tile, 0, 6);
     for threads in [1, 3, 16] {
@@ -78,7 +76,7 @@ fn coprocessor_tile_loop_matches_the_host() {
             name: "mic0".into(),
         };
         let mut cop = Coprocessor::spawn(&config).unwrap();
-        cop.alloc_kg(arena.as_bytes()).unwrap();
+        cop.alloc_kg(session.arena()).unwrap();
         let ticket = cop.path_trace(tile, 0, 6).unwrap();
         assert_eq!(cop.wait(ticket).unwrap(), host, "{threads} coprocessor threads");
     }

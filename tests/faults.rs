@@ -7,7 +7,8 @@
 
 mod common;
 use common::*;
-use phitrace::render::{render_full, Progress};
+use phitrace::render::Progress;
+use phitrace::session::Session;
 use std::sync::atomic::Ordering;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -45,14 +46,13 @@ fn kill_when_working(progress: &Progress, device: usize) {
 #[test]
 fn work_of_a_killed_coprocessor_is_rendered_by_the_others() {
     let _one = ONE_AT_A_TIME.lock().unwrap();
-    let (kd, _) = phitrace::build::build(&phitrace::builtin::cornell(), &settings(96, 64, 6)).unwrap();
-    let arena = phitrace_shared::encode(&kd.view());
-    let reference = render_full(arena.as_bytes(), &options("cpu:2", 32, 16), &Progress::default()).unwrap();
+    let session = Session::new(&phitrace::builtin::cornell(), &settings(96, 64, 6)).unwrap();
+    let reference = session.render(&options("cpu:2", 32, 16), &Progress::default()).unwrap();
     let mut opts = options("omp:1+mic", 32, 16);
     opts.coprocessor.threads = Some(2);
     let progress = Progress::for_controllers(2);
     let r = std::thread::scope(|s| {
-        let render = s.spawn(|| render_full(arena.as_bytes(), &opts, &progress));
+        let render = s.spawn(|| session.render(&opts, &progress));
         kill_when_working(&progress, 1);
         render.join().unwrap()
     })

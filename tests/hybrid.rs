@@ -3,7 +3,8 @@
 
 mod common;
 use common::*;
-use phitrace::render::{render_full, Progress, Unit};
+use phitrace::render::{Progress, Unit};
+use phitrace::session::Session;
 
 /// The determinism contract across device mixes and tile sizes, on a scene
 /// with textures, an HDR environment and glass.
@@ -32,12 +33,11 @@ fn every_spec_and_tile_size_gives_identical_images() {
 /// once, and every device of a hybrid takes part.
 #[test]
 fn every_pixel_sample_is_rendered_exactly_once() {
-    let (kd, _) = phitrace::build::build(&phitrace::builtin::cornell(), &settings(40, 30, 3)).unwrap();
-    let arena = phitrace_shared::encode(&kd.view());
+    let session = Session::new(&phitrace::builtin::cornell(), &settings(40, 30, 3)).unwrap();
     let mut opts = options("cpu:1+omp:1x2+mic", 8, 16);
     opts.coprocessor.threads = Some(2);
     let progress = Progress::for_controllers(4);
-    let r = render_full(arena.as_bytes(), &opts, &progress).unwrap();
+    let r = session.render(&opts, &progress).unwrap();
     assert_eq!(r.stats.units_repeated, 0);
     assert_eq!(r.stats.devices.len(), 4);
     let done: u64 = r.stats.devices.iter().map(|d| d.samples).sum();
@@ -65,10 +65,9 @@ fn every_pixel_sample_is_rendered_exactly_once() {
 /// the end, so every controller gets work.
 #[test]
 fn big_tiles_keep_every_device_busy() {
-    let (kd, _) = phitrace::build::build(&phitrace::builtin::cornell(), &settings(64, 64, 3)).unwrap();
-    let arena = phitrace_shared::encode(&kd.view());
+    let session = Session::new(&phitrace::builtin::cornell(), &settings(64, 64, 3)).unwrap();
     let opts = options("cpu:2+omp:1x2", 16, 32);
-    let r = render_full(arena.as_bytes(), &opts, &Progress::default()).unwrap();
+    let r = session.render(&opts, &Progress::default()).unwrap();
     assert!(r.stats.units >= 16, "{} units", r.stats.units);
     assert!(r.stats.devices.iter().all(|d| d.tiles > 0), "{:?}", r.stats.devices);
 }

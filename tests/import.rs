@@ -487,10 +487,8 @@ fn gltf_and_obj_of_the_same_scene_agree() {
         };
         s.environment = phitrace::scene::Environment::Color(Vec3::splat(0.3));
         let settings = phitrace::build::KernelSettings { width: 24, height: 24, max_bounces: 4, ..Default::default() };
-        let (kd, _) = phitrace::build::build(&s, &settings).unwrap();
-        let arena = phitrace_shared::encode(&kd.view());
         let opts = phitrace::render::RenderOptions::new("cpu:2".parse().unwrap(), 16);
-        phitrace::render::render(arena.as_bytes(), &opts, &Default::default()).unwrap().0.to_rgba()
+        phitrace::session::Session::new(&s, &settings).unwrap().film(&opts).unwrap().to_rgba()
     };
     let (ig, io) = (render(g), render(o));
     let peak = ig.iter().flat_map(|p| p[..3].iter().copied()).fold(0.0f32, f32::max);
