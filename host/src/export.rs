@@ -213,8 +213,7 @@ impl Bin {
             2 => "VEC2",
             _ => "VEC3",
         };
-        let mut accessor =
-            json!({"bufferView": view, "componentType": 5126, "count": values.len() / dims, "type": ty});
+        let mut accessor = json!({"bufferView": view, "componentType": 5126, "count": values.len() / dims, "type": ty});
         if minmax {
             let mut lo = vec![f32::INFINITY; dims];
             let mut hi = vec![f32::NEG_INFINITY; dims];
@@ -233,7 +232,8 @@ impl Bin {
 
     fn indices(&mut self, values: &[u32]) -> usize {
         let view = self.view(bytemuck::cast_slice(values), Some(34963));
-        self.accessors.push(json!({"bufferView": view, "componentType": 5125, "count": values.len(), "type": "SCALAR"}));
+        self.accessors
+            .push(json!({"bufferView": view, "componentType": 5125, "count": values.len(), "type": "SCALAR"}));
         self.accessors.len() - 1
     }
 }

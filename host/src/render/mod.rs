@@ -35,7 +35,7 @@ pub(crate) use frame::render_decoded;
 pub use frame::{render, render_full, Rendered};
 pub use options::{RenderError, RenderOptions};
 pub use phitrace_shared::tile::Tile;
-pub use plan::{plan_controllers, ControllerKind, ControllerPlan, CoprocessorOptions, Pin};
+pub use plan::{plan_controllers, ControllerKind, ControllerPlan, CoprocessorOptions, Pin, PlanError};
 pub use schedule::{pass_ranges, plan_units, Unit, MIN_SPLIT_PIXELS, TAIL_SHARE};
 pub use stats::{DeviceStats, Progress, RenderStats};
 pub use tiles::{ordered_tiles, TileOrder};

@@ -2,7 +2,7 @@
 //! render fails ([`RenderError`]).
 
 use super::device::spec::DeviceSpec;
-use super::plan::{CoprocessorOptions, Pin};
+use super::plan::{CoprocessorOptions, Pin, PlanError};
 use super::tiles::TileOrder;
 use crate::offload::OffloadError;
 use phitrace_shared::ArenaError;
@@ -14,8 +14,8 @@ pub enum RenderError {
     Arena(#[from] ArenaError),
     #[error(transparent)]
     Offload(#[from] OffloadError),
-    #[error("device spec '{spec}' needs {needed} cores to pin every host thread and coprocessor, but this machine has {available} (use --pin auto or off to share cores)")]
-    NotEnoughCores { spec: String, needed: usize, available: usize },
+    #[error(transparent)]
+    Plan(#[from] PlanError),
     #[error("every device failed, {missing} of {total} work units were not rendered: {reasons}")]
     AllDevicesFailed { missing: usize, total: usize, reasons: String },
 }

@@ -3,8 +3,8 @@
 //! first cores; coprocessors share the rest. Tested below.
 
 use super::device::spec::{Device, DeviceSpec};
-use super::options::RenderError;
 use std::path::PathBuf;
+use thiserror::Error;
 
 /// How coprocessors are started for `mic` devices.
 #[derive(Clone, Debug, Default)]
@@ -29,6 +29,13 @@ pub enum Pin {
     /// Never pin.
     #[value(alias = "no")]
     Off,
+}
+
+/// Why a spec cannot be planned on this machine.
+#[derive(Debug, Error)]
+pub enum PlanError {
+    #[error("device spec '{spec}' needs {needed} cores to pin every host thread and coprocessor, but this machine has {available} (use --pin auto or off to share cores)")]
+    NotEnoughCores { spec: String, needed: usize, available: usize },
 }
 
 /// What kind of controller a device is.
@@ -56,7 +63,7 @@ pub fn plan_controllers(
     pin: Pin,
     cop: &CoprocessorOptions,
     machine_cores: &[usize],
-) -> Result<Vec<ControllerPlan>, RenderError> {
+) -> Result<Vec<ControllerPlan>, PlanError> {
     let host = spec.threads() as usize;
     let mics = spec.coprocessors() as usize;
     let needed = host + mics * cop.cores.unwrap_or(1).max(1);
@@ -73,7 +80,7 @@ pub fn plan_controllers(
         Pin::Auto => host <= machine_cores.len(),
         Pin::On if needed <= machine_cores.len() => true,
         Pin::On => {
-            return Err(RenderError::NotEnoughCores { spec: spec.to_string(), needed, available: machine_cores.len() });
+            return Err(PlanError::NotEnoughCores { spec: spec.to_string(), needed, available: machine_cores.len() });
         }
     };
     let mut next_core = 0usize;
