@@ -2,8 +2,9 @@
 //!
 //! Options (after `--`): `--scale tiny|small|paper` (default `small`),
 //! `--out DIR` (default `target/paper`), `--runs N`, `--no-micro`. Writes a
-//! CSV, a Markdown table and PNG/SVG plots per table and a `summary.md`
-//! (see `phitrace::paper`); the coprocessors are the `phitrace` binary.
+//! CSV, a Markdown table and PNG/SVG plots per table (the plots with the
+//! default `plots` feature) and a `summary.md` (see `phitrace::paper`); the
+//! coprocessors are the `phitrace` binary.
 
 use phitrace::paper::{run, PaperOptions, Scale};
 use std::path::PathBuf;

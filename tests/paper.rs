@@ -1,8 +1,14 @@
 //! The paper-reproduction runner at `--scale tiny`: every configuration
 //! ran, and every output file exists and parses. No timing is asserted.
+//! With `--no-default-features`, the same runs must have no plot files and
+//! a summary.md that says why.
 
 use phitrace::paper::{configurations, run, PaperOptions, Scale, CSV_HEADER};
 use std::path::{Path, PathBuf};
+
+/// Whether this build draws plots; without the feature the runs are checked
+/// to have none and to say why.
+const PLOTS: bool = cfg!(feature = "plots");
 
 fn machine() -> Vec<usize> {
     core_affinity::get_core_ids().map(|c| c.iter().map(|c| c.id).collect()).unwrap_or_else(|| vec![0])
@@ -71,17 +77,32 @@ fn check_outputs(dir: &Path) {
             assert!(md.contains("Hybrid efficiency"), "table {table}");
             plots.push(format!("table{table}-efficiency"));
         }
-        for stem in plots {
+        for stem in plots.iter().filter(|_| PLOTS) {
             check_png(&dir.join(format!("{stem}.png")));
             check_svg(&dir.join(format!("{stem}.svg")));
         }
     }
     let summary = std::fs::read_to_string(dir.join("summary.md")).unwrap();
-    for needle in
-        ["table1.csv", "table4.png", "## Scaling", "## Memory", "## Micro benchmarks", "alloc_kg", "round trip"]
-    {
+    for needle in ["table1.csv", "## Scaling", "## Memory", "## Micro benchmarks", "alloc_kg", "round trip"] {
         assert!(summary.contains(needle), "summary.md lacks {needle}");
     }
+    if PLOTS {
+        assert!(summary.contains("table4.png"), "summary.md lacks table4.png");
+    } else {
+        check_no_plots(dir, &summary);
+    }
+}
+
+/// A build without the `plots` feature: no plot files, no links to any,
+/// and summary.md says why.
+fn check_no_plots(dir: &Path, summary: &str) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+        assert!(ext != "png" && ext != "svg", "{} written without the plots feature", path.display());
+    }
+    assert!(!summary.contains(".png") && !summary.contains(".svg"), "summary.md links plots");
+    assert_eq!(summary.matches("without the `plots` feature").count(), 1, "summary.md does not say why");
 }
 
 #[test]
