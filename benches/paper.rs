@@ -6,6 +6,7 @@
 //! default `plots` feature) and a `summary.md` (see `phitrace::paper`); the
 //! coprocessors are the `phitrace` binary.
 
+use clap::ValueEnum;
 use phitrace::paper::{run, PaperOptions, Scale};
 use std::path::PathBuf;
 
@@ -25,7 +26,11 @@ fn main() {
     while let Some(a) = args.next() {
         let mut value = || args.next().unwrap_or_else(|| fail(format!("{a} needs a value")));
         match a.as_str() {
-            "--scale" => opts.scale = value().parse().unwrap_or_else(|e| fail(e)),
+            "--scale" => {
+                let v = value();
+                opts.scale = Scale::from_str(&v, false)
+                    .unwrap_or_else(|_| fail(format!("scale '{v}' is not one of tiny, small, paper")));
+            }
             "--out" => opts.out = PathBuf::from(value()),
             "--runs" => opts.runs = Some(value().parse().unwrap_or_else(|e| fail(format!("--runs: {e}")))),
             "--no-micro" => opts.skip_micro = true,

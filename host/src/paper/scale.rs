@@ -6,8 +6,11 @@
 //! count changes the configurations, never the sizes). `tests/paper.rs`
 //! counts the rows and columns of a tiny run against `Scale::Tiny.params()`.
 
-/// How big the sweeps are.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+use clap::ValueEnum;
+
+/// How big the sweeps are. clap derives the parsing of `--scale`, so an
+/// unknown scale is refused with the list of possible values.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
 pub enum Scale {
     /// Seconds in total: for the test suite.
     Tiny,
@@ -18,25 +21,12 @@ pub enum Scale {
     Paper,
 }
 
-impl std::str::FromStr for Scale {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Scale, String> {
-        match s {
-            "tiny" => Ok(Scale::Tiny),
-            "small" => Ok(Scale::Small),
-            "paper" => Ok(Scale::Paper),
-            _ => Err(format!("scale '{s}' is not one of tiny, small, paper")),
-        }
-    }
-}
-
 impl std::fmt::Display for Scale {
+    /// The name `--scale` takes, as clap spells it, so that a scale is
+    /// printed the way it is typed and the names are written once.
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Scale::Tiny => "tiny",
-            Scale::Small => "small",
-            Scale::Paper => "paper",
-        })
+        let value = self.to_possible_value().expect("no Scale variant is skipped");
+        f.write_str(value.get_name())
     }
 }
 
