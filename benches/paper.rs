@@ -2,9 +2,11 @@
 //!
 //! Options (after `--`): `--scale tiny|small|paper` (default `small`),
 //! `--out DIR` (default `target/paper`), `--runs N`, `--no-micro`. Writes a
-//! CSV, a Markdown table and PNG/SVG plots per table and a `summary.md`
-//! (see `phitrace::paper`); the coprocessors are the `phitrace` binary.
+//! CSV, a Markdown table and PNG/SVG plots per table (the plots with the
+//! default `plots` feature) and a `summary.md` (see `phitrace::paper`); the
+//! coprocessors are the `phitrace` binary.
 
+use clap::ValueEnum;
 use phitrace::paper::{run, PaperOptions, Scale};
 use std::path::PathBuf;
 
@@ -24,7 +26,11 @@ fn main() {
     while let Some(a) = args.next() {
         let mut value = || args.next().unwrap_or_else(|| fail(format!("{a} needs a value")));
         match a.as_str() {
-            "--scale" => opts.scale = value().parse().unwrap_or_else(|e| fail(e)),
+            "--scale" => {
+                let v = value();
+                opts.scale = Scale::from_str(&v, false)
+                    .unwrap_or_else(|_| fail(format!("scale '{v}' is not one of tiny, small, paper")));
+            }
             "--out" => opts.out = PathBuf::from(value()),
             "--runs" => opts.runs = Some(value().parse().unwrap_or_else(|e| fail(format!("--runs: {e}")))),
             "--no-micro" => opts.skip_micro = true,
