@@ -35,8 +35,12 @@ fn main() {
     let render_once = |spec: &str, tile: u32| -> f64 {
         let mut opts = RenderOptions::new(spec.parse().unwrap(), spp);
         opts.tile = (tile, tile);
-        opts.coprocessor =
-            CoprocessorOptions { program: Some(program.clone()), cores: Some(cores - host), threads: None };
+        opts.coprocessor = CoprocessorOptions {
+            program: Some(program.clone()),
+            cores: Some(cores - host),
+            threads: None,
+            ..Default::default()
+        };
         session.render(&opts, &Progress::default()).unwrap().stats.seconds
     };
     let tiles = [16, 32, 64, 128, res];

@@ -55,6 +55,7 @@ fn main() {
         cores: cores.clone(),
         threads: 2,
         name: "mic0".into(),
+        ..Default::default()
     })
     .unwrap();
     let (mut memcpy_s, mut copy_s, mut alloc_s) = (vec![], vec![], vec![]);

@@ -219,6 +219,24 @@ fn bad_input_gives_a_clear_error_and_leaves_no_file() {
         (&["render", "builtin:cornell", "--detail=-1", "-o", o], "--detail -1 must be in (0, 4]"),
         (&["render", "builtin:cornell", "-o", "/nonexistent-dir/x.exr"], "cannot write '/nonexistent-dir/x.exr'"),
         (&["render", "builtin:cornell", "-o", tiff.to_str().unwrap()], "unknown image format"),
+        (
+            &["render", "builtin:cornell", "--passes", "0", "-o", o],
+            "--passes 0 must be between 1 and the sample count (64)",
+        ),
+        (&["render", "builtin:cornell", "--passes", "1000000", "-o", o], "--passes 1000000 must be between 1"),
+        (&["render", "builtin:cornell", "--watchdog", "-1", "-o", o], "--watchdog -1 must be 0 (off) or a number"),
+        (
+            &["render", "builtin:cornell", "--device", "mic", "--coprocessor-threads", "100000", "-o", o],
+            "100000 threads asked for each coprocessor; it runs 1 to 1024",
+        ),
+        (
+            &["render", "builtin:cornell", "--device", "mic", "--coprocessor-threads", "0", "-o", o],
+            "0 threads asked for",
+        ),
+        (
+            &["render", "builtin:cornell", "--device", "mic", "--coprocessor-cores", "999", "-o", o],
+            "999 cores asked for each coprocessor; it takes 1 to the",
+        ),
     ];
     for (args, message) in cases {
         let r = phitrace(args);

@@ -74,6 +74,7 @@ fn coprocessor_tile_loop_matches_the_host() {
             cores: vec![],
             threads,
             name: "mic0".into(),
+            ..Default::default()
         };
         let mut cop = Coprocessor::spawn(&config).unwrap();
         cop.alloc_kg(session.arena()).unwrap();

@@ -13,7 +13,13 @@ use phitrace_shared::{decode, encode, SectionId};
 use std::time::{Duration, Instant};
 
 fn config(name: &str, threads: usize) -> CoprocessorConfig {
-    CoprocessorConfig { program: env!("CARGO_BIN_EXE_phitrace").into(), cores: vec![], threads, name: name.into() }
+    CoprocessorConfig {
+        program: env!("CARGO_BIN_EXE_phitrace").into(),
+        cores: vec![],
+        threads,
+        name: name.into(),
+        ..Default::default()
+    }
 }
 
 fn cornell_arena(w: u32, h: u32, bounces: u32) -> ArenaBuf {
@@ -227,4 +233,89 @@ fn a_missing_coprocessor_program_is_a_clear_error() {
     let cfg = CoprocessorConfig { program: "/nonexistent/phitrace".into(), ..config("mic0", 1) };
     let e = Coprocessor::spawn(&cfg).err().expect("spawn fails");
     assert!(e.to_string().contains("cannot start the coprocessor '/nonexistent/phitrace'"), "{e}");
+}
+
+/// The descriptor in `pid`'s table that refers to the segment `name`.
+fn segment_fd(pid: u32, name: &str) -> std::path::PathBuf {
+    std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .find(|e| std::fs::read_link(e.path()).is_ok_and(|l| l.to_string_lossy().contains(name)))
+        .map(|e| e.path())
+        .unwrap_or_else(|| panic!("{pid} holds no {name}"))
+}
+
+/// This process's descriptor of the film segment that `pid` maps.
+fn film_of(pid: u32) -> std::path::PathBuf {
+    use std::os::unix::fs::MetadataExt;
+    let maps = std::fs::read_to_string(format!("/proc/{pid}/maps")).unwrap();
+    let inode: u64 = maps
+        .lines()
+        .find(|l| l.contains("memfd:phitrace-film"))
+        .and_then(|l| l.split_whitespace().nth(4)?.parse().ok())
+        .expect("the coprocessor maps a film");
+    std::fs::read_dir("/proc/self/fd")
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .find(|e| std::fs::metadata(e.path()).is_ok_and(|m| m.ino() == inode))
+        .map(|e| e.path())
+        .expect("this process holds the film it gave")
+}
+
+/// The segments are private (mode 0600) and sealed: nobody can write the
+/// arena but the host's own mapping, nor resize either segment (which
+/// would be SIGBUS for whoever maps it), even through `/proc/PID/fd`.
+#[test]
+fn segments_are_private_and_sealed() {
+    use std::io::Write;
+    use std::os::unix::fs::PermissionsExt;
+    let arena = cornell_arena(16, 16, 2);
+    let mut cop = Coprocessor::spawn(&config("mic0", 2)).unwrap();
+    let pid = cop.pid().unwrap();
+    cop.alloc_kg(arena.as_bytes()).unwrap();
+    // The coprocessor keeps the arena's descriptor and only a mapping of the
+    // film; the film's descriptor is the host's (this process's) copy of
+    // the segment the coprocessor maps.
+    let arena_fd = segment_fd(pid, "phitrace-arena");
+    let film_fd = film_of(pid);
+    for fd in [&arena_fd, &film_fd] {
+        let mode = std::fs::metadata(fd).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o600, "{}", fd.display());
+    }
+    let open = |fd: &std::path::Path| std::fs::OpenOptions::new().read(true).write(true).open(fd).unwrap();
+    let mut a = open(&arena_fd);
+    let e = a.write_all(b"overwritten").unwrap_err();
+    assert_eq!(e.raw_os_error(), Some(libc::EPERM), "a write to the arena: {e}");
+    assert!(a.set_len(1).is_err() && a.set_len(arena.len() as u64 * 2).is_err(), "the arena resized");
+    let writable = unsafe { memmap2::MmapMut::map_mut(&a) };
+    assert!(writable.is_err(), "a writable mapping of the arena was made");
+    let f = open(&film_fd);
+    assert!(f.set_len(0).is_err(), "the film shrank");
+    // Still serving, with the bytes it was given.
+    assert_eq!(std::fs::read(&arena_fd).unwrap(), arena.as_bytes());
+    let t = cop.path_trace(Tile { x: 0, y: 0, w: 16, h: 16 }, 0, 2).unwrap();
+    let kg = decode(arena.as_bytes()).unwrap();
+    assert_eq!(cop.wait(t).unwrap(), render_tile(&kg, &Tile { x: 0, y: 0, w: 16, h: 16 }, 0, 2));
+}
+
+/// The coprocessor starts with its standard streams only: a descriptor the
+/// host was started with (one without close-on-exec) does not reach it.
+#[test]
+fn the_coprocessor_inherits_no_other_descriptor() {
+    let file = tempfile::tempfile().unwrap();
+    let fd = std::os::fd::AsRawFd::as_raw_fd(&file);
+    // SAFETY: clears close-on-exec on a descriptor this test owns.
+    assert_eq!(unsafe { libc::fcntl(fd, libc::F_SETFD, 0) }, 0);
+    let cop = Coprocessor::spawn(&config("mic0", 2)).unwrap();
+    let pid = cop.pid().unwrap();
+    // Standard input is the control socket (which the coprocessor also
+    // holds a copy of), output /dev/null, errors the host's stderr.
+    let link = |f: &str| std::fs::read_link(format!("/proc/{pid}/fd/{f}")).unwrap();
+    let streams = [link("0"), link("1"), link("2")];
+    let held: Vec<_> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .unwrap()
+        .map(|e| link(e.unwrap().file_name().to_str().unwrap()))
+        .collect();
+    assert!(held.iter().all(|l| streams.contains(l)), "the coprocessor holds more than its streams: {held:?}");
+    assert!(held.len() <= 4, "{held:?}");
 }

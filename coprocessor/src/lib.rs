@@ -9,4 +9,4 @@
 
 pub mod server;
 
-pub use server::{serve, ServerConfig};
+pub use server::{serve, Fault, ServerConfig};

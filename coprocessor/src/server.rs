@@ -8,14 +8,14 @@
 //! commands complete in order.
 
 use memmap2::{Mmap, MmapOptions, MmapRaw};
-use phitrace_protocol::{Channel, Command, Received, Reply};
+use phitrace_protocol::{Channel, Command, Received, Reply, HEARTBEAT_INTERVAL, MAX_THREADS, RUN_PIXELS};
 use phitrace_shared::arena::{checksum, decode, view_validated};
 use phitrace_shared::film::PixelAccum;
 use phitrace_shared::kernel::path_trace_row;
 use phitrace_shared::tile::Tile;
 use std::fs::File;
 use std::os::fd::OwnedFd;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::Instant;
 
@@ -26,6 +26,17 @@ pub struct ServerConfig {
     pub cores: Vec<usize>,
     /// Render threads, this thread included.
     pub threads: usize,
+    /// A misbehaviour to show, for the host's fault tests; `None` in use.
+    pub fault: Option<Fault>,
+}
+
+/// The ways a coprocessor can be told to misbehave, so that the tests can
+/// check how the host copes with a faulty device it cannot otherwise make.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fault {
+    /// Report every tile done with one pixel's sample count off by one, as
+    /// a coprocessor that scribbles over its film would.
+    CorruptFilm,
 }
 
 /// The arena as this process sees it: a read-only mapping of the host's segment.
@@ -41,9 +52,8 @@ struct FilmSegment {
     height: u32,
 }
 
-/// Pixels a thread takes at once: a run of a tile row (fewer at the row's
-/// end), whose samples share the kernel's lanes.
-const RUN: usize = 8;
+/// Pixels a thread takes at once (a run of a tile row).
+const RUN: usize = RUN_PIXELS;
 
 /// One tile being rendered by the pool: samples `start..end` of `tile`.
 struct Job {
@@ -61,8 +71,8 @@ struct Job {
 
 impl Job {
     /// Take runs of pixels until none are left, writing each into the film
-    /// segment.
-    fn work(&self) {
+    /// segment and counting them in `finished` (what heartbeats report).
+    fn work(&self, finished: &AtomicU64) {
         let Ok(kg) = view_validated(&self.arena.map) else { return };
         let c = self.tile;
         let (w, n) = (c.w as usize, c.w as usize * c.h as usize);
@@ -90,6 +100,7 @@ impl Job {
                 // TRACE_DONE, which is sent after every thread has finished.
                 unsafe { base.add(index + k).write(*acc) };
             }
+            finished.fetch_add(len as u64, Ordering::Relaxed);
             // Release: the writes above are visible to whoever sees the count.
             if self.written.fetch_add(len, Ordering::AcqRel) + len == n {
                 *self.done.lock().unwrap() = true;
@@ -126,6 +137,10 @@ struct Slot {
 struct Pool {
     slot: Mutex<Slot>,
     wake: Condvar,
+    /// Pixels finished since the process started.
+    finished: AtomicU64,
+    /// Tells the heartbeat thread to stop.
+    stop: AtomicBool,
 }
 
 impl Pool {
@@ -147,7 +162,7 @@ impl Pool {
                 slot.job.clone()
             };
             if let Some(job) = job {
-                job.work();
+                job.work(&self.finished);
             }
         }
     }
@@ -157,22 +172,51 @@ impl Pool {
 pub fn serve(channel: Channel, config: ServerConfig) -> Result<(), String> {
     // Die with the host, whatever happens to it.
     let _ = rustix::process::set_parent_process_death_signal(Some(rustix::process::Signal::KILL));
-    let threads = config.threads.max(1);
+    let threads = config.threads;
+    let refuse = |message: String| {
+        let _ = channel.send_reply(&Reply::Error { ticket: 0, refused: 0, message: message.clone() });
+        Err(message)
+    };
+    if threads == 0 || threads > MAX_THREADS {
+        return refuse(format!("{threads} render threads asked for; a coprocessor runs 1 to {MAX_THREADS}"));
+    }
     if let Some(&core) = config.cores.first() {
         core_affinity::set_for_current(core_affinity::CoreId { id: core });
     }
-    let pool = Pool { slot: Mutex::new(Slot::default()), wake: Condvar::new() };
+    let pool = Pool {
+        slot: Mutex::new(Slot::default()),
+        wake: Condvar::new(),
+        finished: AtomicU64::new(0),
+        stop: AtomicBool::new(false),
+    };
     std::thread::scope(|scope| {
+        // 1. The render threads; one that cannot start is reported, not a panic.
+        let mut started = Ok(());
         for t in 1..threads {
             let core = (!config.cores.is_empty()).then(|| config.cores[t % config.cores.len()]);
             let pool = &pool;
-            scope.spawn(move || pool.worker(core));
+            if let Err(e) = std::thread::Builder::new().spawn_scoped(scope, move || pool.worker(core)) {
+                started = Err(format!("cannot start render thread {} of {threads}: {e}", t + 1));
+                break;
+            }
         }
-        let hello = Reply::Hello { threads: threads as u32, cores: config.cores.len() as u32, pid: std::process::id() };
-        let result = channel
-            .send_reply(&hello)
-            .map_err(|e| format!("cannot greet the host: {e}"))
-            .and_then(|()| command_loop(&channel, &pool));
+        // 2. The heartbeat, then HELLO and the commands.
+        let result = started
+            .and_then(|()| {
+                std::thread::Builder::new()
+                    .spawn_scoped(scope, || heartbeat(&channel, &pool))
+                    .map(drop)
+                    .map_err(|e| format!("cannot start the heartbeat thread: {e}"))
+            })
+            .or_else(refuse)
+            .and_then(|()| {
+                let hello =
+                    Reply::Hello { threads: threads as u32, cores: config.cores.len() as u32, pid: std::process::id() };
+                channel.send_reply(&hello).map_err(|e| format!("cannot greet the host: {e}"))
+            })
+            .and_then(|()| command_loop(&channel, &pool, config.fault));
+        // 3. Every thread ends with the command loop.
+        pool.stop.store(true, Ordering::Relaxed);
         let mut slot = pool.slot.lock().unwrap();
         slot.exit = true;
         pool.wake.notify_all();
@@ -181,7 +225,19 @@ pub fn serve(channel: Channel, config: ServerConfig) -> Result<(), String> {
     })
 }
 
-fn command_loop(channel: &Channel, pool: &Pool) -> Result<(), String> {
+/// Say every [`HEARTBEAT_INTERVAL`] that this process is alive and how far
+/// it got, until the command loop ends or the host is gone.
+fn heartbeat(channel: &Channel, pool: &Pool) {
+    while !pool.stop.load(Ordering::Relaxed) {
+        std::thread::sleep(HEARTBEAT_INTERVAL);
+        let pixels = pool.finished.load(Ordering::Relaxed);
+        if channel.try_send_reply(&Reply::Heartbeat { pixels }).is_err() {
+            return;
+        }
+    }
+}
+
+fn command_loop(channel: &Channel, pool: &Pool, fault: Option<Fault>) -> Result<(), String> {
     let mut arena: Option<Arc<Resident>> = None;
     let mut film: Option<Arc<FilmSegment>> = None;
     loop {
@@ -215,7 +271,9 @@ fn command_loop(channel: &Channel, pool: &Pool) -> Result<(), String> {
                     Err(e) => Err(format!("updated arena refused: {e}")),
                 },
             },
-            Ok(Command::Trace { ticket, tile, start, end }) => trace(pool, &arena, &film, ticket, tile, start, end),
+            Ok(Command::Trace { ticket, tile, start, end }) => {
+                trace(pool, &arena, &film, ticket, tile, start, end, fault)
+            }
             Ok(Command::Free) => {
                 // A pool thread that woke late may still hold the last job
                 // for a moment; unmap only when nobody does.
@@ -294,6 +352,7 @@ fn alloc(
     Ok((Resident { map, _file: arena_file }, FilmSegment { map: film_map, width, height }, crc))
 }
 
+#[allow(clippy::too_many_arguments)]
 fn trace(
     pool: &Pool,
     arena: &Option<Arc<Resident>>,
@@ -302,6 +361,7 @@ fn trace(
     tile: Tile,
     start: u32,
     end: u32,
+    fault: Option<Fault>,
 ) -> Result<Reply, String> {
     let (Some(arena), Some(film)) = (arena, film) else {
         return Err(format!("tile {ticket}: no arena is resident (TRACE before ALLOC or after FREE)"));
@@ -333,8 +393,15 @@ fn trace(
     }
     // Threads that wake after the last pixel was taken find nothing to do;
     // the tile is complete once every pixel is written.
-    job.work();
+    job.work(&pool.finished);
     job.wait_written();
     pool.slot.lock().unwrap().job = None;
+    if fault == Some(Fault::CorruptFilm) {
+        let first = tile.y as usize * film.width as usize + tile.x as usize;
+        // SAFETY: the tile's first pixel lies in the film (checked above),
+        // every pool thread is done with this tile, and the host reads it
+        // only after the reply below.
+        unsafe { (*(film.map.as_mut_ptr() as *mut PixelAccum).add(first)).samples += 1 };
+    }
     Ok(Reply::TraceDone { ticket, busy_nanos: started.elapsed().as_nanos() as u64 })
 }

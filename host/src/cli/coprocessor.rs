@@ -3,6 +3,7 @@
 //! standard input (`phitrace_coprocessor::serve`).
 
 use clap::Args;
+use phitrace_coprocessor::{Fault, ServerConfig};
 
 #[derive(Args)]
 pub struct CoprocessorArgs {
@@ -12,6 +13,9 @@ pub struct CoprocessorArgs {
     /// Logical CPUs to pin to, comma separated.
     #[arg(long, value_delimiter = ',')]
     pub cores: Vec<usize>,
+    /// Misbehave as a faulty device would, for the host's fault tests: corrupt-film.
+    #[arg(long, hide = true, value_name = "FAULT")]
+    pub inject_fault: Option<String>,
 }
 
 /// The coprocessor process: its control socket is standard input.
@@ -20,9 +24,11 @@ pub fn run(args: CoprocessorArgs) -> Result<(), String> {
     let fd =
         std::io::stdin().as_fd().try_clone_to_owned().map_err(|e| format!("coprocessor: no control socket: {e}"))?;
     let channel = phitrace_protocol::Channel::from_fd(fd);
-    phitrace_coprocessor::serve(
-        channel,
-        phitrace_coprocessor::ServerConfig { cores: args.cores, threads: args.threads },
-    )
-    .map_err(|e| format!("coprocessor: {e}"))
+    let fault = match args.inject_fault.as_deref() {
+        None => None,
+        Some("corrupt-film") => Some(Fault::CorruptFilm),
+        Some(other) => return Err(format!("coprocessor: unknown fault '{other}' (known: corrupt-film)")),
+    };
+    phitrace_coprocessor::serve(channel, ServerConfig { cores: args.cores, threads: args.threads, fault })
+        .map_err(|e| format!("coprocessor: {e}"))
 }

@@ -5,11 +5,13 @@ use super::progress::ProgressDisplay;
 use super::scene::{kernel_settings, load_scene_file, SceneArgs};
 use super::{given_on_command_line, parse_size};
 use clap::Args;
+use phitrace::offload::Watchdog;
 use phitrace::output::{check_writable, write_text, ImageFormat};
 use phitrace::render::{plan_controllers, CoprocessorOptions, Device, DeviceSpec, Pin, RenderOptions, TileOrder};
 use phitrace::session::Session;
 use phitrace::summary::Summary;
 use std::path::PathBuf;
+use std::time::Duration;
 
 #[derive(Args)]
 pub struct RenderArgs {
@@ -31,7 +33,7 @@ pub struct RenderArgs {
     /// Order of tiles in the queue: centre-out, scanline or hilbert.
     #[arg(long, default_value = "centre-out")]
     pub tile_order: TileOrder,
-    /// Render the samples in this many passes over the frame.
+    /// Render the samples in this many passes over the frame (1 to the sample count).
     #[arg(long, default_value_t = 1)]
     pub passes: u32,
     /// Pin threads to cores: auto (when there are enough cores), on (refuse a spec that does not fit), off.
@@ -43,9 +45,13 @@ pub struct RenderArgs {
     /// Cores given to each coprocessor of a mic device (default: the cores host threads leave, shared out).
     #[arg(long)]
     pub coprocessor_cores: Option<usize>,
-    /// Threads of each coprocessor (default: 4 per core, as on the Xeon Phi).
+    /// Threads of each coprocessor, 1 to 1024 (default: 4 per core, as on the Xeon Phi).
     #[arg(long)]
     pub coprocessor_threads: Option<usize>,
+    /// Seconds without a message from a coprocessor (3x that without a finished pixel) before it
+    /// is declared hung, killed, and its work given to the other devices; 0: never.
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS", allow_hyphen_values = true)]
+    pub watchdog: f64,
     /// Output image: .exr (linear RGBA f32) or .png (8-bit sRGB).
     #[arg(short, long, default_value = "phitrace.exr")]
     pub output: PathBuf,
@@ -84,6 +90,13 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
     let samples = if given_on_command_line("samples") { args.samples } else { file.samples.unwrap_or(args.samples) };
     let tile = if given_on_command_line("tile") { args.tile } else { file.tile.unwrap_or(args.tile) };
     check_samples(samples)?;
+    if args.passes == 0 || args.passes > samples {
+        return Err(format!("--passes {} must be between 1 and the sample count ({samples})", args.passes));
+    }
+    if !(args.watchdog.is_finite() && args.watchdog >= 0.0 && args.watchdog <= 1e6) {
+        return Err(format!("--watchdog {} must be 0 (off) or a number of seconds", args.watchdog));
+    }
+    let watchdog = (args.watchdog > 0.0).then(|| Watchdog::new(Duration::from_secs_f64(args.watchdog)));
     let opts = RenderOptions {
         device: device.clone(),
         samples,
@@ -96,6 +109,7 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
             program: None,
             cores: args.coprocessor_cores,
             threads: args.coprocessor_threads,
+            watchdog,
         },
         balance_tail: !args.no_balance,
     };

@@ -16,9 +16,12 @@
 //! Tested against the real process in `tests/offload.rs` and `tests/faults.rs`.
 
 mod segment;
+mod watchdog;
+
+pub use watchdog::Watchdog;
 
 use memmap2::{MmapMut, MmapRaw};
-use phitrace_protocol::{Channel, Command, Frame, Received, Reply};
+use phitrace_protocol::{kind, Channel, Command, Frame, Received, Reply, RUN_PIXELS};
 use phitrace_shared::arena::{seal, section_table};
 use phitrace_shared::film::PixelAccum;
 use phitrace_shared::tile::Tile;
@@ -30,6 +33,7 @@ use std::path::PathBuf;
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 use thiserror::Error;
+use watchdog::Liveness;
 
 /// How to start a coprocessor.
 #[derive(Clone, Debug)]
@@ -42,6 +46,9 @@ pub struct CoprocessorConfig {
     pub threads: usize,
     /// Name used in messages, e.g. `mic0`.
     pub name: String,
+    /// When the coprocessor counts as hung (`None`: never; it may then
+    /// keep a waiting host waiting for as long as it stays stopped).
+    pub watchdog: Option<Watchdog>,
 }
 
 impl Default for CoprocessorConfig {
@@ -51,6 +58,7 @@ impl Default for CoprocessorConfig {
             cores: Vec::new(),
             threads: 4,
             name: "mic0".into(),
+            watchdog: Some(Watchdog::default()),
         }
     }
 }
@@ -63,6 +71,8 @@ pub enum OffloadError {
     Protocol { name: String, what: String },
     #[error("{name}: the coprocessor process died{during} ({status})")]
     Died { name: String, during: String, status: String },
+    #[error("{name}: the coprocessor stopped answering{during}: {reason}; it was killed")]
+    Hung { name: String, during: String, reason: String },
     #[error("{name}: the coprocessor refused {what}: {message}")]
     Refused { name: String, what: String, message: String },
     #[error("{name}: no arena is allocated (call alloc_kg first, or it was freed)")]
@@ -109,11 +119,17 @@ pub struct Coprocessor {
     channel: Channel,
     resident: Option<Resident>,
     next_ticket: u64,
-    in_flight: HashMap<u64, Tile>,
+    /// Tiles in flight and the samples per pixel of each.
+    in_flight: HashMap<u64, (Tile, u32)>,
     finished: HashMap<u64, Result<(), String>>,
     counters: Counters,
+    /// Pixel samples of the tiles completed (with `counters.busy_seconds`,
+    /// the rate the watchdog expects).
+    completed_samples: u64,
     threads: usize,
     dead: Option<String>,
+    watchdog: Option<Watchdog>,
+    liveness: Liveness,
 }
 
 impl Coprocessor {
@@ -128,8 +144,18 @@ impl Coprocessor {
         if !cores.is_empty() {
             cmd.arg("--cores").arg(cores.join(","));
         }
-        // The child's end of the control socket is its standard input.
+        // The child's end of the control socket is its standard input; it
+        // inherits no other descriptor of this process.
         cmd.stdin(Stdio::from(theirs)).stdout(Stdio::null()).stderr(Stdio::inherit());
+        // SAFETY: the closure runs in the forked child before exec and only
+        // makes raw system calls (close_range, getrlimit, fcntl), which are
+        // async-signal-safe; it allocates nothing and touches no lock.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
+                close_on_exec_from(3);
+                Ok(())
+            });
+        }
         let child = cmd.spawn().map_err(|source| OffloadError::Spawn {
             name: name.clone(),
             program: config.program.display().to_string(),
@@ -148,11 +174,17 @@ impl Coprocessor {
             in_flight: HashMap::new(),
             finished: HashMap::new(),
             counters: Counters::default(),
+            completed_samples: 0,
             threads: config.threads,
             dead: None,
+            watchdog: config.watchdog,
+            liveness: Liveness::new(Instant::now()),
         };
         match cop.recv_reply(Duration::from_secs(20), "starting")? {
             Reply::Hello { threads, .. } => cop.threads = threads as usize,
+            Reply::Error { message, .. } => {
+                return Err(OffloadError::Refused { name: cop.name.clone(), what: "to start".into(), message })
+            }
             other => return Err(cop.protocol(format!("expected HELLO, got {other:?}"))),
         }
         Ok(cop)
@@ -187,6 +219,30 @@ impl Coprocessor {
 
     fn protocol(&self, what: String) -> OffloadError {
         OffloadError::Protocol { name: self.name.clone(), what }
+    }
+
+    /// The coprocessor counts as hung: kill it, reap it, and say why.
+    fn hung(&mut self, during: String, reason: String) -> OffloadError {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        self.resident = None;
+        self.in_flight.clear();
+        self.dead = Some(format!("hung: {reason}"));
+        OffloadError::Hung { name: self.name.clone(), during, reason }
+    }
+
+    /// The expected time of one run of pixels on one of the coprocessor's
+    /// threads, at the rate its completed tiles showed (`None` before any).
+    fn expected_run(&self) -> Option<Duration> {
+        let busy = self.counters.busy_seconds;
+        if self.completed_samples == 0 || busy <= 0.0 {
+            return None;
+        }
+        let per_thread = self.completed_samples as f64 / busy / self.threads.max(1) as f64;
+        let spp = self.in_flight.values().map(|&(_, n)| n).max().unwrap_or(0);
+        Some(Duration::from_secs_f64(RUN_PIXELS as f64 * spp as f64 / per_thread))
     }
 
     /// Note that the child has gone, reap it, and describe how it ended.
@@ -241,16 +297,31 @@ impl Coprocessor {
         received.reply().map_err(|e| self.protocol(format!("while {during}: {e}")))
     }
 
-    /// The next message as received.
+    /// The next message as received; heartbeats are taken in here, and the
+    /// watchdog is asked between messages.
     fn recv_message(&mut self, limit: Duration, during: &str) -> Result<Received, OffloadError> {
         let deadline = Instant::now() + limit;
         loop {
             match self.channel.recv() {
-                Ok(Some(m)) => return Ok(m),
+                Ok(Some(m)) if m.frame.kind == kind::HEARTBEAT => {
+                    if let Ok(Reply::Heartbeat { pixels }) = m.reply() {
+                        self.liveness.heartbeat(pixels, Instant::now());
+                    }
+                }
+                Ok(Some(m)) => {
+                    self.liveness.heard(Instant::now());
+                    return Ok(m);
+                }
                 Ok(None) => return Err(self.died(format!(" while {during}"))),
                 Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
                     if let Some(Ok(Some(_))) = self.child.as_mut().map(Child::try_wait) {
                         return Err(self.died(format!(" while {during}")));
+                    }
+                    if let Some(dog) = self.watchdog {
+                        let busy = !self.in_flight.is_empty();
+                        if let Some(reason) = self.liveness.hung(Instant::now(), &dog, busy, self.expected_run()) {
+                            return Err(self.hung(format!(" while {during}"), reason));
+                        }
                     }
                     if Instant::now() > deadline {
                         return Err(
@@ -314,6 +385,9 @@ impl Coprocessor {
     fn complete(&mut self, ticket: u64, outcome: Result<u64, String>) {
         if let Ok(nanos) = outcome {
             self.counters.busy_seconds += nanos as f64 * 1e-9;
+            if let Some(&(tile, samples)) = self.in_flight.get(&ticket) {
+                self.completed_samples += tile.pixels() * samples as u64;
+            }
         }
         self.finished.insert(ticket, outcome.map(|_| ()));
     }
@@ -441,13 +515,16 @@ impl Coprocessor {
         if self.resident.is_none() {
             return Err(OffloadError::NotAllocated { name: self.name.clone() });
         }
-        if let Some(other) = self.in_flight.values().find(|t| t.overlaps(&tile)) {
+        if let Some((other, _)) = self.in_flight.values().find(|(t, _)| t.overlaps(&tile)) {
             return Err(self.protocol(format!("tile {tile:?} overlaps tile {other:?}, which is still in flight")));
         }
         let t = self.next_ticket;
         self.next_ticket += 1;
         self.send(&Command::Trace { ticket: t, tile, start, end }, &[], &format!("submitting tile {t}"))?;
-        self.in_flight.insert(t, tile);
+        if self.in_flight.is_empty() {
+            self.liveness.started_work(Instant::now());
+        }
+        self.in_flight.insert(t, (tile, end - start));
         self.counters.tiles_no_copy += 1;
         Ok(Ticket(t))
     }
@@ -455,7 +532,7 @@ impl Coprocessor {
     /// Wait for a tile and return its pixels (scanline order), read straight
     /// from the shared film segment.
     pub fn wait(&mut self, ticket: Ticket) -> Result<Vec<PixelAccum>, OffloadError> {
-        let Some(&tile) = self.in_flight.get(&ticket.0) else {
+        let Some(&(tile, samples)) = self.in_flight.get(&ticket.0) else {
             return Err(self.protocol(format!("ticket {} is not in flight", ticket.0)));
         };
         while !self.finished.contains_key(&ticket.0) {
@@ -486,11 +563,24 @@ impl Coprocessor {
         for row in tile.y..tile.y + tile.h {
             let start = row as usize * res.width as usize + tile.x as usize;
             // SAFETY: the tile was accepted by the coprocessor, so it lies in
-            // the width x height film the segment holds; the coprocessor wrote
-            // these pixels before sending TRACE_DONE, which we have received,
-            // and writes no pixel of this tile again (no other tile in flight
-            // overlaps it).
+            // the width x height film the segment holds, and the segment is
+            // sealed against shrinking, so every page of the mapping stays
+            // backed; the coprocessor wrote these pixels before sending
+            // TRACE_DONE, which we have received, and writes no pixel of this
+            // tile again (no other tile in flight overlaps it). Any bit
+            // pattern is a valid `PixelAccum`.
             out.extend_from_slice(unsafe { std::slice::from_raw_parts(base.add(start), tile.w as usize) });
+        }
+        // A coprocessor writes each pixel of a tile once, with exactly the
+        // tile's samples; anything else means the film was overwritten.
+        if let Some(i) = out.iter().position(|p| p.samples != samples as u64) {
+            let (x, y) = (tile.x + i as u32 % tile.w, tile.y + i as u32 / tile.w);
+            let message = format!(
+                "tile {}: pixel ({x}, {y}) holds {} samples instead of {samples}: the film segment was overwritten",
+                ticket.0, out[i].samples
+            );
+            self.dead = Some(message.clone());
+            return Err(self.protocol(message));
         }
         Ok(out)
     }
@@ -542,5 +632,30 @@ impl Drop for Coprocessor {
         }
         let _ = child.kill();
         let _ = child.wait();
+    }
+}
+
+/// Mark every descriptor from `first` on close-on-exec, so that a child
+/// starts with its standard streams only. Called between fork and exec:
+/// raw system calls only (async-signal-safe), no allocation.
+fn close_on_exec_from(first: u32) {
+    // SAFETY: close_range takes plain integers; with CLOSE_RANGE_CLOEXEC it
+    // only sets a flag on descriptors that exist.
+    let done = unsafe { libc::syscall(libc::SYS_close_range, first, u32::MAX, libc::CLOSE_RANGE_CLOEXEC) } == 0;
+    if done {
+        return;
+    }
+    // Kernels before 5.11: every descriptor below the limit, one by one.
+    let mut limit = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit writes the struct it is given.
+    let max = if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) } == 0 {
+        limit.rlim_cur.min(1 << 20) as i32
+    } else {
+        1024
+    };
+    for fd in first as i32..max {
+        // SAFETY: F_SETFD on a descriptor that may not exist fails with
+        // EBADF and changes nothing.
+        unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) };
     }
 }

@@ -56,7 +56,7 @@ fn ranges(cores: &[usize]) -> String {
 /// CSV field), e.g. `omp0 1 thr on cpu 0; mic0 4 thr on cpu 1`, and the
 /// number of cores each coprocessor gets.
 fn mapping(spec: &DeviceSpec, cop_cores: Option<usize>, machine: &[usize]) -> (String, Vec<usize>) {
-    let cop = CoprocessorOptions { program: None, cores: cop_cores, threads: None };
+    let cop = CoprocessorOptions { program: None, cores: cop_cores, threads: None, ..Default::default() };
     match plan_controllers(spec, Pin::Auto, &cop, machine) {
         Ok(plans) => {
             let mic_cores = plans.iter().filter(|p| p.name.starts_with("mic")).map(|p| p.cores.len()).collect();

@@ -242,6 +242,7 @@ pub(super) fn micro_rows(
         cores: (0..machine_cores).collect(),
         threads: 2,
         name: "mic0".into(),
+        ..Default::default()
     })
     .map_err(|e| err("alloc_kg")(&e))?;
     let (mut memcpy_s, mut alloc_s) = (Vec::new(), Vec::new());

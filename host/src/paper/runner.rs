@@ -213,8 +213,12 @@ impl Runner {
     ) -> Result<Point, PaperError> {
         let mut opts = RenderOptions::new(c.spec.parse().expect("built-in spec"), spp);
         opts.tile = (tile, tile);
-        opts.coprocessor =
-            CoprocessorOptions { program: Some(self.program.clone()), cores: c.cop_cores, threads: None };
+        opts.coprocessor = CoprocessorOptions {
+            program: Some(self.program.clone()),
+            cores: c.cop_cores,
+            threads: None,
+            ..Default::default()
+        };
         let mut times = Vec::with_capacity(self.runs);
         for _ in 0..self.runs {
             let rendered = session.render(&opts, &Progress::default()).map_err(|source| PaperError::Render {

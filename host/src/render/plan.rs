@@ -3,11 +3,13 @@
 //! first cores; coprocessors share the rest. Tested below.
 
 use super::device::spec::{Device, DeviceSpec};
+use crate::offload::Watchdog;
+use phitrace_protocol::MAX_THREADS;
 use std::path::PathBuf;
 use thiserror::Error;
 
 /// How coprocessors are started for `mic` devices.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct CoprocessorOptions {
     /// The `phitrace` executable to start; default: this executable.
     pub program: Option<PathBuf>,
@@ -15,6 +17,15 @@ pub struct CoprocessorOptions {
     pub cores: Option<usize>,
     /// Threads of each coprocessor; default: 4 per core, as on the Xeon Phi.
     pub threads: Option<usize>,
+    /// When a coprocessor that stops answering is declared hung (`None`:
+    /// never); default: [`Watchdog::default`].
+    pub watchdog: Option<Watchdog>,
+}
+
+impl Default for CoprocessorOptions {
+    fn default() -> CoprocessorOptions {
+        CoprocessorOptions { program: None, cores: None, threads: None, watchdog: Some(Watchdog::default()) }
+    }
 }
 
 /// Whether threads are pinned to cores.
@@ -36,6 +47,10 @@ pub enum Pin {
 pub enum PlanError {
     #[error("device spec '{spec}' needs {needed} cores to pin every host thread and coprocessor, but this machine has {available} (use --pin auto or off to share cores)")]
     NotEnoughCores { spec: String, needed: usize, available: usize },
+    #[error("{cores} cores asked for each coprocessor; it takes 1 to the {available} logical CPUs of this machine")]
+    CoprocessorCores { cores: usize, available: usize },
+    #[error("{threads} threads asked for each coprocessor; it runs 1 to {MAX_THREADS}")]
+    CoprocessorThreads { threads: usize },
 }
 
 /// What kind of controller a device is.
@@ -64,6 +79,13 @@ pub fn plan_controllers(
     cop: &CoprocessorOptions,
     machine_cores: &[usize],
 ) -> Result<Vec<ControllerPlan>, PlanError> {
+    let available = machine_cores.len().max(1);
+    if let Some(cores) = cop.cores.filter(|&c| c == 0 || c > available) {
+        return Err(PlanError::CoprocessorCores { cores, available });
+    }
+    if let Some(threads) = cop.threads.filter(|&t| t == 0 || t > MAX_THREADS) {
+        return Err(PlanError::CoprocessorThreads { threads });
+    }
     let host = spec.threads() as usize;
     let mics = spec.coprocessors() as usize;
     let needed = host + mics * cop.cores.unwrap_or(1).max(1);
@@ -125,7 +147,7 @@ pub fn plan_controllers(
             for _ in 0..count {
                 // Fits when pinned: `needed` counted `per` cores for each coprocessor.
                 let cores = take(per, pin_cops);
-                let threads = cop.threads.unwrap_or(4 * nominal.max(1)) as u32;
+                let threads = cop.threads.unwrap_or((4 * nominal.max(1)).min(MAX_THREADS)) as u32;
                 plans.push(ControllerPlan { name: format!("mic{mic}"), kind: ControllerKind::Mic, threads, cores });
                 mic += 1;
             }

@@ -78,9 +78,25 @@ impl Channel {
         self.send_frame(&frame, payload, &[])
     }
 
+    /// Send `reply` unless the socket's buffer is full (the peer is not
+    /// reading); whether it was sent. For heartbeats, which only matter
+    /// while the peer listens, and must never block their sender.
+    pub fn try_send_reply(&self, reply: &Reply) -> io::Result<bool> {
+        let (frame, payload) = reply.encode();
+        match self.send_with(&frame, payload, &[], SendFlags::NOSIGNAL | SendFlags::DONTWAIT) {
+            Ok(()) => Ok(true),
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => Ok(false),
+            Err(e) => Err(e),
+        }
+    }
+
     /// Send a frame as it is: the typed senders above use it; tests send
     /// malformed frames with it.
     pub fn send_frame(&self, frame: &Frame, payload: &[u8], fds: &[BorrowedFd<'_>]) -> io::Result<()> {
+        self.send_with(frame, payload, fds, SendFlags::NOSIGNAL)
+    }
+
+    fn send_with(&self, frame: &Frame, payload: &[u8], fds: &[BorrowedFd<'_>], flags: SendFlags) -> io::Result<()> {
         let payload = &payload[..payload.len().min(MAX_PAYLOAD)];
         let mut frame = *frame;
         frame.len = payload.len() as u32;
@@ -91,7 +107,7 @@ impl Channel {
         if !fds.is_empty() && !control.push(SendAncillaryMessage::ScmRights(&fds[..fds.len().min(MAX_FDS)])) {
             return Err(io::Error::other("too many descriptors for one message"));
         }
-        let sent = sendmsg(&self.fd, &iov, &mut control, SendFlags::NOSIGNAL)?;
+        let sent = sendmsg(&self.fd, &iov, &mut control, flags)?;
         if sent != FRAME_LEN + payload.len() {
             return Err(io::Error::other(format!("short send: {sent} of {} bytes", FRAME_LEN + payload.len())));
         }

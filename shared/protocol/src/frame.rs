@@ -13,7 +13,8 @@ pub const FRAME_LEN: usize = 64;
 
 /// Message kinds on the wire. Host to coprocessor: `ALLOC`, `UPDATE`,
 /// `TRACE`, `FREE`, `PING`, `SHUTDOWN`. Coprocessor to host: `HELLO`,
-/// `ALLOC_OK`, `UPDATE_OK`, `TRACE_DONE`, `FREE_OK`, `PONG`, `ERROR`.
+/// `ALLOC_OK`, `UPDATE_OK`, `TRACE_DONE`, `FREE_OK`, `PONG`, `ERROR`,
+/// `HEARTBEAT`.
 /// The field layout of each is in `docs/offload-protocol.md`
 /// and in the encoders of [`Command`](crate::Command) and
 /// [`Reply`](crate::Reply).
@@ -31,6 +32,7 @@ pub mod kind {
     pub const PONG: u32 = 11;
     pub const SHUTDOWN: u32 = 12;
     pub const ERROR: u32 = 13;
+    pub const HEARTBEAT: u32 = 14;
 
     /// The name of a kind, for messages.
     pub fn name(kind: u32) -> String {
@@ -48,6 +50,7 @@ pub mod kind {
             "PONG",
             "SHUTDOWN",
             "ERROR",
+            "HEARTBEAT",
         ];
         match kind.checked_sub(1).and_then(|i| known.get(i as usize)) {
             Some(n) => n.to_string(),

@@ -16,4 +16,4 @@ pub mod message;
 
 pub use channel::{Channel, Received};
 pub use frame::{kind, Frame, FRAME_LEN, MAX_PAYLOAD};
-pub use message::{Command, DecodeError, Reply};
+pub use message::{Command, DecodeError, Reply, HEARTBEAT_INTERVAL, MAX_THREADS, RUN_PIXELS};

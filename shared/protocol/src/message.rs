@@ -11,7 +11,22 @@
 use crate::frame::{kind, Frame};
 use phitrace_shared::tile::Tile;
 use phitrace_shared::SectionId;
+use std::time::Duration;
 use thiserror::Error;
+
+/// How often a coprocessor says it is alive ([`Reply::Heartbeat`]), from
+/// `HELLO` until it exits, whatever it is doing: a host that hears nothing
+/// for many of these knows the process is stopped or stuck.
+pub const HEARTBEAT_INTERVAL: Duration = Duration::from_millis(100);
+
+/// Most render threads one coprocessor runs (the paper's card has 244);
+/// more is a typo, and every thread costs a stack. Both sides refuse more.
+pub const MAX_THREADS: usize = 1024;
+
+/// Pixels a coprocessor thread takes at once: a run of a tile row (fewer at
+/// the row's end), whose samples share the kernel's eight lanes; the unit
+/// of a heartbeat's progress.
+pub const RUN_PIXELS: usize = 8;
 
 /// Host to coprocessor.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -55,11 +70,18 @@ pub enum Reply {
     },
     FreeOk,
     Pong,
-    /// A command was refused (`ticket` 0 when it was not about a tile).
+    /// A command was refused (`ticket` 0 when it was not about a tile;
+    /// `refused` 0 when the coprocessor could not start).
     Error {
         ticket: u64,
         refused: u32,
         message: String,
+    },
+    /// Sent every [`HEARTBEAT_INTERVAL`] by a thread of its own: the
+    /// coprocessor is alive, and has finished `pixels` pixels of tiles since
+    /// it started (runs of a row; the count only grows).
+    Heartbeat {
+        pixels: u64,
     },
 }
 
@@ -175,6 +197,7 @@ impl Reply {
             Reply::Error { ticket, refused, message } => {
                 (Frame::new(kind::ERROR, *ticket, &[(*refused).into()]), message.as_bytes())
             }
+            Reply::Heartbeat { pixels } => (Frame::new(kind::HEARTBEAT, 0, &[*pixels]), &[]),
         }
     }
 
@@ -191,6 +214,7 @@ impl Reply {
             kind::TRACE_DONE => Reply::TraceDone { ticket: f.ticket, busy_nanos: a[0] },
             kind::FREE_OK => Reply::FreeOk,
             kind::PONG => Reply::Pong,
+            kind::HEARTBEAT => Reply::Heartbeat { pixels: a[0] },
             kind::ERROR => {
                 return Ok(Reply::Error {
                     ticket: f.ticket,
@@ -238,6 +262,7 @@ mod tests {
             Reply::FreeOk,
             Reply::Pong,
             Reply::Error { ticket: 5, refused: kind::TRACE, message: "no arena is resident".into() },
+            Reply::Heartbeat { pixels: 123_456 },
         ] {
             let (f, payload) = r.encode();
             assert_eq!(Reply::decode(&f, payload), Ok(r.clone()));

@@ -25,6 +25,7 @@ pub(in crate::render) fn controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, co
         cores: plan.cores.clone(),
         threads: plan.threads as usize,
         name: plan.name.clone(),
+        watchdog: cop.watchdog,
     };
     let mut st = stats_for(plan);
     let mut in_flight: VecDeque<(Ticket, usize)> = VecDeque::new();
