@@ -21,7 +21,7 @@
 //!   camera's exact values (a node transform does not round-trip a camera
 //!   bit for bit). Importing it renders the scene bit for bit as it was.
 
-use crate::output::write_image;
+use crate::output::{write_bytes, write_image, OutputError};
 use crate::scene::{unit_normal, Environment, LightKind, MaterialKind, Mesh, Scene, TextureData};
 use glam::{Mat3, Quat, Vec2, Vec3};
 use phitrace_shared::kernel::camera::camera_frame;
@@ -65,10 +65,6 @@ pub fn export(scene: &Scene, glb: &Path, opts: &ExportOptions) -> Result<ExportR
     let stem = glb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
     let dir = glb.parent().unwrap_or(Path::new(""));
     let mut report = ExportReport::default();
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| ExportError::Io { path, source }
-    };
 
     // The environment map first: the scene file names it.
     let mut env_file = None;
@@ -101,20 +97,28 @@ pub fn export(scene: &Scene, glb: &Path, opts: &ExportOptions) -> Result<ExportR
         }
         let name = format!("{stem}-env.exr");
         let path = dir.join(&name);
-        write_image(&path, t.width, t.height, &pixels).map_err(|e| ExportError::Scene(e.to_string()))?;
+        write_image(&path, t.width, t.height, &pixels).map_err(from_output)?;
         report.files.push(path);
         env_file = Some(name);
     }
 
     let bytes = glb_bytes(scene, opts, &mut report)?;
-    std::fs::write(glb, bytes).map_err(io(glb))?;
+    write_bytes(glb, &bytes).map_err(from_output)?;
     report.files.insert(0, glb.to_path_buf());
 
     let toml_path = dir.join(format!("{stem}.toml"));
     let glb_name = glb.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    std::fs::write(&toml_path, scene_file_text(scene, &glb_name, env_file.as_deref(), opts)).map_err(io(&toml_path))?;
+    write_bytes(&toml_path, scene_file_text(scene, &glb_name, env_file.as_deref(), opts).as_bytes())
+        .map_err(from_output)?;
     report.files.push(toml_path);
     Ok(report)
+}
+
+fn from_output(e: OutputError) -> ExportError {
+    match e {
+        OutputError::Io { path, source } => ExportError::Io { path, source },
+        other => ExportError::Scene(other.to_string()),
+    }
 }
 
 /// An f32 written so that parsing it as f64 and rounding to f32 gives the

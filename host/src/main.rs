@@ -38,9 +38,13 @@ fn main() -> ExitCode {
         Command::Coprocessor(args) => coprocessor::run(args),
         Command::Bench(args) => bench::run(args),
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
+    match (result, cli::signals::received()) {
+        (Ok(()), _) => ExitCode::SUCCESS,
+        (Err(_), Some(signal)) => {
+            eprintln!("phitrace: stopped by {}; nothing was written", cli::signals::name(signal));
+            ExitCode::from(128 + signal as u8)
+        }
+        (Err(e), None) => {
             eprintln!("phitrace: error: {e}");
             ExitCode::FAILURE
         }

@@ -8,12 +8,13 @@
 //! It does no I/O of its own except writing the images it is asked for.
 
 use crate::build::{build, BuildError, BuildStats, KernelSettings};
-use crate::output::{write_image, OutputError};
+use crate::output::{write_image, write_image_until, OutputError};
 use crate::render::{render_decoded, Film, Progress, RenderError, RenderOptions, Rendered};
 use crate::scene::Scene;
 use phitrace_shared::arena::{decode, encode, view_validated};
 use phitrace_shared::{ArenaBuf, ArenaError, KernelGlobals};
 use std::path::Path;
+use std::sync::atomic::AtomicBool;
 use std::time::Instant;
 use thiserror::Error;
 
@@ -80,9 +81,15 @@ impl Session {
 
 impl Rendered {
     /// Write the image to `path`: `.exr` linear RGBA f32, `.png` an 8-bit
-    /// sRGB preview (atomically: a temporary name, then a rename).
+    /// sRGB preview; it appears complete or not at all.
     pub fn write_image(&self, path: &Path) -> Result<(), OutputError> {
-        write_image(path, self.film.width, self.film.height, &self.film.to_rgba())
+        self.write_image_until(path, &AtomicBool::new(false))
+    }
+
+    /// [`Rendered::write_image`], abandoned (nothing written) once `cancel`
+    /// reads true.
+    pub fn write_image_until(&self, path: &Path, cancel: &AtomicBool) -> Result<(), OutputError> {
+        write_image_until(path, self.film.width, self.film.height, &self.film.to_rgba(), cancel)
     }
 
     /// Write a PNG of the image coloured by the device that rendered each pixel.

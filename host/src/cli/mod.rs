@@ -10,6 +10,7 @@ pub mod info;
 pub mod progress;
 pub mod render;
 pub mod scene;
+pub mod signals;
 
 /// `N` or `WxH`, each at least 1.
 pub fn parse_size(s: &str) -> Result<(u32, u32), String> {

@@ -36,24 +36,28 @@ impl ProgressDisplay {
     }
 
     /// Run `work` with fresh progress counters, redrawing the bars every
-    /// 100 ms until it returns; the bars are cleared afterwards.
-    pub fn run<R>(&self, work: impl FnOnce(&Progress) -> R) -> R {
+    /// 100 ms until it returns, and cancelling it once `stop` reads true;
+    /// the bars are cleared afterwards.
+    pub fn run<R>(&self, stop: &AtomicBool, work: impl FnOnce(&Progress) -> R) -> R {
         let progress = Progress::for_controllers(self.controllers);
         let done = AtomicBool::new(false);
         let result = std::thread::scope(|s| {
-            if let Some((_, all, per)) = &self.bars {
-                let (progress, done) = (&progress, &done);
-                s.spawn(move || {
-                    while !done.load(Ordering::Relaxed) {
+            let (progress, done) = (&progress, &done);
+            s.spawn(move || {
+                while !done.load(Ordering::Relaxed) {
+                    if stop.load(Ordering::Relaxed) {
+                        progress.cancel();
+                    }
+                    if let Some((_, all, per)) = &self.bars {
                         all.set_position(progress.samples_done.load(Ordering::Relaxed));
                         for (b, d) in per.iter().zip(&progress.per_device) {
                             b.set_position(d.load(Ordering::Relaxed));
                         }
-                        std::thread::sleep(Duration::from_millis(100));
                     }
-                });
-            }
-            let result = work(&progress);
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+            });
+            let result = work(progress);
             done.store(true, Ordering::Relaxed);
             result
         });

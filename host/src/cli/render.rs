@@ -3,10 +3,10 @@
 
 use super::progress::ProgressDisplay;
 use super::scene::{kernel_settings, load_scene_file, SceneArgs};
-use super::{given_on_command_line, parse_size};
+use super::{given_on_command_line, parse_size, signals};
 use clap::Args;
 use phitrace::offload::Watchdog;
-use phitrace::output::{check_writable, write_text, ImageFormat};
+use phitrace::output::{check_directory, check_writable, write_text, ImageFormat};
 use phitrace::render::{plan_controllers, CoprocessorOptions, Device, DeviceSpec, Pin, RenderOptions, TileOrder};
 use phitrace::session::Session;
 use phitrace::summary::Summary;
@@ -68,6 +68,7 @@ pub struct RenderArgs {
 
 pub fn run(args: RenderArgs) -> Result<(), String> {
     // 1. Check what can be checked before anything is loaded.
+    signals::install()?;
     check_samples(args.samples)?;
     let machine: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
     let device: DeviceSpec = match &args.device {
@@ -77,7 +78,7 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
     let settings = kernel_settings(&args.scene)?;
     check_writable(&args.output).map_err(|e| e.to_string())?;
     for path in [&args.stats, &args.tile_map].into_iter().flatten() {
-        check_writable_text(path)?;
+        check_directory(path).map_err(|e| e.to_string())?;
     }
     if let Some(map) = &args.tile_map {
         if ImageFormat::from_path(map).ok() != Some(ImageFormat::Png) {
@@ -132,13 +133,14 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
     // 4. Render, with a progress display on a terminal.
     let total = settings.width as u64 * settings.height as u64 * samples as u64;
     let display = ProgressDisplay::new(!args.quiet, total, &plans);
-    let rendered = display.run(|progress| session.render(&opts, progress)).map_err(|e| e.to_string())?;
+    let rendered =
+        display.run(&signals::STOP, |progress| session.render(&opts, progress)).map_err(|e| e.to_string())?;
     for w in &rendered.stats.warnings {
         eprintln!("phitrace: warning: {w}");
     }
 
     // 5. The image, the tile map, the summary.
-    rendered.write_image(&args.output).map_err(|e| e.to_string())?;
+    rendered.write_image_until(&args.output, &signals::STOP).map_err(|e| e.to_string())?;
     if let Some(map) = &args.tile_map {
         rendered.write_tile_map(map).map_err(|e| e.to_string())?;
     }
@@ -159,16 +161,5 @@ pub fn check_samples(samples: u32) -> Result<(), String> {
     if samples > 1 << 20 {
         return Err(format!("--samples {samples} is more than the {} a pixel can accumulate", 1 << 20));
     }
-    Ok(())
-}
-
-pub fn check_writable_text(path: &std::path::Path) -> Result<(), String> {
-    let probe = path.with_file_name(format!(
-        ".{}.probe-{}",
-        path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(),
-        std::process::id()
-    ));
-    std::fs::File::create(&probe).map_err(|e| format!("cannot write '{}': {e}", path.display()))?;
-    let _ = std::fs::remove_file(probe);
     Ok(())
 }

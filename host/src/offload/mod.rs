@@ -147,12 +147,16 @@ impl Coprocessor {
         // The child's end of the control socket is its standard input; it
         // inherits no other descriptor of this process.
         cmd.stdin(Stdio::from(theirs)).stdout(Stdio::null()).stderr(Stdio::inherit());
+        // A terminal's Ctrl-C goes to the whole process group; the host
+        // decides when its coprocessors end, so they ignore it.
         // SAFETY: the closure runs in the forked child before exec and only
-        // makes raw system calls (close_range, getrlimit, fcntl), which are
-        // async-signal-safe; it allocates nothing and touches no lock.
+        // makes raw system calls (close_range, getrlimit, fcntl, signal),
+        // which are async-signal-safe; it allocates nothing and touches no
+        // lock.
         unsafe {
             std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
                 close_on_exec_from(3);
+                libc::signal(libc::SIGINT, libc::SIG_IGN);
                 Ok(())
             });
         }

@@ -34,5 +34,8 @@ pub enum PaperError {
 
 /// Write one output file, naming it in the error.
 pub(super) fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PaperError> {
-    std::fs::write(path, bytes).map_err(|source| PaperError::Write { path: path.to_path_buf(), source })
+    crate::output::write_bytes(path, bytes).map_err(|e| match e {
+        crate::output::OutputError::Io { path, source } => PaperError::Write { path, source },
+        other => PaperError::Write { path: path.to_path_buf(), source: std::io::Error::other(other.to_string()) },
+    })
 }

@@ -52,7 +52,7 @@ pub(crate) fn render_decoded(
     let machine: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
     let plans = plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine)?;
     let frame = Tile { x: 0, y: 0, w: cam.width, h: cam.height };
-    let queue = WorkQueue::new(plan_units(&frame, opts, plans.len()), plans.len());
+    let queue = WorkQueue::new(plan_units(&frame, opts, plans.len()), plans.len(), &progress.cancelled);
     let npx = cam.width as usize * cam.height as usize;
     let output = Mutex::new(Output::new(cam.width, cam.height));
     let start = Instant::now();
@@ -73,6 +73,9 @@ pub(crate) fn render_decoded(
     });
     let seconds = start.elapsed().as_secs_f64();
     let missing = queue.units.len().saturating_sub(queue.completed.load(Ordering::Acquire));
+    if missing > 0 && progress.cancelled.load(Ordering::Relaxed) {
+        return Err(RenderError::Cancelled { missing, total: queue.units.len() });
+    }
     if missing > 0 {
         let reasons: Vec<String> = results.iter().filter_map(|d| d.failed.clone()).collect();
         return Err(RenderError::AllDevicesFailed { missing, total: queue.units.len(), reasons: reasons.join("; ") });

@@ -5,13 +5,14 @@
 //! tests (`tests/faults.rs`) assert.
 
 use super::schedule::Unit;
-use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Duration;
 
 /// The shared queue: a fixed unit list taken in order from an atomic
-/// counter, plus units given back by a device that failed.
-pub(crate) struct WorkQueue {
+/// counter, plus units given back by a device that failed; it hands out
+/// nothing once `cancelled` is set.
+pub(crate) struct WorkQueue<'c> {
     pub(crate) units: Vec<Unit>,
     pub(crate) next: AtomicUsize,
     pub(crate) retry: Mutex<Vec<usize>>,
@@ -20,10 +21,11 @@ pub(crate) struct WorkQueue {
     pub(crate) times_done: Vec<AtomicU32>,
     /// Controllers still able to take work.
     pub(crate) live: AtomicUsize,
+    pub(crate) cancelled: &'c AtomicBool,
 }
 
-impl WorkQueue {
-    pub(crate) fn new(units: Vec<Unit>, controllers: usize) -> WorkQueue {
+impl<'c> WorkQueue<'c> {
+    pub(crate) fn new(units: Vec<Unit>, controllers: usize, cancelled: &'c AtomicBool) -> WorkQueue<'c> {
         let times_done = units.iter().map(|_| AtomicU32::new(0)).collect();
         WorkQueue {
             units,
@@ -32,10 +34,14 @@ impl WorkQueue {
             completed: AtomicUsize::new(0),
             times_done,
             live: AtomicUsize::new(controllers),
+            cancelled,
         }
     }
 
     pub(crate) fn try_take(&self) -> Option<usize> {
+        if self.cancelled.load(Ordering::Relaxed) {
+            return None;
+        }
         if let Some(i) = self.retry.lock().unwrap().pop() {
             return Some(i);
         }
@@ -50,7 +56,10 @@ impl WorkQueue {
             if let Some(i) = self.try_take() {
                 return Some(i);
             }
-            if self.completed.load(Ordering::Acquire) >= self.units.len() || self.live.load(Ordering::Acquire) == 0 {
+            if self.completed.load(Ordering::Acquire) >= self.units.len()
+                || self.live.load(Ordering::Acquire) == 0
+                || self.cancelled.load(Ordering::Relaxed)
+            {
                 return None;
             }
             std::thread::sleep(Duration::from_micros(500));

@@ -3,7 +3,7 @@
 //! frame, and the live progress counters a display reads.
 
 use crate::offload::Counters;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 /// What one controller did.
 #[derive(Clone, Debug, Default)]
@@ -44,16 +44,26 @@ impl RenderStats {
 }
 
 /// Progress shared with a reporter: camera samples finished so far, in all
-/// and per controller (in [`plan_controllers`] order).
+/// and per controller (in [`plan_controllers`] order), and the reporter's
+/// way to stop the render.
 #[derive(Debug, Default)]
 pub struct Progress {
     pub samples_done: AtomicU64,
     pub per_device: Vec<AtomicU64>,
+    /// Set by [`Progress::cancel`]: no more units are handed out, and the
+    /// render ends with [`RenderError::Cancelled`](super::RenderError)
+    /// once the units being rendered are done.
+    pub cancelled: AtomicBool,
 }
 
 impl Progress {
     pub fn for_controllers(n: usize) -> Progress {
-        Progress { samples_done: AtomicU64::new(0), per_device: (0..n).map(|_| AtomicU64::new(0)).collect() }
+        Progress { per_device: (0..n).map(|_| AtomicU64::new(0)).collect(), ..Progress::default() }
+    }
+
+    /// Stop the render (from any thread).
+    pub fn cancel(&self) {
+        self.cancelled.store(true, Ordering::Relaxed);
     }
 
     pub(crate) fn add(&self, device: usize, samples: u64) {

@@ -36,7 +36,7 @@ pub(super) struct Ctx<'a, 'k> {
     pub(super) kg: &'a KernelGlobals<'k>,
     /// The arena's bytes, for devices that copy it (coprocessors).
     pub(super) arena: &'a [u8],
-    pub(super) queue: &'a WorkQueue,
+    pub(super) queue: &'a WorkQueue<'a>,
     pub(super) output: &'a Mutex<Output>,
     pub(super) progress: &'a Progress,
 }
