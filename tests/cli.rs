@@ -203,7 +203,31 @@ fn bad_input_gives_a_clear_error_and_leaves_no_file() {
     let out = dir.path().join("out.exr");
     let o = out.to_str().unwrap();
     let tiff = dir.path().join("x.tiff");
+    // Inputs that are not files, or are too big, refused before they are read.
+    let inputs = tempfile::tempdir().unwrap();
+    let link = |name: &str| {
+        let p = inputs.path().join(name);
+        std::os::unix::fs::symlink("/dev/zero", &p).unwrap();
+        p.to_string_lossy().into_owned()
+    };
+    let (zero_glb, zero_toml, zero_hdr) = (link("zero.glb"), link("zero.toml"), link("zero.hdr"));
+    let fifo = inputs.path().join("pipe.glb");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let fifo = fifo.to_string_lossy().into_owned();
+    let big = inputs.path().join("big.glb");
+    std::fs::write(&big, vec![0u8; 4096]).unwrap();
+    let big = big.to_string_lossy().into_owned();
     let cases: &[(&[&str], &str)] = &[
+        (&["render", &zero_glb, "-o", o], "zero.glb: not a regular file (it is a character device)"),
+        (&["render", &zero_toml, "-o", o], "zero.toml: not a regular file (it is a character device)"),
+        (&["render", "builtin:cornell", "--env", &zero_hdr, "-o", o], "not a regular file (it is a character device)"),
+        (&["render", &fifo, "-o", o], "pipe.glb: not a regular file (it is a pipe)"),
+        (&["render", &big, "--max-file-size", "1K", "-o", o], "4096 bytes is more than the 1024 bytes a file may have"),
+        (&["render", &big, "--max-file-size", "1X", "-o", o], "'1X' is not a size"),
+        (
+            &["render", "builtin:cornell", "--res", "16384x16384", "--device", "mic:64", "-o", o],
+            "resolution 16384x16384 needs 526.0 GiB for its film and image",
+        ),
         (&["render", "builtin:nope", "-o", o], "unknown built-in scene 'nope'"),
         (&["render", "scene.glb", "-o", o], "scene.glb: No such file"),
         (&["render", "builtin:cornell", "--look-at", "1,2", "-o", o], "is not three numbers"),

@@ -252,10 +252,14 @@ struct FileRender {
     arithmetic: Option<String>,
 }
 
+/// Largest scene file read: scene files are a few hundred bytes.
+pub const MAX_SCENE_FILE_BYTES: u64 = 1 << 20;
+
 /// Read a scene file: paths in it are resolved against its folder. Unknown
 /// keys, wrong types and bad values are errors naming the file and the key.
 pub fn read(path: &Path) -> Result<SceneSpec, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let bytes = crate::import::read_input(path, MAX_SCENE_FILE_BYTES).map_err(|e| e.to_string())?;
+    let text = String::from_utf8(bytes).map_err(|_| format!("{}: not UTF-8 text", path.display()))?;
     parse(&text, path.parent().unwrap_or(Path::new(""))).map_err(|e| format!("{}: {e}", path.display()))
 }
 
@@ -341,8 +345,14 @@ pub fn is_scene_file(path: &str) -> bool {
     Path::new(path).extension().is_some_and(|e| e.eq_ignore_ascii_case("toml"))
 }
 
-/// Load the model of `spec` and apply its environment and camera.
+/// Load the model of `spec` and apply its environment and camera, with the
+/// import's default limits.
 pub fn load(spec: &SceneSpec) -> Result<Loaded, String> {
+    load_with(spec, &ImportOptions::default())
+}
+
+/// [`load`] with the limits of `limits` (its camera choice is the spec's).
+pub fn load_with(spec: &SceneSpec, limits: &ImportOptions) -> Result<Loaded, String> {
     spec.validate()?;
     let Some(model) = spec.model.as_deref() else {
         return Err("no model: give a scene file with `model = ...`, builtin:NAME or a .glb/.gltf/.obj file".into());
@@ -362,12 +372,12 @@ pub fn load(spec: &SceneSpec) -> Result<Loaded, String> {
             if spec.detail.is_some() {
                 warnings.push(format!("detail applies to built-in scenes only; ignored for {model}"));
             }
-            let opts = ImportOptions { camera: spec.camera.select.clone(), ..Default::default() };
+            let opts = ImportOptions { camera: spec.camera.select.clone(), ..limits.clone() };
             let (scene, report) = import::load(Path::new(model), &opts).map_err(|e| e.to_string())?;
             (scene, Some(report))
         }
     };
-    apply_environment(&mut scene, &spec.environment)?;
+    apply_environment(&mut scene, &spec.environment, limits)?;
     let c = &spec.camera;
     let default_camera = report.as_ref().is_some_and(|r| r.default_camera);
     let placed = c.look_from.is_some() || c.look_at.is_some();
@@ -406,9 +416,9 @@ pub fn load(spec: &SceneSpec) -> Result<Loaded, String> {
     Ok(Loaded { scene, report, warnings })
 }
 
-fn apply_environment(scene: &mut Scene, e: &EnvironmentSpec) -> Result<(), String> {
+fn apply_environment(scene: &mut Scene, e: &EnvironmentSpec, limits: &ImportOptions) -> Result<(), String> {
     if let Some(path) = &e.file {
-        let texture = import::load_environment(path).map_err(|e| e.to_string())?;
+        let texture = import::load_environment_with(path, limits).map_err(|e| e.to_string())?;
         scene.textures.push(texture);
         scene.environment = Environment::Map {
             texture: scene.textures.len() as u32 - 1,

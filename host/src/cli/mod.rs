@@ -55,3 +55,22 @@ pub fn given_on_command_line(id: &str) -> bool {
     m.subcommand()
         .is_none_or(|(_, sub)| sub.try_get_raw(id).is_err() || sub.value_source(id) == Some(ValueSource::CommandLine))
 }
+
+/// A size in bytes: `N`, or `N` with K, M, G or T (powers of 1024).
+pub fn parse_bytes(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let (digits, unit) = match t.find(|c: char| !c.is_ascii_digit()) {
+        Some(i) => t.split_at(i),
+        None => (t, ""),
+    };
+    let shift = match unit.to_ascii_uppercase().trim_end_matches("IB").trim_end_matches('B') {
+        "" => 0,
+        "K" => 10,
+        "M" => 20,
+        "G" => 30,
+        "T" => 40,
+        _ => return Err(format!("'{s}' is not a size (use N, or N with K, M, G or T)")),
+    };
+    let n: u64 = digits.parse().map_err(|_| format!("'{s}' is not a size (use N, or N with K, M, G or T)"))?;
+    n.checked_mul(1 << shift).filter(|&b| b > 0).ok_or_else(|| format!("'{s}': the size must be from 1 byte to 16 EiB"))
+}

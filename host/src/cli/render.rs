@@ -115,6 +115,7 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
         balance_tail: !args.no_balance,
     };
     let plans = plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine).map_err(|e| e.to_string())?;
+    check_memory(&settings, device.coprocessors())?;
 
     // 3. Build the arena.
     let session = Session::new(&scene, &settings).map_err(|e| e.to_string())?;
@@ -162,4 +163,29 @@ pub fn check_samples(samples: u32) -> Result<(), String> {
         return Err(format!("--samples {samples} is more than the {} a pixel can accumulate", 1 << 20));
     }
     Ok(())
+}
+
+/// Bytes a frame needs per pixel besides the scene: the film's sums (32),
+/// which device rendered it (8) and the image handed to the writer (16).
+const FRAME_BYTES_PER_PIXEL: u64 = 56;
+
+/// Refuse a frame the machine's available memory cannot hold: its film,
+/// image and every coprocessor's film segment (32 bytes a pixel each).
+fn check_memory(settings: &phitrace::build::KernelSettings, coprocessors: u32) -> Result<(), String> {
+    let pixels = settings.width as u64 * settings.height as u64;
+    let needed = pixels * (FRAME_BYTES_PER_PIXEL + 32 * coprocessors as u64);
+    let available = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {
+        let line = m.lines().find(|l| l.starts_with("MemAvailable:"))?;
+        line.split_whitespace().nth(1)?.parse::<u64>().ok().map(|kib| kib * 1024)
+    });
+    match available {
+        Some(a) if needed > a => Err(format!(
+            "resolution {}x{} needs {:.1} GiB for its film and image, but this machine has {:.1} GiB available",
+            settings.width,
+            settings.height,
+            needed as f64 / (1u64 << 30) as f64,
+            a as f64 / (1u64 << 30) as f64
+        )),
+        _ => Ok(()),
+    }
 }

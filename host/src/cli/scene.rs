@@ -3,9 +3,10 @@
 //! scene file, and the kernel settings they give. Tested through the CLI in
 //! `tests/cli.rs` and `tests/import.rs`.
 
-use super::{given_on_command_line, parse_size, parse_triple};
+use super::{given_on_command_line, parse_bytes, parse_size, parse_triple};
 use clap::Args;
 use phitrace::build::{KernelSettings, TriangleArithmetic};
+use phitrace::import::ImportOptions;
 use phitrace::scene::Scene;
 use phitrace::scene_file::{self, CameraSpec, EnvironmentSpec, RenderSpec, SceneSpec};
 use std::path::PathBuf;
@@ -56,6 +57,10 @@ pub struct SceneArgs {
     /// as on CPUs without fused multiply-add). Every CPU renders each to the same bits.
     #[arg(long, value_enum, default_value_t = TriangleArithmetic::Auto)]
     pub arithmetic: TriangleArithmetic,
+    /// Largest file read (scene, buffers, textures, environment), e.g. 512M or 8G; only regular
+    /// files are read at all.
+    #[arg(long, value_name = "SIZE", default_value = "4G", value_parser = parse_bytes)]
+    pub max_file_size: u64,
 }
 
 /// Largest frame accepted: 2^28 pixels (about 12 GiB of film and output).
@@ -131,7 +136,8 @@ pub fn scene_spec(args: &SceneArgs) -> Result<SceneSpec, String> {
 /// imported, a default camera) go to stderr.
 pub fn load_scene_report(args: &SceneArgs) -> Result<(scene_file::Loaded, SceneSpec), String> {
     let spec = scene_spec(args)?;
-    let loaded = scene_file::load(&spec).map_err(|e| format!("scene '{}': {e}", args.scene))?;
+    let limits = ImportOptions { max_file_bytes: args.max_file_size, ..Default::default() };
+    let loaded = scene_file::load_with(&spec, &limits).map_err(|e| format!("scene '{}': {e}", args.scene))?;
     if let Some(r) = &loaded.report {
         for line in &r.ignored {
             eprintln!("warning: {line}");

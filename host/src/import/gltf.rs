@@ -55,7 +55,7 @@ const MAX_NODE_VISITS: usize = 1 << 22;
 const MAX_SPARSE_ONLY: u64 = 1 << 24;
 
 pub(crate) fn load(path: &Path, opts: &ImportOptions, report: &mut ImportReport) -> Result<Scene, ImportError> {
-    let bytes = std::fs::read(path).map_err(|e| ImportError::io(path, e))?;
+    let bytes = super::read_input(path, opts.max_file_bytes)?;
     let (json_bytes, bin) = if bytes.starts_with(b"glTF") {
         let (j, b) = split_glb(&bytes, path)?;
         (j, b)
@@ -65,7 +65,7 @@ pub(crate) fn load(path: &Path, opts: &ImportOptions, report: &mut ImportReport)
     let root =
         json::Root::from_slice(json_bytes).map_err(|e| ImportError::malformed(path, format!("glTF JSON: {e}")))?;
     check_extensions(&root, path, report)?;
-    let folder = Folder::of(path)?;
+    let folder = Folder::of(path)?.with_limits(opts);
     let buffers = load_buffers(&root, path, &folder, bin)?;
     let mut ctx = Ctx {
         path,
@@ -260,7 +260,7 @@ fn read_uri(uri: &str, path: &Path, folder: &Folder, limit: Option<u64>, what: &
     }
     let reference = percent_decode(uri);
     let file = folder.resolve(&reference)?;
-    let f = std::fs::File::open(&file).map_err(|e| ImportError::io(&file, e))?;
+    let f = super::open_input(&file, folder.max_file_bytes)?;
     let mut data = Vec::new();
     match limit {
         Some(n) => f.take(n).read_to_end(&mut data),

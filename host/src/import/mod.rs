@@ -36,6 +36,10 @@ pub const TEXTURE_MEMORY_BUDGET: u64 = 4 << 30;
 /// Default bound on the number of triangles a scene may produce after
 /// instancing.
 pub const MAX_TRIANGLES: u64 = 200_000_000;
+/// Largest file read by default (4 GiB), whatever it is: a scene, a buffer,
+/// a texture, an environment map. Checked from the file's size before
+/// reading, and again while reading (a file may grow).
+pub const MAX_FILE_BYTES: u64 = 4 << 30;
 
 /// How to import a scene.
 #[derive(Clone, Debug)]
@@ -54,6 +58,8 @@ pub struct ImportOptions {
     pub texture_memory_budget: u64,
     /// Most triangles the scene may hold after instancing.
     pub max_triangles: u64,
+    /// Largest file read, bytes; only regular files are read at all.
+    pub max_file_bytes: u64,
 }
 
 impl Default for ImportOptions {
@@ -63,6 +69,7 @@ impl Default for ImportOptions {
             max_texture_size: MAX_TEXTURE_SIZE,
             texture_memory_budget: TEXTURE_MEMORY_BUDGET,
             max_triangles: MAX_TRIANGLES,
+            max_file_bytes: MAX_FILE_BYTES,
         }
     }
 }
@@ -185,6 +192,10 @@ pub enum ImportError {
     UnsupportedExtension { path: PathBuf, extension: String, why: &'static str },
     #[error("{}: camera '{wanted}' not found; the file has {available}", path.display())]
     CameraNotFound { path: PathBuf, wanted: String, available: String },
+    #[error("{}: not a regular file (it is {kind}); only files are read", path.display())]
+    NotAFile { path: PathBuf, kind: &'static str },
+    #[error("{}: {size} bytes is more than the {limit} bytes a file may have (the import limit)", path.display())]
+    FileTooLarge { path: PathBuf, size: u64, limit: u64 },
 }
 
 impl ImportError {
@@ -194,6 +205,57 @@ impl ImportError {
     pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
         ImportError::Io { path: path.to_path_buf(), source }
     }
+}
+
+/// Open `path` for reading if it is a regular file (links followed) of at
+/// most `limit` bytes: never a device, a pipe, a socket or a directory,
+/// which could be endless or block.
+pub fn open_input(path: &Path, limit: u64) -> Result<std::fs::File, ImportError> {
+    use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
+    // Non-blocking, so that opening a pipe cannot wait for a writer; a
+    // regular file reads the same either way.
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(|e| ImportError::io(path, e))?;
+    let meta = file.metadata().map_err(|e| ImportError::io(path, e))?;
+    let t = meta.file_type();
+    let kind = if t.is_file() {
+        None
+    } else if t.is_dir() {
+        Some("a directory")
+    } else if t.is_char_device() {
+        Some("a character device")
+    } else if t.is_block_device() {
+        Some("a block device")
+    } else if t.is_fifo() {
+        Some("a pipe")
+    } else if t.is_socket() {
+        Some("a socket")
+    } else {
+        Some("not a file")
+    };
+    if let Some(kind) = kind {
+        return Err(ImportError::NotAFile { path: path.to_path_buf(), kind });
+    }
+    if meta.len() > limit {
+        return Err(ImportError::FileTooLarge { path: path.to_path_buf(), size: meta.len(), limit });
+    }
+    Ok(file)
+}
+
+/// The bytes of `path`, through [`open_input`]'s checks; a file that grows
+/// past `limit` while it is read is refused too.
+pub fn read_input(path: &Path, limit: u64) -> Result<Vec<u8>, ImportError> {
+    use std::io::Read;
+    let file = open_input(path, limit)?;
+    let mut bytes = Vec::new();
+    file.take(limit.saturating_add(1)).read_to_end(&mut bytes).map_err(|e| ImportError::io(path, e))?;
+    if bytes.len() as u64 > limit {
+        return Err(ImportError::FileTooLarge { path: path.to_path_buf(), size: bytes.len() as u64, limit });
+    }
+    Ok(bytes)
 }
 
 /// Import the scene at `path`, by extension: `.gltf` / `.glb` (glTF 2.0) or
@@ -229,10 +291,13 @@ pub fn load_environment_with(path: &Path, opts: &ImportOptions) -> Result<Textur
     let mut limits = image::Limits::new(opts);
     match extension(path).as_str() {
         "hdr" | "pic" => {
-            let bytes = std::fs::read(path).map_err(|e| ImportError::io(path, e))?;
+            let bytes = read_input(path, opts.max_file_bytes)?;
             image::decode_hdr(&bytes, path, &mut limits)
         }
-        "exr" => image::read_exr(path, &mut limits),
+        "exr" => {
+            open_input(path, opts.max_file_bytes)?;
+            image::read_exr(path, &mut limits)
+        }
         _ => Err(ImportError::UnknownFormat { path: path.to_path_buf() }),
     }
 }
@@ -324,6 +389,8 @@ pub(crate) struct Folder {
     pub file: PathBuf,
     /// Its folder, canonical.
     pub dir: PathBuf,
+    /// Largest file it may refer to ([`ImportOptions::max_file_bytes`]).
+    pub max_file_bytes: u64,
 }
 
 impl Folder {
@@ -333,12 +400,18 @@ impl Folder {
             _ => Path::new("."),
         };
         let dir = parent.canonicalize().map_err(|e| ImportError::io(parent, e))?;
-        Ok(Folder { file: file.to_path_buf(), dir })
+        Ok(Folder { file: file.to_path_buf(), dir, max_file_bytes: MAX_FILE_BYTES })
+    }
+
+    /// The folder of `file` with the file size limit of `opts`.
+    pub(crate) fn with_limits(mut self, opts: &ImportOptions) -> Folder {
+        self.max_file_bytes = opts.max_file_bytes;
+        self
     }
 
     /// The same folder rule, messages naming `file`.
     pub(crate) fn for_file(&self, file: &Path) -> Folder {
-        Folder { file: file.to_path_buf(), dir: self.dir.clone() }
+        Folder { file: file.to_path_buf(), dir: self.dir.clone(), max_file_bytes: self.max_file_bytes }
     }
 
     /// Resolve `reference` (relative to the folder, or absolute) to an

@@ -20,6 +20,11 @@ impl Film {
         Film { width, height, pixels: vec![PixelAccum::default(); width as usize * height as usize] }
     }
 
+    /// [`Film::new`], or the bytes it needed when memory cannot hold it.
+    pub fn try_new(width: u32, height: u32) -> Result<Film, u64> {
+        Ok(Film { width, height, pixels: zeroed(width as usize * height as usize)? })
+    }
+
     /// Add a rendered tile (its pixels in scanline order).
     pub fn merge_tile(&mut self, tile: &Tile, pixels: &[PixelAccum]) {
         for (row, src) in pixels.chunks_exact(tile.w as usize).enumerate() {
@@ -43,8 +48,15 @@ pub(crate) struct Output {
 }
 
 impl Output {
-    pub(crate) fn new(width: u32, height: u32) -> Output {
-        Output { film: Film::new(width, height), owner: vec![(u16::MAX, 0); width as usize * height as usize] }
+    /// An empty film with no owners, or the bytes it needed when memory
+    /// cannot hold it.
+    pub(crate) fn new(width: u32, height: u32) -> Result<Output, u64> {
+        let film = Film::try_new(width, height)?;
+        let mut owner = Vec::new();
+        let n = width as usize * height as usize;
+        owner.try_reserve_exact(n).map_err(|_| (n * std::mem::size_of::<(u16, u32)>()) as u64)?;
+        owner.resize(n, (u16::MAX, 0));
+        Ok(Output { film, owner })
     }
 
     pub(crate) fn merge(&mut self, device: usize, unit: &Unit, px: &[PixelAccum]) {
@@ -60,4 +72,12 @@ impl Output {
             }
         }
     }
+}
+
+/// `n` default values, or the bytes they needed when memory cannot hold them.
+fn zeroed<T: Default + Clone>(n: usize) -> Result<Vec<T>, u64> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| n as u64 * std::mem::size_of::<T>() as u64)?;
+    v.resize(n, T::default());
+    Ok(v)
 }

@@ -54,7 +54,9 @@ pub(crate) fn render_decoded(
     let frame = Tile { x: 0, y: 0, w: cam.width, h: cam.height };
     let queue = WorkQueue::new(plan_units(&frame, opts, plans.len()), plans.len(), &progress.cancelled);
     let npx = cam.width as usize * cam.height as usize;
-    let output = Mutex::new(Output::new(cam.width, cam.height));
+    let output = Mutex::new(
+        Output::new(cam.width, cam.height).map_err(|bytes| RenderError::OutOfMemory { what: "the film", bytes })?,
+    );
     let start = Instant::now();
     let results: Vec<DeviceStats> = std::thread::scope(|scope| {
         let handles: Vec<_> = plans

@@ -16,6 +16,8 @@ pub enum RenderError {
     Offload(#[from] OffloadError),
     #[error(transparent)]
     Plan(#[from] PlanError),
+    #[error("{what} needs {bytes} bytes, which this machine cannot allocate now")]
+    OutOfMemory { what: &'static str, bytes: u64 },
     #[error("the render was stopped with {missing} of {total} work units not rendered")]
     Cancelled { missing: usize, total: usize },
     #[error("every device failed, {missing} of {total} work units were not rendered: {reasons}")]
