@@ -36,6 +36,10 @@ pub const TEXTURE_MEMORY_BUDGET: u64 = 4 << 30;
 /// Default bound on the number of triangles a scene may produce after
 /// instancing.
 pub const MAX_TRIANGLES: u64 = 200_000_000;
+/// Largest magnitude of a vertex coordinate accepted (1e18): beyond it,
+/// the BVH's surface areas and the triangle test's products overflow `f32`.
+pub const MAX_COORDINATE: f32 = 1e18;
+
 /// Largest file read by default (4 GiB), whatever it is: a scene, a buffer,
 /// a texture, an environment map. Checked from the file's size before
 /// reading, and again while reading (a file may grow).
@@ -188,6 +192,8 @@ pub enum ImportError {
     TooManyTriangles { path: PathBuf, max: u64 },
     #[error("{}: mesh '{mesh}': vertex {vertex} has a non-finite position", path.display())]
     NonFinite { path: PathBuf, mesh: String, vertex: usize },
+    #[error("{}: mesh '{mesh}': vertex {vertex} has a coordinate of {value:e}, beyond the {max:e} the renderer supports", path.display(), max = MAX_COORDINATE)]
+    CoordinateTooLarge { path: PathBuf, mesh: String, vertex: usize, value: f32 },
     #[error("{}: required extension {extension} is not supported ({why})", path.display())]
     UnsupportedExtension { path: PathBuf, extension: String, why: &'static str },
     #[error("{}: camera '{wanted}' not found; the file has {available}", path.display())]
@@ -313,6 +319,11 @@ fn finish(path: &Path, scene: &mut Scene, report: &mut ImportReport) -> Result<(
     for mesh in &scene.meshes {
         if let Some(v) = mesh.positions.iter().position(|p| !p.is_finite()) {
             return Err(ImportError::NonFinite { path: path.to_path_buf(), mesh: mesh.name.clone(), vertex: v });
+        }
+        if let Some(v) = mesh.positions.iter().position(|p| p.abs().max_element() > MAX_COORDINATE) {
+            let value = mesh.positions[v].abs().max_element();
+            let (path, mesh) = (path.to_path_buf(), mesh.name.clone());
+            return Err(ImportError::CoordinateTooLarge { path, mesh, vertex: v, value });
         }
     }
     let before = scene.meshes.len();
