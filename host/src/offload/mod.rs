@@ -15,13 +15,15 @@
 //! `phitrace-protocol`; `docs/offload-protocol.md` describes the protocol.
 //! Tested against the real process in `tests/offload.rs` and `tests/faults.rs`.
 
+mod link;
+mod process;
 mod segment;
 mod watchdog;
 
 pub use watchdog::Watchdog;
 
 use memmap2::{MmapMut, MmapRaw};
-use phitrace_protocol::{kind, Channel, Command, Frame, Received, Reply, RUN_PIXELS};
+use phitrace_protocol::{Channel, Command, Frame, Received, Reply};
 use phitrace_shared::arena::{seal, section_table};
 use phitrace_shared::film::PixelAccum;
 use phitrace_shared::tile::Tile;
@@ -30,7 +32,7 @@ use std::collections::HashMap;
 use std::fs::File;
 use std::os::fd::AsFd;
 use std::path::PathBuf;
-use std::process::{Child, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 use watchdog::Liveness;
@@ -136,35 +138,7 @@ impl Coprocessor {
     /// Start the coprocessor process and wait until it is ready.
     pub fn spawn(config: &CoprocessorConfig) -> Result<Coprocessor, OffloadError> {
         let name = config.name.clone();
-        let (channel, theirs) =
-            Channel::pair().map_err(|source| OffloadError::Memory { name: name.clone(), source })?;
-        let cores: Vec<String> = config.cores.iter().map(|c| c.to_string()).collect();
-        let mut cmd = std::process::Command::new(&config.program);
-        cmd.arg("coprocessor").arg("--threads").arg(config.threads.max(1).to_string());
-        if !cores.is_empty() {
-            cmd.arg("--cores").arg(cores.join(","));
-        }
-        // The child's end of the control socket is its standard input; it
-        // inherits no other descriptor of this process.
-        cmd.stdin(Stdio::from(theirs)).stdout(Stdio::null()).stderr(Stdio::inherit());
-        // A terminal's Ctrl-C goes to the whole process group; the host
-        // decides when its coprocessors end, so they ignore it.
-        // SAFETY: the closure runs in the forked child before exec and only
-        // makes raw system calls (close_range, getrlimit, fcntl, signal),
-        // which are async-signal-safe; it allocates nothing and touches no
-        // lock.
-        unsafe {
-            std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
-                close_on_exec_from(3);
-                libc::signal(libc::SIGINT, libc::SIG_IGN);
-                Ok(())
-            });
-        }
-        let child = cmd.spawn().map_err(|source| OffloadError::Spawn {
-            name: name.clone(),
-            program: config.program.display().to_string(),
-            source,
-        })?;
+        let (child, channel) = process::start(config)?;
         // Reads wake every 100 ms to check that the child is still alive.
         channel
             .set_read_timeout(Some(Duration::from_millis(100)))
@@ -223,182 +197,6 @@ impl Coprocessor {
 
     fn protocol(&self, what: String) -> OffloadError {
         OffloadError::Protocol { name: self.name.clone(), what }
-    }
-
-    /// The coprocessor counts as hung: kill it, reap it, and say why.
-    fn hung(&mut self, during: String, reason: String) -> OffloadError {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-        self.resident = None;
-        self.in_flight.clear();
-        self.dead = Some(format!("hung: {reason}"));
-        OffloadError::Hung { name: self.name.clone(), during, reason }
-    }
-
-    /// The expected time of one run of pixels on one of the coprocessor's
-    /// threads, at the rate its completed tiles showed (`None` before any).
-    fn expected_run(&self) -> Option<Duration> {
-        let busy = self.counters.busy_seconds;
-        if self.completed_samples == 0 || busy <= 0.0 {
-            return None;
-        }
-        let per_thread = self.completed_samples as f64 / busy / self.threads.max(1) as f64;
-        let spp = self.in_flight.values().map(|&(_, n)| n).max().unwrap_or(0);
-        Some(Duration::from_secs_f64(RUN_PIXELS as f64 * spp as f64 / per_thread))
-    }
-
-    /// Note that the child has gone, reap it, and describe how it ended.
-    fn died(&mut self, during: String) -> OffloadError {
-        let status = match self.child.as_mut() {
-            Some(c) => {
-                // It may take a moment between the socket closing and the exit.
-                let deadline = Instant::now() + Duration::from_secs(2);
-                loop {
-                    match c.try_wait() {
-                        Ok(Some(s)) => break s.to_string(),
-                        Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
-                        Ok(None) => {
-                            let _ = c.kill();
-                            break c.wait().map(|s| s.to_string()).unwrap_or_else(|e| e.to_string());
-                        }
-                        Err(e) => break e.to_string(),
-                    }
-                }
-            }
-            None => "already reaped".into(),
-        };
-        self.child = None;
-        self.resident = None;
-        self.dead = Some(status.clone());
-        OffloadError::Died { name: self.name.clone(), during, status }
-    }
-
-    /// Alive and with nothing in flight: what the arena calls need, since
-    /// tiles in flight read the arena they would replace.
-    fn check_idle(&self, what: &'static str) -> Result<(), OffloadError> {
-        self.check_alive()?;
-        if !self.in_flight.is_empty() {
-            return Err(OffloadError::Busy { name: self.name.clone(), pending: self.in_flight.len(), what });
-        }
-        Ok(())
-    }
-
-    fn check_alive(&self) -> Result<(), OffloadError> {
-        match &self.dead {
-            Some(status) => {
-                Err(OffloadError::Died { name: self.name.clone(), during: String::new(), status: status.clone() })
-            }
-            None => Ok(()),
-        }
-    }
-
-    /// The next reply, noticing within the channel's read timeout that the
-    /// child died.
-    fn recv_reply(&mut self, limit: Duration, during: &str) -> Result<Reply, OffloadError> {
-        let received = self.recv_message(limit, during)?;
-        received.reply().map_err(|e| self.protocol(format!("while {during}: {e}")))
-    }
-
-    /// The next message as received; heartbeats are taken in here, and the
-    /// watchdog is asked between messages.
-    fn recv_message(&mut self, limit: Duration, during: &str) -> Result<Received, OffloadError> {
-        let deadline = Instant::now() + limit;
-        loop {
-            match self.channel.recv() {
-                Ok(Some(m)) if m.frame.kind == kind::HEARTBEAT => {
-                    if let Ok(Reply::Heartbeat { pixels }) = m.reply() {
-                        self.liveness.heartbeat(pixels, Instant::now());
-                    }
-                }
-                Ok(Some(m)) => {
-                    self.liveness.heard(Instant::now());
-                    return Ok(m);
-                }
-                Ok(None) => return Err(self.died(format!(" while {during}"))),
-                Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
-                    if let Some(Ok(Some(_))) = self.child.as_mut().map(Child::try_wait) {
-                        return Err(self.died(format!(" while {during}")));
-                    }
-                    if let Some(dog) = self.watchdog {
-                        let busy = !self.in_flight.is_empty();
-                        if let Some(reason) = self.liveness.hung(Instant::now(), &dog, busy, self.expected_run()) {
-                            return Err(self.hung(format!(" while {during}"), reason));
-                        }
-                    }
-                    if Instant::now() > deadline {
-                        return Err(
-                            self.protocol(format!("no answer after {:.0} s while {during}", limit.as_secs_f64()))
-                        );
-                    }
-                }
-                // A peer that dies with our messages unread resets the connection.
-                Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => {
-                    return Err(self.died(format!(" while {during}")));
-                }
-                Err(e) => return Err(self.protocol(format!("reading from the coprocessor: {e}"))),
-            }
-        }
-    }
-
-    fn send(
-        &mut self,
-        command: &Command,
-        fds: &[std::os::fd::BorrowedFd<'_>],
-        during: &str,
-    ) -> Result<(), OffloadError> {
-        self.send_frame(&command.encode(), fds, during)
-    }
-
-    fn send_frame(
-        &mut self,
-        frame: &Frame,
-        fds: &[std::os::fd::BorrowedFd<'_>],
-        during: &str,
-    ) -> Result<(), OffloadError> {
-        match self.channel.send_frame(frame, &[], fds) {
-            Ok(()) => Ok(()),
-            Err(e)
-                if e.kind() == std::io::ErrorKind::BrokenPipe
-                    || e.raw_os_error() == Some(rustix::io::Errno::CONNRESET.raw_os_error()) =>
-            {
-                Err(self.died(format!(" while {during}")))
-            }
-            Err(e) => Err(self.protocol(format!("sending to the coprocessor: {e}"))),
-        }
-    }
-
-    /// Wait for the reply to a synchronous command, collecting tile
-    /// completions that arrive first; an `ERROR` not about a tile is the
-    /// command's refusal.
-    fn reply_to(&mut self, what: &str) -> Result<Reply, OffloadError> {
-        loop {
-            match self.recv_reply(Duration::from_secs(600), what)? {
-                Reply::TraceDone { ticket, busy_nanos } => self.complete(ticket, Ok(busy_nanos)),
-                Reply::Error { ticket, message, .. } if ticket != 0 => self.complete(ticket, Err(message)),
-                Reply::Error { message, .. } => {
-                    return Err(OffloadError::Refused { name: self.name.clone(), what: what.into(), message })
-                }
-                reply => return Ok(reply),
-            }
-        }
-    }
-
-    /// Note how tile `ticket` ended: its busy nanoseconds, or why it failed.
-    fn complete(&mut self, ticket: u64, outcome: Result<u64, String>) {
-        if let Ok(nanos) = outcome {
-            self.counters.busy_seconds += nanos as f64 * 1e-9;
-            if let Some(&(tile, samples)) = self.in_flight.get(&ticket) {
-                self.completed_samples += tile.pixels() * samples as u64;
-            }
-        }
-        self.finished.insert(ticket, outcome.map(|_| ()));
-    }
-
-    /// The reply `what` expects, or a protocol error naming what came instead.
-    fn expect<T>(&self, reply: Reply, what: &str, pick: impl FnOnce(&Reply) -> Option<T>) -> Result<T, OffloadError> {
-        pick(&reply).ok_or_else(|| self.protocol(format!("unexpected reply {reply:?} to {what}")))
     }
 
     /// Copy `arena` into a fresh shared segment and make it resident: the
@@ -626,40 +424,6 @@ impl Drop for Coprocessor {
         let Some(mut child) = self.child.take() else { return };
         self.resident = None;
         let _ = self.channel.send_command(&Command::Shutdown, &[]);
-        let deadline = Instant::now() + Duration::from_secs(2);
-        loop {
-            match child.try_wait() {
-                Ok(Some(_)) => return,
-                Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(2)),
-                _ => break,
-            }
-        }
-        let _ = child.kill();
-        let _ = child.wait();
-    }
-}
-
-/// Mark every descriptor from `first` on close-on-exec, so that a child
-/// starts with its standard streams only. Called between fork and exec:
-/// raw system calls only (async-signal-safe), no allocation.
-fn close_on_exec_from(first: u32) {
-    // SAFETY: close_range takes plain integers; with CLOSE_RANGE_CLOEXEC it
-    // only sets a flag on descriptors that exist.
-    let done = unsafe { libc::syscall(libc::SYS_close_range, first, u32::MAX, libc::CLOSE_RANGE_CLOEXEC) } == 0;
-    if done {
-        return;
-    }
-    // Kernels before 5.11: every descriptor below the limit, one by one.
-    let mut limit = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
-    // SAFETY: getrlimit writes the struct it is given.
-    let max = if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) } == 0 {
-        limit.rlim_cur.min(1 << 20) as i32
-    } else {
-        1024
-    };
-    for fd in first as i32..max {
-        // SAFETY: F_SETFD on a descriptor that may not exist fails with
-        // EBADF and changes nothing.
-        unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) };
+        process::reap(&mut child, Duration::from_secs(2));
     }
 }
