@@ -4,6 +4,8 @@
 //! - `tatra`: stands in for the paper's Benchmark 1 (1.2 M triangles,
 //!   textures, HDRI lighting).
 //! - `bones`: stands in for Benchmark 2 (7.7 M triangles, no textures).
+//! - `sphere`: a displaced sphere of about a million triangles under a
+//!   constant sky, the big-mesh scene of the speed and noise suites.
 //! - `furnace`, `plane`: analytic test scenes.
 //!
 //! `detail` scales the procedural meshes (1.0 = the paper's triangle counts).
@@ -16,7 +18,7 @@ use crate::scene::{Camera, Environment, Material, Mesh, Scene};
 use glam::Vec3;
 
 /// Names accepted by [`builtin`].
-pub const NAMES: &[&str] = &["cornell", "tatra", "bones", "furnace", "plane"];
+pub const NAMES: &[&str] = &["cornell", "tatra", "bones", "sphere", "furnace", "plane"];
 
 /// The built-in scene `name` at `detail`, or `None` for an unknown name.
 pub fn builtin(name: &str, detail: f32) -> Option<Scene> {
@@ -24,6 +26,7 @@ pub fn builtin(name: &str, detail: f32) -> Option<Scene> {
         "cornell" => Some(cornell()),
         "tatra" => Some(tatra::tatra(detail)),
         "bones" => Some(bones::bones(detail)),
+        "sphere" => Some(sphere(detail)),
         "furnace" => Some(furnace()),
         "plane" => Some(plane()),
         _ => None,
@@ -136,6 +139,37 @@ pub fn cornell() -> Scene {
         textures: vec![],
         camera,
         environment: Environment::Color(Vec3::ZERO),
+        lights: Vec::new(),
+    }
+}
+
+/// A sphere of radius 1 displaced by fractal noise (up to about 12% of its
+/// radius), diffuse of albedo 0.6, under a constant white sky: 1,003,520
+/// triangles at `detail` 1 (1024 segments by 491 rings), fewer as `detail`
+/// shrinks (in proportion). Every bounce sees the sky, so its noise is the
+/// environment's and the diffuse surface's, with no light source to find.
+pub fn sphere(detail: f32) -> Scene {
+    let k = detail.clamp(1e-4, 4.0).sqrt();
+    let (segments, rings) = (((1024.0 * k) as u32).max(16), ((490.0 * k) as u32).max(8) + 1);
+    let surface = mesh::sphere_grid(segments, rings, 0, |u, v| {
+        let (phi, theta) = (u * std::f32::consts::TAU, v * std::f32::consts::PI);
+        let dir = Vec3::new(theta.sin() * phi.cos(), -theta.cos(), -theta.sin() * phi.sin());
+        dir * (1.0 + 0.12 * mesh::fbm(dir * 4.0, 6, 17, 0))
+    });
+    let material = Material { name: "diffuse".into(), base_color: Vec3::splat(0.6), ..Default::default() };
+    let camera = Camera {
+        position: Vec3::new(0.0, 1.2, 3.4),
+        look_at: Vec3::new(0.0, 0.0, 0.0),
+        vfov_deg: 40.0,
+        ..Default::default()
+    };
+    Scene {
+        name: "sphere".into(),
+        meshes: vec![surface],
+        materials: vec![material],
+        textures: vec![],
+        camera,
+        environment: Environment::Color(Vec3::ONE),
         lights: Vec::new(),
     }
 }

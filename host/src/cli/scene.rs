@@ -13,7 +13,7 @@ use std::path::PathBuf;
 
 #[derive(Args)]
 pub struct SceneArgs {
-    /// The scene: builtin:NAME (cornell, tatra, bones, furnace, plane), a .glb, .gltf or .obj file,
+    /// The scene: builtin:NAME (cornell, tatra, bones, sphere, furnace, plane), a .glb, .gltf or .obj file,
     /// or a .toml scene file (docs/scene-files.md; the options below override it).
     pub scene: String,
     /// The glTF camera to use: its index, its name or its node's name.
