@@ -12,4 +12,3 @@ pub mod paper;
 pub mod render;
 pub mod scene;
 pub mod scene_file;
-pub mod sobol_table;

@@ -62,7 +62,8 @@ pub struct KIntegrator {
     /// power of two, or 0); later points are computed from the directions.
     pub sobol_points: u32,
     /// 1: rays test every triangle block instead of walking the BVH (a
-    /// scene so small that the tree saves nothing, `kernel::bvh::scan_pays`); 0: the walk.
+    /// scene so small that the tree saves nothing, as the host's
+    /// `build::traversal::scan_pays` decides); 0: the walk.
     pub scan_triangles: u32,
     /// 1: the triangle test's cross and dot products are fused
     /// multiply-adds (`kernel::bvh`, fastest where the CPU has the

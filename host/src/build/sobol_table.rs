@@ -6,6 +6,13 @@
 //! (see [`phitrace_shared::sobol`] for the reference and licence). Parsing
 //! and expanding the whole file takes tens of milliseconds, so the full
 //! 21201-dimension table is built once per process and sliced from.
+//!
+//! The table is data only: it must not depend on the machine, the bounce
+//! count beyond how many dimensions it covers, or which parameter file was
+//! read. The tests below check the first and the last dimension against
+//! published direction numbers, the files against each other, and the
+//! limits; the arena checks every tabulated point against these directions
+//! on decode.
 
 use std::sync::OnceLock;
 

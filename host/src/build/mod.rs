@@ -3,22 +3,29 @@
 //! table. The one place import-side data becomes kernel data, in dependency
 //! order: geometry, BVH (which fixes the triangle order), lights (which refer
 //! to triangles in that order), environment, punctual lights, camera and
-//! integrator.
+//! integrator. [`traversal`] decides whether rays scan the triangles or walk
+//! the tree; [`sobol_table`] supplies the direction numbers.
+//!
+//! Bad input is refused here with a [`BuildError`], never passed on for the
+//! arena's `decode` to refuse. Tested through the images: `tests/kernel.rs`
+//! (analytic scenes), `tests/lights.rs`, `tests/import.rs`, `tests/golden.rs`.
 
 use crate::scene::{unit_normal, Camera, Environment, Light, LightKind, MaterialKind, Scene, TextureData};
-use crate::sobol_table;
 use glam::{Vec3, Vec3A};
 use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
-use phitrace_shared::kernel::bvh::scan_pays;
 use phitrace_shared::kernel::camera::camera_frame;
-use phitrace_shared::kernel::integrator::Isa;
 use phitrace_shared::kernel::texture::srgb_to_linear;
+use phitrace_shared::kernel::Isa;
 use phitrace_shared::layout::*;
 use phitrace_shared::sampling::{build_cdf, sin_cos_turns};
 use phitrace_shared::sobol as qmc;
 use std::f32::consts::TAU;
 use std::time::{Duration, Instant};
 use thiserror::Error;
+use traversal::scan_pays;
+
+pub mod sobol_table;
+pub mod traversal;
 
 /// Settings that go into the arena along with the scene.
 #[derive(Clone, Copy, Debug)]
