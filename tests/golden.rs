@@ -38,7 +38,10 @@ fn current_hashes() -> String {
             let settings = phitrace::build::KernelSettings { arithmetic, seed, ..settings(w, h, bounces) };
             let film = render_scene(&scene, &settings, &options("cpu:2", spp, 16));
             let hash = fnv1a(bytemuck::cast_slice(&film.pixels));
-            let _ = writeln!(out, "{name} detail {detail} {w}x{h} {spp} spp {bounces} bounces seed {seed} {label}: {hash:016x}");
+            let _ = writeln!(
+                out,
+                "{name} detail {detail} {w}x{h} {spp} spp {bounces} bounces seed {seed} {label}: {hash:016x}"
+            );
         }
     }
     out
