@@ -9,10 +9,13 @@
 
 pub mod bvh;
 pub mod camera;
+mod dims;
 pub mod geometry;
 pub mod integrator;
+mod isa;
 mod lanes;
 pub mod light;
 pub mod texture;
 
-pub use integrator::{count_hits, path_trace, path_trace_isa, path_trace_row, path_trace_row_shading, Isa, Shading};
+pub use integrator::{count_hits, path_trace, path_trace_isa, path_trace_row, path_trace_row_shading, Shading};
+pub use isa::Isa;

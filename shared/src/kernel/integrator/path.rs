@@ -1,0 +1,487 @@
+//! One camera path as a state machine ([`Path`]: `start`, `advance` after
+//! each trace, `finish`): emission with multiple importance sampling,
+//! next-event estimation whose shadow ray is traced with the next ray, the
+//! BSDF sample and Russian roulette; and the path's side of the lanes (its
+//! ray and throughput kept in a lane of the lane state, the gather of a
+//! bounce the lane code shades, with the light cache it reads).
+//!
+//! A path's value must not depend on how it was traced or shaded: alone,
+//! two at a time or in the lanes, it adds the same terms in the same order.
+//! Nothing here loops over samples or pixels (the integrator does).
+//! It is a part of the integrator module because it compiles into the
+//! integrator's loops: as a sibling module (`kernel/path.rs`) the same code
+//! made the one-path loop 1.4% more instructions on tatra (more register
+//! spills in the x86-64-v3 entry); here the entries compile as before.
+//! `tests/kernel.rs` checks the values against analytic scenes and the
+//! one-path and lane loops against each other, bit for bit.
+
+use crate::bsdf::Bsdf;
+use crate::kernel::bvh::{intersect_closest_with, occluded_with, trace_pair, Hit, RayTests, ShadowQuery};
+use crate::kernel::camera::camera_ray;
+use crate::kernel::dims::SampleDims;
+use crate::kernel::geometry::{hit_geometry, offset_ray_origin, surface_point};
+use crate::kernel::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3};
+use crate::kernel::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
+use crate::kernel::texture::{eval_texture, WrapV};
+use crate::layout::{light_kind, material_flags, material_kind, KMaterial, KernelGlobals, NONE};
+use crate::sampling::{is_black, power_heuristic, CdfSampler, Frame};
+use crate::sobol;
+use glam::{Vec2, Vec3, Vec3A};
+
+/// The closest hit of a ray and whether its shadow ray (if any) is
+/// blocked, the two walked in turns.
+#[inline(always)]
+pub(super) fn trace_ray(
+    test: impl RayTests,
+    kg: &KernelGlobals<'_>,
+    o: Vec3A,
+    d: Vec3A,
+    shadow: Option<&ShadowQuery>,
+) -> (Option<Hit>, bool) {
+    match shadow {
+        None => (intersect_closest_with(test, kg, o, d, f32::INFINITY), false),
+        Some(shadow) => trace_pair(test, kg, o, d, shadow),
+    }
+}
+
+/// Lane `lane` of a vector quantity of the lanes.
+#[inline(always)]
+fn lane_vec(a: &Lanes3, lane: usize) -> Vec3A {
+    Vec3A::new(a[0][lane], a[1][lane], a[2][lane])
+}
+
+/// The shadow ray that lane `lane` of `state` holds, if any.
+#[inline(always)]
+fn lane_shadow(state: &DiffuseBounces, lane: usize) -> Option<ShadowQuery> {
+    (state.shadow[lane] != 0).then(|| ShadowQuery {
+        origin: lane_vec(&state.shadow_origin, lane),
+        dir: lane_vec(&state.shadow_dir, lane),
+        tmax: state.shadow_tmax[lane],
+    })
+}
+
+/// The lanes of the integrator's lane loop: the hits gathered for the lane code
+/// and the state of the paths in the lanes.
+#[derive(Default)]
+pub(super) struct LaneBuffers {
+    pub(super) hits: DiffuseHits,
+    pub(super) state: DiffuseBounces,
+}
+
+/// What the lane loop reads once per call for its gathers: the
+/// light table's sampler and the lights picked so far.
+pub(super) struct LaneContext<'a> {
+    /// `None` for a scene without lights (a table of fewer than 2 entries).
+    light_pick: Option<CdfSampler<'a>>,
+    /// Lights by index modulo [`LIGHT_CACHE`], with the index + 1 (0: none).
+    light_keys: [u32; LIGHT_CACHE],
+    lights: [Option<LaneLight>; LIGHT_CACHE],
+}
+
+/// Entries of [`LaneContext`]'s light cache.
+const LIGHT_CACHE: usize = 8;
+
+/// An emissive triangle as the lane code samples it.
+#[derive(Clone, Copy, Debug)]
+struct LaneLight {
+    v0: [f32; 3],
+    e1: [f32; 3],
+    e2: [f32; 3],
+    /// Not black.
+    emission: [f32; 3],
+    /// All bits set where the material emits on both sides.
+    two_sided: u32,
+}
+
+impl<'a> LaneContext<'a> {
+    pub(super) fn new(kg: &KernelGlobals<'a>) -> LaneContext<'a> {
+        LaneContext {
+            light_pick: CdfSampler::new(kg.light_cdf),
+            light_keys: [0; LIGHT_CACHE],
+            lights: [None; LIGHT_CACHE],
+        }
+    }
+
+    /// The light that `sample_light` picks with `u_pick` and the probability
+    /// of picking it, where the lane code samples it: an emissive triangle
+    /// whose material has no emission texture. `None` otherwise (the bounce
+    /// goes through the one-path code).
+    #[inline(always)]
+    fn pick_light(&mut self, kg: &KernelGlobals<'_>, u_pick: f32) -> Option<(LaneLight, f32)> {
+        if kg.lights.is_empty() {
+            return None;
+        }
+        let (index, pmf, _) = self.light_pick.map_or((0, 0.0, 0.0), |s| s.sample(u_pick));
+        let slot = index % LIGHT_CACHE;
+        if self.light_keys[slot] != index as u32 + 1 {
+            self.light_keys[slot] = index as u32 + 1;
+            self.lights[slot] = Self::lane_light(kg, index);
+        }
+        self.lights[slot].map(|light| (light, pmf))
+    }
+
+    /// Light `index` as the lane code needs it, if it samples that light.
+    #[cold]
+    fn lane_light(kg: &KernelGlobals<'_>, index: usize) -> Option<LaneLight> {
+        let light = kg.lights.get(index)?;
+        if light.kind != light_kind::TRIANGLE {
+            return None;
+        }
+        let prim = light.index as usize;
+        let mat = &kg.materials[kg.tri_verts[prim].material as usize];
+        let emission = Vec3::from_slice(&mat.emission[..3]);
+        if mat.emission_texture != NONE || is_black(emission) {
+            return None;
+        }
+        let tri = kg.triangle(prim);
+        let xyz = |v: [f32; 4]| [v[0], v[1], v[2]];
+        Some(LaneLight {
+            v0: xyz(tri.v0),
+            e1: xyz(tri.e1),
+            e2: xyz(tri.e2),
+            emission: emission.to_array(),
+            two_sided: if mat.flags & material_flags::EMISSION_TWO_SIDED != 0 { !0 } else { 0 },
+        })
+    }
+}
+
+/// A material the lane code shades: diffuse, without emission (a base
+/// colour texture is looked up when the bounce is gathered).
+#[inline(always)]
+pub(super) fn lane_material(m: &KMaterial) -> bool {
+    m.kind != material_kind::DIELECTRIC
+        && m.kind != material_kind::CONDUCTOR
+        && is_black(Vec3::from_slice(&m.emission[..3]))
+}
+
+#[inline]
+fn max_component(v: Vec3) -> f32 {
+    v.x.max(v.y).max(v.z)
+}
+
+/// One camera path between bounces: the ray to trace next and what the
+/// path has gathered.
+pub(super) struct Path {
+    pub(super) o: Vec3A,
+    pub(super) d: Vec3A,
+    radiance: Vec3,
+    throughput: Vec3,
+    /// Density of the direction that led here, for MIS; delta scattering
+    /// (and the camera) gives full weight to what is hit.
+    prev_pdf: f32,
+    prev_delta: bool,
+    bounce: u32,
+    /// The last bounce's shadow ray and what it brings if unblocked: traced
+    /// together with the next ray (the two are independent), added before
+    /// anything that ray finds, so the sum keeps its order.
+    pub(super) pending: Option<(ShadowQuery, Vec3)>,
+    /// In the lane loop: the ray (`o`, `d`), `throughput`,
+    /// `prev_pdf` (with `prev_delta` false) and the pending shadow ray are
+    /// not these fields but the slot's lane of the loop's
+    /// [`DiffuseBounces`], where the last (lane) bounce left them.
+    in_lanes: bool,
+}
+
+impl Path {
+    #[inline(always)]
+    pub(super) fn start(kg: &KernelGlobals<'_>, dims: &SampleDims<'_>, x: u32, y: u32) -> Path {
+        let c = dims.camera();
+        let pair = |d: u32| Vec2::new(c[d as usize], c[d as usize + 1]);
+        let (o, d) = camera_ray(&kg.camera[0], x, y, pair(sobol::FILTER_U), pair(sobol::LENS_U));
+        Path {
+            o,
+            d,
+            radiance: Vec3::ZERO,
+            throughput: Vec3::ONE,
+            prev_pdf: 0.0,
+            prev_delta: true,
+            bounce: 0,
+            pending: None,
+            in_lanes: false,
+        }
+    }
+
+    /// The closest hit of the ray and whether the pending shadow ray (if
+    /// any) is blocked, the two walked in turns.
+    #[inline(always)]
+    fn trace(&self, test: impl RayTests, kg: &KernelGlobals<'_>) -> (Option<Hit>, bool) {
+        trace_ray(test, kg, self.o, self.d, self.pending.as_ref().map(|p| &p.0))
+    }
+
+    /// Trace and advance the path until it ends.
+    #[inline(always)]
+    pub(super) fn run_alone(&mut self, test: impl RayTests, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>) {
+        loop {
+            let (hit, blocked) = self.trace(test, kg);
+            if !self.advance(kg, dims, hit, blocked) {
+                return;
+            }
+        }
+    }
+
+    /// The path was traced (`hit` for its ray, `blocked` for its pending
+    /// shadow ray): gather what was found and pick the next ray. False
+    /// when the path has ended.
+    #[inline(always)]
+    pub(super) fn advance(
+        &mut self,
+        kg: &KernelGlobals<'_>,
+        dims: &SampleDims<'_>,
+        hit: Option<Hit>,
+        blocked: bool,
+    ) -> bool {
+        self.settle_shadow(blocked);
+        self.advance_hit(kg, dims, hit)
+    }
+
+    /// The ray to trace next and the pending shadow ray: the fields, or
+    /// lane `lane` of `state` where the path is in the lanes.
+    #[inline(always)]
+    pub(super) fn ray(&self, state: &DiffuseBounces, lane: usize) -> (Vec3A, Vec3A, Option<ShadowQuery>) {
+        if self.in_lanes {
+            (lane_vec(&state.o, lane), lane_vec(&state.d, lane), lane_shadow(state, lane))
+        } else {
+            (self.o, self.d, self.pending.as_ref().map(|p| p.0))
+        }
+    }
+
+    /// [`Path::settle_shadow`] for a path that may be in the lanes.
+    #[inline(always)]
+    pub(super) fn settle_shadow_in(&mut self, state: &DiffuseBounces, lane: usize, blocked: bool) {
+        if !self.in_lanes {
+            return self.settle_shadow(blocked);
+        }
+        if state.shadow[lane] != 0 && !blocked {
+            self.radiance += Vec3::from(lane_vec(&state.shadow_light, lane));
+        }
+    }
+
+    /// A path in the lanes (its shadow ray settled) takes its ray,
+    /// throughput and density from lane `lane` of `state` into its fields,
+    /// for the one-path code.
+    #[inline(always)]
+    pub(super) fn leave_lanes(&mut self, state: &DiffuseBounces, lane: usize) {
+        if !self.in_lanes {
+            return;
+        }
+        self.o = lane_vec(&state.o, lane);
+        self.d = lane_vec(&state.d, lane);
+        self.throughput = lane_vec(&state.throughput, lane).into();
+        self.prev_pdf = state.pdf[lane];
+        self.prev_delta = false;
+        self.in_lanes = false;
+    }
+
+    /// The pending shadow ray was traced: add what it brings unless it is
+    /// `blocked`.
+    #[inline(always)]
+    fn settle_shadow(&mut self, blocked: bool) {
+        if let Some((_, light)) = self.pending.take() {
+            if !blocked {
+                self.radiance += light;
+            }
+        }
+    }
+
+    /// [`Path::advance`] once the shadow ray is settled.
+    #[inline(always)]
+    pub(super) fn advance_hit(&mut self, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>, hit: Option<Hit>) -> bool {
+        let integ = &kg.integrator[0];
+        let d = self.d;
+        // The environment where nothing is hit.
+        let Some(hit) = hit else {
+            let le = env_radiance(kg, d);
+            if !is_black(le) {
+                let w = if self.prev_delta { 1.0 } else { power_heuristic(1.0, self.prev_pdf, 1.0, env_pdf(kg, d)) };
+                self.radiance += self.throughput * le * w;
+            }
+            return false;
+        };
+        let sp = surface_point(kg, &hit, d);
+
+        // Emission seen by this ray, weighted against light sampling.
+        let le = emission(kg, sp.material, sp.uv, sp.front);
+        if !is_black(le) {
+            let w = if self.prev_delta {
+                1.0
+            } else {
+                let cos_light = sp.ng.dot(d);
+                power_heuristic(1.0, self.prev_pdf, 1.0, triangle_light_pdf(kg, hit.prim, sp.area, hit.t, cos_light))
+            };
+            self.radiance += self.throughput * le * w;
+        }
+        if self.bounce >= integ.max_bounces {
+            return false;
+        }
+        let u = dims.bounce(self.bounce);
+        let pair = |d: u32| Vec2::new(u[d as usize], u[d as usize + 1]);
+
+        // Build the BSDF in a shading frame on the side the ray came from
+        // (glass keeps the outside frame and sees which side from wo).
+        let mat = &kg.materials[sp.material as usize];
+        let mut color = Vec3::from_slice(&mat.base_color[..3]);
+        if mat.base_color_texture != NONE {
+            color *= eval_texture(kg, mat.base_color_texture, sp.uv, WrapV::Repeat).truncate();
+        }
+        let wo = -d;
+        let (bsdf, ng) = match mat.kind {
+            material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, sp.ng),
+            material_kind::CONDUCTOR => {
+                (Bsdf::Conductor { f0: color, alpha: mat.alpha }, if sp.front { sp.ng } else { -sp.ng })
+            }
+            _ => (Bsdf::Diffuse { albedo: color }, if sp.front { sp.ng } else { -sp.ng }),
+        };
+        let ns = if ng.dot(sp.ns) < 0.0 { -sp.ns } else { sp.ns };
+        // A shading normal bent away from the viewer gives no usable frame.
+        let n = if ns.dot(wo).signum() == ng.dot(wo).signum() { ns } else { ng };
+        let frame = Frame::from_normal(n.into());
+        let wo_local = frame.to_local(wo.into());
+
+        // Sample direct light (next-event estimation), weighted against BSDF
+        // sampling; its shadow ray is traced with the next ray.
+        if !bsdf.is_delta() {
+            let u_pick = u[sobol::LIGHT_PICK as usize];
+            if let Some(ls) = sample_light(kg, sp.p, u_pick, pair(sobol::LIGHT_U)) {
+                let same_side = ls.wi.dot(ng) > 0.0;
+                let (f, bsdf_pdf) = bsdf.eval(wo_local, frame.to_local(ls.wi.into()));
+                if same_side && !is_black(f) {
+                    let origin = offset_ray_origin(sp.p, ng);
+                    let tmax = if ls.dist.is_finite() { ls.dist * (1.0 - 1e-4) } else { f32::INFINITY };
+                    // A delta light cannot be hit by a BSDF ray: full weight.
+                    let w = if ls.delta { 1.0 } else { power_heuristic(1.0, ls.pdf, 1.0, bsdf_pdf) };
+                    let light = self.throughput * f * ls.radiance * (w / ls.pdf);
+                    self.pending = Some((ShadowQuery { origin, dir: ls.wi, tmax }, light));
+                }
+            }
+        }
+
+        // Sample the BSDF for the next direction.
+        let Some(bs) = bsdf.sample(wo_local, pair(sobol::BSDF_U), u[sobol::BSDF_LOBE as usize]) else {
+            return false;
+        };
+        let wi = Vec3A::from(frame.to_world(bs.wi));
+        // Reflection must leave on the viewer's side of the true surface,
+        // transmission on the other: anything else leaks light.
+        let leaves_front = wi.dot(ng) > 0.0;
+        let reflects = bs.wi.z * wo_local.z > 0.0;
+        if leaves_front != (reflects == (wo.dot(ng) > 0.0)) || is_black(bs.weight) {
+            return false;
+        }
+        self.throughput *= bs.weight;
+        self.prev_pdf = bs.pdf;
+        self.prev_delta = bs.delta;
+        self.bounce += 1;
+
+        // Possibly end the path with Russian roulette.
+        if self.bounce > integ.rr_start_bounce {
+            let q = max_component(self.throughput).min(1.0);
+            if q.is_nan() || q <= 0.0 || u[sobol::TERMINATE as usize] >= q {
+                return false;
+            }
+            self.throughput /= q;
+        }
+        self.o = offset_ray_origin(sp.p, if leaves_front { ng } else { -ng });
+        self.d = wi;
+        true
+    }
+
+    /// Put the bounce at `hit` into lane `lane` of the buffers' hits where
+    /// the lane code shades it (see [`lanes`](super::lanes)), and the
+    /// path's ray direction and throughput into its state there unless the
+    /// path is in the lanes already: a diffuse surface without emission
+    /// (its base colour texture looked up here), a bounce below the limit,
+    /// and an emissive triangle without emission texture picked for
+    /// next-event estimation. False, with nothing written, for every other
+    /// bounce.
+    #[inline(always)]
+    pub(super) fn gather_diffuse(
+        &self,
+        kg: &KernelGlobals<'_>,
+        ctx: &mut LaneContext<'_>,
+        dims: &SampleDims<'_>,
+        hit: &Hit,
+        buffers: &mut LaneBuffers,
+        lane: usize,
+    ) -> bool {
+        let integ = &kg.integrator[0];
+        if self.bounce >= integ.max_bounces {
+            return false;
+        }
+        let prim = hit.prim as usize;
+        let tv = &kg.tri_verts[prim];
+        let mat = &kg.materials[tv.material as usize];
+        if !lane_material(mat) {
+            return false;
+        }
+        let units = dims.bounce(self.bounce);
+        let Some((light, pmf)) = ctx.pick_light(kg, units[sobol::LIGHT_PICK as usize]) else {
+            return false;
+        };
+
+        let (hits, state) = (&mut buffers.hits, &mut buffers.state);
+        let put = |a: &mut Lanes3, v: [f32; 3]| {
+            for (c, x) in a.iter_mut().zip(v) {
+                c[lane] = x;
+            }
+        };
+        let (p, n, ns) = hit_geometry(kg, hit);
+        put(&mut hits.p, p.to_array());
+        put(&mut hits.n, n.to_array());
+        put(&mut hits.ns, ns.to_array());
+        // The albedo as `advance_hit` forms it: the texture at the hit's
+        // coordinates (interpolated as `surface_point` does) times the colour.
+        let mut color = Vec3::from_slice(&mat.base_color[..3]);
+        if mat.base_color_texture != NONE {
+            let (u, v) = (hit.u, hit.v);
+            let t = |i: usize| Vec2::from_array(kg.uvs[tv.v[i] as usize]);
+            let uv = (1.0 - u - v) * t(0) + u * t(1) + v * t(2);
+            color *= eval_texture(kg, mat.base_color_texture, uv, WrapV::Repeat).truncate();
+        }
+        put(&mut hits.albedo, color.to_array());
+        if !self.in_lanes {
+            put(&mut state.d, self.d.to_array());
+            put(&mut state.throughput, self.throughput.to_array());
+        }
+        for k in lanes::LANE_DIMS.map(|k| k as usize) {
+            hits.dims[k][lane] = units[k];
+        }
+        hits.roulette[lane] = if self.bounce + 1 > integ.rr_start_bounce { !0 } else { 0 };
+        put(&mut hits.light_v0, light.v0);
+        put(&mut hits.light_e1, light.e1);
+        put(&mut hits.light_e2, light.e2);
+        hits.light_pmf[lane] = pmf;
+        put(&mut hits.light_emission, light.emission);
+        hits.light_two_sided[lane] = light.two_sided;
+        true
+    }
+
+    /// The lane code shaded the path's bounce (gathered by
+    /// [`Path::gather_diffuse`]) into lane `lane` of `state`: where the
+    /// path goes on, it stays there (in the lanes); where it has ended, its
+    /// shadow ray (if any) is taken out for [`Path::finish`] and the answer
+    /// is false.
+    #[inline(always)]
+    pub(super) fn stay_in_lanes(&mut self, state: &DiffuseBounces, lane: usize) -> bool {
+        if state.live[lane] == 0 {
+            self.in_lanes = false;
+            self.pending = lane_shadow(state, lane).map(|query| (query, lane_vec(&state.shadow_light, lane).into()));
+            return false;
+        }
+        self.in_lanes = true;
+        self.bounce += 1;
+        true
+    }
+
+    /// The path's radiance once it has ended: a shadow ray still pending
+    /// (the path ended after sampling a light) is traced alone.
+    #[inline(always)]
+    pub(super) fn finish(self, test: impl RayTests, kg: &KernelGlobals<'_>) -> Vec3 {
+        let mut radiance = self.radiance;
+        if let Some((shadow, light)) = self.pending {
+            if !occluded_with(test, kg, shadow.origin, shadow.dir, shadow.tmax) {
+                radiance += light;
+            }
+        }
+        radiance
+    }
+}
