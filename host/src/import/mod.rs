@@ -21,6 +21,7 @@
 
 mod gltf;
 pub mod image;
+mod mtl;
 mod obj;
 
 use crate::scene::{Camera, Light, LightKind, Mesh, Scene, Texture};
