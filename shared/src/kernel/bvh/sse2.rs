@@ -14,7 +14,7 @@ use super::node::child_hit_slots_scalar;
 use super::node::{hit_mask, NodeRay};
 #[cfg(target_arch = "x86_64")]
 use super::node::{node_axes, planes};
-use super::triangle::{any_in_block_lanes, closest_in_block_lanes};
+use super::triangle::in_block_lanes;
 use super::RayTests;
 #[cfg(target_arch = "x86_64")]
 use crate::layout::BLOCK_LANES;
@@ -55,7 +55,7 @@ impl RayTests for Baseline {
         if !self.fused {
             return closest_in_block_sse2(block, o, d, lanes, tmax);
         }
-        closest_in_block_lanes(block, o, d, lanes, tmax, self.fused)
+        in_block_lanes::<false>(block, o, d, lanes, tmax, self.fused)
     }
 
     #[inline(always)]
@@ -64,7 +64,7 @@ impl RayTests for Baseline {
         if !self.fused {
             return block_hits_sse2(block, o, d, lanes, tmax).3 & lanes != 0;
         }
-        any_in_block_lanes(block, o, d, lanes, tmax, self.fused)
+        in_block_lanes::<true>(block, o, d, lanes, tmax, self.fused).is_some()
     }
 }
 

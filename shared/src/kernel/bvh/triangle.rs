@@ -87,10 +87,13 @@ fn fused_dot(a: Vec3A, b: Vec3A) -> f32 {
     mul_add(a.z, b.z, mul_add(a.y, b.y, a.x * b.x))
 }
 
-/// [`RayTests::closest_in_block`](super::RayTests::closest_in_block) one lane at a time, in order
-/// ([`intersect_triangle`]): the baseline off x86_64, and for fused tests.
+/// The block tests one lane at a time, in order ([`intersect_triangle`]):
+/// the baseline off x86_64, and for fused tests. Without `ANY`,
+/// [`RayTests::closest_in_block`](super::RayTests::closest_in_block): the
+/// nearest hit, `tmax` shrinking at each; with `ANY`, the first hit, for
+/// [`RayTests::any_in_block`](super::RayTests::any_in_block).
 #[inline(always)]
-pub(super) fn closest_in_block_lanes(
+pub(super) fn in_block_lanes<const ANY: bool>(
     block: &KTriangleBlock,
     o: Vec3A,
     d: Vec3A,
@@ -104,32 +107,14 @@ pub(super) fn closest_in_block_lanes(
         lanes &= lanes - 1;
         let l = lane as usize;
         if let Some((t, u, v)) = intersect_triangle(&block.lane(l), block.normal(l), o, d, tmax, fused) {
+            if ANY {
+                return Some((lane, t, u, v));
+            }
             tmax = t;
             best = Some((lane, t, u, v));
         }
     }
     best
-}
-
-/// [`RayTests::any_in_block`](super::RayTests::any_in_block) one lane at a time.
-#[inline(always)]
-pub(super) fn any_in_block_lanes(
-    block: &KTriangleBlock,
-    o: Vec3A,
-    d: Vec3A,
-    mut lanes: u32,
-    tmax: f32,
-    fused: bool,
-) -> bool {
-    while lanes != 0 {
-        let lane = lanes.trailing_zeros();
-        lanes &= lanes - 1;
-        let l = lane as usize;
-        if intersect_triangle(&block.lane(l), block.normal(l), o, d, tmax, fused).is_some() {
-            return true;
-        }
-    }
-    false
 }
 
 #[cfg(test)]
