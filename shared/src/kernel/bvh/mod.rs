@@ -132,6 +132,83 @@ pub(crate) trait RayTests: Copy {
     }
 }
 
+/// What a ray asks of the triangles it reaches: the nearest hit
+/// ([`Closest`]) or whether there is any ([`Any`], answered by the first).
+/// The leaf tests are written once over it; the two queries differ only in
+/// what a block test keeps and whether it ends the search.
+pub(crate) trait Query: Copy {
+    /// What the query keeps: the nearest hit so far, or whether one was found.
+    type Found: Copy;
+
+    /// Test `lanes` of `block` (block `index` of the scene) for t in (0,
+    /// `tmax`) and keep what is found in `found` (a nearer hit shrinks
+    /// `tmax`). True when the query is answered, so the search stops.
+    #[allow(clippy::too_many_arguments)]
+    fn block(
+        self,
+        test: impl RayTests,
+        block: &KTriangleBlock,
+        index: usize,
+        o: Vec3A,
+        d: Vec3A,
+        lanes: u32,
+        tmax: &mut f32,
+        found: &mut Self::Found,
+    ) -> bool;
+}
+
+/// The closest hit: every block reached is tested, and the nearest hit
+/// kept, the lowest lane among equal distances.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Closest;
+
+/// Whether anything blocks the ray: the search stops at the first hit.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Any;
+
+impl Query for Closest {
+    type Found = Option<Hit>;
+
+    #[inline(always)]
+    fn block(
+        self,
+        test: impl RayTests,
+        block: &KTriangleBlock,
+        index: usize,
+        o: Vec3A,
+        d: Vec3A,
+        lanes: u32,
+        tmax: &mut f32,
+        found: &mut Option<Hit>,
+    ) -> bool {
+        if let Some((lane, t, u, v)) = test.closest_in_block(block, o, d, lanes, *tmax) {
+            *tmax = t;
+            *found = Some(Hit { t, prim: (index * BLOCK_LANES) as u32 + lane, u, v });
+        }
+        false
+    }
+}
+
+impl Query for Any {
+    type Found = bool;
+
+    #[inline(always)]
+    fn block(
+        self,
+        test: impl RayTests,
+        block: &KTriangleBlock,
+        _index: usize,
+        o: Vec3A,
+        d: Vec3A,
+        lanes: u32,
+        tmax: &mut f32,
+        found: &mut bool,
+    ) -> bool {
+        *found = test.any_in_block(block, o, d, lanes, *tmax);
+        *found
+    }
+}
+
 /// The lanes of block `block` that hold one of the `count` triangles (the
 /// last block's others are padding, never tested).
 #[inline(always)]

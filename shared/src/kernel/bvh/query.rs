@@ -10,8 +10,8 @@
 
 use super::node::NodeRay;
 use super::sse2::Baseline;
-use super::walk::{any_leaf, closest_leaf, traverse, Walk, FRESH_STACK};
-use super::{Hit, RayTests};
+use super::walk::{leaf, traverse, Walk, FRESH_STACK};
+use super::{Any, Closest, Hit, RayTests};
 use crate::layout::{CwBvhNode, KTriangleBlock, KernelGlobals};
 use glam::Vec3A;
 
@@ -72,7 +72,7 @@ pub(crate) fn intersect_closest_with(
         kg.bvh_nodes,
         &NodeRay::new(o, d),
         &mut t_best,
-        closest_leaf(test, kg.triangle_blocks, o, d, &mut best),
+        leaf(Closest, test, kg.triangle_blocks, o, d, &mut best),
     );
     best
 }
@@ -85,7 +85,7 @@ pub(crate) fn occluded_with(test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3
     }
     let mut hit = false;
     let mut t_max = tmax;
-    traverse(test, kg.bvh_nodes, &NodeRay::new(o, d), &mut t_max, any_leaf(test, kg.triangle_blocks, o, d, &mut hit));
+    traverse(test, kg.bvh_nodes, &NodeRay::new(o, d), &mut t_max, leaf(Any, test, kg.triangle_blocks, o, d, &mut hit));
     hit
 }
 
@@ -132,8 +132,8 @@ fn walk_pair(
     let (mut best, mut blocked) = (None, false);
     let (mut t_a, mut t_b) = (f32::INFINITY, shadow.tmax);
     {
-        let mut leaf_a = closest_leaf(test, tris, o, d, &mut best);
-        let mut leaf_b = any_leaf(test, tris, shadow.origin, shadow.dir, &mut blocked);
+        let mut leaf_a = leaf(Closest, test, tris, o, d, &mut best);
+        let mut leaf_b = leaf(Any, test, tris, shadow.origin, shadow.dir, &mut blocked);
         let mut stacks = [FRESH_STACK; 2];
         let [stack_a, stack_b] = &mut stacks;
         let (mut walk_a, mut walk_b) = (Walk::new(nodes, stack_a), Walk::new(nodes, stack_b));
@@ -192,10 +192,10 @@ pub(crate) fn trace_two(
     let mut tmax = [f32::INFINITY, f32::INFINITY, sa.tmax, sb.tmax];
     let (mut best_a, mut best_b, mut blocked_a, mut blocked_b) = (None, None, false, false);
     {
-        let mut leaf_0 = closest_leaf(test, tris, a.0, a.1, &mut best_a);
-        let mut leaf_1 = closest_leaf(test, tris, b.0, b.1, &mut best_b);
-        let mut leaf_2 = any_leaf(test, tris, sa.origin, sa.dir, &mut blocked_a);
-        let mut leaf_3 = any_leaf(test, tris, sb.origin, sb.dir, &mut blocked_b);
+        let mut leaf_0 = leaf(Closest, test, tris, a.0, a.1, &mut best_a);
+        let mut leaf_1 = leaf(Closest, test, tris, b.0, b.1, &mut best_b);
+        let mut leaf_2 = leaf(Any, test, tris, sa.origin, sa.dir, &mut blocked_a);
+        let mut leaf_3 = leaf(Any, test, tris, sb.origin, sb.dir, &mut blocked_b);
         let shadow_nodes = |shadow: Option<&ShadowQuery>| if shadow.is_some() { nodes } else { &[] };
         let mut stacks = [FRESH_STACK; 4];
         let [s0, s1, s2, s3] = &mut stacks;

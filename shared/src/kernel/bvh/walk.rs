@@ -11,7 +11,7 @@
 //! walks in turns against walks alone.
 
 use super::node::NodeRay;
-use super::{Hit, RayTests};
+use super::{Query, RayTests};
 use crate::arena::MAX_BVH_DEPTH;
 use crate::layout::{CwBvhNode, KTriangleBlock, BLOCK_LANES};
 use core::mem::MaybeUninit;
@@ -145,38 +145,19 @@ fn for_each_block(first: u32, bits: u32, mut f: impl FnMut(usize, u32) -> bool) 
     false
 }
 
-/// The closest-hit leaf test: keeps the nearest hit in `best`.
+/// The leaf test of query `q`: the blocks of each leaf group reached, in
+/// order, until the query is answered; what is found goes to `found`.
 #[inline(always)]
-pub(super) fn closest_leaf<'a>(
+pub(super) fn leaf<'a, Q: Query + 'a>(
+    q: Q,
     test: impl RayTests + 'a,
     blocks: &'a [KTriangleBlock],
     o: Vec3A,
     d: Vec3A,
-    best: &'a mut Option<Hit>,
+    found: &'a mut Q::Found,
 ) -> impl FnMut(u32, u32, &mut f32) -> bool + 'a {
     move |first, bits, tmax| {
-        for_each_block(first, bits, |block, lanes| {
-            if let Some((lane, t, u, v)) = test.closest_in_block(&blocks[block], o, d, lanes, *tmax) {
-                *tmax = t;
-                *best = Some(Hit { t, prim: (block * BLOCK_LANES) as u32 + lane, u, v });
-            }
-            false
-        })
-    }
-}
-
-/// The any-hit leaf test: stops at the first hit and records it in `hit`.
-#[inline(always)]
-pub(super) fn any_leaf<'a>(
-    test: impl RayTests + 'a,
-    blocks: &'a [KTriangleBlock],
-    o: Vec3A,
-    d: Vec3A,
-    hit: &'a mut bool,
-) -> impl FnMut(u32, u32, &mut f32) -> bool + 'a {
-    move |first, bits, tmax| {
-        *hit = for_each_block(first, bits, |block, lanes| test.any_in_block(&blocks[block], o, d, lanes, *tmax));
-        *hit
+        for_each_block(first, bits, |block, lanes| q.block(test, &blocks[block], block, o, d, lanes, tmax, found))
     }
 }
 
