@@ -155,6 +155,18 @@ pub(crate) trait Query: Copy {
         tmax: &mut f32,
         found: &mut Self::Found,
     ) -> bool;
+
+    /// The query over all `count` triangles of `blocks`, scanned:
+    /// [`RayTests::scan_closest`] or [`RayTests::scan_any`].
+    fn scan(
+        self,
+        test: impl RayTests,
+        blocks: &[KTriangleBlock],
+        count: usize,
+        o: Vec3A,
+        d: Vec3A,
+        tmax: f32,
+    ) -> Self::Found;
 }
 
 /// The closest hit: every block reached is tested, and the nearest hit
@@ -168,6 +180,19 @@ pub(crate) struct Any;
 
 impl Query for Closest {
     type Found = Option<Hit>;
+
+    #[inline(always)]
+    fn scan(
+        self,
+        test: impl RayTests,
+        blocks: &[KTriangleBlock],
+        count: usize,
+        o: Vec3A,
+        d: Vec3A,
+        tmax: f32,
+    ) -> Option<Hit> {
+        test.scan_closest(blocks, count, o, d, tmax)
+    }
 
     #[inline(always)]
     fn block(
@@ -191,6 +216,11 @@ impl Query for Closest {
 
 impl Query for Any {
     type Found = bool;
+
+    #[inline(always)]
+    fn scan(self, test: impl RayTests, blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
+        test.scan_any(blocks, count, o, d, tmax)
+    }
 
     #[inline(always)]
     fn block(

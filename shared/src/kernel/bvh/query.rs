@@ -11,7 +11,7 @@
 use super::node::NodeRay;
 use super::sse2::Baseline;
 use super::walk::{leaf, traverse, Walk, FRESH_STACK};
-use super::{Any, Closest, Hit, RayTests};
+use super::{Any, Closest, Hit, Query, RayTests};
 use crate::layout::{CwBvhNode, KTriangleBlock, KernelGlobals};
 use glam::Vec3A;
 
@@ -29,16 +29,11 @@ pub(crate) fn fused(kg: &KernelGlobals<'_>) -> bool {
     kg.integrator[0].fused_triangle_test != 0
 }
 
-/// [`RayTests::scan_closest`] over the scene's triangles.
+/// Query `q` by scanning the scene's triangles: [`RayTests::scan_closest`]
+/// or [`RayTests::scan_any`].
 #[inline(always)]
-fn scan_closest(test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> Option<Hit> {
-    test.scan_closest(kg.triangle_blocks, kg.triangle_count(), o, d, tmax)
-}
-
-/// [`RayTests::scan_any`] over the scene's triangles.
-#[inline(always)]
-fn scan_any(test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
-    test.scan_any(kg.triangle_blocks, kg.triangle_count(), o, d, tmax)
+fn scan<Q: Query>(q: Q, test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> Q::Found {
+    q.scan(test, kg.triangle_blocks, kg.triangle_count(), o, d, tmax)
 }
 
 /// The closest hit along o + t d for t in (0, tmax).
@@ -53,7 +48,9 @@ pub fn occluded(kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
     occluded_with(Baseline { fused: fused(kg) }, kg, o, d, tmax)
 }
 
-/// [`intersect_closest`] with a chosen node test.
+/// [`intersect_closest`] with a chosen node test. It and [`occluded_with`]
+/// stay two functions: written once over [`Query`], the x86-64-v3 one-path
+/// loop took 0.7% more instructions on tatra and 0.85% on the Cornell box.
 #[inline(always)]
 pub(crate) fn intersect_closest_with(
     test: impl RayTests,
@@ -63,7 +60,7 @@ pub(crate) fn intersect_closest_with(
     tmax: f32,
 ) -> Option<Hit> {
     if scanned(kg) {
-        return scan_closest(test, kg, o, d, tmax);
+        return scan(Closest, test, kg, o, d, tmax);
     }
     let mut best = None;
     let mut t_best = tmax;
@@ -81,7 +78,7 @@ pub(crate) fn intersect_closest_with(
 #[inline(always)]
 pub(crate) fn occluded_with(test: impl RayTests, kg: &KernelGlobals<'_>, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
     if scanned(kg) {
-        return scan_any(test, kg, o, d, tmax);
+        return scan(Any, test, kg, o, d, tmax);
     }
     let mut hit = false;
     let mut t_max = tmax;
@@ -112,8 +109,8 @@ pub(crate) fn trace_pair(
 ) -> (Option<Hit>, bool) {
     if scanned(kg) {
         return (
-            scan_closest(test, kg, o, d, f32::INFINITY),
-            scan_any(test, kg, shadow.origin, shadow.dir, shadow.tmax),
+            scan(Closest, test, kg, o, d, f32::INFINITY),
+            scan(Any, test, kg, shadow.origin, shadow.dir, shadow.tmax),
         );
     }
     walk_pair(test, kg.bvh_nodes, kg.triangle_blocks, o, d, shadow)
@@ -159,8 +156,8 @@ fn scan_ray_and_shadow(
     kg: &KernelGlobals<'_>,
     (o, d, shadow): RayAndShadow<'_>,
 ) -> (Option<Hit>, bool) {
-    let blocked = shadow.is_some_and(|s| scan_any(test, kg, s.origin, s.dir, s.tmax));
-    (scan_closest(test, kg, o, d, f32::INFINITY), blocked)
+    let blocked = shadow.is_some_and(|s| scan(Any, test, kg, s.origin, s.dir, s.tmax));
+    (scan(Closest, test, kg, o, d, f32::INFINITY), blocked)
 }
 
 /// Two rays with their shadow rays (of two independent paths) walked in
