@@ -125,7 +125,9 @@ pub(crate) trait RayTests: Copy {
     }
 
     /// Whether any of the `count` triangles of `blocks` blocks the ray,
-    /// block by block until one does.
+    /// block by block until one does. Not written once with `scan_closest`
+    /// over [`Query::block`]: that cost the baseline kernel 28% more instructions
+    /// on the Cornell box (50% with fused arithmetic).
     #[inline(always)]
     fn scan_any(self, blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
         blocks.iter().enumerate().any(|(b, block)| self.any_in_block(block, o, d, block_lanes(count, b), tmax))
