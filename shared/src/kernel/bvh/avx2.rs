@@ -256,7 +256,9 @@ fn scan_closest_avx2<const FUSED: bool>(
     Some(Hit { t: pick(best_t), prim: prim_of(lane), u: pick(best_u), v: pick(best_v) })
 }
 
-/// [`RayTests::scan_any`] with AVX2.
+/// [`RayTests::scan_any`] with AVX2. Its block loop is not shared with
+/// [`scan_closest_avx2`]: through one loop taking a closure, the closest
+/// scan took 4.7% more instructions on the Cornell box.
 #[target_feature(enable = "avx2,fma")]
 #[inline(never)]
 fn scan_any_avx2<const FUSED: bool>(blocks: &[KTriangleBlock], count: usize, o: Vec3A, d: Vec3A, tmax: f32) -> bool {
