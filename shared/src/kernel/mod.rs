@@ -3,9 +3,19 @@
 //! the same [`path_trace`], so both sides have every feature.
 //!
 //! Submodules follow Cycles' kernel layout: `camera` (primary rays), `bvh`
-//! (CWBVH traversal over arena nodes), `geometry` (hit points and shading
-//! frames), `texture` (byte and float images), `light` (next-event sampling
-//! of triangles and the environment), `integrator` (the path loop).
+//! (CWBVH traversal over arena nodes, one part per file), `geometry` (hit
+//! points and shading frames), `texture` (byte and float images), `light`
+//! (next-event sampling of triangles and the environment), `dims` (a
+//! sample's Sobol dimensions), `lanes` (eight diffuse bounces shaded at
+//! once), `integrator` (the sample loops, and in `integrator::path` the
+//! path state), `isa` (the instruction sets it is compiled for).
+//!
+//! The kernel reads the view and writes only the accumulators it is given:
+//! no allocation per sample, no state between calls, nothing that depends
+//! on the thread, the tile or the instruction set. `tests/kernel.rs` checks
+//! it against analytic answers and every instruction set and way of
+//! shading against the others, bit for bit; `tests/golden.rs` every
+//! built-in scene's image.
 
 pub mod bvh;
 pub mod camera;
