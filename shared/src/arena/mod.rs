@@ -19,9 +19,9 @@
 //! [`decode`] trusts nothing: it checks every header field, every section
 //! bound, the checksum, and every index one section holds into another, so
 //! that no arena that decodes can make the kernel read out of bounds or loop
-//! forever. This file holds the format (header constants, [`ArenaBuf`],
-//! [`encode`], the section table, [`decode`]); `validate` checks the
-//! contents.
+//! forever. This file holds the format ([`ArenaBuf`], [`encode`], the
+//! section table, [`decode`]); `header` its constants, `error` the
+//! [`ArenaError`] of each refusal, `validate` the checks of the contents.
 //!
 //! An arena holds offsets, never pointers, and its bytes depend only on the
 //! KernelGlobals encoded: nothing here may read the machine, the clock or
@@ -31,70 +31,17 @@
 //! `tests/offload.rs` the arena across processes.
 
 use crate::layout::*;
-use thiserror::Error;
+use header::align_up;
 
+mod error;
 #[cfg(test)]
 mod fixture;
+mod header;
 mod validate;
 
-pub use validate::validate;
-
-pub const MAGIC: [u8; 8] = *b"PHITRACE";
-pub const FORMAT_VERSION: u32 = 6;
-/// Every section starts on a cache line.
-pub const SECTION_ALIGN: usize = 64;
-pub const PREAMBLE_LEN: usize = 32;
-pub const TABLE_ENTRY_LEN: usize = 32;
-/// Bytes before the first section.
-pub const HEADER_LEN: usize = align_up(PREAMBLE_LEN + TABLE_ENTRY_LEN * SectionId::COUNT, SECTION_ALIGN);
-/// The CWBVH traversal stack of obvhs holds 32 entries.
-pub const MAX_BVH_DEPTH: u32 = 32;
-
-const fn align_up(v: usize, a: usize) -> usize {
-    v.div_ceil(a) * a
-}
-
-/// Why an arena was refused. Each variant names the section and the value.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum ArenaError {
-    #[error("arena is {len} bytes, shorter than its {HEADER_LEN}-byte header")]
-    TooShort { len: usize },
-    #[error("arena has a bad magic number {found:02x?} (expected \"PHITRACE\")")]
-    BadMagic { found: [u8; 8] },
-    #[error("arena format version {found} is not supported (this build reads version {expected})")]
-    UnsupportedVersion { found: u32, expected: u32 },
-    #[error("arena layout hash {found:#010x} differs from this build's {expected:#010x}: host and coprocessor were built from different sources")]
-    LayoutMismatch { found: u32, expected: u32 },
-    #[error("arena header says {header} bytes but {actual} bytes were given (truncated or padded copy)")]
-    LengthMismatch { header: u64, actual: usize },
-    #[error("arena checksum mismatch: header says {stored:#010x}, bytes give {computed:#010x}")]
-    ChecksumMismatch { stored: u32, computed: u32 },
-    #[error("arena has {found} sections, expected {expected}")]
-    SectionCount { found: u32, expected: u32 },
-    #[error("section table entry {index} holds id {found}, expected {expected}")]
-    SectionOrder { index: usize, found: u32, expected: SectionId },
-    #[error("section {section}: element size {found} bytes, expected {expected}")]
-    ElementSize { section: SectionId, found: u32, expected: usize },
-    #[error("section {section}: offset {offset} is not aligned to {align} bytes")]
-    Misaligned { section: SectionId, offset: u64, align: usize },
-    #[error("section {section}: bytes [{offset}, {offset}+{len}) exceed the arena's {total} bytes or overlap the previous section")]
-    OutOfBounds { section: SectionId, offset: u64, len: u64, total: u64 },
-    #[error("section {section}: {found} elements, expected {expected}")]
-    WrongCount { section: SectionId, found: usize, expected: usize },
-    #[error("section {section}[{element}].{field} = {value} is out of range (must be < {limit})")]
-    IndexOutOfRange { section: SectionId, element: usize, field: &'static str, value: u64, limit: u64 },
-    #[error("section {section}[{element}]: {what}")]
-    Invalid { section: SectionId, element: usize, what: &'static str },
-}
-
-/// Shorthand for the common "index out of range" error.
-fn oob(section: SectionId, element: usize, field: &'static str, value: u64, limit: usize) -> ArenaError {
-    ArenaError::IndexOutOfRange { section, element, field, value, limit: limit as u64 }
-}
-
-fn invalid(section: SectionId, element: usize, what: &'static str) -> ArenaError {
-    ArenaError::Invalid { section, element, what }
-}
+pub use error::ArenaError;
+pub use header::{FORMAT_VERSION, HEADER_LEN, MAGIC, PREAMBLE_LEN, SECTION_ALIGN, TABLE_ENTRY_LEN};
+pub use validate::{validate, MAX_BVH_DEPTH};
 
 /// A byte buffer whose start is aligned to [`SECTION_ALIGN`], so that the
 /// sections of an arena held in it can be viewed in place.

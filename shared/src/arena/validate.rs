@@ -11,9 +11,13 @@
 //! reading out of bounds or looping forever. The tests below damage one
 //! field of a complete arena at a time and assert the error it gives.
 
-use super::{invalid, oob, ArenaError, MAX_BVH_DEPTH};
+use super::error::{invalid, oob, ArenaError};
 use crate::layout::*;
 use crate::sobol;
+
+/// The deepest BVH the kernel walks: the CWBVH traversal stack of obvhs
+/// holds 32 entries, and so does the kernel's.
+pub const MAX_BVH_DEPTH: u32 = 32;
 
 /// Check every cross-reference of a KernelGlobals.
 pub fn validate(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
