@@ -13,5 +13,4 @@ pub mod render;
 pub mod scene;
 pub mod scene_file;
 pub mod session;
-pub mod sobol_table;
 pub mod summary;
