@@ -1008,3 +1008,58 @@ fn unknown_file_types_are_refused() {
     let e = import::load(&dir.path().join("absent.gltf"), &ImportOptions::default()).unwrap_err().to_string();
     assert!(e.contains("absent.gltf"), "{e}");
 }
+
+/// OBJ files that once took the BVH build minutes (coincident faces, a
+/// huge polygon's fan of slivers) build in bounded time into a tree the
+/// kernel can walk, and render; lines and polygons beyond the reader's
+/// limits are errors naming them, and a file that is not one is refused
+/// before it is read.
+#[test]
+fn degenerate_and_hostile_obj_files_are_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let same = dir.path().join("same.obj");
+    std::fs::write(&same, format!("v 0 0 0\nv 1 0 0\nv 0 1 0\n{}", "f 1 2 3\n".repeat(20_000))).unwrap();
+    let circle = |n: usize| -> String {
+        let mut s: String = (0..n)
+            .map(|i| {
+                let a = std::f64::consts::TAU * i as f64 / n as f64;
+                format!("v {} {} 0\n", a.cos(), a.sin())
+            })
+            .collect();
+        s += "f";
+        for i in 1..=n {
+            let _ = write!(s, " {i}");
+        }
+        s + "\n"
+    };
+    let ngon = dir.path().join("ngon.obj");
+    std::fs::write(&ngon, circle(4096)).unwrap();
+    for path in [&same, &ngon] {
+        let (scene, _) = load(path);
+        let session = phitrace::session::Session::new(
+            &scene,
+            &phitrace::build::KernelSettings { width: 8, height: 8, ..Default::default() },
+        )
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(
+            matches!(session.build.bvh_builder, phitrace::build::BvhBuilder::MedianSplit { .. }),
+            "{}: {:?}",
+            path.display(),
+            session.build.bvh_builder
+        );
+        let opts = phitrace::render::RenderOptions::new("cpu:1".parse().unwrap(), 2);
+        session.film(&opts).unwrap();
+    }
+    let big = dir.path().join("big.obj");
+    std::fs::write(&big, circle(4097)).unwrap();
+    let e = load_err(&big).to_string();
+    assert!(e.contains("line 4098: a face with more than 4096 corners"), "{e}");
+    let long = dir.path().join("long.obj");
+    std::fs::write(&long, format!("v 0 0 0\nv {} 0 0\n", "1".repeat(2 << 20))).unwrap();
+    let e = load_err(&long).to_string();
+    assert!(e.contains("line 2 is longer than 1048576 bytes"), "{e}");
+    let zero = dir.path().join("zero.obj");
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    let e = load_err(&zero).to_string();
+    assert!(e.contains("not a regular file (it is a character device)"), "{e}");
+}

@@ -11,8 +11,9 @@
 //! (analytic scenes), `tests/lights.rs`, `tests/import.rs`, `tests/golden.rs`.
 
 use crate::scene::{unit_normal, Camera, Environment, Light, LightKind, MaterialKind, Scene, TextureData};
+pub use bvh::{bvh_params, BvhBuilder, CAREFUL_BVH_TRIANGLES};
 use glam::{Vec3, Vec3A};
-use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
+use obvhs::triangle::Triangle;
 use phitrace_shared::kernel::camera::camera_frame;
 use phitrace_shared::kernel::texture::srgb_to_linear;
 use phitrace_shared::kernel::Isa;
@@ -20,10 +21,11 @@ use phitrace_shared::layout::*;
 use phitrace_shared::sampling::{build_cdf, sin_cos_turns};
 use phitrace_shared::sobol as qmc;
 use std::f32::consts::TAU;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 use thiserror::Error;
 use traversal::scan_pays;
 
+pub mod bvh;
 pub mod sobol_table;
 pub mod traversal;
 
@@ -109,7 +111,7 @@ pub enum BuildError {
 }
 
 /// What building took, for the render summary and `info`.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct BuildStats {
     pub triangles: usize,
     pub emissive_triangles: usize,
@@ -117,6 +119,9 @@ pub struct BuildStats {
     pub punctual_lights: usize,
     pub bvh_nodes: usize,
     pub bvh_seconds: f64,
+    /// Which build made the tree (PLOC, or the median split for input it
+    /// handles badly).
+    pub bvh_builder: BvhBuilder,
     pub total_seconds: f64,
 }
 
@@ -184,9 +189,9 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     let mut ordered = Vec::new();
     if !bvh_tris.is_empty() {
         let bvh_start = Instant::now();
-        let mut core = Duration::ZERO;
-        let cw = build_cwbvh_from_tris(&bvh_tris, bvh_params(bvh_tris.len()), &mut core);
+        let (cw, builder) = bvh::build_bvh(&bvh_tris);
         stats.bvh_seconds = bvh_start.elapsed().as_secs_f64();
+        stats.bvh_builder = builder;
         if cw.primitive_indices.len() != tris.len() {
             return Err(BuildError::Bvh(format!(
                 "{} leaf references for {} triangles",
@@ -446,27 +451,6 @@ fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildE
         averages.push(avg);
     }
     Ok(averages)
-}
-
-/// Scenes up to this many triangles get the careful BVH build of
-/// [`bvh_params`].
-pub const CAREFUL_BVH_TRIANGLES: usize = 1 << 17;
-
-/// The BVH build for `triangles` triangles. Small scenes get obvhs' slow
-/// preset without its pre-splits (which would list a triangle in several
-/// leaves; the arena wants each once): a wider PLOC search and more
-/// reinsertion, about 1.7x the medium build's time, which below
-/// [`CAREFUL_BVH_TRIANGLES`] is tens of milliseconds, for a tree the kernel
-/// walks faster (the Cornell box about 10%, 70k-triangle scenes about 1%).
-/// Larger scenes keep the medium preset: for tatra (1.35 M triangles) the
-/// careful build takes 1.6 s instead of 1.0 s and renders 2% faster, which
-/// pays only at high sample counts.
-pub fn bvh_params(triangles: usize) -> BvhBuildParams {
-    if triangles <= CAREFUL_BVH_TRIANGLES {
-        BvhBuildParams { pre_split: false, ..BvhBuildParams::slow_build() }
-    } else {
-        BvhBuildParams::medium_build()
-    }
 }
 
 /// Radius of a sphere around the geometry, for the environment's power.

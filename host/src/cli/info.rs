@@ -2,7 +2,7 @@
 
 use super::scene::{kernel_settings, load_scene_report, SceneArgs};
 use clap::Args;
-use phitrace::build::TriangleArithmetic;
+use phitrace::build::{BvhBuilder, TriangleArithmetic};
 use phitrace::session::Session;
 use phitrace_shared::arena::section_table;
 
@@ -17,7 +17,7 @@ pub fn run(args: InfoArgs) -> Result<(), String> {
     let scene = loaded.scene;
     let settings = kernel_settings(&args.scene)?;
     let session = Session::new(&scene, &settings).map_err(|e| e.to_string())?;
-    let (kg, stats) = (session.view(), session.build);
+    let (kg, stats) = (session.view(), &session.build);
     println!("scene      {}", scene.name);
     println!("meshes     {}", scene.meshes.len());
     println!("triangles  {}", stats.triangles);
@@ -31,7 +31,11 @@ pub fn run(args: InfoArgs) -> Result<(), String> {
         stats.emissive_triangles,
         if kg.environment[0].light != u32::MAX { ", environment" } else { "" }
     );
-    println!("BVH        {} nodes, built in {:.3} s", stats.bvh_nodes, stats.bvh_seconds);
+    let how = match &stats.bvh_builder {
+        BvhBuilder::Ploc => String::new(),
+        BvhBuilder::MedianSplit { reason } => format!(" by median splits ({reason})"),
+    };
+    println!("BVH        {} nodes, built in {:.3} s{how}", stats.bvh_nodes, stats.bvh_seconds);
     if kg.integrator[0].scan_triangles != 0 {
         println!("traversal  every ray tests all {} triangle blocks (cheaper than the tree)", kg.triangle_blocks.len());
     }

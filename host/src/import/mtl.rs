@@ -47,10 +47,11 @@ pub(super) struct Mtl {
 /// Read an MTL library into `mtls` (later definitions win).
 pub(super) fn parse_mtl(
     file: &Path,
+    max_file_bytes: u64,
     mtls: &mut HashMap<String, Mtl>,
     report: &mut ImportReport,
 ) -> Result<(), ImportError> {
-    let text = std::fs::read(file).map_err(|e| ImportError::io(file, e))?;
+    let text = super::read_input(file, max_file_bytes)?;
     let text = String::from_utf8_lossy(&text);
     let mut current: Option<String> = None;
     let mut unknown = 0usize;
@@ -176,7 +177,7 @@ pub(super) fn convert_material(
         if let Some(&t) = textures.get(&file) {
             return Ok(t);
         }
-        let bytes = std::fs::read(&file).map_err(|e| ImportError::io(&file, e))?;
+        let bytes = super::read_input(&file, folder.max_file_bytes)?;
         let img = decode_ldr(&bytes, &file, "image", limits)?;
         let t = scene.textures.len() as u32;
         report.import(format!("texture '{reference}': {} x {}, sRGB", img.width, img.height));

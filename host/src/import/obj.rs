@@ -26,8 +26,17 @@ use super::{Folder, ImportError, ImportOptions, ImportReport, TriangleBudget};
 use crate::scene::{Mesh, Scene};
 use glam::{Vec2, Vec3};
 use std::collections::HashMap;
-use std::io::BufRead;
+use std::io::{BufRead, Read};
 use std::path::{Path, PathBuf};
+
+/// Longest line read (1 MiB, continuations included): no real OBJ comes
+/// close, and an endless line must not take all memory.
+pub const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// Most corners one face may have: its fan of slivers costs the BVH build
+/// time quadratic in their number (`build::bvh`), so the bound keeps that
+/// below a second.
+pub const MAX_FACE_CORNERS: usize = 4096;
 
 /// Corner of a face: indices into v, vt, vn (0-based).
 type Corner = (u32, Option<u32>, Option<u32>);
@@ -44,8 +53,8 @@ struct Builder {
 
 pub(crate) fn load(path: &Path, opts: &ImportOptions, report: &mut ImportReport) -> Result<Scene, ImportError> {
     // 1. Open the file; libraries and textures are resolved in its folder.
-    let file = std::fs::File::open(path).map_err(|e| ImportError::io(path, e))?;
-    let folder = Folder::of(path)?;
+    let file = super::open_input(path, opts.max_file_bytes)?;
+    let folder = Folder::of(path)?.with_limits(opts);
     let mut lines = Lines::new(std::io::BufReader::new(file));
     let mut budget = TriangleBudget::new(opts);
     let mut parsed = Parsed::default();
@@ -93,7 +102,12 @@ impl<R: BufRead> Lines<R> {
                 return Ok(None);
             }
             self.raw.clear();
-            let n = self.reader.read_until(b'\n', &mut self.raw).map_err(|e| ImportError::io(path, e))?;
+            let mut limited = (&mut self.reader).take((MAX_LINE_BYTES - self.pending.len() + 1) as u64);
+            let n = limited.read_until(b'\n', &mut self.raw).map_err(|e| ImportError::io(path, e))?;
+            if self.pending.len() + self.raw.len() > MAX_LINE_BYTES {
+                let line = self.line_no + 1;
+                return Err(ImportError::malformed(path, format!("line {line} is longer than {MAX_LINE_BYTES} bytes")));
+            }
             if n == 0 && self.pending.is_empty() {
                 return Ok(None);
             }
@@ -205,7 +219,7 @@ impl Parsed {
                 for name in names {
                     let name = name.replace('\\', "/");
                     let file = folder.resolve(&name)?;
-                    parse_mtl(&file, &mut self.mtls, report)?;
+                    parse_mtl(&file, folder.max_file_bytes, &mut self.mtls, report)?;
                 }
             }
             "s" | "vp" | "cstype" | "deg" | "bmat" | "step" | "parm" | "trim" | "hole" | "scrv" | "sp" | "end"
@@ -252,6 +266,9 @@ impl Parsed {
             let ti = idx(parts.next(), self.vt.len(), "vt")?;
             let ni = idx(parts.next(), self.vn.len(), "vn")?;
             corners.push((pi, ti, ni));
+            if corners.len() > MAX_FACE_CORNERS {
+                return Err(at.error(format!("a face with more than {MAX_FACE_CORNERS} corners")));
+            }
         }
         if corners.len() < 3 {
             self.ignore("faces with fewer than 3 corners");
