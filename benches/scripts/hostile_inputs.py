@@ -102,10 +102,17 @@ def cases(d):
     yield "--coprocessor-threads 100000", ["render", "builtin:cornell", "--device", "mic", "--coprocessor-threads", "100000", "-o", os.path.join(d, "x.exr")]
 
 
+# The peak memory is the program's own as GNU time measures it: time is a
+# small process of its own between this one and the program, so the pages a
+# fork of this (Python) process shares do not count.
+TIME = "/usr/bin/time" if os.path.exists("/usr/bin/time") else None
+
+
 def run(args):
     """Run the program; its exit status, seconds, peak resident MiB and stderr."""
     started = time.monotonic()
-    p = subprocess.Popen([BIN] + args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    command = ([TIME, "-f", "PEAK-KIB %M"] if TIME else []) + [BIN] + args
+    p = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     err = b""
     deadline = started + 120
     os.set_blocking(p.stderr.fileno(), False)
@@ -122,7 +129,15 @@ def run(args):
     rest = p.stderr.read()
     err += rest or b""
     p.returncode = os.waitstatus_to_exitcode(status)
-    return p.returncode, time.monotonic() - started, usage.ru_maxrss / 1024, err.decode(errors="replace")
+    err = err.decode(errors="replace")
+    peak = float("nan")
+    if TIME:
+        lines = err.rstrip("\n").split("\n")
+        if lines and lines[-1].startswith("PEAK-KIB "):
+            peak = int(lines.pop().split()[1]) / 1024
+            lines = [l for l in lines if not l.startswith("Command exited with non-zero status")]
+        err = "\n".join(lines)
+    return p.returncode, time.monotonic() - started, peak, err
 
 
 def main():
