@@ -35,7 +35,12 @@ fn current_hashes() -> String {
     for &(name, detail, w, h, spp, bounces, seed) in CASES {
         let scene = builtin::builtin(name, detail).expect("built-in scene");
         for (label, arithmetic) in [("separate", TriangleArithmetic::Separate), ("fused", TriangleArithmetic::Fused)] {
-            let settings = phitrace::build::KernelSettings { arithmetic, seed, ..settings(w, h, bounces) };
+            let settings = phitrace::build::KernelSettings {
+                arithmetic,
+                seed,
+                sampler: phitrace::build::Sampler::SobolCp,
+                ..settings(w, h, bounces)
+            };
             let film = render_scene(&scene, &settings, &options("cpu:2", spp, 16));
             let hash = fnv1a(bytemuck::cast_slice(&film.pixels));
             let _ = writeln!(

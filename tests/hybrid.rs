@@ -47,7 +47,7 @@ fn every_pixel_sample_is_rendered_exactly_once() {
     assert!(r.owner.iter().all(|&o| (o as usize) < 4));
     // The plan the scheduler used covers every (pixel, sample) once.
     let frame = phitrace::render::Tile { x: 0, y: 0, w: 40, h: 30 };
-    let units: Vec<Unit> = phitrace::render::plan_units(&frame, &opts, 4);
+    let units: Vec<Unit> = phitrace::render::plan_units(&frame, &opts, 4, false);
     let mut count = vec![0u8; 40 * 30 * 8];
     for u in &units {
         for y in u.tile.y..u.tile.y + u.tile.h {

@@ -18,7 +18,7 @@
 //! [`SceneSpec::overridden_by`] merges them (the command line wins) and
 //! [`load`] turns the result into a [`Scene`].
 
-use crate::build::TriangleArithmetic;
+use crate::build::{Sampler, TriangleArithmetic};
 use crate::builtin;
 use crate::import::{self, frame_bounding_box, ImportOptions, ImportReport};
 use crate::scene::{Environment, Scene};
@@ -78,6 +78,9 @@ pub struct RenderSpec {
     pub seed: Option<u32>,
     pub tile: Option<(u32, u32)>,
     pub arithmetic: Option<TriangleArithmetic>,
+    pub sampler: Option<Sampler>,
+    pub adaptive: Option<f32>,
+    pub adaptive_min_samples: Option<u32>,
 }
 
 impl SceneSpec {
@@ -114,6 +117,9 @@ impl SceneSpec {
                 seed: tr.seed.or(r.seed),
                 tile: tr.tile.or(r.tile),
                 arithmetic: tr.arithmetic.or(r.arithmetic),
+                sampler: tr.sampler.or(r.sampler),
+                adaptive: tr.adaptive.or(r.adaptive),
+                adaptive_min_samples: tr.adaptive_min_samples.or(r.adaptive_min_samples),
             },
         }
     }
@@ -250,6 +256,9 @@ struct FileRender {
     seed: Option<u32>,
     tile: Option<Size>,
     arithmetic: Option<String>,
+    sampler: Option<String>,
+    adaptive: Option<f32>,
+    adaptive_min_samples: Option<u32>,
 }
 
 /// Largest scene file read: scene files are a few hundred bytes.
@@ -314,6 +323,14 @@ pub fn parse(text: &str, folder: &Path) -> Result<SceneSpec, String> {
                 return Err(format!("[render] arithmetic '{other}' must be \"auto\", \"fused\" or \"separate\""));
             }
         };
+        let sampler = match r.sampler.as_deref().map(|a| clap::ValueEnum::from_str(a, false)) {
+            None => None,
+            Some(Ok(s)) => Some(s),
+            Some(Err(_)) => {
+                let other = r.sampler.unwrap_or_default();
+                return Err(format!("[render] sampler '{other}' must be \"sobol-owen\" or \"sobol-cp\""));
+            }
+        };
         spec.render = RenderSpec {
             resolution: r.resolution.map(|[w, h]| (w, h)),
             samples: r.samples,
@@ -321,6 +338,9 @@ pub fn parse(text: &str, folder: &Path) -> Result<SceneSpec, String> {
             seed: r.seed,
             tile: r.tile.as_ref().map(Size::pair),
             arithmetic,
+            sampler,
+            adaptive: r.adaptive,
+            adaptive_min_samples: r.adaptive_min_samples,
         };
     }
     spec.validate()?;

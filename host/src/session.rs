@@ -8,7 +8,7 @@
 //! It does no I/O of its own except writing the images it is asked for.
 
 use crate::build::{build, BuildError, BuildStats, KernelSettings};
-use crate::output::{write_image, write_image_until, OutputError};
+use crate::output::{write_image, write_image_until, ImageFormat, OutputError};
 use crate::render::{render_decoded, Film, Progress, RenderError, RenderOptions, Rendered};
 use crate::scene::Scene;
 use phitrace_shared::arena::{decode, encode, view_validated};
@@ -90,6 +90,24 @@ impl Rendered {
     /// reads true.
     pub fn write_image_until(&self, path: &Path, cancel: &AtomicBool) -> Result<(), OutputError> {
         write_image_until(path, self.film.width, self.film.height, &self.film.to_rgba(), cancel)
+    }
+
+    /// Write each pixel's sample count: `.exr` the counts exactly (in R, G
+    /// and B), `.png` as grey levels, the largest count white.
+    pub fn write_sample_map(&self, path: &Path) -> Result<(), OutputError> {
+        let counts = &self.film.pixels;
+        let scale = match ImageFormat::from_path(path)? {
+            ImageFormat::Exr => 1.0,
+            _ => 1.0 / counts.iter().map(|p| p.samples).max().unwrap_or(1).max(1) as f64,
+        };
+        let pixels: Vec<[f32; 4]> = counts
+            .iter()
+            .map(|p| {
+                let v = (p.samples as f64 * scale) as f32;
+                [v, v, v, 1.0]
+            })
+            .collect();
+        write_image(path, self.film.width, self.film.height, &pixels)
     }
 
     /// Write a PNG of the image coloured by the device that rendered each pixel.

@@ -43,6 +43,11 @@ pub struct Summary {
     pub width: u32,
     pub height: u32,
     pub samples_per_pixel: u32,
+    pub sampler: String,
+    /// Adaptive sampling's noise threshold (0: every pixel takes every sample).
+    pub adaptive_threshold: f32,
+    /// Samples taken per pixel, on average.
+    pub mean_samples_per_pixel: f64,
     pub bounces: u32,
     pub device: String,
     pub paper_name: String,
@@ -93,6 +98,10 @@ impl Summary {
             width: session.settings.width,
             height: session.settings.height,
             samples_per_pixel: opts.samples,
+            sampler: session.settings.sampler.name().to_string(),
+            adaptive_threshold: session.settings.adaptive_threshold,
+            mean_samples_per_pixel: r.samples as f64
+                / (session.settings.width as f64 * session.settings.height as f64).max(1.0),
             bounces: session.settings.max_bounces,
             device: opts.device.to_string(),
             paper_name: opts.device.paper_name(),
@@ -133,15 +142,21 @@ impl Summary {
             self.arena_bytes as f64 / (1 << 20) as f64,
             self.encode_seconds,
         );
+        let spp = match self.adaptive_threshold > 0.0 {
+            true => format!(
+                "{} spp {} (adaptive {}: {:.1} taken per pixel)",
+                self.samples_per_pixel, self.sampler, self.adaptive_threshold, self.mean_samples_per_pixel
+            ),
+            false => format!("{} spp {}", self.samples_per_pixel, self.sampler),
+        };
         let _ = writeln!(
             s,
-            "{} ({}{}): {}x{}, {} spp, {} bounces, {} work units in {:.3} s, {:.3} Msamples/s -> {}",
+            "{} ({}{}): {}x{}, {spp}, {} bounces, {} work units in {:.3} s, {:.3} Msamples/s -> {}",
             self.device,
             self.paper_name,
             if self.pinned { ", pinned" } else { "" },
             self.width,
             self.height,
-            self.samples_per_pixel,
             self.bounces,
             self.units,
             self.render_seconds,

@@ -70,6 +70,26 @@ pub struct KIntegrator {
     /// instruction); 0: separate multiplications and additions. Every CPU
     /// gives the same bits for either.
     pub fused_triangle_test: u32,
+    /// Where a sample's random numbers come from: one of [`sampler_kind`].
+    pub sampler: u32,
+    /// Adaptive sampling: a pixel stops once its noise estimate is below
+    /// this (relative to the square root of its brightness, as Cycles
+    /// measures it); 0: every pixel takes every sample.
+    pub adaptive_threshold: f32,
+    /// Adaptive sampling: the samples every pixel takes before its first
+    /// check, and between checks half as many (at least 1).
+    pub adaptive_min_samples: u32,
+    pub _pad: u32,
+}
+
+/// The samplers (`KIntegrator::sampler`).
+pub mod sampler_kind {
+    /// The paper's: Sobol points shared by all pixels, each pixel's shifted
+    /// by a Cranley-Patterson rotation (`crate::sobol`).
+    pub const SOBOL_CP: u32 = 0;
+    /// Owen-scrambled Sobol with per-pixel seeds, dimensions in padded sets
+    /// of four (`crate::owen`): the default.
+    pub const SOBOL_OWEN: u32 = 1;
 }
 
 /// Triangle geometry for intersection: first vertex and two edges.
@@ -285,7 +305,7 @@ pub struct KEnvironment {
 
 const _: () = {
     assert!(core::mem::size_of::<KCamera>() == 96);
-    assert!(core::mem::size_of::<KIntegrator>() == 32);
+    assert!(core::mem::size_of::<KIntegrator>() == 48);
     assert!(core::mem::size_of::<KTriangle>() == 48);
     assert!(core::mem::size_of::<KTriangleBlock>() == 384);
     assert!(core::mem::size_of::<KTriVerts>() == 16);

@@ -1,7 +1,8 @@
 //! Phitrace kernel crate: everything both the host and the coprocessor link.
 //!
 //! KernelGlobals layout and the flat arena ([`layout`], [`arena`]), the Sobol
-//! quasi-Monte Carlo sampler ([`sobol`]), BSDFs and sampling helpers
+//! quasi-Monte Carlo samplers ([`sobol`]: the paper's, Cranley-Patterson
+//! rotated; [`owen`]: Owen-scrambled, the default), BSDFs and sampling helpers
 //! ([`bsdf`], [`sampling`]), the path-tracing kernel ([`kernel`]), the film's
 //! fixed-point pixels ([`film`]) and the rectangles devices render ([`tile`]).
 //! No threads, no processes, no files, no clocks: only data and math.
@@ -9,6 +10,7 @@
 pub mod arena;
 pub mod bsdf;
 pub mod layout;
+pub mod owen;
 pub mod sampling;
 pub mod sobol;
 

@@ -41,6 +41,13 @@ pub struct KernelSettings {
     /// How the triangle test multiplies and adds (part of what an image's
     /// bits depend on).
     pub arithmetic: TriangleArithmetic,
+    /// Where a sample's random numbers come from.
+    pub sampler: Sampler,
+    /// Adaptive sampling: the noise threshold at which a pixel stops (0:
+    /// off), and the samples it takes before its first check (0: chosen
+    /// from the threshold, see [`adaptive_min_samples`]).
+    pub adaptive_threshold: f32,
+    pub adaptive_min_samples: u32,
 }
 
 impl Default for KernelSettings {
@@ -52,8 +59,42 @@ impl Default for KernelSettings {
             seed: 0,
             rr_start_bounce: 3,
             arithmetic: TriangleArithmetic::Auto,
+            sampler: Sampler::default(),
+            adaptive_threshold: 0.0,
+            adaptive_min_samples: 0,
         }
     }
+}
+
+/// The samplers (`KIntegrator::sampler`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Sampler {
+    /// Owen-scrambled Sobol with per-pixel seeds, in padded sets of four
+    /// dimensions (as Cycles' Sobol-Burley): the default.
+    #[default]
+    SobolOwen,
+    /// The paper's: Sobol points shared by every pixel, each pixel's shifted
+    /// by a Cranley-Patterson rotation. Its images keep their bits from
+    /// version to version (`tests/golden.rs`).
+    SobolCp,
+}
+
+impl Sampler {
+    /// The name on the command line and in scene files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Sampler::SobolOwen => "sobol-owen",
+            Sampler::SobolCp => "sobol-cp",
+        }
+    }
+}
+
+/// The samples a pixel takes before adaptive sampling first checks it, for
+/// a threshold `t`: 16 / t^0.3, so that a tighter threshold waits longer
+/// before it trusts a pixel's own estimate of its noise (64 at 0.01, 32 at
+/// 0.1, 16 at 1), from 4 to 1024.
+pub fn adaptive_min_samples(t: f32) -> u32 {
+    (16.0 / (t.max(1e-6) as f64).powf(0.3)).round().clamp(4.0, 1024.0) as u32
 }
 
 /// The triangle test's arithmetic (`KIntegrator::fused_triangle_test`).
@@ -267,6 +308,16 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         sobol_points: points,
         scan_triangles: u32::from(scan_pays(&kd.bvh_nodes, kd.tri_verts.len())),
         fused_triangle_test: u32::from(settings.arithmetic.fused()),
+        sampler: match settings.sampler {
+            Sampler::SobolOwen => sampler_kind::SOBOL_OWEN,
+            Sampler::SobolCp => sampler_kind::SOBOL_CP,
+        },
+        adaptive_threshold: settings.adaptive_threshold,
+        adaptive_min_samples: match settings.adaptive_min_samples {
+            0 => adaptive_min_samples(settings.adaptive_threshold),
+            n => n,
+        },
+        _pad: 0,
     }];
     kd.sobol_points = qmc::points_table(&directions, points);
     kd.sobol_directions = directions;

@@ -61,6 +61,10 @@ pub struct RenderArgs {
     /// Write a PNG of the image coloured by the device that rendered each pixel.
     #[arg(long)]
     pub tile_map: Option<PathBuf>,
+    /// Write each pixel's sample count (with --adaptive, how many it took): .exr the counts,
+    /// .png grey levels with the largest count white.
+    #[arg(long, value_name = "PATH")]
+    pub sample_map: Option<PathBuf>,
     /// No progress bar and no summary.
     #[arg(short, long)]
     pub quiet: bool,
@@ -79,6 +83,9 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
     check_writable(&args.output).map_err(|e| e.to_string())?;
     for path in [&args.stats, &args.tile_map].into_iter().flatten() {
         check_directory(path).map_err(|e| e.to_string())?;
+    }
+    if let Some(map) = &args.sample_map {
+        check_writable(map).map_err(|e| format!("--sample-map: {e}"))?;
     }
     if let Some(map) = &args.tile_map {
         if ImageFormat::from_path(map).ok() != Some(ImageFormat::Png) {
@@ -144,6 +151,9 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
     rendered.write_image_until(&args.output, &signals::STOP).map_err(|e| e.to_string())?;
     if let Some(map) = &args.tile_map {
         rendered.write_tile_map(map).map_err(|e| e.to_string())?;
+    }
+    if let Some(map) = &args.sample_map {
+        rendered.write_sample_map(map).map_err(|e| e.to_string())?;
     }
     let summary = Summary::new(&session, &opts, &rendered, &args.output);
     if !args.quiet {

@@ -5,7 +5,7 @@
 
 use super::{given_on_command_line, parse_bytes, parse_size, parse_triple};
 use clap::Args;
-use phitrace::build::{KernelSettings, TriangleArithmetic};
+use phitrace::build::{KernelSettings, Sampler, TriangleArithmetic};
 use phitrace::import::ImportOptions;
 use phitrace::scene::Scene;
 use phitrace::scene_file::{self, CameraSpec, EnvironmentSpec, RenderSpec, SceneSpec};
@@ -57,6 +57,18 @@ pub struct SceneArgs {
     /// as on CPUs without fused multiply-add). Every CPU renders each to the same bits.
     #[arg(long, value_enum, default_value_t = TriangleArithmetic::Auto)]
     pub arithmetic: TriangleArithmetic,
+    /// Where the samples' random numbers come from: sobol-owen (Owen-scrambled Sobol, per-pixel
+    /// seeds; the default) or sobol-cp (the paper's: Sobol shifted per pixel, the images of earlier
+    /// versions).
+    #[arg(long, value_enum, default_value_t = Sampler::SobolOwen)]
+    pub sampler: Sampler,
+    /// Adaptive sampling: each pixel stops once its own noise estimate falls below THRESHOLD (0.01 is
+    /// a good start; 0: off); --samples is then the most a pixel takes.
+    #[arg(long, value_name = "THRESHOLD", default_value_t = 0.0)]
+    pub adaptive: f32,
+    /// Adaptive sampling: samples every pixel takes before its first check (default: 16 / THRESHOLD^0.3).
+    #[arg(long, value_name = "N")]
+    pub adaptive_min_samples: Option<u32>,
     /// Largest file read (scene, buffers, textures, environment), e.g. 512M or 8G; only regular
     /// files are read at all.
     #[arg(long, value_name = "SIZE", default_value = "4G", value_parser = parse_bytes)]
@@ -124,6 +136,9 @@ pub fn scene_spec(args: &SceneArgs) -> Result<SceneSpec, String> {
             bounces: given("bounces", true).then_some(args.bounces),
             seed: given("seed", true).then_some(args.seed),
             arithmetic: given("arithmetic", true).then_some(args.arithmetic),
+            sampler: given("sampler", true).then_some(args.sampler),
+            adaptive: given("adaptive", true).then_some(args.adaptive),
+            adaptive_min_samples: args.adaptive_min_samples,
             ..Default::default()
         },
     };
@@ -169,6 +184,10 @@ pub fn load_scene_file(args: &SceneArgs) -> Result<(Scene, SceneFileSettings), S
 pub fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
     let render = if scene_file::is_scene_file(&args.scene) { scene_spec(args)?.render } else { RenderSpec::default() };
     let (w, h) = render.resolution.unwrap_or(args.res);
+    let adaptive = render.adaptive.unwrap_or(args.adaptive);
+    if !(adaptive.is_finite() && adaptive >= 0.0) {
+        return Err(format!("--adaptive {adaptive} must be a threshold of at least 0 (0: off)"));
+    }
     let pixels = w as u64 * h as u64;
     if pixels > MAX_PIXELS {
         let gib = pixels as f64 * 48.0 / (1u64 << 30) as f64;
@@ -182,6 +201,9 @@ pub fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
         max_bounces: render.bounces.unwrap_or(args.bounces),
         seed: render.seed.unwrap_or(args.seed),
         arithmetic: render.arithmetic.unwrap_or(args.arithmetic),
+        sampler: render.sampler.unwrap_or(args.sampler),
+        adaptive_threshold: adaptive,
+        adaptive_min_samples: render.adaptive_min_samples.or(args.adaptive_min_samples).unwrap_or(0),
         ..Default::default()
     })
 }

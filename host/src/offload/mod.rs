@@ -374,11 +374,18 @@ impl Coprocessor {
             out.extend_from_slice(unsafe { std::slice::from_raw_parts(base.add(start), tile.w as usize) });
         }
         // A coprocessor writes each pixel of a tile once, with exactly the
-        // tile's samples; anything else means the film was overwritten.
-        if let Some(i) = out.iter().position(|p| p.samples != samples as u64) {
+        // tile's samples (adaptive sampling: at least one and at most those);
+        // anything else means the film was overwritten.
+        let samples = samples as u64;
+        let wrong = |p: &PixelAccum| match adaptive(&res.arena) {
+            true => p.samples == 0 || p.samples > samples,
+            false => p.samples != samples,
+        };
+        if let Some(i) = out.iter().position(wrong) {
             let (x, y) = (tile.x + i as u32 % tile.w, tile.y + i as u32 / tile.w);
+            let expected = if adaptive(&res.arena) { format!("1 to {samples}") } else { samples.to_string() };
             let message = format!(
-                "tile {}: pixel ({x}, {y}) holds {} samples instead of {samples}: the film segment was overwritten",
+                "tile {}: pixel ({x}, {y}) holds {} samples instead of {expected}: the film segment was overwritten",
                 ticket.0, out[i].samples
             );
             self.dead = Some(message.clone());
@@ -425,5 +432,18 @@ impl Drop for Coprocessor {
         self.resident = None;
         let _ = self.channel.send_command(&Command::Shutdown, &[]);
         process::reap(&mut child, Duration::from_secs(2));
+    }
+}
+
+/// Whether the render of `arena` samples adaptively (its integrator's
+/// threshold is positive).
+fn adaptive(arena: &[u8]) -> bool {
+    let Ok(infos) = section_table(arena) else { return false };
+    let info = infos[SectionId::Integrator as usize];
+    match arena.get(info.offset..info.offset + info.len) {
+        Some(b) if info.count == 1 => {
+            bytemuck::pod_read_unaligned::<phitrace_shared::layout::KIntegrator>(b).adaptive_threshold > 0.0
+        }
+        _ => false,
     }
 }

@@ -146,7 +146,9 @@ pub(super) struct Runner {
 /// A built-in scene prepared at `res`x`res` with `bounces`.
 pub(super) fn session(scene: &str, detail: f32, res: u32, bounces: u32) -> Result<Session, PaperError> {
     let s = builtin::builtin(scene, detail).ok_or_else(|| PaperError::Scene(scene.into()))?;
-    let settings = KernelSettings { width: res, height: res, max_bounces: bounces, ..Default::default() };
+    // The paper's sampler: the tables measure the paper's kernel.
+    let sampler = crate::build::Sampler::SobolCp;
+    let settings = KernelSettings { width: res, height: res, max_bounces: bounces, sampler, ..Default::default() };
     Session::new(&s, &settings).map_err(|source| PaperError::Build { scene: scene.into(), detail, source })
 }
 

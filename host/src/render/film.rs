@@ -35,6 +35,12 @@ impl Film {
         }
     }
 
+    /// Samples taken, over all pixels (with adaptive sampling, fewer than
+    /// pixels x samples per pixel).
+    pub fn samples(&self) -> u64 {
+        self.pixels.iter().map(|p| p.samples).sum()
+    }
+
     /// Mean radiance per pixel, linear RGBA f32, rows from the top.
     pub fn to_rgba(&self) -> Vec<[f32; 4]> {
         self.pixels.iter().map(PixelAccum::mean).collect()

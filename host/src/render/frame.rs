@@ -52,8 +52,11 @@ pub(crate) fn render_decoded(
     let machine: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
     let plans = plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine)?;
     let frame = Tile { x: 0, y: 0, w: cam.width, h: cam.height };
-    let queue = WorkQueue::new(plan_units(&frame, opts, plans.len()), plans.len(), &progress.cancelled);
-    let npx = cam.width as usize * cam.height as usize;
+    let adaptive = kg.integrator[0].adaptive_threshold > 0.0;
+    if adaptive && opts.passes > 1 {
+        return Err(RenderError::AdaptivePasses { passes: opts.passes });
+    }
+    let queue = WorkQueue::new(plan_units(&frame, opts, plans.len(), adaptive), plans.len(), &progress.cancelled);
     let output = Mutex::new(
         Output::new(cam.width, cam.height).map_err(|bytes| RenderError::OutOfMemory { what: "the film", bytes })?,
     );
@@ -91,7 +94,7 @@ pub(crate) fn render_decoded(
     let Output { film, owner } = output.into_inner().unwrap();
     let stats = RenderStats {
         seconds,
-        samples: npx as u64 * opts.samples as u64,
+        samples: film.samples(),
         pinned: plans.iter().any(|p| !p.cores.is_empty()),
         units: queue.units.len(),
         units_repeated: queue.times_done.iter().filter(|t| t.load(Ordering::Relaxed) != 1).count(),

@@ -18,6 +18,8 @@ pub enum RenderError {
     Plan(#[from] PlanError),
     #[error("{what} needs {bytes} bytes, which this machine cannot allocate now")]
     OutOfMemory { what: &'static str, bytes: u64 },
+    #[error("adaptive sampling takes each pixel's samples in one pass, not {passes}")]
+    AdaptivePasses { passes: u32 },
     #[error("the render was stopped with {missing} of {total} work units not rendered")]
     Cancelled { missing: usize, total: usize },
     #[error("every device failed, {missing} of {total} work units were not rendered: {reasons}")]

@@ -34,15 +34,16 @@ impl Unit {
 
     /// Four smaller units covering this one: by pixels (quarters) while each
     /// quarter keeps at least [`MIN_SPLIT_PIXELS`], else by samples when
-    /// there are at least four, else by pixels; `None` when it cannot shrink.
+    /// there are at least four and `whole_pixels` is false, else by pixels;
+    /// `None` when it cannot shrink.
     /// Pixel quarters come first because they do not overlap (a coprocessor
     /// keeps several in flight only when they do not) and keep each pixel's
     /// samples in one kernel call (its per-pixel set-up is paid once).
-    fn quarter(&self) -> Option<[Unit; 4]> {
+    fn quarter(&self, whole_pixels: bool) -> Option<[Unit; 4]> {
         let t = self.tile;
         let n = self.end - self.start;
         let by_pixels = t.w >= 2 && t.h >= 2 && u64::from(t.w / 2) * u64::from(t.h / 2) >= MIN_SPLIT_PIXELS;
-        if !by_pixels && n >= 4 {
+        if !by_pixels && n >= 4 && !whole_pixels {
             let r: [u32; 5] = std::array::from_fn(|i| self.start + n * i as u32 / 4);
             return Some(std::array::from_fn(|i| Unit { tile: self.tile, start: r[i], end: r[i + 1] }));
         }
@@ -70,8 +71,10 @@ pub fn pass_ranges(samples: u32, passes: u32) -> Vec<(u32, u32)> {
 /// pass in tile order; with `balance_tail`, the last `4 * slots` units are
 /// quartered (by pixels, then samples: see `Unit::quarter`) until each holds at most
 /// 1/([`TAIL_SHARE`] * slots) of the frame's samples: at the end a device
-/// idles for at most one such unit while another finishes.
-pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize) -> Vec<Unit> {
+/// idles for at most one such unit while another finishes. With
+/// `whole_pixels` (adaptive sampling, which decides from a pixel's samples
+/// taken in one call) no unit holds only part of a pixel's samples.
+pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize, whole_pixels: bool) -> Vec<Unit> {
     let tiles = ordered_tiles(frame, opts.tile, opts.tile_order);
     let mut units: Vec<Unit> = pass_ranges(opts.samples, opts.passes)
         .into_iter()
@@ -91,7 +94,7 @@ pub fn plan_units(frame: &Tile, opts: &RenderOptions, slots: usize) -> Vec<Unit>
         let mut finer = Vec::with_capacity(tail * 4);
         let mut changed = false;
         for u in &units[cut..] {
-            match u.quarter() {
+            match u.quarter(whole_pixels) {
                 Some(q) => {
                     finer.extend(q);
                     changed = true;
@@ -134,7 +137,7 @@ mod tests {
         for tile in [16, 64, 128, 192] {
             let mut opts = RenderOptions::new("cpu:1".parse().unwrap(), 32);
             opts.tile = (tile, tile);
-            let units = plan_units(&frame, &opts, slots);
+            let units = plan_units(&frame, &opts, slots, false);
             let total: u64 = units.iter().map(Unit::samples).sum();
             let tail = &units[units.len() - 4 * slots..];
             for u in tail {
@@ -161,7 +164,7 @@ mod tests {
             {
                 let mut opts = RenderOptions::new("cpu:1".parse().unwrap(), samples);
                 (opts.tile, opts.passes, opts.tile_order) = ((tile, tile), passes, order);
-                let units = plan_units(&frame, &opts, slots);
+                let units = plan_units(&frame, &opts, slots, false);
                 let mut count = vec![0u32; (45 * 30 * samples) as usize];
                 for u in &units {
                     for y in u.tile.y..u.tile.y + u.tile.h {
@@ -174,7 +177,7 @@ mod tests {
                 }
                 assert!(count.iter().all(|&c| c == 1), "{order:?} tile {tile} spp {samples} slots {slots}");
                 if slots > 1 {
-                    assert!(units.len() >= 4 * slots || units.iter().all(|u| u.quarter().is_none()), "tail not cut");
+                    assert!(units.len() >= 4 * slots || units.iter().all(|u| u.quarter(false).is_none()), "tail not cut");
                 }
             }
         }
@@ -185,9 +188,25 @@ mod tests {
         // The paper's CPU16 with 1024x1024 tiles on 2048x2048: 4 tiles for 16 threads.
         let frame = Tile { x: 0, y: 0, w: 2048, h: 2048 };
         let opts = RenderOptions { tile: (1024, 1024), ..RenderOptions::new("cpu:16".parse().unwrap(), 256) };
-        let units = plan_units(&frame, &opts, 16);
+        let units = plan_units(&frame, &opts, 16, false);
         assert!(units.len() >= 64, "{} units", units.len());
         let biggest = units.iter().map(Unit::samples).max().unwrap();
         assert!(biggest * 16 <= total(&units), "a unit holds more than 1/16 of the frame");
+    }
+
+    /// Adaptive renders get units of whole pixels (every sample of each),
+    /// still cut finer at the tail.
+    #[test]
+    fn whole_pixel_units_keep_every_sample_together() {
+        let frame = Tile { x: 0, y: 0, w: 40, h: 24 };
+        for tile in [8, 16, 64] {
+            let opts = RenderOptions { tile: (tile, tile), ..RenderOptions::new("cpu:2".parse().unwrap(), 64) };
+            let units = plan_units(&frame, &opts, 2, true);
+            assert!(units.iter().all(|u| (u.start, u.end) == (0, 64)), "tile {tile}: a unit splits samples");
+            let pixels: u64 = units.iter().map(|u| u.tile.pixels()).sum();
+            assert_eq!(pixels, 40 * 24, "tile {tile}");
+            let finer = plan_units(&frame, &opts, 2, false);
+            assert!(finer.iter().any(|u| u.end - u.start < 64), "tile {tile}: the test needs a sample split to avoid");
+        }
     }
 }

@@ -119,6 +119,7 @@ pub(super) fn fixture() -> KernelData {
         sobol_points: 4,
         scan_triangles: 0,
         fused_triangle_test: 0,
+        ..Default::default()
     }];
     kd.sobol_directions = (0..dims * 32).map(|i| 1 << (31 - i % 32)).collect();
     kd.sobol_points = sobol::points_table(&kd.sobol_directions, 4);

@@ -115,6 +115,12 @@ fn check_integrator(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
     if integ.fused_triangle_test > 1 {
         return Err(invalid(S::Integrator, 0, "fused_triangle_test must be 0 or 1"));
     }
+    if integ.sampler > crate::layout::sampler_kind::SOBOL_OWEN {
+        return Err(invalid(S::Integrator, 0, "unknown sampler"));
+    }
+    if !(integ.adaptive_threshold.is_finite() && integ.adaptive_threshold >= 0.0) {
+        return Err(invalid(S::Integrator, 0, "adaptive_threshold must be finite and not negative"));
+    }
     if kg.sobol_points.len() != points as usize * dims {
         return Err(ArenaError::WrongCount {
             section: S::SobolPoints,

@@ -1,27 +1,36 @@
-//! The random numbers of one pixel sample: the Sobol point of the sample
-//! index, a bounce's eight dimensions at a time, read from the arena's
-//! points table (or computed past it) and shifted by the pixel's
-//! Cranley-Patterson rotation ([`SampleDims`]); and the per-pixel cache of
-//! those shifts ([`PixelShifts`]), filled on a bounce's first use.
+//! The random numbers of one pixel sample, a bounce's eight dimensions at a
+//! time ([`SampleDims`]), from the render's sampler:
 //!
-//! A sample's numbers are a function of the pixel, the sample index, the
-//! dimension and the seed only: nothing here may depend on the thread, the
-//! order of samples or which pixels share a cache. `crate::sobol` tests the
-//! points and shifts; `tests/kernel.rs` renders with and without the points
-//! table and compares the bits.
+//! - Owen-scrambled Sobol (`crate::owen`, the default): the camera's four
+//!   dimensions are one set of four, a bounce's eight two sets, each with
+//!   its own index shuffle and scrambles;
+//! - the paper's Sobol with a Cranley-Patterson rotation per pixel
+//!   (`crate::sobol`): the point read from the arena's points table (or
+//!   computed past it) and shifted.
+//!
+//! [`PixelShifts`] keeps a pixel's per-dimension constants (the rotation's
+//! shifts, or the scrambles' seeds), the camera's at once and a bounce's on
+//! its first use. A sample's numbers are a function of the pixel, the
+//! sample index, the dimension and the seed only: nothing here may depend
+//! on the thread, the order of samples or which pixels share a cache.
+//! `crate::sobol` and `crate::owen` test the points; `tests/kernel.rs`
+//! renders with and without the points table and compares the bits, and
+//! `tests/golden.rs` keeps the paper's sampler's images.
 
-use crate::layout::KernelGlobals;
-use crate::sobol;
+use crate::layout::{sampler_kind, KernelGlobals};
+use crate::{owen, sobol};
 use std::cell::Cell;
 
-/// Random numbers of one pixel sample: dimension `d` of Sobol point `index`,
-/// rotated by the pixel's hash, taken a bounce's dimensions at a time.
+/// Random numbers of one pixel sample, taken a bounce's dimensions at a time.
 pub(super) struct SampleDims<'a> {
     directions: &'a [u32],
-    /// The point's row of the arena's points table; empty past the table.
+    /// The point's row of the arena's points table; empty past the table
+    /// (the paper's sampler).
     row: &'a [u32],
     shifts: &'a PixelShifts,
     index: u32,
+    /// `index` bit-reversed (the Owen sampler's index shuffles start there).
+    reversed: u32,
 }
 
 /// Bounces whose Cranley-Patterson shifts are cached per pixel.
@@ -36,41 +45,66 @@ fn bounce_base(bounce: u32) -> u32 {
     sobol::DIMS_BASE + sobol::DIMS_PER_BOUNCE * bounce
 }
 
-/// A pixel's Cranley-Patterson shifts: the camera's at once, a bounce's on
-/// its first use, kept for all the pixel's samples (the shift depends on the
-/// pixel and dimension only, so the values are exactly those of
-/// `sobol::dimension_shift`).
+/// One set of the Owen sampler's seeds: the index shuffle's, then one per
+/// dimension.
+type SetSeeds = [u32; 1 + owen::SET_DIMS];
+
+/// A pixel's per-dimension constants, kept for all its samples: the
+/// camera's at once, a bounce's on its first use. For the paper's sampler
+/// they are the Cranley-Patterson shifts (exactly `sobol::dimension_shift`),
+/// for the Owen sampler the seeds of the camera's set and of a bounce's two
+/// sets (exactly `owen::set_seeds`).
 pub(crate) struct PixelShifts {
+    sampler: Cell<u32>,
     pixel_hash: Cell<u32>,
     camera: Cell<[u32; sobol::DIMS_BASE as usize]>,
-    /// Bit `b` set when `bounces[b]` holds bounce `b`'s shifts.
+    camera_seeds: Cell<SetSeeds>,
+    /// Bit `b` set when `bounces[b]` holds bounce `b`'s constants.
     filled: Cell<u32>,
-    bounces: [Cell<[u32; BOUNCE_DIMS]>; CACHED_BOUNCES],
+    bounces: [Cell<BounceConstants>; CACHED_BOUNCES],
 }
 
+/// A bounce's constants: the paper's sampler's eight shifts (the first
+/// eight words), or the Owen sampler's seeds (`owen::BounceSeeds`).
+type BounceConstants = owen::BounceSeeds;
+
+const _: () = assert!(BOUNCE_DIMS <= 2 + 2 * owen::SET_DIMS);
+
 impl PixelShifts {
-    pub(crate) fn new(pixel_hash: u32) -> PixelShifts {
+    /// The constants of pixel `(x, y)` for the render of `kg`.
+    pub(crate) fn new(kg: &KernelGlobals<'_>, x: u32, y: u32) -> PixelShifts {
         let shifts = PixelShifts {
+            sampler: Cell::new(0),
             pixel_hash: Cell::new(0),
             camera: Cell::new([0; sobol::DIMS_BASE as usize]),
+            camera_seeds: Cell::new([0; 1 + owen::SET_DIMS]),
             filled: Cell::new(0),
-            bounces: [const { Cell::new([0; BOUNCE_DIMS]) }; CACHED_BOUNCES],
+            bounces: [const { Cell::new([0; 2 + 2 * owen::SET_DIMS]) }; CACHED_BOUNCES],
         };
-        shifts.reset(pixel_hash);
+        shifts.reset(kg, x, y);
         shifts
     }
 
-    /// Make these the shifts of another pixel (no sample may still read
+    /// Make these the constants of pixel `(x, y)` (no sample may still read
     /// the old ones).
-    pub(super) fn reset(&self, pixel_hash: u32) {
-        self.pixel_hash.set(pixel_hash);
-        self.camera.set(std::array::from_fn(|d| sobol::dimension_shift(pixel_hash, d as u32)));
+    pub(super) fn reset(&self, kg: &KernelGlobals<'_>, x: u32, y: u32) {
+        let integ = &kg.integrator[0];
+        self.sampler.set(integ.sampler);
         self.filled.set(0);
+        if integ.sampler == sampler_kind::SOBOL_OWEN {
+            let seed = owen::pixel_seed(x, y, integ.seed);
+            self.pixel_hash.set(seed);
+            self.camera_seeds.set(owen::set_seeds(seed, 0));
+        } else {
+            let hash = sobol::pixel_hash(x, y, integ.seed);
+            self.pixel_hash.set(hash);
+            self.camera.set(std::array::from_fn(|d| sobol::dimension_shift(hash, d as u32)));
+        }
     }
 
-    /// The shifts of bounce `bounce`'s dimensions.
+    /// Bounce `bounce`'s constants.
     #[inline(always)]
-    fn bounce(&self, bounce: u32) -> [u32; BOUNCE_DIMS] {
+    fn bounce(&self, bounce: u32) -> BounceConstants {
         match self.bounces.get(bounce as usize) {
             Some(cached) if self.filled.get() & (1 << bounce) != 0 => cached.get(),
             _ => self.fill(bounce),
@@ -78,17 +112,25 @@ impl PixelShifts {
     }
 
     /// [`PixelShifts::bounce`] on a bounce's first use in the pixel (or
-    /// past the cache): the shifts computed, and cached where they fit.
+    /// past the cache): the constants computed, and cached where they fit.
     #[cold]
     #[inline(never)]
-    fn fill(&self, bounce: u32) -> [u32; BOUNCE_DIMS] {
-        let first = bounce_base(bounce);
-        let shifts = std::array::from_fn(|i| sobol::dimension_shift(self.pixel_hash.get(), first + i as u32));
+    fn fill(&self, bounce: u32) -> BounceConstants {
+        let key = self.pixel_hash.get();
+        let mut constants = [0; 2 + 2 * owen::SET_DIMS];
+        if self.sampler.get() == sampler_kind::SOBOL_OWEN {
+            constants = owen::bounce_seeds(key, bounce);
+        } else {
+            let first = bounce_base(bounce);
+            for (i, c) in constants[..BOUNCE_DIMS].iter_mut().enumerate() {
+                *c = sobol::dimension_shift(key, first + i as u32);
+            }
+        }
         if let Some(cached) = self.bounces.get(bounce as usize) {
-            cached.set(shifts);
+            cached.set(constants);
             self.filled.set(self.filled.get() | 1 << bounce);
         }
-        shifts
+        constants
     }
 }
 
@@ -113,16 +155,33 @@ impl SampleDims<'_> {
         out
     }
 
+    /// 32-bit fractions in [0, 1), lane by lane.
+    #[inline(always)]
+    fn unit_of<const N: usize>(points: [u32; N]) -> [f32; N] {
+        let mut out = [0.0; N];
+        for i in 0..N {
+            out[i] = sobol::to_unit(points[i]);
+        }
+        out
+    }
+
     /// The camera's dimensions: subpixel position, then lens position.
     #[inline(always)]
     pub(super) fn camera(&self) -> [f32; sobol::DIMS_BASE as usize] {
+        if self.shifts.sampler.get() == sampler_kind::SOBOL_OWEN {
+            return Self::unit_of(owen::sample_set(self.reversed, &self.shifts.camera_seeds.get()));
+        }
         Self::unit(self.points(0), self.shifts.camera.get())
     }
 
     /// Bounce `bounce`'s dimensions (indexed by `sobol::BSDF_U` and the like).
     #[inline(always)]
     pub(super) fn bounce(&self, bounce: u32) -> [f32; BOUNCE_DIMS] {
-        Self::unit(self.points(bounce_base(bounce)), self.shifts.bounce(bounce))
+        let c = self.shifts.bounce(bounce);
+        if self.shifts.sampler.get() == sampler_kind::SOBOL_OWEN {
+            return Self::unit_of(owen::sample_bounce(self.reversed, &c));
+        }
+        Self::unit(self.points(bounce_base(bounce)), c[..BOUNCE_DIMS].try_into().expect("eight shifts"))
     }
 }
 
@@ -136,6 +195,6 @@ impl<'a> SampleDims<'a> {
         } else {
             &[]
         };
-        SampleDims { directions: kg.sobol_directions, row, shifts, index }
+        SampleDims { directions: kg.sobol_directions, row, shifts, index, reversed: index.reverse_bits() }
     }
 }

@@ -17,6 +17,7 @@
 //! shading against the others, bit for bit; `tests/golden.rs` every
 //! built-in scene's image.
 
+mod adaptive;
 pub mod bvh;
 pub mod camera;
 mod dims;

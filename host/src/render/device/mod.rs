@@ -48,7 +48,7 @@ impl Ctx<'_, '_> {
         self.queue.complete(i);
         st.tiles += 1;
         st.pixels += unit.tile.pixels();
-        st.samples += unit.samples();
+        st.samples += px.iter().map(|p| p.samples).sum::<u64>();
         self.progress.add(self.device, unit.samples());
     }
 }

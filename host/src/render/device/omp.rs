@@ -8,7 +8,7 @@ use crate::render::plan::ControllerPlan;
 use crate::render::schedule::Unit;
 use crate::render::stats::DeviceStats;
 use phitrace_shared::tile::Tile;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Barrier, Mutex};
 use std::time::Instant;
 
@@ -21,11 +21,13 @@ pub(in crate::render) fn controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, su
     let barrier = Barrier::new(threads);
     let current = AtomicUsize::new(DONE);
     let next_sub = AtomicUsize::new(0);
+    // Samples the unit's sub-tiles took (fewer than planned where adaptive).
+    let taken = AtomicU64::new(0);
     let stats = Mutex::new(stats_for(plan));
     let busy: Vec<f64> = std::thread::scope(|scope| {
         let members: Vec<_> = (0..threads)
             .map(|t| {
-                let (barrier, current, next_sub, stats) = (&barrier, &current, &next_sub, &stats);
+                let (barrier, current, next_sub, stats, taken) = (&barrier, &current, &next_sub, &stats, &taken);
                 scope.spawn(move || {
                     pin_to(&plan.cores, t);
                     let mut busy = 0.0;
@@ -48,6 +50,7 @@ pub(in crate::render) fn controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, su
                             let px = render_tile(ctx.kg, sub, unit.start, unit.end);
                             busy += t0.elapsed().as_secs_f64();
                             ctx.output.lock().unwrap().merge(ctx.device, &Unit { tile: *sub, ..unit }, &px);
+                            taken.fetch_add(px.iter().map(|p| p.samples).sum(), Ordering::Relaxed);
                             ctx.progress.add(ctx.device, sub.pixels() * (unit.end - unit.start) as u64);
                         }
                         // Everyone is done with this unit before the controller moves on.
@@ -57,7 +60,7 @@ pub(in crate::render) fn controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, su
                             let mut st = stats.lock().unwrap();
                             st.tiles += 1;
                             st.pixels += unit.tile.pixels();
-                            st.samples += unit.samples();
+                            st.samples += taken.swap(0, Ordering::Relaxed);
                         }
                     }
                     busy

@@ -18,13 +18,13 @@
 //! renders per pixel and by rows, one-path and in lanes, in every
 //! instruction set, and demands the same bits.
 
+use super::adaptive;
 use super::bvh::{intersect_closest_with, occluded_with, scanned, trace_two, Baseline, RayTests};
 use super::dims::{PixelShifts, SampleDims};
 use super::isa::Isa;
 use super::lanes::{self, LANES};
 use crate::film::PixelAccum;
 use crate::layout::{light_kind, KernelGlobals};
-use crate::sobol;
 use glam::Vec3A;
 use path::{lane_material, trace_ray, LaneBuffers, LaneContext, Path};
 
@@ -116,13 +116,15 @@ pub fn path_trace_row_shading(
     accs: &mut [PixelAccum],
 ) {
     match shading {
-        Shading::Lanes if lanes_apply(kg) => {
-            with_ray_tests!(isa, kg, |test| path_trace_lanes(test, kg, x, y, start, end, accs))
-        }
+        Shading::Lanes if lanes_apply(kg) => with_ray_tests!(isa, kg, |test| {
+            adaptive::row(kg, start, end, accs, |off, from, to, a| path_trace_lanes(test, kg, x + off, y, from, to, a))
+        }),
         _ => with_ray_tests!(isa, kg, |test| {
-            for (i, acc) in accs.iter_mut().enumerate() {
-                path_trace_samples(test, kg, x + i as u32, y, start, end, acc)
-            }
+            adaptive::row(kg, start, end, accs, |off, from, to, a| {
+                for (i, acc) in a.iter_mut().enumerate() {
+                    path_trace_samples(test, kg, x + off + i as u32, y, from, to, acc)
+                }
+            })
         }),
     }
 }
@@ -169,7 +171,7 @@ fn path_trace_samples(
     end: u32,
     acc: &mut PixelAccum,
 ) {
-    let shifts = PixelShifts::new(sobol::pixel_hash(x, y, kg.integrator[0].seed));
+    let shifts = PixelShifts::new(kg, x, y);
     let scan = scanned(kg);
     let mut next = start;
     let mut begin = || {
@@ -226,7 +228,7 @@ fn path_trace_lanes(
     end: u32,
     accs: &mut [PixelAccum],
 ) {
-    let ring: [PixelShifts; RING] = std::array::from_fn(|_| PixelShifts::new(0));
+    let ring: [PixelShifts; RING] = std::array::from_fn(|_| PixelShifts::new(kg, x, y));
     let mut issue = Issue {
         kg,
         x,
@@ -364,7 +366,7 @@ impl<'g> Issue<'_, 'g> {
             Some(k) => k,
             None => {
                 let k = self.users.iter().position(|&u| u == 0).expect("the ring has an unused entry");
-                ring[k].reset(sobol::pixel_hash(x, y, self.kg.integrator[0].seed));
+                ring[k].reset(self.kg, x, y);
                 self.users[k] = 1;
                 self.shifts = Some(k);
                 k

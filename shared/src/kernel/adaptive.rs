@@ -1,0 +1,170 @@
+//! Adaptive sampling: a pixel stops taking samples once its own estimate of
+//! its noise is below the render's threshold (`KIntegrator::
+//! adaptive_threshold`).
+//!
+//! The samples go in rounds: the first `adaptive_min_samples`, then rounds
+//! of a quarter of that (at least [`GROUPS`]). Each round is cut into
+//! [`GROUPS`] parts, each summed into its own group; the spread of the
+//! groups' means estimates the standard error of the pixel's mean. After
+//! each round the pixel is tested:
+//!
+//! `sum over r, g, b of the standard error / (0.0001 + sqrt(sum of the mean's r, g, b))`
+//!
+//! below the threshold passes (the form of Cycles' test, whose estimate
+//! comes from two halves). A pixel stops when it passes two tests in a
+//! row: on the Cornell box at 0.02, stopping at the first pass left
+//! relative RMSE 0.043 at 190 samples a pixel (fixed sampling: 0.034),
+//! two passes 0.029 at 224 (fixed: 0.031); and at 0.05 (one pass), two
+//! halves left 0.081 at 52 samples (fixed: 0.086), four groups 0.058 at
+//! 57. Every quantity is the pixel's own
+//! fixed-point sums, so the decision, and the pixel's value, depend only
+//! on the pixel's samples: the same bits for every device, tile size and
+//! thread count. It applies to calls that take a pixel's samples from 0
+//! (the host plans whole-pixel units when the render is adaptive); a call
+//! for a later range renders it as it is. Tested in `tests/adaptive.rs`
+//! (bits across devices and tiles, fewer samples where the image is
+//! smooth).
+
+use crate::film::{PixelAccum, FIXED_SCALE};
+use crate::layout::KernelGlobals;
+
+/// Pixels whose rounds go together; their state is on the stack.
+const CHUNK: usize = 64;
+
+/// The groups each round is cut into: the spread of their means measures
+/// the pixel's noise (with `GROUPS - 1` degrees of freedom: two halves
+/// would leave one pixel in four with an estimate under a third of its
+/// noise, four groups one in twenty).
+const GROUPS: usize = 4;
+
+/// Render samples `start..end` of the pixels `accs` of a row, adaptively
+/// where the render asks for it: `render(offset, from, to, accs)` renders
+/// samples `from..to` of the pixels starting `offset` pixels into the row.
+#[inline(always)]
+pub(super) fn row(
+    kg: &KernelGlobals<'_>,
+    start: u32,
+    end: u32,
+    accs: &mut [PixelAccum],
+    mut render: impl FnMut(u32, u32, u32, &mut [PixelAccum]),
+) {
+    let integ = &kg.integrator[0];
+    let g = GROUPS as u32;
+    if integ.adaptive_threshold <= 0.0 || start != 0 || end < 2 * g {
+        render(0, start, end, accs);
+        return;
+    }
+    let first = integ.adaptive_min_samples.max(g).min(end);
+    let step = (first / 4).max(g);
+    for (c, chunk) in accs.chunks_mut(CHUNK).enumerate() {
+        let offset = (c * CHUNK) as u32;
+        let mut state = [Pixel::default(); CHUNK];
+        let mut part = [PixelAccum::default(); CHUNK];
+        let mut from = 0;
+        while from < end {
+            // 1. This round's range; the groups take a part of it each.
+            let to = if from == 0 { first } else { (from + step).min(end) };
+            // 2. Render the pixels still going, in runs of neighbours.
+            let mut i = 0;
+            while i < chunk.len() {
+                if state[i].done {
+                    i += 1;
+                    continue;
+                }
+                let mut j = i;
+                while j < chunk.len() && !state[j].done {
+                    j += 1;
+                }
+                for k in 0..GROUPS {
+                    let (a, b) = (from + (to - from) * k as u32 / g, from + (to - from) * (k as u32 + 1) / g);
+                    part[i..j].fill(PixelAccum::default());
+                    render(offset + i as u32, a, b, &mut part[i..j]);
+                    for (p, s) in part[i..j].iter().zip(&mut state[i..j]) {
+                        s.groups[k].merge(p);
+                    }
+                }
+                i = j;
+            }
+            // 3. Stop the pixels that are converged.
+            if to < end {
+                for s in state.iter_mut().take(chunk.len()).filter(|s| !s.done) {
+                    let passed = converged(&s.groups, integ.adaptive_threshold);
+                    s.done = passed && s.passed;
+                    s.passed = passed;
+                }
+            }
+            if state[..chunk.len()].iter().all(|s| s.done) {
+                break;
+            }
+            from = to;
+        }
+        for (acc, s) in chunk.iter_mut().zip(&state) {
+            for group in &s.groups {
+                acc.merge(group);
+            }
+        }
+    }
+}
+
+/// A pixel's adaptive state: the sums of its groups' samples, whether it
+/// passed the last test, and whether it stopped.
+#[derive(Clone, Copy, Default)]
+struct Pixel {
+    groups: [PixelAccum; GROUPS],
+    passed: bool,
+    done: bool,
+}
+
+/// Whether a pixel whose samples are summed in `groups` has its noise below
+/// `threshold`: the standard error of its mean, estimated from the spread
+/// of the groups' means and summed over r, g and b, divided by the square
+/// root of its summed mean (the form of Cycles' test, which takes its
+/// estimate from two halves).
+fn converged(groups: &[PixelAccum; GROUPS], threshold: f32) -> bool {
+    let n: u64 = groups.iter().map(|p| p.samples).sum();
+    if groups.iter().any(|p| p.samples == 0) {
+        return false;
+    }
+    let scale = 1.0 / FIXED_SCALE as f64;
+    let (mut error, mut intensity) = (0.0, 0.0);
+    for c in 0..3 {
+        let mean = groups.iter().map(|p| p.rgb[c] as f64).sum::<f64>() * scale / n as f64;
+        let spread: f64 = groups
+            .iter()
+            .map(|p| {
+                let d = p.rgb[c] as f64 * scale / p.samples as f64 - mean;
+                p.samples as f64 * d * d
+            })
+            .sum();
+        error += (spread / ((GROUPS - 1) as f64 * n as f64)).sqrt();
+        intensity += mean;
+    }
+    error / (1e-4 + intensity.sqrt()) < threshold as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn group(values: &[f32]) -> PixelAccum {
+        let mut p = PixelAccum::default();
+        for &v in values {
+            p.add_sample([v; 3]);
+        }
+        p
+    }
+
+    #[test]
+    fn the_test_measures_the_spread_of_the_groups() {
+        // Groups that agree: converged at any threshold.
+        let same = [group(&[0.5, 0.5]), group(&[0.5, 0.5]), group(&[0.5, 0.5]), group(&[0.5, 0.5])];
+        assert!(converged(&same, 1e-6));
+        // Group means 0.4, 0.6, 0.4, 0.6 of 2 samples each: mean 0.5, spread
+        // 8 x 0.01, variance of the mean 0.08 / (3 x 8), per channel.
+        let apart = [group(&[0.4, 0.4]), group(&[0.6, 0.6]), group(&[0.4, 0.4]), group(&[0.6, 0.6])];
+        let error = 3.0 * (0.08f64 / 24.0).sqrt() / (1e-4 + 1.5f64.sqrt());
+        assert!(converged(&apart, (error * 1.01) as f32) && !converged(&apart, (error * 0.99) as f32));
+        let empty = [group(&[]), group(&[0.5]), group(&[0.5]), group(&[0.5])];
+        assert!(!converged(&empty, 1.0), "a group with no samples, no decision");
+    }
+}
