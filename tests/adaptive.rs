@@ -67,7 +67,8 @@ fn smooth_areas_take_fewer_samples() {
     let session = Session::new(&scene, &adaptive_settings(w, h)).unwrap();
     let r = session.render(&options("omp:2", SAMPLES, 16), &Progress::for_controllers(1)).unwrap();
     let film = &r.film;
-    let lit: Vec<u64> = film.to_rgba().iter().zip(&film.pixels).filter(|(c, _)| c[0] > 5.0).map(|(_, p)| p.samples).collect();
+    let lit: Vec<u64> =
+        film.to_rgba().iter().zip(&film.pixels).filter(|(c, _)| c[0] > 5.0).map(|(_, p)| p.samples).collect();
     assert!(!lit.is_empty(), "the light is in view");
     // Inside the light, pixels stop after two rounds (its edge pixels are
     // part wall, and noisy).

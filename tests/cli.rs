@@ -333,3 +333,30 @@ fn scene_file_render_settings_apply_unless_given_on_the_command_line() {
     let json = parsed(run(&["--samples", "5", "--tile", "4"]));
     assert!(json["samples_per_pixel"] == 5 && json["tile"] == serde_json::json!([4, 4]), "{json}");
 }
+
+/// A scene file's sampler and adaptive settings apply unless the command
+/// line gives its own; a sampler the renderer lacks is named in the error.
+#[test]
+fn scene_files_pick_the_sampler_and_adaptive_sampling() {
+    let dir = tempfile::tempdir().unwrap();
+    let toml = dir.path().join("scene.toml");
+    let exr = dir.path().join("out.exr");
+    let render = |extra: &[&str]| {
+        let args = ["render", toml.to_str().unwrap(), "--res", "16x16", "--samples", "32", "--device", "omp:2"];
+        let o = phitrace(&[&args[..], &["-o", exr.to_str().unwrap()], extra].concat());
+        (o.status.success(), stderr(&o))
+    };
+    let body =
+        "model = \"builtin:cornell\"\n[render]\nsampler = \"sobol-cp\"\nadaptive = 0.05\nadaptive_min_samples = 8\n";
+    std::fs::write(&toml, body).unwrap();
+    let (ok, err) = render(&[]);
+    assert!(ok && err.contains("32 spp sobol-cp (adaptive 0.05:"), "{err}");
+    let (ok, err) = render(&["--sampler", "sobol-owen", "--adaptive", "0"]);
+    assert!(ok && err.contains("32 spp sobol-owen") && !err.contains("adaptive"), "{err}");
+    std::fs::write(&toml, "model = \"builtin:cornell\"\n[render]\nsampler = \"halton\"\n").unwrap();
+    let (ok, err) = render(&[]);
+    assert!(!ok && err.contains("sampler 'halton' must be \"sobol-owen\" or \"sobol-cp\""), "{err}");
+    std::fs::write(&toml, "model = \"builtin:cornell\"\n[render]\nadaptive = -1\n").unwrap();
+    let (ok, err) = render(&[]);
+    assert!(!ok && err.contains("--adaptive -1 must be a threshold of at least 0"), "{err}");
+}

@@ -333,7 +333,8 @@ mod tests {
         let n = 4096u32;
         let unit = |u: u32| u as f64 / 4_294_967_296.0 - 0.5;
         let corr = |xs: &[f64], ys: &[f64]| {
-            let (sxy, sxx, syy) = xs.iter().zip(ys).fold((0.0, 0.0, 0.0), |(a, b, c), (x, y)| (a + x * y, b + x * x, c + y * y));
+            let (sxy, sxx, syy) =
+                xs.iter().zip(ys).fold((0.0, 0.0, 0.0), |(a, b, c), (x, y)| (a + x * y, b + x * x, c + y * y));
             sxy / (sxx * syy).sqrt()
         };
         let bound = 4.0 / (n as f64).sqrt();

@@ -177,7 +177,10 @@ mod tests {
                 }
                 assert!(count.iter().all(|&c| c == 1), "{order:?} tile {tile} spp {samples} slots {slots}");
                 if slots > 1 {
-                    assert!(units.len() >= 4 * slots || units.iter().all(|u| u.quarter(false).is_none()), "tail not cut");
+                    assert!(
+                        units.len() >= 4 * slots || units.iter().all(|u| u.quarter(false).is_none()),
+                        "tail not cut"
+                    );
                 }
             }
         }

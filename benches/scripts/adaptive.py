@@ -1,0 +1,69 @@
+#!/usr/bin/env python3
+"""Adaptive sampling against fixed sampling at equal wall time.
+
+For each scene and threshold: an adaptive render (`--adaptive T`, at most --max-spp samples a
+pixel), then a fixed render whose sample count is chosen to take the same render time (from the
+fixed rate measured just before), both against a converged reference (Phitrace, `sobol-owen`,
+--ref-spp). Adaptive and fixed renders alternate, `--rounds` times; the table gives each one's
+median render time and its relative RMSE (RMS error over the mean).
+
+Usage, from the repository root, with `numpy` and `mitsuba` (for reading EXR):
+
+    cargo build --release
+    python benches/scripts/adaptive.py [--res 128] [--scenes cornell,sphere]
+        [--thresholds 0.05,0.02,0.01] [--ref-spp 8192] [--rounds 2]
+"""
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import tempfile
+
+import numpy as np
+
+from noise import PHITRACE, read_exr, rel_rmse
+
+
+def render(work, scene, res, spp, extra, threads):
+    out, stats = os.path.join(work, "img.exr"), os.path.join(work, "stats.json")
+    cmd = [PHITRACE, "render", f"builtin:{scene}", "--res", f"{res}x{res}", "--samples", str(spp), "--bounces", "8"]
+    cmd += ["--device", f"cpu:{threads}", "-q", "-o", out, "--stats", stats, *extra]
+    subprocess.run(cmd, check=True)
+    with open(stats) as f:
+        s = json.load(f)
+    return read_exr(out), s["render_seconds"], s["mean_samples_per_pixel"]
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--res", type=int, default=128)
+    ap.add_argument("--scenes", default="cornell,sphere")
+    ap.add_argument("--thresholds", default="0.05,0.02,0.01")
+    ap.add_argument("--max-spp", type=int, default=1024)
+    ap.add_argument("--ref-spp", type=int, default=8192)
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args()
+    print("| scene | threshold | adaptive: spp taken, seconds, rel. RMSE | fixed: spp, seconds, rel. RMSE | error ratio |")
+    print("|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory() as work:
+        for scene in a.scenes.split(","):
+            ref, _, _ = render(work, scene, a.res, a.ref_spp, [], a.threads)
+            for t in map(float, a.thresholds.split(",")):
+                adaptive, fixed = [], []
+                for _ in range(a.rounds):
+                    img, secs, taken = render(work, scene, a.res, a.max_spp, ["--adaptive", str(t)], a.threads)
+                    adaptive.append((secs, taken, rel_rmse(img, ref)))
+                    # The fixed rate, measured now, sets the count that takes the same time.
+                    _, probe, _ = render(work, scene, a.res, max(1, round(taken)), [], a.threads)
+                    spp = max(1, round(taken * secs / probe))
+                    img, secs, _ = render(work, scene, a.res, spp, [], a.threads)
+                    fixed.append((secs, spp, rel_rmse(img, ref)))
+                ta, na, ea = (statistics.median(x[i] for x in adaptive) for i in range(3))
+                tf, nf, ef = (statistics.median(x[i] for x in fixed) for i in range(3))
+                print(f"| {scene} | {t} | {na:.0f}, {ta:.2f} s, {ea:.4f} | {nf:.0f}, {tf:.2f} s, {ef:.4f} | {ea / ef:.2f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,255 @@
+#!/usr/bin/env python3
+"""Noise at equal samples: Phitrace's samplers against Mitsuba 3's and Blender Cycles'.
+
+For each scene and renderer: relative RMSE (RMS error over the mean) of renders at 8 to 1024
+samples per pixel against that renderer's own converged image, written as a CSV and plotted
+log-log (error against samples) as one PNG per scene.
+
+Usage, from the repository root, in a Python environment with `mitsuba`, `bpy==5.0.1`,
+`numpy` and `matplotlib` (see docs/benchmarks.md for the install line):
+
+    cargo build --release
+    python benches/scripts/noise.py --out docs/noise [--res 128] [--ref-spp 8192]
+        [--scenes sphere,cornell] [--renderers phitrace,mitsuba,cycles] [--threads 2]
+
+Scenes: `sphere` (builtin:sphere, a 1M-triangle diffuse sphere of albedo 0.6 under a constant
+white sky: the same mesh for every renderer, through `phitrace export`) and `cornell` (Phitrace's
+and Cycles' from the same exported glTF; Mitsuba's own `mi.cornell_box()`). Each renderer renders
+8 bounces (Mitsuba `max_depth` 9), a box filter one pixel wide, seed 0, no adaptive sampling.
+"""
+import argparse
+import csv
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+COUNTS = [8, 16, 32, 64, 100, 128, 256, 1024]
+PHITRACE = os.path.join("target", "release", "phitrace")
+
+
+def rel_rmse(img, ref):
+    return float(np.sqrt(np.mean((img - ref) ** 2)) / np.mean(ref))
+
+
+def read_exr(path):
+    """RGB of a float EXR as a float64 array (through Mitsuba's loader)."""
+    import mitsuba as mi
+
+    bmp = mi.Bitmap(path).convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.Float32, srgb_gamma=False)
+    return np.array(bmp, dtype=np.float64)
+
+
+def read_toml(path):
+    import tomllib
+
+    with open(path, "rb") as f:
+        return tomllib.load(f)
+
+
+class Phitrace:
+    name = "phitrace"
+    samplers = ["sobol-owen", "sobol-cp"]
+
+    def __init__(self, scene, work, a):
+        self.scene, self.work, self.a = f"builtin:{scene}", work, a
+
+    def render(self, sampler, spp):
+        out = os.path.join(self.work, f"p-{sampler}-{spp}.exr")
+        cmd = [PHITRACE, "render", self.scene, "--res", f"{self.a.res}x{self.a.res}", "--samples", str(spp)]
+        cmd += ["--bounces", "8", "--sampler", sampler, "--device", f"cpu:{self.a.threads}", "-q", "-o", out]
+        subprocess.run(cmd, check=True)
+        return read_exr(out), spp
+
+
+class Mitsuba:
+    name = "mitsuba"
+    samplers = ["independent", "stratified", "multijitter", "ldsampler", "orthogonal"]
+
+    def __init__(self, scene, work, a):
+        import drjit as dr
+        import mitsuba as mi
+
+        mi.set_variant("llvm_ad_rgb")
+        dr.set_thread_count(a.threads)
+        self.mi, self.scene, self.a = mi, scene, a
+        if scene == "sphere":
+            export = read_toml(os.path.join(work, "sphere.toml"))
+            self.ply = os.path.join(work, "sphere.ply")
+            glb_to_ply(os.path.join(work, "sphere.glb"), self.ply)
+            self.camera = export["camera"]
+
+    def render(self, sampler, spp):
+        mi = self.mi
+        film = {"type": "hdrfilm", "width": self.a.res, "height": self.a.res, "rfilter": {"type": "box"}}
+        sampler_dict = {"type": sampler, "sample_count": spp}
+        if self.scene == "cornell":
+            d = mi.cornell_box()
+            d["sensor"]["film"] = film
+            d["sensor"]["sampler"] = sampler_dict
+            d["integrator"] = {"type": "path", "max_depth": 9}
+        else:
+            c = self.camera
+            d = {
+                "type": "scene",
+                "integrator": {"type": "path", "max_depth": 9},
+                "sensor": {
+                    "type": "perspective",
+                    "fov": c["fov"],
+                    "fov_axis": "y",
+                    "to_world": mi.ScalarTransform4f().look_at(origin=c["look_from"], target=c["look_at"], up=c["up"]),
+                    "film": film,
+                    "sampler": sampler_dict,
+                },
+                "sky": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
+                "mesh": {"type": "ply", "filename": self.ply, "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.6}}},
+            }
+        s = mi.load_dict(d)
+        taken = s.sensors()[0].sampler().sample_count()
+        return np.array(mi.render(s, spp=taken, seed=0), dtype=np.float64), taken
+
+
+class Cycles:
+    name = "cycles"
+    samplers = ["TABULATED_SOBOL", "BLUE_NOISE"]
+
+    def __init__(self, scene, work, a):
+        self.glb = os.path.join(work, f"{scene}.glb")
+        self.export = read_toml(os.path.join(work, f"{scene}.toml"))
+        self.work, self.a = work, a
+
+    def render(self, sampler, spp):
+        out = os.path.join(self.work, f"c-{sampler}-{spp}.exr")
+        c, sky = self.export["camera"], self.export["environment"]["color"]
+        args = [self.glb, out, str(self.a.res), str(spp), sampler, str(self.a.threads)]
+        args += [",".join(map(str, v)) for v in (c["look_from"], c["look_at"], sky)] + [str(c["fov"])]
+        subprocess.run([sys.executable, "-c", CYCLES_SCRIPT, *args], check=True, stdout=subprocess.DEVNULL)
+        return read_exr(out), spp
+
+
+# Run in a child process: bpy keeps state between renders.
+CYCLES_SCRIPT = r"""
+import math, sys, bpy
+from mathutils import Vector
+glb, out, res, spp, pattern, threads, frm, at, sky, fov = sys.argv[1:]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.gltf(filepath=glb)
+sc = bpy.context.scene
+v = lambda s: Vector([float(x) for x in s.split(",")])
+to_bl = lambda p: Vector((p.x, -p.z, p.y))
+cam_d = bpy.data.cameras.new("cam"); cam_d.sensor_fit = "VERTICAL"; cam_d.angle_y = math.radians(float(fov))
+cam = bpy.data.objects.new("cam", cam_d); sc.collection.objects.link(cam)
+p, t = to_bl(v(frm)), to_bl(v(at))
+cam.location = p; cam.rotation_euler = (t - p).to_track_quat("-Z", "Y").to_euler(); sc.camera = cam
+w = bpy.data.worlds.new("w"); sc.world = w; w.use_nodes = True
+w.node_tree.nodes["Background"].inputs["Color"].default_value = (*v(sky), 1.0)
+sc.render.engine = "CYCLES"; c = sc.cycles
+c.device = "CPU"; c.samples = int(spp); c.use_adaptive_sampling = False; c.use_denoising = False
+c.sampling_pattern = pattern; c.seed = 0
+c.max_bounces = c.diffuse_bounces = c.glossy_bounces = c.transmission_bounces = 8
+c.sample_clamp_direct = c.sample_clamp_indirect = 0.0
+c.pixel_filter_type = "BOX"; c.filter_width = 1.0
+sc.render.resolution_x = sc.render.resolution_y = int(res); sc.render.resolution_percentage = 100
+sc.render.threads_mode = "FIXED"; sc.render.threads = int(threads)
+sc.view_settings.view_transform = "Standard"
+sc.render.image_settings.file_format = "OPEN_EXR"; sc.render.image_settings.color_depth = "32"
+sc.render.filepath = out
+bpy.ops.render.render(write_still=True)
+"""
+
+
+def glb_to_ply(glb, ply):
+    """The first mesh of a binary glTF (positions, normals, u32 indices) as a binary PLY."""
+    import json
+    import struct
+
+    b = open(glb, "rb").read()
+    n = struct.unpack_from("<I", b, 12)[0]
+    doc, binary = json.loads(b[20 : 20 + n]), b[20 + n + 8 :]
+
+    def accessor(i, dtype, comps):
+        a = doc["accessors"][i]
+        view = doc["bufferViews"][a["bufferView"]]
+        at = view.get("byteOffset", 0) + a.get("byteOffset", 0)
+        return np.frombuffer(binary, dtype=dtype, count=a["count"] * comps, offset=at).reshape(a["count"], comps)
+
+    prim = doc["meshes"][0]["primitives"][0]
+    pos = accessor(prim["attributes"]["POSITION"], np.float32, 3)
+    nrm = accessor(prim["attributes"]["NORMAL"], np.float32, 3)
+    idx = accessor(prim["indices"], np.uint32, 1).reshape(-1, 3)
+    header = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {len(pos)}\n" + "".join(f"property float {c}\n" for c in ("x", "y", "z", "nx", "ny", "nz"))
+        + f"element face {len(idx)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    faces = np.zeros(len(idx), dtype=[("n", "u1"), ("i", "<i4", 3)])
+    faces["n"], faces["i"] = 3, idx
+    with open(ply, "wb") as f:
+        f.write(header.encode())
+        f.write(np.hstack([pos, nrm]).astype("<f4").tobytes())
+        f.write(faces.tobytes())
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="docs/noise")
+    ap.add_argument("--res", type=int, default=128)
+    ap.add_argument("--ref-spp", type=int, default=8192)
+    ap.add_argument("--scenes", default="sphere,cornell")
+    ap.add_argument("--renderers", default="phitrace,mitsuba,cycles")
+    ap.add_argument("--threads", type=int, default=2)
+    a = ap.parse_args()
+    os.makedirs(a.out, exist_ok=True)
+    rows = []
+    for scene in a.scenes.split(","):
+        with tempfile.TemporaryDirectory() as work:
+            glb = os.path.join(work, f"{scene}.glb")
+            subprocess.run([PHITRACE, "export", f"builtin:{scene}", "-o", glb], check=True, stdout=subprocess.DEVNULL)
+            for kind in (Phitrace, Mitsuba, Cycles):
+                if kind.name not in a.renderers.split(","):
+                    continue
+                r = kind(scene, work, a)
+                t = time.perf_counter()
+                # The converged image: the renderer's first sampler at --ref-spp.
+                ref, _ = r.render(r.samplers[0], a.ref_spp)
+                print(f"{scene} {r.name} reference {a.ref_spp} spp: {time.perf_counter() - t:.0f} s", flush=True)
+                for sampler in r.samplers:
+                    for spp in COUNTS:
+                        img, taken = r.render(sampler, spp)
+                        e = rel_rmse(img, ref)
+                        rows.append((scene, r.name, sampler, spp, taken, e))
+                        print(f"{scene} {r.name} {sampler} {taken} spp: relative RMSE {e:.5f}", flush=True)
+    with open(os.path.join(a.out, "noise.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["scene", "renderer", "sampler", "spp_asked", "spp_taken", "rel_rmse"])
+        w.writerows(rows)
+    plot(rows, a.out)
+
+
+def plot(rows, out):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for scene in sorted({r[0] for r in rows}):
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        for renderer, sampler in sorted({(r[1], r[2]) for r in rows if r[0] == scene}):
+            pts = sorted((r[4], r[5]) for r in rows if r[:3] == (scene, renderer, sampler))
+            style = "-o" if renderer == "phitrace" else "--." if renderer == "mitsuba" else ":s"
+            ax.loglog(*zip(*pts), style, label=f"{renderer} {sampler}", markersize=4)
+        ax.set_xlabel("samples per pixel")
+        ax.set_ylabel("relative RMSE")
+        ax.set_title(f"{scene}: error against samples")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"noise-{scene}.png"), dpi=110)
+        plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
