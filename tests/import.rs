@@ -1063,3 +1063,68 @@ fn degenerate_and_hostile_obj_files_are_bounded() {
     let e = load_err(&zero).to_string();
     assert!(e.contains("not a regular file (it is a character device)"), "{e}");
 }
+
+/// A `w` x `h` RGBA PNG of `texels` (rows from the top).
+fn png_rgba(w: u32, h: u32, texels: &[[u8; 4]]) -> Vec<u8> {
+    let mut out = Vec::new();
+    {
+        let mut e = png::Encoder::new(&mut out, w, h);
+        e.set_color(png::ColorType::Rgba);
+        e.set_depth(png::BitDepth::Eight);
+        e.write_header().unwrap().write_image_data(&texels.concat()).unwrap();
+    }
+    out
+}
+
+/// A quad with a metallic-roughness texture, a normal map with a scale,
+/// an occlusion texture and the file's tangents: the principled kind, both
+/// maps linear and kept texel for texel, the tangents read; occlusion is
+/// reported as not used, not as a warning.
+#[test]
+fn gltf_pbr_maps_and_tangents_are_imported() {
+    let dir = tempfile::tempdir().unwrap();
+    let mr = [[0, 64, 255, 255], [0, 200, 0, 255], [9, 9, 9, 255], [0, 255, 128, 255]];
+    let normal = [[128, 128, 255, 255], [200, 128, 230, 255], [128, 60, 220, 255], [128, 128, 255, 255]];
+    std::fs::write(dir.path().join("mr.png"), png_rgba(2, 2, &mr)).unwrap();
+    std::fs::write(dir.path().join("normal.png"), png_rgba(2, 2, &normal)).unwrap();
+    let build = |tangent: &str| {
+        let mut b = Buf::default();
+        b.vec3(&QUAD);
+        b.vec3(&[[0.0, 0.0, 1.0]; 4]);
+        b.vec2(&QUAD_UV);
+        b.indices(&[0, 1, 2, 0, 2, 3]);
+        match tangent {
+            "VEC4" => b.floats(&[1.0, 0.0, 0.0, -1.0].repeat(4), "VEC4", 4),
+            "VEC3" => b.floats(&[1.0, 0.0, 0.0].repeat(4), "VEC3", 3),
+            _ => b.floats(&[1.0, 0.0, 0.0, 1.0].repeat(3), "VEC4", 4),
+        };
+        let rest = r#""meshes":[{"name":"Quad","primitives":[{"attributes":{"POSITION":0,"NORMAL":1,"TEXCOORD_0":2,"TANGENT":4},"indices":3,"material":0}]}],
+            "materials":[{"name":"pbr","pbrMetallicRoughness":{"metallicFactor":0.8,"roughnessFactor":0.6,"metallicRoughnessTexture":{"index":0}},
+                "normalTexture":{"index":1,"scale":0.5},"occlusionTexture":{"index":0}}],
+            "textures":[{"source":0},{"source":1}],"images":[{"uri":"mr.png"},{"uri":"normal.png"}],
+            "nodes":[{"mesh":0}],"scenes":[{"nodes":[0]}]"#;
+        b.write(dir.path(), tangent, rest)
+    };
+    let (scene, report) = load(&build("VEC4"));
+    let m = &scene.materials[0];
+    assert_eq!(m.kind, MaterialKind::Principled);
+    assert_eq!((m.metallic, m.roughness, m.normal_scale), (0.8, 0.6, 0.5));
+    for (slot, texels) in [(m.metallic_roughness_texture, &mr), (m.normal_texture, &normal)] {
+        let t = &scene.textures[slot.expect("texture imported") as usize];
+        match &t.data {
+            TextureData::Rgba8 { texels: got, srgb } => assert!(!srgb && got == texels, "{}", t.name),
+            _ => panic!("8-bit texture expected"),
+        }
+    }
+    let tangents = scene.meshes[0].tangents.as_ref().expect("tangents read");
+    assert!(tangents.iter().all(|t| *t == glam::Vec4::new(1.0, 0.0, 0.0, -1.0)));
+    assert!(report.ignored.iter().all(|l| !l.contains("occlusion") && !l.contains("normalTexture")), "{:?}", report.ignored);
+    assert!(report.imported.iter().any(|l| l.contains("occlusionTexture not used")), "{:?}", report.imported);
+    assert!(report.imported.iter().any(|l| l.contains("principled") && l.contains("normal map")), "{:?}", report.imported);
+    phitrace::build::build(&scene, &Default::default()).unwrap();
+    // A TANGENT of the wrong type or count is refused, naming it.
+    let e = load_err(&build("VEC3")).to_string();
+    assert!(e.contains("TANGENT") && e.contains("VEC3"), "{e}");
+    let e = load_err(&build("short")).to_string();
+    assert!(e.contains("TANGENT has 3 entries for 4 positions"), "{e}");
+}

@@ -320,9 +320,16 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
             ));
             return Ok(None);
         };
-        if !srgb {
+        // glTF's colour slots hold sRGB images, its data slots linear ones.
+        let colour = matches!(slot, "baseColorTexture" | "emissiveTexture");
+        if colour && !srgb {
             report.notes.push(format!(
                 "material '{material}': {slot} '{}' is linear 8-bit; glTF colour textures are sRGB, so it reads back brighter",
+                tex.name
+            ));
+        } else if !colour && *srgb {
+            report.notes.push(format!(
+                "material '{material}': {slot} '{}' is sRGB 8-bit; glTF reads this slot as linear data",
                 tex.name
             ));
         }
@@ -336,16 +343,26 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
 
     let mut materials = Vec::new();
     for m in &scene.materials {
-        let metallic = if m.kind == MaterialKind::Conductor { 1.0 } else { 0.0 };
+        let metallic = match m.kind {
+            MaterialKind::Conductor => 1.0,
+            MaterialKind::Principled => m.metallic,
+            _ => 0.0,
+        };
         let mut pbr = json!({
             "baseColorFactor": [jnum(m.base_color.x), jnum(m.base_color.y), jnum(m.base_color.z), 1.0],
-            "metallicFactor": metallic,
+            "metallicFactor": jnum(metallic),
             "roughnessFactor": jnum(m.roughness),
         });
         if let Some(i) = texture_ref(m.base_color_texture, "baseColorTexture", &m.name, report)? {
             pbr["baseColorTexture"] = json!({"index": i});
         }
+        if let Some(i) = texture_ref(m.metallic_roughness_texture, "metallicRoughnessTexture", &m.name, report)? {
+            pbr["metallicRoughnessTexture"] = json!({"index": i});
+        }
         let mut material = json!({"name": m.name, "pbrMetallicRoughness": pbr});
+        if let Some(i) = texture_ref(m.normal_texture, "normalTexture", &m.name, report)? {
+            material["normalTexture"] = json!({"index": i, "scale": jnum(m.normal_scale)});
+        }
         let mut exts = Map::new();
         let peak = m.emission.max_element();
         if peak > 0.0 && m.emission.is_finite() {

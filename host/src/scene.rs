@@ -5,7 +5,7 @@
 //! colours and radiance (W sr^-1 m^-2 up to an arbitrary scale), degrees for
 //! angles. The world is y-up, right-handed (glTF's convention).
 
-use glam::{Vec2, Vec3};
+use glam::{Vec2, Vec3, Vec4};
 
 /// A whole scene ready to be built into KernelGlobals.
 #[derive(Clone, Debug, Default)]
@@ -62,6 +62,10 @@ pub struct Mesh {
     pub normals: Option<Vec<Vec3>>,
     /// Per-vertex texture coordinates, (0, 0) = the first texel of the first row.
     pub uvs: Option<Vec<Vec2>>,
+    /// Per-vertex tangents (xyz, unit) and bitangent signs (w, +1 or -1),
+    /// glTF's `TANGENT`; where a normal-mapped mesh has none, the build
+    /// generates MikkTSpace tangents.
+    pub tangents: Option<Vec<Vec4>>,
     /// Counter-clockwise triangles (the front side is where the winding is CCW).
     pub indices: Vec<[u32; 3]>,
     /// Index into [`Scene::materials`].
@@ -77,6 +81,22 @@ pub enum MaterialKind {
     Conductor,
     /// Smooth glass with index of refraction `ior`; `base_color` tints transmission.
     Dielectric,
+    /// glTF's metallic-roughness model: a GGX dielectric specular layer
+    /// (Fresnel of `ior`) over a diffuse base, mixed with a GGX conductor
+    /// by `metallic`.
+    Principled,
+}
+
+impl MaterialKind {
+    /// The kind's name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            MaterialKind::Diffuse => "diffuse",
+            MaterialKind::Conductor => "conductor",
+            MaterialKind::Dielectric => "dielectric",
+            MaterialKind::Principled => "principled",
+        }
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -95,6 +115,15 @@ pub struct Material {
     pub emission_texture: Option<u32>,
     /// Emit from both sides; otherwise only from the front (CCW) side.
     pub emission_two_sided: bool,
+    /// Metalness in [0, 1] (`Principled`).
+    pub metallic: f32,
+    /// Index into [`Scene::textures`] (linear): G scales `roughness`, B
+    /// `metallic` (`Principled`).
+    pub metallic_roughness_texture: Option<u32>,
+    /// Index into [`Scene::textures`] (linear): a tangent-space normal map.
+    pub normal_texture: Option<u32>,
+    /// Scale of the normal map's X and Y.
+    pub normal_scale: f32,
 }
 
 impl Default for Material {
@@ -109,6 +138,10 @@ impl Default for Material {
             emission: Vec3::ZERO,
             emission_texture: None,
             emission_two_sided: false,
+            metallic: 0.0,
+            metallic_roughness_texture: None,
+            normal_texture: None,
+            normal_scale: 1.0,
         }
     }
 }

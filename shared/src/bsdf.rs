@@ -45,6 +45,18 @@ pub enum Bsdf {
     /// `> 0` (else no sample), clamped to `[1 / MAX_ETA, MAX_ETA]`; `tint`
     /// multiplies transmitted light only.
     Dielectric { eta: f32, tint: Vec3 },
+    /// glTF's metallic-roughness surface (Cycles' Principled BSDF without
+    /// its extra layers), one-sided like the conductor:
+    /// `metallic * conductor(base) + (1 - metallic) * (specular + diffuse)`.
+    /// The conductor is [`Bsdf::Conductor`] with `f0 = base`; the specular
+    /// layer the same GGX lobe with the exact dielectric Fresnel of `eta`
+    /// (white); the diffuse base `base / pi`, coupled to the layer above by
+    /// `(1 - F(cos o)) (1 - F(cos i)) / (1 - F_avg)` (reciprocal; a smooth
+    /// layer over a white base loses no energy). Both GGX lobes share
+    /// `alpha`, clamped as the conductor's; `metallic` is clamped to [0, 1]
+    /// and `eta` to [1, MAX_ETA]; `fresnel_average` is [`fresnel_average`]
+    /// of `eta`, clamped to [0, 0.99].
+    Principled { base: Vec3, metallic: f32, alpha: f32, eta: f32, fresnel_average: f32 },
 }
 
 /// A sampled incident direction.
@@ -80,6 +92,9 @@ impl Bsdf {
             }
             Bsdf::Conductor { f0, alpha } => conductor_eval(f0, alpha, wo, wi),
             Bsdf::Dielectric { .. } => (Vec3::ZERO, 0.0),
+            Bsdf::Principled { base, metallic, alpha, eta, fresnel_average } => {
+                principled_eval(base, metallic, alpha, eta, fresnel_average, wo, wi)
+            }
         }
     }
 
@@ -102,6 +117,9 @@ impl Bsdf {
             }
             Bsdf::Conductor { f0, alpha } => conductor_sample(f0, alpha, wo, u),
             Bsdf::Dielectric { eta, tint } => dielectric_sample(eta, tint, wo, u_lobe),
+            Bsdf::Principled { base, metallic, alpha, eta, fresnel_average } => {
+                principled_sample(base, metallic, alpha, eta, fresnel_average, wo, u, u_lobe)
+            }
         }
     }
 
@@ -221,11 +239,45 @@ fn conductor_eval(f0: Vec3, alpha: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
 /// visible GGX normals with spherical caps"), then mirror reflection.
 #[inline]
 fn conductor_sample(f0: Vec3, alpha: f32, wo: Vec3, u: Vec2) -> Option<BsdfSample> {
+    let (wi, g) = ggx_sample(alpha, wo, u)?;
+    if !(g.pdf > 0.0 && g.pdf.is_finite()) {
+        return None;
+    }
+    let weight = fresnel_schlick(f0, g.cos_oh) * (wi.z * (wo.z + g.so) / (g.so * wi.z + g.si * wo.z));
+    Some(BsdfSample { wi, weight, pdf: g.pdf, delta: false })
+}
+
+/// The GGX reflection lobe at a pair of directions, without its Fresnel
+/// factor: `fcos = D G2 wi.z / (4 wo.z wi.z)`, the visible-normal density
+/// `pdf`, `wo . h`, and `s = sqrt(z^2 + alpha^2 (x^2 + y^2))` of both.
+#[derive(Clone, Copy)]
+struct GgxLobe {
+    fcos: f32,
+    pdf: f32,
+    cos_oh: f32,
+    so: f32,
+    si: f32,
+}
+
+/// [`GgxLobe`] for `wo.z, wi.z > 0` (the closed forms above).
+#[inline]
+fn ggx_lobe(alpha: f32, wo: Vec3, wi: Vec3) -> GgxLobe {
+    let a2 = alpha2(alpha);
+    let (h, cos_oh) = half_vector(wo, wi);
+    let d = ggx_d_a2(h, a2);
+    let (so, si) = (ggx_s(wo, a2), ggx_s(wi, a2));
+    GgxLobe { fcos: d * wi.z / (2.0 * (so * wi.z + si * wo.z)), pdf: d / (2.0 * (wo.z + so)), cos_oh, so, si }
+}
+
+/// A reflected direction from a visible GGX normal, and its lobe (re-derived
+/// from `wi` exactly as the evaluation does, so that the pdf and weight are
+/// those of the returned direction).
+#[inline]
+fn ggx_sample(alpha: f32, wo: Vec3, u: Vec2) -> Option<(Vec3, GgxLobe)> {
     if !(wo.z > 0.0) {
         return None;
     }
     let a = clamp_alpha(alpha);
-    let a2 = a * a;
     // Stretch wo to the alpha = 1 configuration.
     let v = Vec3::new(wo.x * a, wo.y * a, wo.z).normalize();
     // Uniform point on the spherical cap z in (-v.z, 1], plus v: a visible normal.
@@ -239,17 +291,103 @@ fn conductor_sample(f0: Vec3, alpha: f32, wo: Vec3, u: Vec2) -> Option<BsdfSampl
     if !(wi.z > 0.0) {
         return None;
     }
-    // Re-derive the half vector from wi exactly as `eval` does, so that the
-    // returned pdf and weight are those of the returned direction.
-    let (h, cos_oh) = half_vector(wo, wi);
-    let d = ggx_d_a2(h, a2);
-    let (so, si) = (ggx_s(wo, a2), ggx_s(wi, a2));
-    let pdf = d / (2.0 * (wo.z + so));
+    Some((wi, ggx_lobe(alpha, wo, wi)))
+}
+
+/// Cosine-weighted hemispherical average of the dielectric Fresnel
+/// reflectance seen from outside, `2 * integral of F(mu) mu dmu` over
+/// [0, 1], by a two-point Gauss rule on 64 panels (within 1e-5 of the
+/// integral for eta in [1, 3], tested below). Computed once per material,
+/// on the host (`KMaterial::fresnel_average`).
+pub fn fresnel_average(eta: f32) -> f32 {
+    let n = 64;
+    let mut sum = 0.0f64;
+    for i in 0..n {
+        for x in [-0.577_350_269_189_625_8f64, 0.577_350_269_189_625_8] {
+            let mu = (i as f64 + 0.5 + 0.5 * x) / n as f64;
+            sum += fresnel_dielectric(mu as f32, eta) as f64 * mu;
+        }
+    }
+    (sum / n as f64) as f32
+}
+
+/// The principled surface at one `wo`: its parameters clamped, the
+/// Fresnel reflectance at `wo`, and the probability of sampling its GGX
+/// lobes (the rest goes to the diffuse base): the share of the reflected
+/// energy they carry, from `wo` alone.
+struct PrincipledAt {
+    base: Vec3,
+    metallic: f32,
+    eta: f32,
+    f_avg: f32,
+    f_o: f32,
+    p_glossy: f32,
+}
+
+#[inline]
+fn principled_params(base: Vec3, metallic: f32, eta: f32, f_avg: f32, wo: Vec3) -> PrincipledAt {
+    let base = base.clamp(Vec3::ZERO, Vec3::ONE);
+    let m = if metallic > 0.0 { metallic.min(1.0) } else { 0.0 };
+    let eta = if eta > 1.0 { eta.min(MAX_ETA) } else { 1.0 };
+    let f_avg = if f_avg > 0.0 { f_avg.min(0.99) } else { 0.0 };
+    let f_o = fresnel_dielectric(wo.z, eta);
+    let glossy = m + (1.0 - m) * f_o;
+    let diffuse = (1.0 - m) * (1.0 - f_o) * (base.x + base.y + base.z) * (1.0 / 3.0);
+    let p_glossy = if glossy + diffuse > 0.0 { glossy / (glossy + diffuse) } else { 1.0 };
+    PrincipledAt { base, metallic: m, eta, f_avg, f_o, p_glossy }
+}
+
+impl PrincipledAt {
+    /// `(f cos, pdf)` for a GGX lobe `g` at `wi`.
+    #[inline]
+    fn value(&self, g: GgxLobe, wi: Vec3) -> (Vec3, f32) {
+        let m = self.metallic;
+        let f_i = fresnel_dielectric(wi.z, self.eta);
+        let dielectric = (1.0 - m) * fresnel_dielectric(g.cos_oh, self.eta);
+        let glossy = fresnel_schlick(self.base, g.cos_oh) * m + Vec3::splat(dielectric);
+        let coupling = (1.0 - self.f_o) * (1.0 - f_i) / (1.0 - self.f_avg);
+        let diffuse = self.base * ((1.0 - m) * coupling * wi.z * FRAC_1_PI);
+        let fcos = glossy * g.fcos + diffuse;
+        let pdf = self.p_glossy * g.pdf + (1.0 - self.p_glossy) * wi.z * FRAC_1_PI;
+        (fcos, pdf)
+    }
+}
+
+#[inline(never)]
+fn principled_eval(base: Vec3, metallic: f32, alpha: f32, eta: f32, f_avg: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+    if !(wo.z > 0.0 && wi.z > 0.0) {
+        return (Vec3::ZERO, 0.0);
+    }
+    let p = principled_params(base, metallic, eta, f_avg, wo);
+    p.value(ggx_lobe(alpha, wo, wi), wi)
+}
+
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn principled_sample(
+    base: Vec3,
+    metallic: f32,
+    alpha: f32,
+    eta: f32,
+    f_avg: f32,
+    wo: Vec3,
+    u: Vec2,
+    u_lobe: f32,
+) -> Option<BsdfSample> {
+    if !(wo.z > 0.0) {
+        return None;
+    }
+    let p = principled_params(base, metallic, eta, f_avg, wo);
+    // NaN or negative u_lobe picks the GGX lobes (where they have any share).
+    let wi = if !(u_lobe >= p.p_glossy) { ggx_sample(alpha, wo, u)?.0 } else { sample_cosine_hemisphere(u) };
+    if !(wi.z > 0.0) {
+        return None;
+    }
+    let (fcos, pdf) = p.value(ggx_lobe(alpha, wo, wi), wi);
     if !(pdf > 0.0 && pdf.is_finite()) {
         return None;
     }
-    let weight = fresnel_schlick(f0, cos_oh) * (wi.z * (wo.z + so) / (so * wi.z + si * wo.z));
-    Some(BsdfSample { wi, weight, pdf, delta: false })
+    Some(BsdfSample { wi, weight: fcos / pdf, pdf, delta: false })
 }
 
 /// Smooth dielectric (pbrt-v4 `DielectricBxDF`, specular case). Reflection
@@ -288,9 +426,10 @@ mod tests {
     use crate::sampling::{sample_uniform_sphere, ONE_MINUS_EPSILON};
     use core::f32::consts::PI;
 
-    /// Chi-square tests in this module (Bonferroni correction): Diffuse and
-    /// Conductor at alpha 0.05, 0.3 and 0.8, each at three incident angles.
-    const CHI2_TESTS: f64 = 12.0;
+    /// Chi-square tests in this module (Bonferroni correction): Diffuse,
+    /// Conductor at alpha 0.05, 0.3 and 0.8 and Principled at three
+    /// (metallic, alpha) pairs, each at three incident angles.
+    const CHI2_TESTS: f64 = 21.0;
     const SIGNIFICANCE: f64 = 0.01;
     const CHI2_SAMPLES: usize = 1_000_000;
     const COS_BINS: usize = 20;
@@ -437,6 +576,34 @@ mod tests {
         chi2_conductor(0.8, 400);
     }
 
+    fn chi2_principled(metallic: f32, alpha: f32, seed: u64) {
+        let bsdf = Bsdf::Principled {
+            base: Vec3::new(0.8, 0.5, 0.2),
+            metallic,
+            alpha,
+            eta: 1.5,
+            fresnel_average: fresnel_average(1.5),
+        };
+        for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
+            chi2_bsdf(&format!("principled metallic {metallic} alpha {alpha} wo {deg}°"), bsdf, wo, seed + k as u64);
+        }
+    }
+
+    #[test]
+    fn chi2_principled_dielectric_smooth() {
+        chi2_principled(0.0, 0.05, 500);
+    }
+
+    #[test]
+    fn chi2_principled_half_metal() {
+        chi2_principled(0.5, 0.3, 600);
+    }
+
+    #[test]
+    fn chi2_principled_rough() {
+        chi2_principled(0.2, 0.8, 700);
+    }
+
     fn rel_close(a: f32, b: f32, tol: f32) -> bool {
         (a - b).abs() <= tol * a.abs().max(b.abs()) + 1e-30
     }
@@ -450,7 +617,30 @@ mod tests {
         let mut v = vec![Bsdf::Diffuse { albedo: Vec3::new(0.8, 0.5, 0.2) }];
         for alpha in [0.0, 0.01, 0.05, 0.3, 0.8, 1.0] {
             v.push(Bsdf::Conductor { f0: Vec3::new(0.95, 0.64, 0.54), alpha });
+            for metallic in [0.0, 0.4, 1.0] {
+                v.push(Bsdf::Principled {
+                    base: Vec3::new(0.8, 0.5, 0.2),
+                    metallic,
+                    alpha,
+                    eta: 1.5,
+                    fresnel_average: fresnel_average(1.5),
+                });
+            }
         }
+        v.push(Bsdf::Principled {
+            base: Vec3::new(0.8, 0.5, 0.2),
+            metallic: 0.3,
+            alpha: 0.3,
+            eta: 2.4,
+            fresnel_average: fresnel_average(2.4),
+        });
+        v.push(Bsdf::Principled {
+            base: Vec3::ZERO,
+            metallic: 0.0,
+            alpha: 0.3,
+            eta: 1.5,
+            fresnel_average: fresnel_average(1.5),
+        });
         v
     }
 
@@ -547,6 +737,33 @@ mod tests {
                 }
             }
         }
+        // The principled surface over a white base: the specular layer and
+        // the coupled diffuse base add up to at most 1 (to the sampling
+        // noise), and a dielectric to at least 0.9 where the layer is not
+        // rough; the metal, as the conductor, loses what single scattering
+        // loses.
+        for (metallic, alpha) in [(0.0, 0.05), (0.0, 0.3), (0.0, 0.8), (0.5, 0.3), (1.0, 0.05)] {
+            let bsdf =
+                Bsdf::Principled { base: Vec3::ONE, metallic, alpha, eta: 1.5, fresnel_average: fresnel_average(1.5) };
+            for deg in [0.0, 30.0, 60.0, 80.0] {
+                let wo = dir(deg, 0.7);
+                let (mut sum, mut sum2) = (0.0f64, 0.0f64);
+                for _ in 0..N {
+                    if let Some(s) = bsdf.sample(wo, rng.next_vec2(), rng.next_f32()) {
+                        let w = s.weight.x as f64;
+                        sum += w;
+                        sum2 += w * w;
+                    }
+                }
+                let mean = sum / N as f64;
+                let sigma = ((sum2 / N as f64 - mean * mean).max(0.0) / N as f64).sqrt();
+                println!("furnace principled metallic {metallic} alpha {alpha} wo {deg}°: {mean:.5} ± {sigma:.5}");
+                assert!(mean <= 1.0 + 4.0 * sigma + 1e-4, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
+                if metallic == 0.0 && alpha <= 0.3 && deg <= 60.0 {
+                    assert!(mean >= 0.9, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
+                }
+            }
+        }
         let white = Bsdf::Diffuse { albedo: Vec3::ONE };
         for _ in 0..N {
             let wo = random_upper(&mut rng);
@@ -624,6 +841,23 @@ mod tests {
         assert_eq!(eval(7.0), eval(MAX_ALPHA));
         assert_eq!(smith_g1(Vec3::Z, 0.5), 1.0);
         assert_eq!(smith_g1(Vec3::X, 0.5), 0.0);
+    }
+
+    /// The Fresnel average against a fine midpoint sum of its integral
+    /// `2 * integral of F(mu) mu dmu` over [0, 1].
+    #[test]
+    fn fresnel_average_fits_the_integral() {
+        for eta in [1.0f32, 1.1, 1.33, 1.5, 2.0, 2.4, 3.0] {
+            let n = 200_000;
+            let integral: f64 = (0..n)
+                .map(|i| {
+                    let mu = (i as f64 + 0.5) / n as f64;
+                    2.0 * fresnel_dielectric(mu as f32, eta) as f64 * mu / n as f64
+                })
+                .sum();
+            let fit = fresnel_average(eta) as f64;
+            assert!((fit - integral).abs() <= 1e-5, "eta {eta}: {fit}, integral {integral}");
+        }
     }
 
     #[test]

@@ -177,7 +177,11 @@ pub mod material_kind {
     pub const DIFFUSE: u32 = 0;
     pub const CONDUCTOR: u32 = 1;
     pub const DIELECTRIC: u32 = 2;
-    pub const COUNT: u32 = 3;
+    /// glTF's metallic-roughness model as Cycles' Principled BSDF renders
+    /// it: a GGX dielectric specular layer over a diffuse base, mixed with
+    /// a GGX conductor by `metallic` (`crate::bsdf::Bsdf::Principled`).
+    pub const PRINCIPLED: u32 = 3;
+    pub const COUNT: u32 = 4;
 }
 
 /// Material flags (`KMaterial::flags`).
@@ -203,7 +207,20 @@ pub struct KMaterial {
     pub alpha: f32,
     /// Index of refraction (inside / outside).
     pub ior: f32,
-    pub pad: [u32; 2],
+    /// Metalness in [0, 1] (`PRINCIPLED` only).
+    pub metallic: f32,
+    /// Index into `textures` (linear) or `NONE`: its G channel multiplies
+    /// the perceptual roughness, its B channel `metallic` (`PRINCIPLED`).
+    pub metallic_roughness_texture: u32,
+    /// Index into `textures` (linear) or `NONE`: a tangent-space normal map
+    /// (any kind); the meshes using it have `tangents`.
+    pub normal_texture: u32,
+    /// The normal map's scale of its X and Y (glTF `normalTexture.scale`).
+    pub normal_scale: f32,
+    /// `crate::bsdf::fresnel_average(ior)`, computed once by the host
+    /// (`PRINCIPLED`).
+    pub fresnel_average: f32,
+    pub pad: u32,
 }
 
 /// Texture formats (`KTexture::format`).
@@ -309,7 +326,7 @@ const _: () = {
     assert!(core::mem::size_of::<KTriangle>() == 48);
     assert!(core::mem::size_of::<KTriangleBlock>() == 384);
     assert!(core::mem::size_of::<KTriVerts>() == 16);
-    assert!(core::mem::size_of::<KMaterial>() == 64);
+    assert!(core::mem::size_of::<KMaterial>() == 80);
     assert!(core::mem::size_of::<KTexture>() == 32);
     assert!(core::mem::size_of::<KLight>() == 64);
     assert!(core::mem::size_of::<KEnvironment>() == 48);
@@ -435,6 +452,10 @@ sections! {
     /// The first `sobol_points` Sobol points of every dimension, point-major
     /// (a cache of what the directions give, checked on decode).
     SobolPoints = 19, sobol_points: u32;
+    /// Per-vertex tangents (xyz) and bitangent signs (w), as glTF's
+    /// `TANGENT`: as many as `normals` where a material has a normal map,
+    /// else empty.
+    Tangents = 20, tangents: [f32; 4];
 }
 
 impl KernelGlobals<'_> {

@@ -20,6 +20,7 @@ use phitrace_shared::kernel::Isa;
 use phitrace_shared::layout::*;
 use phitrace_shared::sampling::{build_cdf, sin_cos_turns};
 use phitrace_shared::sobol as qmc;
+use std::collections::HashMap;
 use std::f32::consts::TAU;
 use std::time::Instant;
 use thiserror::Error;
@@ -27,6 +28,7 @@ use traversal::scan_pays;
 
 pub mod bvh;
 pub mod sobol_table;
+pub mod tangents;
 pub mod traversal;
 
 /// Settings that go into the arena along with the scene.
@@ -179,7 +181,10 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     // Materials and textures first: geometry refers to materials.
     let texture_average = build_textures(scene, &mut kd)?;
     for m in &scene.materials {
-        for t in [m.base_color_texture, m.emission_texture].into_iter().flatten() {
+        for t in [m.base_color_texture, m.emission_texture, m.metallic_roughness_texture, m.normal_texture]
+            .into_iter()
+            .flatten()
+        {
             if t as usize >= scene.textures.len() {
                 return Err(BuildError::TextureIndex {
                     material: m.name.clone(),
@@ -192,8 +197,10 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
             MaterialKind::Diffuse => material_kind::DIFFUSE,
             MaterialKind::Conductor => material_kind::CONDUCTOR,
             MaterialKind::Dielectric => material_kind::DIELECTRIC,
+            MaterialKind::Principled => material_kind::PRINCIPLED,
         };
         let roughness = if m.roughness.is_finite() { m.roughness.clamp(0.0, 1.0) } else { 0.5 };
+        let ior = if m.ior.is_finite() && m.ior > 0.0 { m.ior } else { 1.5 };
         let sanitize = |c: Vec3| {
             if c.is_finite() {
                 c.max(Vec3::ZERO)
@@ -209,8 +216,13 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
             emission_texture: m.emission_texture.unwrap_or(NONE),
             flags: if m.emission_two_sided { material_flags::EMISSION_TWO_SIDED } else { 0 },
             alpha: roughness * roughness,
-            ior: if m.ior.is_finite() && m.ior > 0.0 { m.ior } else { 1.5 },
-            pad: [0; 2],
+            ior,
+            metallic: if m.metallic.is_finite() { m.metallic.clamp(0.0, 1.0) } else { 0.0 },
+            metallic_roughness_texture: m.metallic_roughness_texture.unwrap_or(NONE),
+            normal_texture: m.normal_texture.unwrap_or(NONE),
+            normal_scale: if m.normal_scale.is_finite() { m.normal_scale } else { 1.0 },
+            fresnel_average: phitrace_shared::bsdf::fresnel_average(ior),
+            pad: 0,
         });
     }
 
@@ -218,8 +230,10 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     let mut tris: Vec<KTriangle> = Vec::with_capacity(scene.triangle_count());
     let mut verts: Vec<KTriVerts> = Vec::with_capacity(scene.triangle_count());
     let mut bvh_tris: Vec<Triangle> = Vec::with_capacity(scene.triangle_count());
+    // With a normal map anywhere, every vertex has a tangent.
+    let tangents = scene.materials.iter().any(|m| m.normal_texture.is_some());
     for mesh in &scene.meshes {
-        add_mesh(scene, mesh, &mut kd, &mut tris, &mut verts, &mut bvh_tris)?;
+        add_mesh(scene, mesh, tangents, &mut kd, &mut tris, &mut verts, &mut bvh_tris)?;
     }
     if tris.len() >= u32::MAX as usize {
         return Err(BuildError::TooManyTriangles(tris.len()));
@@ -382,6 +396,7 @@ fn punctual_light(l: &Light, radius: f32) -> Result<Option<(KLight, f32)>, Build
 fn add_mesh(
     scene: &Scene,
     mesh: &crate::scene::Mesh,
+    with_tangents: bool,
     kd: &mut KernelData,
     tris: &mut Vec<KTriangle>,
     verts: &mut Vec<KTriVerts>,
@@ -418,15 +433,38 @@ fn add_mesh(
             });
         }
     }
+    if let Some(t) = &mesh.tangents {
+        if t.len() != nv {
+            return Err(BuildError::AttributeCount {
+                mesh: mesh.name.clone(),
+                what: "tangents",
+                found: t.len(),
+                vertices: nv,
+            });
+        }
+    }
     for (t, idx) in mesh.indices.iter().enumerate() {
         if let Some(&bad) = idx.iter().find(|&&i| i as usize >= nv) {
             return Err(BuildError::VertexIndex { mesh: mesh.name.clone(), triangle: t, index: bad, vertices: nv });
         }
     }
+    // The tangent of each corner: the mesh's, else MikkTSpace's where its
+    // material has a normal map, else none (zero; never read).
+    let normal_mapped = scene.materials[mesh.material as usize].normal_texture.is_some();
+    let generated = (with_tangents && normal_mapped && mesh.tangents.is_none()).then(|| tangents::mikktspace(mesh));
+    let corner_tangent = |t: usize, k: usize| -> [f32; 4] {
+        match (&generated, &mesh.tangents) {
+            (Some(g), _) => g[t][k].to_array(),
+            (None, Some(ts)) if normal_mapped => ts[mesh.indices[t][k] as usize].to_array(),
+            _ => [0.0; 4],
+        }
+    };
     // Without shading normals each triangle gets its own three vertices
     // carrying the face normal (flat shading).
     let flat = mesh.normals.is_none();
     let base = kd.normals.len() as u32;
+    let mut vertex_tangent = vec![None; if flat { 0 } else { nv }];
+    let mut split: HashMap<(u32, [u32; 4]), u32> = HashMap::new();
     if !flat {
         let normals = mesh.normals.as_ref().unwrap();
         kd.normals.extend(normals.iter().map(|&n| unit_normal(n).to_array()));
@@ -434,18 +472,45 @@ fn add_mesh(
             Some(uv) => kd.uvs.extend(uv.iter().map(|t| t.to_array())),
             None => kd.uvs.extend(std::iter::repeat_n([0.0; 2], nv)),
         }
+        if with_tangents {
+            kd.tangents.extend(std::iter::repeat_n([0.0; 4], nv));
+        }
     }
-    for idx in &mesh.indices {
+    for (t, idx) in mesh.indices.iter().enumerate() {
         let [a, b, c] = idx.map(|i| mesh.positions[i as usize]);
         let (e1, e2) = (b - a, c - a);
         let v = if flat {
             let n = unit_normal(e1.cross(e2));
             let first = kd.normals.len() as u32;
-            for &i in idx {
+            for (k, &i) in idx.iter().enumerate() {
                 kd.normals.push(n.to_array());
                 kd.uvs.push(mesh.uvs.as_ref().map_or([0.0; 2], |uv| uv[i as usize].to_array()));
+                if with_tangents {
+                    kd.tangents.push(corner_tangent(t, k));
+                }
             }
             [first, first + 1, first + 2]
+        } else if with_tangents {
+            // A vertex whose corners got different tangents (a seam of the
+            // texture layout) is split: one copy per tangent.
+            std::array::from_fn(|k| {
+                let (i, tangent) = (idx[k], corner_tangent(t, k));
+                match vertex_tangent[i as usize] {
+                    None => {
+                        vertex_tangent[i as usize] = Some(tangent);
+                        kd.tangents[(base + i) as usize] = tangent;
+                        base + i
+                    }
+                    Some(first) if first == tangent => base + i,
+                    Some(_) => *split.entry((i, tangent.map(f32::to_bits))).or_insert_with(|| {
+                        let copy = kd.normals.len() as u32;
+                        kd.normals.push(kd.normals[(base + i) as usize]);
+                        kd.uvs.push(kd.uvs[(base + i) as usize]);
+                        kd.tangents.push(tangent);
+                        copy
+                    }),
+                }
+            })
         } else {
             idx.map(|i| base + i)
         };

@@ -588,6 +588,9 @@ pub fn partition(mesh: &Mesh, pick: impl Fn([Vec3; 3]) -> bool) -> (Mesh, Mesh) 
                 if let (Some(dst), Some(src)) = (&mut m.uvs, &mesh.uvs) {
                     dst.push(src[i]);
                 }
+                if let (Some(dst), Some(src)) = (&mut m.tangents, &mesh.tangents) {
+                    dst.push(src[i]);
+                }
             }
             map[i]
         });
@@ -604,6 +607,7 @@ fn empty_like(m: &Mesh) -> Mesh {
         positions: Vec::new(),
         normals: m.normals.as_ref().map(|_| Vec::new()),
         uvs: m.uvs.as_ref().map(|_| Vec::new()),
+        tangents: m.tangents.as_ref().map(|_| Vec::new()),
         indices: Vec::new(),
         material: m.material,
     }

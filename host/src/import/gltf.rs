@@ -30,7 +30,7 @@ use super::{
     smooth_normals, Folder, ImportError, ImportOptions, ImportReport, PunctualLight, PunctualLightKind, TriangleBudget,
 };
 use crate::scene::{unit_normal, Camera, Material, MaterialKind, Mesh, Scene};
-use glam::{Mat3, Mat4, Quat, Vec2, Vec3};
+use glam::{Mat3, Mat4, Quat, Vec2, Vec3, Vec4};
 use gltf::json;
 use json::validation::Checked;
 use std::collections::HashMap;
@@ -81,6 +81,7 @@ pub(crate) fn load(path: &Path, opts: &ImportOptions, report: &mut ImportReport)
         materials: HashMap::new(),
         images: HashMap::new(),
         textures: HashMap::new(),
+        linear_textures: HashMap::new(),
         cameras: Vec::new(),
         visits: 0,
     };
@@ -337,6 +338,7 @@ struct LocalPrim {
     positions: Vec<Vec3>,
     normals: Vec<Vec3>,
     uvs: Option<Vec<Vec2>>,
+    tangents: Option<Vec<Vec4>>,
     indices: Vec<[u32; 3]>,
     material: u32,
 }
@@ -367,6 +369,9 @@ struct Ctx<'a> {
     images: HashMap<usize, Option<Rc<Rgba8Image>>>,
     /// glTF image -> scene texture (colour data, sRGB).
     textures: HashMap<usize, Option<u32>>,
+    /// Images imported as linear (data) textures: metallic-roughness and
+    /// normal maps.
+    linear_textures: HashMap<usize, Option<u32>>,
     cameras: Vec<CameraUse>,
     visits: usize,
 }
@@ -810,6 +815,15 @@ impl<'a> Ctx<'a> {
                     }
                 })
                 .collect();
+            // Tangents turn with the surface; a mirroring transform flips
+            // the bitangent's sign (cross(n, t) turns the other way).
+            let tangents = prim.tangents.as_ref().map(|ts| {
+                if identity {
+                    return ts.clone();
+                }
+                let (linear, sign) = (Mat3::from_mat4(world), if flip { -1.0 } else { 1.0 });
+                ts.iter().map(|t| (linear * t.truncate()).normalize_or_zero().extend(t.w * sign)).collect()
+            });
             let positions = if identity {
                 prim.positions.clone()
             } else {
@@ -820,6 +834,7 @@ impl<'a> Ctx<'a> {
                 positions,
                 normals: Some(normals),
                 uvs: prim.uvs.clone(),
+                tangents,
                 indices: if flip {
                     prim.indices.iter().map(|t| [t[0], t[2], t[1]]).collect()
                 } else {
@@ -865,6 +880,7 @@ impl<'a> Ctx<'a> {
         let mut position = None;
         let mut normal = None;
         let mut uv = None;
+        let mut tangent = None;
         for (sem, acc) in &prim.attributes {
             use json::mesh::Semantic;
             match sem {
@@ -874,7 +890,7 @@ impl<'a> Ctx<'a> {
                 Checked::Valid(Semantic::TexCoords(n)) => {
                     self.report.ignore(format!("{what}: TEXCOORD_{n} ignored (only TEXCOORD_0 is used)"))
                 }
-                Checked::Valid(Semantic::Tangents) => {}
+                Checked::Valid(Semantic::Tangents) => tangent = Some(acc.value()),
                 Checked::Valid(Semantic::Colors(_)) => self.report.ignore(format!("{what}: vertex colours ignored")),
                 Checked::Valid(_) => {}
                 Checked::Invalid => self.report.ignore(format!("{what}: an attribute with an unknown name ignored")),
@@ -944,8 +960,25 @@ impl<'a> Ctx<'a> {
             }
             None => None,
         };
+        let tangents = match tangent {
+            Some(a) => {
+                let (v, _) = self.read_floats(a, &[4], &format!("{what} TANGENT"))?;
+                if v.len() / 4 != n {
+                    return Err(self.err(format!("{what}: TANGENT has {} entries for {n} positions", v.len() / 4)));
+                }
+                if v.iter().any(|c| !c.is_finite()) {
+                    return Err(self.err(format!("{what}: TANGENT has non-finite values")));
+                }
+                Some(
+                    v.chunks_exact(4)
+                        .map(|t| Vec4::new(t[0], t[1], t[2], if t[3] < 0.0 { -1.0 } else { 1.0 }))
+                        .collect(),
+                )
+            }
+            None => None,
+        };
         let material = self.material(prim.material.map(|m| m.value()))?;
-        Ok(Some(LocalPrim { name, positions, normals, uvs, indices, material }))
+        Ok(Some(LocalPrim { name, positions, normals, uvs, tangents, indices, material }))
     }
 
     /// The scene material for glTF material `index` (None = the glTF
@@ -985,19 +1018,13 @@ impl<'a> Ctx<'a> {
         if let Some(t) = &pbr.base_color_texture {
             out.base_color_texture = self.colour_texture(t, &label, "baseColorTexture")?;
         }
-        let mut metallic = pbr.metallic_factor.0;
-        let mut roughness = pbr.roughness_factor.0;
+        let metallic = pbr.metallic_factor.0.clamp(0.0, 1.0);
+        out.roughness = pbr.roughness_factor.0.clamp(0.0, 1.0);
+        out.metallic = metallic;
         if let Some(t) = &pbr.metallic_roughness_texture {
-            if let Some(img) = self.texture_image(t.index.value(), &label, "metallicRoughnessTexture")? {
-                let (g, b) = (img.channel_mean(1), img.channel_mean(2));
-                self.report.ignore(format!(
-                    "{label}: metallicRoughnessTexture reduced to its means (roughness {roughness} * {g:.3}, metallic {metallic} * {b:.3}): the kernel takes constants"
-                ));
-                roughness *= g;
-                metallic *= b;
-            }
+            out.metallic_roughness_texture =
+                self.linear_texture(t.index.value(), t.tex_coord, &label, "metallicRoughnessTexture")?;
         }
-        out.roughness = roughness.clamp(0.0, 1.0);
         let ext = mat.extensions.as_ref();
         let transmission = ext.and_then(|e| e.transmission.as_ref()).map_or(0.0, |t| t.transmission_factor.0);
         if ext.and_then(|e| e.transmission.as_ref()).is_some_and(|t| t.transmission_texture.is_some()) {
@@ -1012,10 +1039,15 @@ impl<'a> Ctx<'a> {
             }
             None => 1.5,
         };
-        out.kind = if metallic >= 0.5 {
-            MaterialKind::Conductor
-        } else if transmission > 0.5 {
+        // Constant metalness 0 or 1 keeps the lobe it names (a diffuse
+        // surface is still imported without its specular layer); metalness
+        // between, or per texel, is the principled surface.
+        out.kind = if transmission > 0.5 && metallic < 0.5 {
             MaterialKind::Dielectric
+        } else if out.metallic_roughness_texture.is_some() || (metallic > 0.0 && metallic < 1.0) {
+            MaterialKind::Principled
+        } else if metallic >= 0.5 {
+            MaterialKind::Conductor
         } else {
             MaterialKind::Diffuse
         };
@@ -1025,18 +1057,25 @@ impl<'a> Ctx<'a> {
             out.emission_texture = self.colour_texture(t, &label, "emissiveTexture")?;
         }
         out.emission_two_sided = mat.double_sided;
-        if mat.normal_texture.is_some() {
-            self.report.ignore(format!("{label}: normalTexture ignored"));
+        if let Some(n) = &mat.normal_texture {
+            out.normal_texture = self.linear_texture(n.index.value(), n.tex_coord, &label, "normalTexture")?;
+            out.normal_scale = if n.scale.is_finite() { n.scale } else { 1.0 };
         }
         if mat.occlusion_texture.is_some() {
-            self.report.ignore(format!("{label}: occlusionTexture ignored"));
+            // As Cycles: ambient occlusion is what the path tracer computes.
+            self.report.import(format!("{label}: occlusionTexture not used (the renderer traces occlusion)"));
         }
-        let kind = match out.kind {
-            MaterialKind::Diffuse => "diffuse",
-            MaterialKind::Conductor => "conductor",
-            MaterialKind::Dielectric => "dielectric",
-        };
-        self.report.import(format!("{label}: {kind}"));
+        let mut what = out.kind.name().to_string();
+        if out.kind == MaterialKind::Principled {
+            what += &format!(" (metallic {}, roughness {})", out.metallic, out.roughness);
+        }
+        if out.metallic_roughness_texture.is_some() {
+            what += ", metallic-roughness texture";
+        }
+        if out.normal_texture.is_some() {
+            what += ", normal map";
+        }
+        self.report.import(format!("{label}: {what}"));
         let id = self.scene.materials.len() as u32;
         self.scene.materials.push(out);
         self.materials.insert(index, id);
@@ -1062,12 +1101,7 @@ impl<'a> Ctx<'a> {
         }
         let id = match self.texture_image(t, label, slot)? {
             Some(img) => {
-                let name = self
-                    .root
-                    .images
-                    .get(image)
-                    .and_then(|i| i.name.clone().or_else(|| i.uri.clone().filter(|u| !u.starts_with("data:"))))
-                    .unwrap_or_else(|| format!("image {image}"));
+                let name = self.image_name(image);
                 let id = self.scene.textures.len() as u32;
                 self.report.import(format!("texture '{name}': {} x {}, sRGB", img.width, img.height));
                 // The decoded image now lives in the scene.
@@ -1080,6 +1114,49 @@ impl<'a> Ctx<'a> {
         };
         self.textures.insert(image, id);
         Ok(id)
+    }
+
+    /// A linear (data) texture for a material slot: the image's bytes as
+    /// they are, without the sRGB decoding of colour textures.
+    fn linear_texture(
+        &mut self,
+        t: usize,
+        tex_coord: u32,
+        label: &str,
+        slot: &str,
+    ) -> Result<Option<u32>, ImportError> {
+        if tex_coord != 0 {
+            self.report.ignore(format!("{label}: {slot} uses TEXCOORD_{tex_coord}; TEXCOORD_0 is used instead"));
+        }
+        let Some(image) = self.root.textures.get(t).map(|t| t.source.value()) else {
+            return Err(self.err(format!("{label}: {slot}: texture {t} does not exist")));
+        };
+        if let Some(&id) = self.linear_textures.get(&image) {
+            return Ok(id);
+        }
+        let id = match self.texture_image(t, label, slot)? {
+            Some(img) => {
+                let name = self.image_name(image);
+                let id = self.scene.textures.len() as u32;
+                self.report.import(format!("texture '{name}': {} x {}, linear", img.width, img.height));
+                self.images.remove(&image);
+                let img = Rc::try_unwrap(img).unwrap_or_else(|rc| (*rc).clone());
+                self.scene.textures.push(img.into_texture(name, false));
+                Some(id)
+            }
+            None => None,
+        };
+        self.linear_textures.insert(image, id);
+        Ok(id)
+    }
+
+    /// The name of image `image` for reports.
+    fn image_name(&self, image: usize) -> String {
+        self.root
+            .images
+            .get(image)
+            .and_then(|i| i.name.clone().or_else(|| i.uri.clone().filter(|u| !u.starts_with("data:"))))
+            .unwrap_or_else(|| format!("image {image}"))
     }
 
     /// The decoded image of glTF texture `t`; `None` (reported) where it is

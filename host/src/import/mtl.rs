@@ -219,12 +219,7 @@ pub(super) fn convert_material(
     if out.kind == MaterialKind::Dielectric && m.ni.is_none() {
         report.ignore(format!("material '{name}': glass without Ni, ior 1.5 used"));
     }
-    let kind = match out.kind {
-        MaterialKind::Diffuse => "diffuse",
-        MaterialKind::Conductor => "conductor",
-        MaterialKind::Dielectric => "dielectric",
-    };
-    report.import(format!("material '{name}': {kind}"));
+    report.import(format!("material '{name}': {}", out.kind.name()));
     scene.materials.push(out);
     Ok(id)
 }

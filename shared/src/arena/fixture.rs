@@ -42,6 +42,8 @@ pub(super) fn fixture() -> KernelData {
             base_color: [0.5; 4],
             base_color_texture: 0,
             emission_texture: NONE,
+            metallic_roughness_texture: NONE,
+            normal_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },
@@ -49,6 +51,8 @@ pub(super) fn fixture() -> KernelData {
             emission: [4.0, 4.0, 4.0, 0.0],
             base_color_texture: NONE,
             emission_texture: NONE,
+            metallic_roughness_texture: NONE,
+            normal_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },

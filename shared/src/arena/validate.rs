@@ -185,11 +185,40 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
         if m.kind >= material_kind::COUNT {
             return Err(oob(S::Materials, i, "kind", m.kind as u64, material_kind::COUNT as usize));
         }
-        for (field, t) in [("base_color_texture", m.base_color_texture), ("emission_texture", m.emission_texture)] {
+        for (field, t) in [
+            ("base_color_texture", m.base_color_texture),
+            ("emission_texture", m.emission_texture),
+            ("metallic_roughness_texture", m.metallic_roughness_texture),
+            ("normal_texture", m.normal_texture),
+        ] {
             if t != NONE && t as usize >= textures {
                 return Err(oob(S::Materials, i, field, t as u64, textures));
             }
         }
+        if !(0.0..=1.0).contains(&m.metallic) {
+            return Err(invalid(S::Materials, i, "metallic outside [0, 1]"));
+        }
+        if !(0.0..1.0).contains(&m.fresnel_average) {
+            return Err(invalid(S::Materials, i, "fresnel_average outside [0, 1)"));
+        }
+        if !m.normal_scale.is_finite() {
+            return Err(invalid(S::Materials, i, "normal_scale not finite"));
+        }
+        // A normal map needs the tangents of the vertices it shades.
+        if m.normal_texture != NONE && kg.tangents.len() != kg.normals.len() {
+            return Err(ArenaError::WrongCount {
+                section: S::Tangents,
+                found: kg.tangents.len(),
+                expected: kg.normals.len(),
+            });
+        }
+    }
+    if !kg.tangents.is_empty() && kg.tangents.len() != kg.normals.len() {
+        return Err(ArenaError::WrongCount {
+            section: S::Tangents,
+            found: kg.tangents.len(),
+            expected: kg.normals.len(),
+        });
     }
     for (i, t) in kg.textures.iter().enumerate() {
         if t.width == 0 || t.height == 0 {
@@ -450,6 +479,8 @@ mod tests {
         oob(refuse(|kd| kd.materials[0].base_color_texture = 2), S::Materials, "base_color_texture");
         oob(refuse(|kd| kd.materials[1].emission_texture = 7), S::Materials, "emission_texture");
         oob(refuse(|kd| kd.materials[0].kind = 9), S::Materials, "kind");
+        oob(refuse(|kd| kd.materials[0].normal_texture = 2), S::Materials, "normal_texture");
+        oob(refuse(|kd| kd.materials[1].metallic_roughness_texture = 5), S::Materials, "metallic_roughness_texture");
         oob(refuse(|kd| kd.textures[0].offset = 1), S::Textures, "offset (byte texels)");
         oob(refuse(|kd| kd.textures[1].width = 5), S::Textures, "offset (float texels)");
         oob(refuse(|kd| kd.prim_order[0] = 4), S::PrimOrder, "triangle");
@@ -515,6 +546,15 @@ mod tests {
         assert!(matches!(
             refuse(|kd| kd.triangle_blocks.clear()),
             ArenaError::WrongCount { section: S::TriangleBlocks, found: 0, expected: 1 }
+        ));
+        // A normal map without tangents, and tangents of the wrong count.
+        assert!(matches!(
+            refuse(|kd| kd.materials[0].normal_texture = 0),
+            ArenaError::WrongCount { section: S::Tangents, found: 0, expected: 8 }
+        ));
+        assert!(matches!(
+            refuse(|kd| kd.tangents = vec![[1.0, 0.0, 0.0, 1.0]; 7]),
+            ArenaError::WrongCount { section: S::Tangents, found: 7, expected: 8 }
         ));
         assert!(matches!(
             refuse(|kd| {

@@ -149,9 +149,55 @@ impl<'a> LaneContext<'a> {
 /// colour texture is looked up when the bounce is gathered).
 #[inline(always)]
 pub(super) fn lane_material(m: &KMaterial) -> bool {
-    m.kind != material_kind::DIELECTRIC
-        && m.kind != material_kind::CONDUCTOR
-        && is_black(Vec3::from_slice(&m.emission[..3]))
+    m.kind == material_kind::DIFFUSE && m.normal_texture == NONE && is_black(Vec3::from_slice(&m.emission[..3]))
+}
+
+/// The principled BSDF of `mat` at texture coordinates `uv`, its metallic
+/// and roughness scaled by the texel of its metallic-roughness texture
+/// (glTF: B metallic, G roughness; alpha is roughness squared).
+#[inline(never)]
+fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, uv: Vec2) -> Bsdf {
+    let (mut metallic, mut alpha) = (mat.metallic, mat.alpha);
+    if mat.metallic_roughness_texture != NONE {
+        let t = eval_texture(kg, mat.metallic_roughness_texture, uv, WrapV::Repeat);
+        metallic *= t.z;
+        alpha *= t.y * t.y;
+    }
+    Bsdf::Principled { base, metallic, alpha, eta: mat.ior, fresnel_average: mat.fresnel_average }
+}
+
+/// The shading normal `ns` (unit, on the front side) bent by `mat`'s
+/// tangent-space normal map at the hit: glTF's frame of the interpolated
+/// normal, the interpolated tangent made orthogonal to it, and the
+/// bitangent `cross(n, t) * w`; the texel's X and Y scaled by
+/// `normal_scale`. Where the frame or the result degenerates, `ns`.
+#[inline(never)]
+fn normal_mapped(kg: &KernelGlobals<'_>, mat: &KMaterial, hit: &Hit, ns: Vec3A, uv: Vec2) -> Vec3A {
+    let tv = &kg.tri_verts[hit.prim as usize];
+    let (Some(t0), Some(t1), Some(t2)) =
+        (kg.tangents.get(tv.v[0] as usize), kg.tangents.get(tv.v[1] as usize), kg.tangents.get(tv.v[2] as usize))
+    else {
+        return ns;
+    };
+    let (u, v) = (hit.u, hit.v);
+    let w = 1.0 - u - v;
+    let t = |k: usize| w * t0[k] + u * t1[k] + v * t2[k];
+    let tangent = Vec3A::new(t(0), t(1), t(2));
+    let tangent = (tangent - ns * ns.dot(tangent)).normalize_or_zero();
+    if tangent == Vec3A::ZERO {
+        return ns;
+    }
+    let sign = if t(3) < 0.0 { -1.0 } else { 1.0 };
+    let bitangent = ns.cross(tangent) * sign;
+    let texel = eval_texture(kg, mat.normal_texture, uv, WrapV::Repeat);
+    let scale = mat.normal_scale;
+    let m = Vec3A::new((2.0 * texel.x - 1.0) * scale, (2.0 * texel.y - 1.0) * scale, 2.0 * texel.z - 1.0);
+    let n = (tangent * m.x + bitangent * m.y + ns * m.z).normalize_or_zero();
+    if n == Vec3A::ZERO {
+        ns
+    } else {
+        n
+    }
 }
 
 #[inline]
@@ -324,14 +370,15 @@ impl Path {
             color *= eval_texture(kg, mat.base_color_texture, sp.uv, WrapV::Repeat).truncate();
         }
         let wo = -d;
+        let facing = if sp.front { sp.ng } else { -sp.ng };
         let (bsdf, ng) = match mat.kind {
             material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, sp.ng),
-            material_kind::CONDUCTOR => {
-                (Bsdf::Conductor { f0: color, alpha: mat.alpha }, if sp.front { sp.ng } else { -sp.ng })
-            }
-            _ => (Bsdf::Diffuse { albedo: color }, if sp.front { sp.ng } else { -sp.ng }),
+            material_kind::CONDUCTOR => (Bsdf::Conductor { f0: color, alpha: mat.alpha }, facing),
+            material_kind::PRINCIPLED => (principled(kg, mat, color, sp.uv), facing),
+            _ => (Bsdf::Diffuse { albedo: color }, facing),
         };
-        let ns = if ng.dot(sp.ns) < 0.0 { -sp.ns } else { sp.ns };
+        let shading = if mat.normal_texture == NONE { sp.ns } else { normal_mapped(kg, mat, &hit, sp.ns, sp.uv) };
+        let ns = if ng.dot(shading) < 0.0 { -shading } else { shading };
         // A shading normal bent away from the viewer gives no usable frame.
         let n = if ns.dot(wo).signum() == ng.dot(wo).signum() { ns } else { ng };
         let frame = Frame::from_normal(n.into());

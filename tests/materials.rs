@@ -1,0 +1,181 @@
+//! glTF's metallic-roughness materials: per-texel metallic and roughness,
+//! tangent-space normal maps (the file's tangents or MikkTSpace's), their
+//! import and their bits on every device.
+
+mod common;
+use common::*;
+use glam::{Quat, Vec2, Vec3, Vec4};
+use phitrace::scene::{
+    Camera, Environment, Light, LightKind, Material, MaterialKind, Mesh, Scene, Texture, TextureData,
+};
+
+const ALBEDO: f32 = 0.5;
+const IRRADIANCE: f32 = 2.0;
+
+/// A 1 x 1 linear texture.
+fn texel(name: &str, rgba: [u8; 4]) -> Texture {
+    Texture { name: name.into(), width: 1, height: 1, data: TextureData::Rgba8 { texels: vec![rgba], srgb: false } }
+}
+
+/// A 10 x 10 quad at the origin facing +y (u along +x, v along +z), turned
+/// by `turn`, with tangents `tangents` (None: generated).
+fn quad(turn: Quat, tangents: Option<Vec4>) -> Mesh {
+    let corners =
+        [Vec3::new(-5.0, 0.0, -5.0), Vec3::new(-5.0, 0.0, 5.0), Vec3::new(5.0, 0.0, 5.0), Vec3::new(5.0, 0.0, -5.0)];
+    Mesh {
+        name: "quad".into(),
+        positions: corners.iter().map(|&p| turn * p).collect(),
+        normals: Some(vec![turn * Vec3::Y; 4]),
+        uvs: Some(corners.iter().map(|p| Vec2::new((p.x + 5.0) / 10.0, (p.z + 5.0) / 10.0)).collect()),
+        tangents: tangents.map(|t| vec![t; 4]),
+        indices: vec![[0, 1, 2], [0, 2, 3]],
+        material: 0,
+    }
+}
+
+/// The quad seen from above under a directional light shining towards
+/// `light_dir`, black sky, direct light only.
+fn lit_quad(mesh: Mesh, material: Material, textures: Vec<Texture>, light_dir: Vec3) -> Scene {
+    Scene {
+        name: "lit quad".into(),
+        meshes: vec![mesh],
+        materials: vec![material],
+        textures,
+        camera: Camera::pinhole(Vec3::new(0.0, 3.0, 0.5), Vec3::ZERO, 30.0),
+        environment: Environment::Color(Vec3::ZERO),
+        lights: vec![Light {
+            name: "sun".into(),
+            kind: LightKind::Directional,
+            color: Vec3::ONE,
+            intensity: IRRADIANCE,
+            position: Vec3::ZERO,
+            direction: light_dir,
+        }],
+    }
+}
+
+fn diffuse(normal_texture: Option<u32>) -> Material {
+    Material { base_color: Vec3::splat(ALBEDO), normal_texture, ..Default::default() }
+}
+
+/// The mean red value of an image rendered with one bounce.
+fn mean_red(scene: &Scene) -> f64 {
+    let film = render_scene(scene, &settings(16, 16, 1), &options("omp:2", 4, 16));
+    common::mean_and_error(&film, 0).0
+}
+
+/// The decoded tangent-space normal of an 8-bit texel, as the kernel reads it.
+fn decoded(c: [u8; 3]) -> Vec3 {
+    Vec3::from_array(c.map(|v| 2.0 * (v as f32 / 255.0) - 1.0))
+}
+
+/// A normal map that tilts every normal by 30 degrees towards the tangent
+/// renders like the quad itself tilted by 30 degrees, and like the
+/// Lambertian formula for the decoded normal.
+#[test]
+fn a_normal_map_shades_like_the_tilted_surface() {
+    let tilt = 30f32.to_radians();
+    // Tangent-space normal (sin, 0, cos), encoded in 8 bits.
+    let c = [(tilt.sin() + 1.0) / 2.0, 0.5, (tilt.cos() + 1.0) / 2.0].map(|v| (v * 255.0).round() as u8);
+    let map = texel("tilt", [c[0], c[1], c[2], 255]);
+    // The tangent is +x: the shading normal tilts from +y towards +x,
+    // as the quad turned by -30 degrees about z.
+    let turned = Quat::from_rotation_z(-tilt);
+    for light_from in [Vec3::new(tilt.sin(), tilt.cos(), 0.0), Vec3::new(-0.6, 0.8, 0.0), Vec3::new(0.3, 0.9, 0.3)] {
+        let light_from = light_from.normalize();
+        let mapped = mean_red(&lit_quad(
+            quad(Quat::IDENTITY, Some(Vec4::new(1.0, 0.0, 0.0, 1.0))),
+            diffuse(Some(0)),
+            vec![map.clone()],
+            -light_from,
+        ));
+        let tilted = mean_red(&lit_quad(quad(turned, None), diffuse(None), vec![], -light_from));
+        let m = decoded(c);
+        let n = (Vec3::X * m.x + Vec3::Z * -m.y + Vec3::Y * m.z).normalize();
+        let expected = (ALBEDO * IRRADIANCE / std::f32::consts::PI * n.dot(light_from).max(0.0)) as f64;
+        assert!((mapped - expected).abs() <= 1e-4 * expected, "light from {light_from}: {mapped}, formula {expected}");
+        assert!(
+            (mapped - tilted).abs() <= 0.01 * tilted,
+            "light from {light_from}: mapped {mapped}, tilted quad {tilted}"
+        );
+    }
+    // Without the map the quad is lit by the cosine of the light's angle.
+    let flat = mean_red(&lit_quad(quad(Quat::IDENTITY, None), diffuse(None), vec![], -Vec3::Y));
+    assert!((flat - (ALBEDO * IRRADIANCE / std::f32::consts::PI) as f64).abs() < 1e-5, "{flat}");
+}
+
+/// The bitangent is cross(n, t) * w: the map's Y tilts the normal towards
+/// -z for w = +1 and towards +z for w = -1; MikkTSpace's tangents for this quad
+/// (v along +z) are those of w = -1.
+#[test]
+fn the_tangent_sign_and_generated_tangents_orient_the_map() {
+    let c = [128u8, 200, 220];
+    let map = texel("towards the bitangent", [c[0], c[1], c[2], 255]);
+    let light_from = Vec3::new(0.0, 1.0, 1.0).normalize();
+    let render = |t: Option<Vec4>| {
+        mean_red(&lit_quad(quad(Quat::IDENTITY, t), diffuse(Some(0)), vec![map.clone()], -light_from))
+    };
+    let (plus, minus, generated) =
+        (render(Some(Vec4::new(1.0, 0.0, 0.0, 1.0))), render(Some(Vec4::new(1.0, 0.0, 0.0, -1.0))), render(None));
+    let m = decoded(c);
+    let lambert = |b: Vec3| {
+        let n = (Vec3::X * m.x + b * m.y + Vec3::Y * m.z).normalize();
+        (ALBEDO * IRRADIANCE / std::f32::consts::PI * n.dot(light_from).max(0.0)) as f64
+    };
+    assert!((plus - lambert(Vec3::NEG_Z)).abs() < 1e-4 * lambert(Vec3::NEG_Z), "w = +1: {plus}");
+    assert!((minus - lambert(Vec3::Z)).abs() < 1e-4 * lambert(Vec3::Z), "w = -1: {minus}");
+    assert!(minus > 1.5 * plus);
+    assert_eq!(generated, minus, "MikkTSpace's tangent for v along +z");
+}
+
+/// A PBR scene (per-texel metallic and roughness, a normal map, generated
+/// tangents, a sky for indirect light) keeps its bits on every device and
+/// tile size.
+#[test]
+fn pbr_materials_render_the_same_bits_on_every_device() {
+    let mut rough_metal = texel("metallic-roughness", [0, 0, 0, 255]);
+    rough_metal.width = 2;
+    rough_metal.height = 2;
+    rough_metal.data = TextureData::Rgba8 {
+        texels: vec![[0, 40, 255, 255], [0, 200, 0, 255], [0, 120, 128, 255], [0, 255, 255, 255]],
+        srgb: false,
+    };
+    let bumps = Texture {
+        name: "bumps".into(),
+        width: 2,
+        height: 2,
+        data: TextureData::Rgba8 {
+            texels: vec![[160, 128, 230, 255], [100, 150, 230, 255], [128, 128, 255, 255], [128, 90, 220, 255]],
+            srgb: false,
+        },
+    };
+    let material = Material {
+        kind: MaterialKind::Principled,
+        base_color: Vec3::new(0.9, 0.6, 0.3),
+        metallic: 1.0,
+        roughness: 0.8,
+        metallic_roughness_texture: Some(0),
+        normal_texture: Some(1),
+        normal_scale: 0.7,
+        ..Default::default()
+    };
+    let mut scene =
+        lit_quad(quad(Quat::IDENTITY, None), material, vec![rough_metal, bumps], Vec3::new(0.3, -1.0, 0.2).normalize());
+    // A second, tilted quad so that paths bounce between surfaces.
+    let mut wall = quad(Quat::from_rotation_x(1.2), None);
+    wall.positions.iter_mut().for_each(|p| *p += Vec3::new(0.0, 0.0, -2.0));
+    scene.meshes.push(wall);
+    scene.environment = Environment::Color(Vec3::new(0.4, 0.5, 0.6));
+    let s = settings(32, 24, 4);
+    let reference = render_scene(&scene, &s, &options("cpu:1", 8, 16));
+    assert!(reference.to_rgba().iter().any(|p| p[0] > 0.0));
+    for device in ["omp:2", "mic", "omp:1+mic"] {
+        for tile in [8, 32] {
+            let mut opts = options(device, 8, tile);
+            opts.coprocessor.threads = Some(2);
+            let film = render_scene(&scene, &s, &opts);
+            let differing = film.pixels.iter().zip(&reference.pixels).filter(|(a, b)| a != b).count();
+            assert_eq!(differing, 0, "{device} tile {tile}: {differing} pixels differ");
+        }
+    }
+}
