@@ -340,8 +340,8 @@ fn emissive_strength_multiplies_the_factor() {
     let m = &scene.materials[0];
     assert_eq!(m.emission, Vec3::new(4.0, 2.0, 1.0));
     assert!(m.emission_two_sided);
-    // No material factors given: glTF defaults are metallic 1 -> conductor.
-    assert_eq!(m.kind, MaterialKind::Conductor);
+    // No material factors given: glTF defaults are metallic 1, roughness 1.
+    assert_eq!((m.kind, m.metallic, m.roughness), (MaterialKind::Principled, 1.0, 1.0));
 }
 
 #[test]
@@ -470,11 +470,12 @@ fn gltf_and_obj_of_the_same_scene_agree() {
         assert!((a.ior - b.ior).abs() < 1e-6, "{}", a.name);
         assert!(close(a.emission, b.emission, 1e-6), "{}", a.name);
         assert_eq!(a.emission_two_sided, b.emission_two_sided);
+        assert_eq!(a.metallic, b.metallic, "{}", a.name);
     }
     let kinds: Vec<_> = g.materials.iter().map(|m| m.kind).collect();
     assert_eq!(
         kinds,
-        [MaterialKind::Diffuse, MaterialKind::Conductor, MaterialKind::Dielectric, MaterialKind::Diffuse]
+        [MaterialKind::Diffuse, MaterialKind::Principled, MaterialKind::Dielectric, MaterialKind::Diffuse]
     );
     // Rendered with the same camera and sky, the two give the same image:
     // geometry agrees to 1e-6, so every pixel must agree to 1e-3 of the
@@ -1118,9 +1119,17 @@ fn gltf_pbr_maps_and_tangents_are_imported() {
     }
     let tangents = scene.meshes[0].tangents.as_ref().expect("tangents read");
     assert!(tangents.iter().all(|t| *t == glam::Vec4::new(1.0, 0.0, 0.0, -1.0)));
-    assert!(report.ignored.iter().all(|l| !l.contains("occlusion") && !l.contains("normalTexture")), "{:?}", report.ignored);
+    assert!(
+        report.ignored.iter().all(|l| !l.contains("occlusion") && !l.contains("normalTexture")),
+        "{:?}",
+        report.ignored
+    );
     assert!(report.imported.iter().any(|l| l.contains("occlusionTexture not used")), "{:?}", report.imported);
-    assert!(report.imported.iter().any(|l| l.contains("principled") && l.contains("normal map")), "{:?}", report.imported);
+    assert!(
+        report.imported.iter().any(|l| l.contains("principled") && l.contains("normal map")),
+        "{:?}",
+        report.imported
+    );
     phitrace::build::build(&scene, &Default::default()).unwrap();
     // A TANGENT of the wrong type or count is refused, naming it.
     let e = load_err(&build("VEC3")).to_string();

@@ -17,6 +17,7 @@
 // `!(x > 0.0)` is used on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+use crate::ggx_albedo;
 use crate::sampling::{sample_cosine_hemisphere, sin_cos_turns};
 use core::f32::consts::FRAC_1_PI;
 use glam::{Vec2, Vec3};
@@ -52,7 +53,9 @@ pub enum Bsdf {
     /// layer the same GGX lobe with the exact dielectric Fresnel of `eta`
     /// (white); the diffuse base `base / pi`, coupled to the layer above by
     /// `(1 - F(cos o)) (1 - F(cos i)) / (1 - F_avg)` (reciprocal; a smooth
-    /// layer over a white base loses no energy). Both GGX lobes share
+    /// layer over a white base loses no energy); the conductor gains Kulla
+    /// and Conty's lobe for the energy single scattering loses (a white
+    /// rough metal keeps it all, as Cycles' multiscatter GGX). Both GGX lobes share
     /// `alpha`, clamped as the conductor's; `metallic` is clamped to [0, 1]
     /// and `eta` to [1, MAX_ETA]; `fresnel_average` is [`fresnel_average`]
     /// of `eta`, clamped to [0, 0.99].
@@ -322,19 +325,32 @@ struct PrincipledAt {
     f_avg: f32,
     f_o: f32,
     p_glossy: f32,
+    /// The metal's multiple scattering: roughness, `1 - E(mu_o)`, and
+    /// `F_ms / (pi (1 - E_avg))`.
+    r: f32,
+    lost_o: f32,
+    ms: Vec3,
 }
 
 #[inline]
-fn principled_params(base: Vec3, metallic: f32, eta: f32, f_avg: f32, wo: Vec3) -> PrincipledAt {
+fn principled_params(base: Vec3, metallic: f32, alpha: f32, eta: f32, f_avg: f32, wo: Vec3) -> PrincipledAt {
     let base = base.clamp(Vec3::ZERO, Vec3::ONE);
     let m = if metallic > 0.0 { metallic.min(1.0) } else { 0.0 };
     let eta = if eta > 1.0 { eta.min(MAX_ETA) } else { 1.0 };
     let f_avg = if f_avg > 0.0 { f_avg.min(0.99) } else { 0.0 };
     let f_o = fresnel_dielectric(wo.z, eta);
-    let glossy = m + (1.0 - m) * f_o;
-    let diffuse = (1.0 - m) * (1.0 - f_o) * (base.x + base.y + base.z) * (1.0 / 3.0);
+    // Kulla and Conty's lobe for the energy single scattering loses, with
+    // the Schlick Fresnel's average F0 + (1 - F0) / 21.
+    let r = clamp_alpha(alpha).sqrt();
+    let lost_o = 1.0 - ggx_albedo::albedo(wo.z, r);
+    let e_avg = ggx_albedo::average(r);
+    let fresnel = base + (Vec3::ONE - base) * (1.0 / 21.0);
+    let f_ms = fresnel * fresnel * e_avg / (Vec3::ONE - fresnel * (1.0 - e_avg));
+    let ms = f_ms * (FRAC_1_PI / (1.0 - e_avg).max(1e-3));
+    let glossy = m * (1.0 - lost_o) + (1.0 - m) * f_o;
+    let diffuse = (1.0 - m) * (1.0 - f_o) * (base.x + base.y + base.z) * (1.0 / 3.0) + m * lost_o;
     let p_glossy = if glossy + diffuse > 0.0 { glossy / (glossy + diffuse) } else { 1.0 };
-    PrincipledAt { base, metallic: m, eta, f_avg, f_o, p_glossy }
+    PrincipledAt { base, metallic: m, eta, f_avg, f_o, p_glossy, r, lost_o, ms }
 }
 
 impl PrincipledAt {
@@ -347,7 +363,9 @@ impl PrincipledAt {
         let glossy = fresnel_schlick(self.base, g.cos_oh) * m + Vec3::splat(dielectric);
         let coupling = (1.0 - self.f_o) * (1.0 - f_i) / (1.0 - self.f_avg);
         let diffuse = self.base * ((1.0 - m) * coupling * wi.z * FRAC_1_PI);
-        let fcos = glossy * g.fcos + diffuse;
+        let lost_i = 1.0 - ggx_albedo::albedo(wi.z, self.r);
+        let multiple = self.ms * (m * self.lost_o * lost_i * wi.z);
+        let fcos = glossy * g.fcos + diffuse + multiple;
         let pdf = self.p_glossy * g.pdf + (1.0 - self.p_glossy) * wi.z * FRAC_1_PI;
         (fcos, pdf)
     }
@@ -358,7 +376,7 @@ fn principled_eval(base: Vec3, metallic: f32, alpha: f32, eta: f32, f_avg: f32, 
     if !(wo.z > 0.0 && wi.z > 0.0) {
         return (Vec3::ZERO, 0.0);
     }
-    let p = principled_params(base, metallic, eta, f_avg, wo);
+    let p = principled_params(base, metallic, alpha, eta, f_avg, wo);
     p.value(ggx_lobe(alpha, wo, wi), wi)
 }
 
@@ -377,7 +395,7 @@ fn principled_sample(
     if !(wo.z > 0.0) {
         return None;
     }
-    let p = principled_params(base, metallic, eta, f_avg, wo);
+    let p = principled_params(base, metallic, alpha, eta, f_avg, wo);
     // NaN or negative u_lobe picks the GGX lobes (where they have any share).
     let wi = if !(u_lobe >= p.p_glossy) { ggx_sample(alpha, wo, u)?.0 } else { sample_cosine_hemisphere(u) };
     if !(wi.z > 0.0) {
@@ -739,10 +757,12 @@ mod tests {
         }
         // The principled surface over a white base: the specular layer and
         // the coupled diffuse base add up to at most 1 (to the sampling
-        // noise), and a dielectric to at least 0.9 where the layer is not
-        // rough; the metal, as the conductor, loses what single scattering
-        // loses.
-        for (metallic, alpha) in [(0.0, 0.05), (0.0, 0.3), (0.0, 0.8), (0.5, 0.3), (1.0, 0.05)] {
+        // noise), a dielectric to at least 0.9 where the layer is not
+        // rough (at grazing angles a rough layer loses what single
+        // scattering loses), a white metal to 1.
+        for (metallic, alpha) in
+            [(0.0, 0.05), (0.0, 0.3), (0.0, 0.8), (0.5, 0.3), (1.0, 0.05), (1.0, 0.3), (1.0, 0.8), (1.0, 1.0)]
+        {
             let bsdf =
                 Bsdf::Principled { base: Vec3::ONE, metallic, alpha, eta: 1.5, fresnel_average: fresnel_average(1.5) };
             for deg in [0.0, 30.0, 60.0, 80.0] {
@@ -758,7 +778,13 @@ mod tests {
                 let mean = sum / N as f64;
                 let sigma = ((sum2 / N as f64 - mean * mean).max(0.0) / N as f64).sqrt();
                 println!("furnace principled metallic {metallic} alpha {alpha} wo {deg}°: {mean:.5} ± {sigma:.5}");
-                assert!(mean <= 1.0 + 4.0 * sigma + 1e-4, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
+                // The metal's compensation comes from a 32 x 32 table:
+                // within 0.5% of 1 at every angle and roughness.
+                let slack = if metallic > 0.0 { 5e-3 } else { 1e-4 };
+                assert!(mean <= 1.0 + 4.0 * sigma + slack, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
+                if metallic == 1.0 {
+                    assert!(mean >= 1.0 - 4.0 * sigma - slack, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
+                }
                 if metallic == 0.0 && alpha <= 0.3 && deg <= 60.0 {
                     assert!(mean >= 0.9, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
                 }

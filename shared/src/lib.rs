@@ -18,5 +18,6 @@ pub use arena::{decode, encode, ArenaBuf, ArenaError};
 pub use layout::{KernelData, KernelGlobals, SectionId};
 pub mod film;
 pub mod fused;
+pub mod ggx_albedo;
 pub mod kernel;
 pub mod tile;

@@ -47,6 +47,10 @@ const UNREADABLE: &[(&str, &str)] = &[
     ("EXT_meshopt_compression", "meshopt-compressed buffers cannot be decoded"),
 ];
 /// Deepest node hierarchy accepted (deeper is taken for a cycle).
+/// The key of a material's `extras` under which `phitrace export` names a
+/// material kind glTF has no word for.
+pub const EXPORTED_KIND: &str = "phitrace_material";
+
 const MAX_DEPTH: usize = 256;
 /// Most node visits (a node reachable by many paths counts once per path).
 const MAX_NODE_VISITS: usize = 1 << 22;
@@ -1039,15 +1043,21 @@ impl<'a> Ctx<'a> {
             }
             None => 1.5,
         };
-        // Constant metalness 0 or 1 keeps the lobe it names (a diffuse
-        // surface is still imported without its specular layer); metalness
-        // between, or per texel, is the principled surface.
+        // Any metalness, constant or per texel, is the principled surface;
+        // none is the diffuse surface (still without its specular layer).
+        // `phitrace export` marks the renderer's plain GGX conductor (the
+        // built-in scenes' metal, without the principled surface's
+        // compensation for multiple scattering), so that it reads back.
+        let plain_conductor = mat.extras.as_ref().is_some_and(|e| {
+            serde_json::from_str::<serde_json::Value>(e.get())
+                .is_ok_and(|v| v.get(EXPORTED_KIND).and_then(|k| k.as_str()) == Some("conductor"))
+        });
         out.kind = if transmission > 0.5 && metallic < 0.5 {
             MaterialKind::Dielectric
-        } else if out.metallic_roughness_texture.is_some() || (metallic > 0.0 && metallic < 1.0) {
-            MaterialKind::Principled
-        } else if metallic >= 0.5 {
+        } else if plain_conductor && metallic == 1.0 && out.metallic_roughness_texture.is_none() {
             MaterialKind::Conductor
+        } else if out.metallic_roughness_texture.is_some() || metallic > 0.0 {
+            MaterialKind::Principled
         } else {
             MaterialKind::Diffuse
         };

@@ -19,7 +19,7 @@
 //! What is not imported is listed, with the reason, in
 //! [`ImportReport::ignored`]; nothing is dropped silently.
 
-mod gltf;
+pub mod gltf;
 pub mod image;
 mod mtl;
 mod obj;

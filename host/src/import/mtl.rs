@@ -209,8 +209,11 @@ pub(super) fn convert_material(
     };
     let dissolve = m.d.or(m.tr.map(|t| 1.0 - t)).unwrap_or(1.0);
     let glass = matches!(m.illum, Some(4 | 6 | 7 | 9)) || dissolve < 0.5;
-    out.kind = if m.pm.is_some_and(|p| p >= 0.5) {
-        MaterialKind::Conductor
+    // Pm is the PBR extension's metalness, as glTF's: the principled surface.
+    let metallic = m.pm.map_or(0.0, |p| if p.is_finite() { p.clamp(0.0, 1.0) } else { 0.0 });
+    out.metallic = metallic;
+    out.kind = if metallic > 0.0 {
+        MaterialKind::Principled
     } else if glass {
         MaterialKind::Dielectric
     } else {
