@@ -25,10 +25,12 @@
 //! (bits across devices and tiles, fewer samples where the image is
 //! smooth).
 
+use super::integrator::RowFilm;
 use crate::film::{PixelAccum, FIXED_SCALE};
 use crate::layout::KernelGlobals;
 
-/// Pixels whose rounds go together; their state is on the stack.
+/// Pixels whose rounds go together (one kernel call per round); their
+/// state is on the stack.
 const CHUNK: usize = 64;
 
 /// The groups each round is cut into: the spread of their means measures
@@ -37,72 +39,86 @@ const CHUNK: usize = 64;
 /// noise, four groups one in twenty).
 const GROUPS: usize = 4;
 
-/// Render samples `start..end` of the pixels `accs` of a row, adaptively
-/// where the render asks for it: `render(offset, from, to, accs)` renders
-/// samples `from..to` of the pixels starting `offset` pixels into the row.
+/// Whether a call for samples `start..end` of a row renders adaptively:
+/// the render asks for it, and the call takes the pixels' samples from 0,
+/// enough of them for two rounds of groups.
+#[inline]
+pub(super) fn applies(kg: &KernelGlobals<'_>, start: u32, end: u32) -> bool {
+    kg.integrator[0].adaptive_threshold > 0.0 && start == 0 && end >= 2 * GROUPS as u32
+}
+
+/// Render samples `0..end` of the pixels `accs` of a row adaptively:
+/// `render(offset, from, to, round)` renders samples `from..to` of the
+/// pixels of `round` that still take samples, `offset` pixels into the row,
+/// each sample into its group. One call per round renders every pixel of a
+/// chunk still going, so that the kernel's lanes stay full.
 #[inline(always)]
 pub(super) fn row(
     kg: &KernelGlobals<'_>,
-    start: u32,
     end: u32,
     accs: &mut [PixelAccum],
-    mut render: impl FnMut(u32, u32, u32, &mut [PixelAccum]),
+    mut render: impl FnMut(u32, u32, u32, &mut Round<'_>),
 ) {
     let integ = &kg.integrator[0];
     let g = GROUPS as u32;
-    if integ.adaptive_threshold <= 0.0 || start != 0 || end < 2 * g {
-        render(0, start, end, accs);
-        return;
-    }
     let first = integ.adaptive_min_samples.max(g).min(end);
     let step = (first / 4).max(g);
     for (c, chunk) in accs.chunks_mut(CHUNK).enumerate() {
-        let offset = (c * CHUNK) as u32;
         let mut state = [Pixel::default(); CHUNK];
-        let mut part = [PixelAccum::default(); CHUNK];
+        let state = &mut state[..chunk.len()];
         let mut from = 0;
         while from < end {
-            // 1. This round's range; the groups take a part of it each.
+            // This round's range; each group takes a contiguous part of it.
             let to = if from == 0 { first } else { (from + step).min(end) };
-            // 2. Render the pixels still going, in runs of neighbours.
-            let mut i = 0;
-            while i < chunk.len() {
-                if state[i].done {
-                    i += 1;
-                    continue;
-                }
-                let mut j = i;
-                while j < chunk.len() && !state[j].done {
-                    j += 1;
-                }
-                for k in 0..GROUPS {
-                    let (a, b) = (from + (to - from) * k as u32 / g, from + (to - from) * (k as u32 + 1) / g);
-                    part[i..j].fill(PixelAccum::default());
-                    render(offset + i as u32, a, b, &mut part[i..j]);
-                    for (p, s) in part[i..j].iter().zip(&mut state[i..j]) {
-                        s.groups[k].merge(p);
-                    }
-                }
-                i = j;
+            let mut bounds = [0; GROUPS + 1];
+            for (k, b) in bounds.iter_mut().enumerate() {
+                *b = from + (to - from) * k as u32 / g;
             }
-            // 3. Stop the pixels that are converged.
+            render((c * CHUNK) as u32, from, to, &mut Round { pixels: state, bounds });
+            // Stop the pixels that are converged.
             if to < end {
-                for s in state.iter_mut().take(chunk.len()).filter(|s| !s.done) {
+                for s in state.iter_mut().filter(|s| !s.done) {
                     let passed = converged(&s.groups, integ.adaptive_threshold);
                     s.done = passed && s.passed;
                     s.passed = passed;
                 }
             }
-            if state[..chunk.len()].iter().all(|s| s.done) {
+            if state.iter().all(|s| s.done) {
                 break;
             }
             from = to;
         }
-        for (acc, s) in chunk.iter_mut().zip(&state) {
+        for (acc, s) in chunk.iter_mut().zip(state.iter()) {
             for group in &s.groups {
                 acc.merge(group);
             }
         }
+    }
+}
+
+/// One round of adaptive sampling over a chunk of a row: the pixels still
+/// going take the round's samples, sample `s` into the group whose part
+/// of the round (`bounds[k]..bounds[k + 1]`) holds it.
+pub(super) struct Round<'a> {
+    pixels: &'a mut [Pixel],
+    bounds: [u32; GROUPS + 1],
+}
+
+impl RowFilm for Round<'_> {
+    #[inline(always)]
+    fn pixels(&self) -> u32 {
+        self.pixels.len() as u32
+    }
+
+    #[inline(always)]
+    fn takes(&self, i: u32) -> bool {
+        !self.pixels[i as usize].done
+    }
+
+    #[inline(always)]
+    fn add(&mut self, i: u32, sample: u32, rgb: [f32; 3]) {
+        let k = (1..GROUPS).take_while(|&k| sample >= self.bounds[k]).count();
+        self.pixels[i as usize].groups[k].add_sample(rgb);
     }
 }
 

@@ -115,17 +115,74 @@ pub fn path_trace_row_shading(
     end: u32,
     accs: &mut [PixelAccum],
 ) {
+    let adaptive = adaptive::applies(kg, start, end);
     match shading {
         Shading::Lanes if lanes_apply(kg) => with_ray_tests!(isa, kg, |test| {
-            adaptive::row(kg, start, end, accs, |off, from, to, a| path_trace_lanes(test, kg, x + off, y, from, to, a))
+            if adaptive {
+                adaptive::row(kg, end, accs, |off, from, to, round| {
+                    path_trace_lanes(test, kg, x + off, y, from, to, round)
+                })
+            } else {
+                path_trace_lanes(test, kg, x, y, start, end, accs)
+            }
         }),
         _ => with_ray_tests!(isa, kg, |test| {
-            adaptive::row(kg, start, end, accs, |off, from, to, a| {
-                for (i, acc) in a.iter_mut().enumerate() {
-                    path_trace_samples(test, kg, x + off + i as u32, y, from, to, acc)
-                }
-            })
+            if adaptive {
+                adaptive::row(kg, end, accs, |off, from, to, round| {
+                    path_trace_pixels(test, kg, x + off, y, from, to, round)
+                })
+            } else {
+                path_trace_pixels(test, kg, x, y, start, end, accs)
+            }
         }),
+    }
+}
+
+/// Where the samples of a row go: a fixed render's film (every pixel of
+/// the row takes every sample, into its own sum) or a round of adaptive
+/// sampling ([`adaptive::Round`]: the pixels still going, each sample into
+/// its group).
+pub(super) trait RowFilm {
+    /// The pixels of the row.
+    fn pixels(&self) -> u32;
+    /// Whether pixel `i` of the row takes this call's samples.
+    fn takes(&self, i: u32) -> bool;
+    /// Sample `sample` of pixel `i` gave radiance `rgb`.
+    fn add(&mut self, i: u32, sample: u32, rgb: [f32; 3]);
+}
+
+impl RowFilm for [PixelAccum] {
+    #[inline(always)]
+    fn pixels(&self) -> u32 {
+        self.len() as u32
+    }
+
+    #[inline(always)]
+    fn takes(&self, _: u32) -> bool {
+        true
+    }
+
+    #[inline(always)]
+    fn add(&mut self, i: u32, _: u32, rgb: [f32; 3]) {
+        self[i as usize].add_sample(rgb);
+    }
+}
+
+/// [`path_trace_samples`] for each pixel of the row that takes samples.
+#[inline(always)]
+fn path_trace_pixels<F: RowFilm + ?Sized>(
+    test: impl RayTests,
+    kg: &KernelGlobals<'_>,
+    x: u32,
+    y: u32,
+    start: u32,
+    end: u32,
+    film: &mut F,
+) {
+    for i in 0..film.pixels() {
+        if film.takes(i) {
+            path_trace_samples(test, kg, x + i, y, start, end, |sample, rgb| film.add(i, sample, rgb));
+        }
     }
 }
 
@@ -169,7 +226,7 @@ fn path_trace_samples(
     y: u32,
     start: u32,
     end: u32,
-    acc: &mut PixelAccum,
+    mut add: impl FnMut(u32, [f32; 3]),
 ) {
     let shifts = PixelShifts::new(kg, x, y);
     let scan = scanned(kg);
@@ -179,11 +236,11 @@ fn path_trace_samples(
             let dims = SampleDims::new(kg, next, &shifts);
             next += 1;
             let path = Path::start(kg, &dims, x, y);
-            (dims, path)
+            (next - 1, dims, path)
         })
     };
     let (mut a, mut b) = (begin(), begin());
-    while let (Some((dims_a, path_a)), Some((dims_b, path_b))) = (a.as_mut(), b.as_mut()) {
+    while let (Some((_, dims_a, path_a)), Some((_, dims_b, path_b))) = (a.as_mut(), b.as_mut()) {
         let ((hit_a, blocked_a), (hit_b, blocked_b)) = trace_two(
             test,
             kg,
@@ -195,17 +252,17 @@ fn path_trace_samples(
         let live_b = path_b.advance(kg, dims_b, hit_b, blocked_b);
         for (slot, live) in [(&mut a, live_a), (&mut b, live_b)] {
             if !live {
-                if let Some((_, path)) = slot.take() {
-                    acc.add_sample(path.finish(test, kg).to_array());
+                if let Some((sample, _, path)) = slot.take() {
+                    add(sample, path.finish(test, kg).to_array());
                 }
                 *slot = begin();
             }
         }
     }
     // Samples have run out: at most one path is left.
-    for (dims, mut path) in [a, b].into_iter().flatten() {
+    for (sample, dims, mut path) in [a, b].into_iter().flatten() {
         path.run_alone(test, kg, &dims);
-        acc.add_sample(path.finish(test, kg).to_array());
+        add(sample, path.finish(test, kg).to_array());
     }
 }
 
@@ -219,30 +276,20 @@ fn path_trace_samples(
 /// or the next pixel's, so that the lanes stay full until the row's
 /// samples run out. Each sample's value is that of [`path_trace_samples`].
 #[inline(always)]
-fn path_trace_lanes(
+fn path_trace_lanes<F: RowFilm + ?Sized>(
     test: impl RayTests,
     kg: &KernelGlobals<'_>,
     x: u32,
     y: u32,
     start: u32,
     end: u32,
-    accs: &mut [PixelAccum],
+    film: &mut F,
 ) {
     let ring: [PixelShifts; RING] = std::array::from_fn(|_| PixelShifts::new(kg, x, y));
-    let mut issue = Issue {
-        kg,
-        x,
-        y,
-        start,
-        end,
-        pixels: accs.len() as u32,
-        pixel: 0,
-        sample: start,
-        shifts: None,
-        users: [0; RING],
-    };
+    let mut issue =
+        Issue { kg, x, y, start, end, pixels: film.pixels(), pixel: 0, sample: start, shifts: None, users: [0; RING] };
     let scan = scanned(kg);
-    let mut slots: [Option<Slot<'_>>; LANES] = std::array::from_fn(|_| issue.next(&ring));
+    let mut slots: [Option<Slot<'_>>; LANES] = std::array::from_fn(|_| issue.next(&ring, film));
     let mut ctx = LaneContext::new(kg);
     let mut buffers = LaneBuffers::default();
     loop {
@@ -285,7 +332,7 @@ fn path_trace_lanes(
                 }
             };
             if !live {
-                end_path(test, kg, entry, accs, &mut issue, &ring);
+                end_path(test, kg, entry, film, &mut issue, &ring);
             }
         }
         if !any {
@@ -299,7 +346,7 @@ fn path_trace_lanes(
             if gathered[i] {
                 let slot = entry.as_mut().expect("a gathered slot holds a path");
                 if !slot.path.stay_in_lanes(&buffers.state, i) {
-                    end_path(test, kg, entry, accs, &mut issue, &ring);
+                    end_path(test, kg, entry, film, &mut issue, &ring);
                 }
             }
         }
@@ -317,6 +364,7 @@ struct Slot<'a> {
     dims: SampleDims<'a>,
     path: Path,
     pixel: u32,
+    sample: u32,
     shifts: usize,
 }
 
@@ -341,7 +389,7 @@ struct Issue<'k, 'g> {
 impl<'g> Issue<'_, 'g> {
     /// The next sample's path; `None` when the row's samples have run out.
     #[inline(always)]
-    fn next<'r>(&mut self, ring: &'r [PixelShifts; RING]) -> Option<Slot<'r>>
+    fn next<'r, F: RowFilm + ?Sized>(&mut self, ring: &'r [PixelShifts; RING], film: &F) -> Option<Slot<'r>>
     where
         'g: 'r,
     {
@@ -352,7 +400,7 @@ impl<'g> Issue<'_, 'g> {
             if self.pixel >= self.pixels {
                 return None;
             }
-            if self.sample < self.end {
+            if self.sample < self.end && (self.shifts.is_some() || film.takes(self.pixel)) {
                 break;
             }
             if let Some(k) = self.shifts.take() {
@@ -373,27 +421,27 @@ impl<'g> Issue<'_, 'g> {
             }
         };
         self.users[k] += 1;
-        let dims = SampleDims::new(self.kg, self.sample, &ring[k]);
+        let (dims, sample) = (SampleDims::new(self.kg, self.sample, &ring[k]), self.sample);
         self.sample += 1;
         let path = Path::start(self.kg, &dims, x, y);
-        Some(Slot { dims, path, pixel: self.pixel, shifts: k })
+        Some(Slot { dims, path, pixel: self.pixel, sample, shifts: k })
     }
 }
 
-/// The path in `entry` has ended: its radiance into its pixel's `accs`
-/// entry, and the slot to the next sample (empty when there is none).
+/// The path in `entry` has ended: its radiance into the film, and the
+/// slot to the next sample (empty when there is none).
 #[inline(always)]
-fn end_path<'r, 'g: 'r>(
+fn end_path<'r, 'g: 'r, F: RowFilm + ?Sized>(
     test: impl RayTests,
     kg: &KernelGlobals<'_>,
     entry: &mut Option<Slot<'r>>,
-    accs: &mut [PixelAccum],
+    film: &mut F,
     issue: &mut Issue<'_, 'g>,
     ring: &'r [PixelShifts; RING],
 ) {
     if let Some(slot) = entry.take() {
-        accs[slot.pixel as usize].add_sample(slot.path.finish(test, kg).to_array());
+        film.add(slot.pixel, slot.sample, slot.path.finish(test, kg).to_array());
         issue.users[slot.shifts] -= 1;
     }
-    *entry = issue.next(ring);
+    *entry = issue.next(ring, film);
 }
