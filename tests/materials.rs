@@ -105,11 +105,12 @@ fn a_normal_map_shades_like_the_tilted_surface() {
 }
 
 /// The bitangent is cross(n, t) * w: the map's Y tilts the normal towards
-/// -z for w = +1 and towards +z for w = -1; MikkTSpace's tangents for this quad
-/// (v along +z) are those of w = -1.
+/// -z for w = +1 and towards +z for w = -1. The generated tangents put the
+/// map's +Y up the image (along -v, as Blender and Cycles read glTF's
+/// maps): for this quad (v along +z) those of w = +1.
 #[test]
 fn the_tangent_sign_and_generated_tangents_orient_the_map() {
-    let c = [128u8, 200, 220];
+    let c = [128u8, 170, 235];
     let map = texel("towards the bitangent", [c[0], c[1], c[2], 255]);
     let light_from = Vec3::new(0.0, 1.0, 1.0).normalize();
     let render = |t: Option<Vec4>| {
@@ -125,7 +126,7 @@ fn the_tangent_sign_and_generated_tangents_orient_the_map() {
     assert!((plus - lambert(Vec3::NEG_Z)).abs() < 1e-4 * lambert(Vec3::NEG_Z), "w = +1: {plus}");
     assert!((minus - lambert(Vec3::Z)).abs() < 1e-4 * lambert(Vec3::Z), "w = -1: {minus}");
     assert!(minus > 1.5 * plus);
-    assert_eq!(generated, minus, "MikkTSpace's tangent for v along +z");
+    assert_eq!(generated, plus, "MikkTSpace's tangent for v along +z");
 }
 
 /// A PBR scene (per-texel metallic and roughness, a normal map, generated

@@ -55,7 +55,13 @@ impl bevy_mikktspace::Geometry for Geometry<'_> {
     }
 
     fn tex_coord(&self, face: usize, vert: usize) -> [f32; 2] {
-        self.mesh.uvs.as_ref().map_or([0.0; 2], |uv| uv[self.index(face, vert)].to_array())
+        // glTF's v runs down the image and a normal map's +Y up it: the
+        // tangent frame is that of (u, -v), as Blender computes it for its
+        // (u, 1 - v) coordinates.
+        self.mesh.uvs.as_ref().map_or([0.0; 2], |uv| {
+            let t = uv[self.index(face, vert)];
+            [t.x, -t.y]
+        })
     }
 
     fn set_tangent(&mut self, tangent: Option<bevy_mikktspace::TangentSpace>, face: usize, vert: usize) {
@@ -74,8 +80,9 @@ mod tests {
     use super::*;
     use glam::Vec2;
 
-    /// A quad in the xy plane with u along +x: tangent +x; v along +y is
-    /// the bitangent n x t (sign +1), v along -y its opposite (sign -1).
+    /// A quad in the xy plane with u along +x: tangent +x; the bitangent
+    /// points up the image, along -v: v along -y is the bitangent n x t =
+    /// +y (sign +1), v along +y its opposite (sign -1).
     #[test]
     fn a_planar_quad_gets_its_texture_axes() {
         let quad = |v_sign: f32| Mesh {
@@ -92,7 +99,7 @@ mod tests {
             indices: vec![[0, 1, 2], [0, 2, 3]],
             material: 0,
         };
-        for (v_sign, w) in [(1.0, 1.0), (-1.0, -1.0)] {
+        for (v_sign, w) in [(1.0, -1.0), (-1.0, 1.0)] {
             for corner in mikktspace(&quad(v_sign)).iter().flatten() {
                 assert!((corner.truncate() - Vec3::X).length() < 1e-5, "{corner}");
                 assert_eq!(corner.w, w, "v along {v_sign} y");

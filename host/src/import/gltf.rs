@@ -1056,10 +1056,8 @@ impl<'a> Ctx<'a> {
             MaterialKind::Dielectric
         } else if plain_conductor && metallic == 1.0 && out.metallic_roughness_texture.is_none() {
             MaterialKind::Conductor
-        } else if out.metallic_roughness_texture.is_some() || metallic > 0.0 {
-            MaterialKind::Principled
         } else {
-            MaterialKind::Diffuse
+            MaterialKind::Principled
         };
         let strength = ext.and_then(|e| e.emissive_strength.as_ref()).map_or(1.0, |s| s.emissive_strength.0);
         out.emission = Vec3::from_array(mat.emissive_factor.0) * strength;

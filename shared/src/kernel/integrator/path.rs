@@ -166,6 +166,37 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, uv: Vec2) -> 
     Bsdf::Principled { base, metallic, alpha, eta: mat.ior, fresnel_average: mat.fresnel_average }
 }
 
+/// A shading normal `n` for the viewer at `wo` (unit, `ng . wo > 0`) turned
+/// towards the geometric normal `ng`, just enough that the mirror
+/// reflection of `wo` leaves above the surface (at least as high as
+/// `min(0.9 ng . wo, 0.01)`), as Cycles does for normal maps; `n` itself
+/// where it does already. Without it, a normal map that tilts normals
+/// away from a grazing viewer sends the glossy lobes below the surface,
+/// where the path ends: black spots.
+#[inline(never)]
+fn valid_reflection(ng: Vec3A, wo: Vec3A, n: Vec3A) -> Vec3A {
+    let iz = ng.dot(wo);
+    let threshold = (0.9 * iz).min(0.01);
+    let r = 2.0 * n.dot(wo) * n - wo;
+    if !(iz > 0.0) || ng.dot(r) >= threshold {
+        return n;
+    }
+    // In the frame of ng (z) and the part of n across it (x), the normal
+    // (nx, nz) whose reflection of wo has height `threshold`.
+    let x = (n - ng * n.dot(ng)).normalize_or_zero();
+    if x == Vec3A::ZERO {
+        return n;
+    }
+    let ix = wo.dot(x);
+    let a = ix * ix + iz * iz;
+    let b = 2.0 * (a + iz * threshold);
+    let c = (threshold + iz) * (threshold + iz);
+    let root = (b * b - 4.0 * a * c).max(0.0).sqrt();
+    let nz2 = 0.25 * if ix < 0.0 { b + root } else { b - root } / a;
+    let (nx, nz) = ((1.0 - nz2).max(0.0).sqrt(), nz2.max(0.0).sqrt());
+    (x * nx + ng * nz).normalize_or_zero()
+}
+
 /// The shading normal `ns` (unit, on the front side) bent by `mat`'s
 /// tangent-space normal map at the hit: glTF's frame of the interpolated
 /// normal, the interpolated tangent made orthogonal to it, and the
@@ -377,8 +408,21 @@ impl Path {
             material_kind::PRINCIPLED => (principled(kg, mat, color, sp.uv), facing),
             _ => (Bsdf::Diffuse { albedo: color }, facing),
         };
-        let shading = if mat.normal_texture == NONE { sp.ns } else { normal_mapped(kg, mat, &hit, sp.ns, sp.uv) };
-        let ns = if ng.dot(shading) < 0.0 { -shading } else { shading };
+        let ns = if mat.normal_texture == NONE {
+            if ng.dot(sp.ns) < 0.0 {
+                -sp.ns
+            } else {
+                sp.ns
+            }
+        } else {
+            let mapped = normal_mapped(kg, mat, &hit, sp.ns, sp.uv);
+            let mapped = if ng.dot(mapped) < 0.0 { -mapped } else { mapped };
+            if mat.kind == material_kind::DIELECTRIC {
+                mapped
+            } else {
+                valid_reflection(ng, wo, mapped)
+            }
+        };
         // A shading normal bent away from the viewer gives no usable frame.
         let n = if ns.dot(wo).signum() == ng.dot(wo).signum() { ns } else { ng };
         let frame = Frame::from_normal(n.into());
@@ -530,5 +574,49 @@ impl Path {
             }
         }
         radiance
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::valid_reflection;
+    use glam::Vec3A;
+
+    /// Where the mirror reflection about a bent normal would leave below
+    /// the surface, the normal turns towards the geometric one until it
+    /// leaves at the threshold height; elsewhere it stays.
+    #[test]
+    fn bent_normals_are_turned_until_the_reflection_clears_the_surface() {
+        let mut x = 0x1234_5678_9abc_def0u64;
+        let mut unit = || {
+            let mut r = || {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                (x >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+            };
+            Vec3A::new(r(), r(), r()).normalize()
+        };
+        let ng = Vec3A::Z;
+        let (mut turned, mut kept) = (0, 0);
+        for _ in 0..100_000 {
+            let (mut wo, mut n) = (unit(), unit());
+            wo.z = wo.z.abs().max(1e-3);
+            n.z = n.z.abs().max(0.05);
+            let (wo, n) = (wo.normalize(), n.normalize());
+            let t = (0.9 * wo.z).min(0.01);
+            let m = valid_reflection(ng, wo, n);
+            assert!((m.length() - 1.0).abs() < 1e-4, "{m}");
+            let r = 2.0 * m.dot(wo) * m - wo;
+            if (2.0 * n.dot(wo) * n - wo).z >= t {
+                assert_eq!(m, n);
+                kept += 1;
+            } else {
+                assert!((r.z - t).abs() < 2e-3, "wo {wo} n {n}: reflection height {} for threshold {t}", r.z);
+                assert!(m.z >= n.z - 1e-6, "turned towards ng");
+                turned += 1;
+            }
+        }
+        assert!(turned > 1000 && kept > 1000, "{turned} turned, {kept} kept");
     }
 }
