@@ -475,7 +475,7 @@ fn gltf_and_obj_of_the_same_scene_agree() {
     let kinds: Vec<_> = g.materials.iter().map(|m| m.kind).collect();
     assert_eq!(
         kinds,
-        [MaterialKind::Diffuse, MaterialKind::Principled, MaterialKind::Dielectric, MaterialKind::Diffuse]
+        [MaterialKind::Principled, MaterialKind::Principled, MaterialKind::Dielectric, MaterialKind::Principled]
     );
     // Rendered with the same camera and sky, the two give the same image:
     // geometry agrees to 1e-6, so every pixel must agree to 1e-3 of the

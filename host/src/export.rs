@@ -7,8 +7,8 @@
 //!   mesh has texture coordinates) and u32 indices, every float written as
 //!   the scene's f32. Flat-shaded meshes (`normals: None`) get three
 //!   vertices per triangle carrying the face normal, as the build makes them.
-//!   Materials as pbrMetallicRoughness (conductor: metallic 1, marked in `extras` as the plain GGX
-//!   conductor; principled: its metallic; otherwise 0),
+//!   Materials as pbrMetallicRoughness (conductor: metallic 1; principled: its metallic; otherwise
+//!   0), the plain Lambertian and GGX conductor marked in `extras` so that they read back as such,
 //!   emissiveFactor with KHR_materials_emissive_strength when the emission
 //!   exceeds 1 (the strength a power of two, so factor * strength is exact),
 //!   KHR_materials_transmission and KHR_materials_ior for glass, doubleSided
@@ -361,8 +361,11 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
             pbr["metallicRoughnessTexture"] = json!({"index": i});
         }
         let mut material = json!({"name": m.name, "pbrMetallicRoughness": pbr});
-        if m.kind == MaterialKind::Conductor {
-            material["extras"] = json!({ crate::import::gltf::EXPORTED_KIND: "conductor" });
+        match m.kind {
+            MaterialKind::Conductor | MaterialKind::Diffuse => {
+                material["extras"] = json!({ crate::import::gltf::EXPORTED_KIND: m.kind.name() });
+            }
+            _ => {}
         }
         if let Some(i) = texture_ref(m.normal_texture, "normalTexture", &m.name, report)? {
             material["normalTexture"] = json!({"index": i, "scale": jnum(m.normal_scale)});

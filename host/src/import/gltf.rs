@@ -1045,19 +1045,19 @@ impl<'a> Ctx<'a> {
         };
         // Any metalness, constant or per texel, is the principled surface;
         // none is the diffuse surface (still without its specular layer).
-        // `phitrace export` marks the renderer's plain GGX conductor (the
-        // built-in scenes' metal, without the principled surface's
-        // compensation for multiple scattering), so that it reads back.
-        let plain_conductor = mat.extras.as_ref().is_some_and(|e| {
-            serde_json::from_str::<serde_json::Value>(e.get())
-                .is_ok_and(|v| v.get(EXPORTED_KIND).and_then(|k| k.as_str()) == Some("conductor"))
+        // `phitrace export` marks the kinds glTF has no word for (the
+        // built-in scenes' plain Lambertian and plain GGX metal), so that
+        // they read back as they were.
+        let exported = mat.extras.as_ref().and_then(|e| {
+            let v = serde_json::from_str::<serde_json::Value>(e.get()).ok()?;
+            Some(v.get(EXPORTED_KIND)?.as_str()?.to_string())
         });
-        out.kind = if transmission > 0.5 && metallic < 0.5 {
-            MaterialKind::Dielectric
-        } else if plain_conductor && metallic == 1.0 && out.metallic_roughness_texture.is_none() {
-            MaterialKind::Conductor
-        } else {
-            MaterialKind::Principled
+        let plain = out.metallic_roughness_texture.is_none();
+        out.kind = match exported.as_deref() {
+            _ if transmission > 0.5 && metallic < 0.5 => MaterialKind::Dielectric,
+            Some("conductor") if plain && metallic == 1.0 => MaterialKind::Conductor,
+            Some("diffuse") if plain && metallic == 0.0 => MaterialKind::Diffuse,
+            _ => MaterialKind::Principled,
         };
         let strength = ext.and_then(|e| e.emissive_strength.as_ref()).map_or(1.0, |s| s.emissive_strength.0);
         out.emission = Vec3::from_array(mat.emissive_factor.0) * strength;

@@ -209,10 +209,12 @@ pub(super) fn convert_material(
     };
     let dissolve = m.d.or(m.tr.map(|t| 1.0 - t)).unwrap_or(1.0);
     let glass = matches!(m.illum, Some(4 | 6 | 7 | 9)) || dissolve < 0.5;
-    // Pm is the PBR extension's metalness, as glTF's: the principled surface.
+    // The PBR extension's Pm and Pr describe glTF's model: the principled
+    // surface (as glTF's materials); classic Kd/Ks/Ns materials stay
+    // Lambertian.
     let metallic = m.pm.map_or(0.0, |p| if p.is_finite() { p.clamp(0.0, 1.0) } else { 0.0 });
     out.metallic = metallic;
-    out.kind = if metallic > 0.0 {
+    out.kind = if (m.pm.is_some() || m.pr.is_some()) && !(glass && metallic < 0.5) {
         MaterialKind::Principled
     } else if glass {
         MaterialKind::Dielectric

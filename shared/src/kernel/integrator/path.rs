@@ -178,7 +178,7 @@ fn valid_reflection(ng: Vec3A, wo: Vec3A, n: Vec3A) -> Vec3A {
     let iz = ng.dot(wo);
     let threshold = (0.9 * iz).min(0.01);
     let r = 2.0 * n.dot(wo) * n - wo;
-    if !(iz > 0.0) || ng.dot(r) >= threshold {
+    if iz.is_nan() || iz <= 0.0 || ng.dot(r) >= threshold {
         return n;
     }
     // In the frame of ng (z) and the part of n across it (x), the normal
