@@ -28,6 +28,8 @@
 //! numbers, the nets of the scrambled points in the first dimensions and
 //! in bounce-dimension pairs, decorrelation across pixels and sets.
 
+use crate::sobol::mix32;
+
 /// Bits of the sample index that are shuffled: indices below 2^24.
 pub const INDEX_BITS: u32 = 24;
 
@@ -123,16 +125,6 @@ pub fn scramble_reversed(mut x: u32, seed: u32) -> u32 {
 #[inline]
 pub fn nested_uniform_scramble(x: u32, seed: u32) -> u32 {
     scramble_reversed(x.reverse_bits(), seed).reverse_bits()
-}
-
-/// Bijective 32-bit finalizer (Wellons' "lowbias32").
-#[inline(always)]
-const fn mix32(mut x: u32) -> u32 {
-    x ^= x >> 16;
-    x = x.wrapping_mul(0x7feb_352d);
-    x ^= x >> 15;
-    x = x.wrapping_mul(0x846c_a68b);
-    x ^ (x >> 16)
 }
 
 /// The seed of one pixel for a render's `seed`.

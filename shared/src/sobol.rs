@@ -204,8 +204,8 @@ pub fn points_table(directions: &[u32], points: u32) -> Vec<u32> {
 
 /// Bijective 32-bit integer finalizer (Wellons' "lowbias32"; full avalanche,
 /// lower bias than murmur3's fmix32).
-#[inline]
-const fn mix32(mut x: u32) -> u32 {
+#[inline(always)]
+pub(crate) const fn mix32(mut x: u32) -> u32 {
     x ^= x >> 16;
     x = x.wrapping_mul(0x7feb_352d);
     x ^= x >> 15;

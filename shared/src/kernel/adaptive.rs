@@ -25,7 +25,7 @@
 //! (bits across devices and tiles, fewer samples where the image is
 //! smooth).
 
-use super::integrator::RowFilm;
+use super::row_film::RowFilm;
 use crate::film::{PixelAccum, FIXED_SCALE};
 use crate::layout::KernelGlobals;
 

@@ -26,6 +26,7 @@ pub mod integrator;
 mod isa;
 mod lanes;
 pub mod light;
+mod row_film;
 pub mod texture;
 
 pub use integrator::{count_hits, path_trace, path_trace_isa, path_trace_row, path_trace_row_shading, Shading};

@@ -23,6 +23,7 @@ use super::bvh::{intersect_closest_with, occluded_with, scanned, trace_two, Base
 use super::dims::{PixelShifts, SampleDims};
 use super::isa::Isa;
 use super::lanes::{self, LANES};
+use super::row_film::RowFilm;
 use crate::film::PixelAccum;
 use crate::layout::{light_kind, KernelGlobals};
 use glam::Vec3A;
@@ -135,36 +136,6 @@ pub fn path_trace_row_shading(
                 path_trace_pixels(test, kg, x, y, start, end, accs)
             }
         }),
-    }
-}
-
-/// Where the samples of a row go: a fixed render's film (every pixel of
-/// the row takes every sample, into its own sum) or a round of adaptive
-/// sampling ([`adaptive::Round`]: the pixels still going, each sample into
-/// its group).
-pub(super) trait RowFilm {
-    /// The pixels of the row.
-    fn pixels(&self) -> u32;
-    /// Whether pixel `i` of the row takes this call's samples.
-    fn takes(&self, i: u32) -> bool;
-    /// Sample `sample` of pixel `i` gave radiance `rgb`.
-    fn add(&mut self, i: u32, sample: u32, rgb: [f32; 3]);
-}
-
-impl RowFilm for [PixelAccum] {
-    #[inline(always)]
-    fn pixels(&self) -> u32 {
-        self.len() as u32
-    }
-
-    #[inline(always)]
-    fn takes(&self, _: u32) -> bool {
-        true
-    }
-
-    #[inline(always)]
-    fn add(&mut self, i: u32, _: u32, rgb: [f32; 3]) {
-        self[i as usize].add_sample(rgb);
     }
 }
 
