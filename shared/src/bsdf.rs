@@ -52,14 +52,15 @@ pub enum Bsdf {
     /// The conductor is [`Bsdf::Conductor`] with `f0 = base`; the specular
     /// layer the same GGX lobe with the exact dielectric Fresnel of `eta`
     /// (white); the diffuse base `base / pi`, coupled to the layer above by
-    /// `(1 - F(cos o)) (1 - F(cos i)) / (1 - F_avg)` (reciprocal; a smooth
-    /// layer over a white base loses no energy); the conductor gains Kulla
-    /// and Conty's lobe for the energy single scattering loses (a white
-    /// rough metal keeps it all, as Cycles' multiscatter GGX). Both GGX lobes share
-    /// `alpha`, clamped as the conductor's; `metallic` is clamped to [0, 1]
-    /// and `eta` to [1, MAX_ETA]; `fresnel_average` is [`fresnel_average`]
-    /// of `eta`, clamped to [0, 0.99].
-    Principled { base: Vec3, metallic: f32, alpha: f32, eta: f32, fresnel_average: f32 },
+    /// `(1 - E(cos o)) (1 - E(cos i)) / (1 - E_avg)`, `E` the layer's
+    /// albedo (reciprocal; a white base under any layer loses no energy);
+    /// the conductor gains Kulla and Conty's lobe for the energy single
+    /// scattering loses (a white rough metal keeps it all, as Cycles'
+    /// multiscatter GGX). `E` and the metal's loss come from the tables
+    /// of [`crate::ggx_albedo`]. Both GGX lobes share `alpha`, clamped as
+    /// the conductor's; `metallic` is clamped to [0, 1] and `eta` to
+    /// [1, MAX_ETA].
+    Principled { base: Vec3, metallic: f32, alpha: f32, eta: f32 },
 }
 
 /// A sampled incident direction.
@@ -95,9 +96,7 @@ impl Bsdf {
             }
             Bsdf::Conductor { f0, alpha } => conductor_eval(f0, alpha, wo, wi),
             Bsdf::Dielectric { .. } => (Vec3::ZERO, 0.0),
-            Bsdf::Principled { base, metallic, alpha, eta, fresnel_average } => {
-                principled_eval(base, metallic, alpha, eta, fresnel_average, wo, wi)
-            }
+            Bsdf::Principled { base, metallic, alpha, eta } => principled_eval(base, metallic, alpha, eta, wo, wi),
         }
     }
 
@@ -120,8 +119,8 @@ impl Bsdf {
             }
             Bsdf::Conductor { f0, alpha } => conductor_sample(f0, alpha, wo, u),
             Bsdf::Dielectric { eta, tint } => dielectric_sample(eta, tint, wo, u_lobe),
-            Bsdf::Principled { base, metallic, alpha, eta, fresnel_average } => {
-                principled_sample(base, metallic, alpha, eta, fresnel_average, wo, u, u_lobe)
+            Bsdf::Principled { base, metallic, alpha, eta } => {
+                principled_sample(base, metallic, alpha, eta, wo, u, u_lobe)
             }
         }
     }
@@ -297,23 +296,6 @@ fn ggx_sample(alpha: f32, wo: Vec3, u: Vec2) -> Option<(Vec3, GgxLobe)> {
     Some((wi, ggx_lobe(alpha, wo, wi)))
 }
 
-/// Cosine-weighted hemispherical average of the dielectric Fresnel
-/// reflectance seen from outside, `2 * integral of F(mu) mu dmu` over
-/// [0, 1], by a two-point Gauss rule on 64 panels (within 1e-5 of the
-/// integral for eta in [1, 3], tested below). Computed once per material,
-/// on the host (`KMaterial::fresnel_average`).
-pub fn fresnel_average(eta: f32) -> f32 {
-    let n = 64;
-    let mut sum = 0.0f64;
-    for i in 0..n {
-        for x in [-0.577_350_269_189_625_8f64, 0.577_350_269_189_625_8] {
-            let mu = (i as f64 + 0.5 + 0.5 * x) / n as f64;
-            sum += fresnel_dielectric(mu as f32, eta) as f64 * mu;
-        }
-    }
-    (sum / n as f64) as f32
-}
-
 /// The principled surface at one `wo`: its parameters clamped, the
 /// Fresnel reflectance at `wo`, and the probability of sampling its GGX
 /// lobes (the rest goes to the diffuse base): the share of the reflected
@@ -322,8 +304,9 @@ struct PrincipledAt {
     base: Vec3,
     metallic: f32,
     eta: f32,
-    f_avg: f32,
-    f_o: f32,
+    /// The dielectric layer: `1 - E(mu_o)`, and `1 / (1 - E_avg)`.
+    through_o: f32,
+    through_norm: f32,
     p_glossy: f32,
     /// The metal's multiple scattering: roughness, `1 - E(mu_o)`, and
     /// `F_ms / (pi (1 - E_avg))`.
@@ -333,24 +316,24 @@ struct PrincipledAt {
 }
 
 #[inline]
-fn principled_params(base: Vec3, metallic: f32, alpha: f32, eta: f32, f_avg: f32, wo: Vec3) -> PrincipledAt {
+fn principled_params(base: Vec3, metallic: f32, alpha: f32, eta: f32, wo: Vec3) -> PrincipledAt {
     let base = base.clamp(Vec3::ZERO, Vec3::ONE);
     let m = if metallic > 0.0 { metallic.min(1.0) } else { 0.0 };
     let eta = if eta > 1.0 { eta.min(MAX_ETA) } else { 1.0 };
-    let f_avg = if f_avg > 0.0 { f_avg.min(0.99) } else { 0.0 };
-    let f_o = fresnel_dielectric(wo.z, eta);
+    let r = clamp_alpha(alpha).sqrt();
+    let through_o = (1.0 - ggx_albedo::dielectric_albedo(wo.z, r, eta)).max(0.0);
+    let through_norm = 1.0 / (1.0 - ggx_albedo::dielectric_average(r, eta)).max(1e-3);
     // Kulla and Conty's lobe for the energy single scattering loses, with
     // the Schlick Fresnel's average F0 + (1 - F0) / 21.
-    let r = clamp_alpha(alpha).sqrt();
     let lost_o = 1.0 - ggx_albedo::albedo(wo.z, r);
     let e_avg = ggx_albedo::average(r);
     let fresnel = base + (Vec3::ONE - base) * (1.0 / 21.0);
     let f_ms = fresnel * fresnel * e_avg / (Vec3::ONE - fresnel * (1.0 - e_avg));
     let ms = f_ms * (FRAC_1_PI / (1.0 - e_avg).max(1e-3));
-    let glossy = m * (1.0 - lost_o) + (1.0 - m) * f_o;
-    let diffuse = (1.0 - m) * (1.0 - f_o) * (base.x + base.y + base.z) * (1.0 / 3.0) + m * lost_o;
+    let glossy = m * (1.0 - lost_o) + (1.0 - m) * (1.0 - through_o);
+    let diffuse = (1.0 - m) * through_o * (base.x + base.y + base.z) * (1.0 / 3.0) + m * lost_o;
     let p_glossy = if glossy + diffuse > 0.0 { glossy / (glossy + diffuse) } else { 1.0 };
-    PrincipledAt { base, metallic: m, eta, f_avg, f_o, p_glossy, r, lost_o, ms }
+    PrincipledAt { base, metallic: m, eta, through_o, through_norm, p_glossy, r, lost_o, ms }
 }
 
 impl PrincipledAt {
@@ -358,10 +341,10 @@ impl PrincipledAt {
     #[inline]
     fn value(&self, g: GgxLobe, wi: Vec3) -> (Vec3, f32) {
         let m = self.metallic;
-        let f_i = fresnel_dielectric(wi.z, self.eta);
+        let through_i = (1.0 - ggx_albedo::dielectric_albedo(wi.z, self.r, self.eta)).max(0.0);
         let dielectric = (1.0 - m) * fresnel_dielectric(g.cos_oh, self.eta);
         let glossy = fresnel_schlick(self.base, g.cos_oh) * m + Vec3::splat(dielectric);
-        let coupling = (1.0 - self.f_o) * (1.0 - f_i) / (1.0 - self.f_avg);
+        let coupling = self.through_o * through_i * self.through_norm;
         let diffuse = self.base * ((1.0 - m) * coupling * wi.z * FRAC_1_PI);
         let lost_i = 1.0 - ggx_albedo::albedo(wi.z, self.r);
         let multiple = self.ms * (m * self.lost_o * lost_i * wi.z);
@@ -372,11 +355,11 @@ impl PrincipledAt {
 }
 
 #[inline(never)]
-fn principled_eval(base: Vec3, metallic: f32, alpha: f32, eta: f32, f_avg: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+fn principled_eval(base: Vec3, metallic: f32, alpha: f32, eta: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
     if !(wo.z > 0.0 && wi.z > 0.0) {
         return (Vec3::ZERO, 0.0);
     }
-    let p = principled_params(base, metallic, alpha, eta, f_avg, wo);
+    let p = principled_params(base, metallic, alpha, eta, wo);
     p.value(ggx_lobe(alpha, wo, wi), wi)
 }
 
@@ -387,7 +370,6 @@ fn principled_sample(
     metallic: f32,
     alpha: f32,
     eta: f32,
-    f_avg: f32,
     wo: Vec3,
     u: Vec2,
     u_lobe: f32,
@@ -395,7 +377,7 @@ fn principled_sample(
     if !(wo.z > 0.0) {
         return None;
     }
-    let p = principled_params(base, metallic, alpha, eta, f_avg, wo);
+    let p = principled_params(base, metallic, alpha, eta, wo);
     // NaN or negative u_lobe picks the GGX lobes (where they have any share).
     let wi = if !(u_lobe >= p.p_glossy) { ggx_sample(alpha, wo, u)?.0 } else { sample_cosine_hemisphere(u) };
     if !(wi.z > 0.0) {
@@ -595,13 +577,7 @@ mod tests {
     }
 
     fn chi2_principled(metallic: f32, alpha: f32, seed: u64) {
-        let bsdf = Bsdf::Principled {
-            base: Vec3::new(0.8, 0.5, 0.2),
-            metallic,
-            alpha,
-            eta: 1.5,
-            fresnel_average: fresnel_average(1.5),
-        };
+        let bsdf = Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic, alpha, eta: 1.5 };
         for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
             chi2_bsdf(&format!("principled metallic {metallic} alpha {alpha} wo {deg}°"), bsdf, wo, seed + k as u64);
         }
@@ -636,29 +612,11 @@ mod tests {
         for alpha in [0.0, 0.01, 0.05, 0.3, 0.8, 1.0] {
             v.push(Bsdf::Conductor { f0: Vec3::new(0.95, 0.64, 0.54), alpha });
             for metallic in [0.0, 0.4, 1.0] {
-                v.push(Bsdf::Principled {
-                    base: Vec3::new(0.8, 0.5, 0.2),
-                    metallic,
-                    alpha,
-                    eta: 1.5,
-                    fresnel_average: fresnel_average(1.5),
-                });
+                v.push(Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic, alpha, eta: 1.5 });
             }
         }
-        v.push(Bsdf::Principled {
-            base: Vec3::new(0.8, 0.5, 0.2),
-            metallic: 0.3,
-            alpha: 0.3,
-            eta: 2.4,
-            fresnel_average: fresnel_average(2.4),
-        });
-        v.push(Bsdf::Principled {
-            base: Vec3::ZERO,
-            metallic: 0.0,
-            alpha: 0.3,
-            eta: 1.5,
-            fresnel_average: fresnel_average(1.5),
-        });
+        v.push(Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.3, eta: 2.4 });
+        v.push(Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.3, eta: 1.5 });
         v
     }
 
@@ -755,16 +713,14 @@ mod tests {
                 }
             }
         }
-        // The principled surface over a white base: the specular layer and
-        // the coupled diffuse base add up to at most 1 (to the sampling
-        // noise), a dielectric to at least 0.9 where the layer is not
-        // rough (at grazing angles a rough layer loses what single
-        // scattering loses), a white metal to 1.
+        // The principled surface over a white base keeps its energy at
+        // every roughness and angle: the base gets what the dielectric
+        // layer does not reflect, the metal its multiple-scattering lobe,
+        // both from 32 x 32 tables (within 0.6% of 1).
         for (metallic, alpha) in
             [(0.0, 0.05), (0.0, 0.3), (0.0, 0.8), (0.5, 0.3), (1.0, 0.05), (1.0, 0.3), (1.0, 0.8), (1.0, 1.0)]
         {
-            let bsdf =
-                Bsdf::Principled { base: Vec3::ONE, metallic, alpha, eta: 1.5, fresnel_average: fresnel_average(1.5) };
+            let bsdf = Bsdf::Principled { base: Vec3::ONE, metallic, alpha, eta: 1.5 };
             for deg in [0.0, 30.0, 60.0, 80.0] {
                 let wo = dir(deg, 0.7);
                 let (mut sum, mut sum2) = (0.0f64, 0.0f64);
@@ -778,16 +734,7 @@ mod tests {
                 let mean = sum / N as f64;
                 let sigma = ((sum2 / N as f64 - mean * mean).max(0.0) / N as f64).sqrt();
                 println!("furnace principled metallic {metallic} alpha {alpha} wo {deg}°: {mean:.5} ± {sigma:.5}");
-                // The metal's compensation comes from a 32 x 32 table:
-                // within 0.5% of 1 at every angle and roughness.
-                let slack = if metallic > 0.0 { 5e-3 } else { 1e-4 };
-                assert!(mean <= 1.0 + 4.0 * sigma + slack, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
-                if metallic == 1.0 {
-                    assert!(mean >= 1.0 - 4.0 * sigma - slack, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
-                }
-                if metallic == 0.0 && alpha <= 0.3 && deg <= 60.0 {
-                    assert!(mean >= 0.9, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
-                }
+                assert!((mean - 1.0).abs() <= 4.0 * sigma + 6e-3, "metallic {metallic} alpha {alpha} wo {deg}: {mean}");
             }
         }
         let white = Bsdf::Diffuse { albedo: Vec3::ONE };
@@ -867,23 +814,6 @@ mod tests {
         assert_eq!(eval(7.0), eval(MAX_ALPHA));
         assert_eq!(smith_g1(Vec3::Z, 0.5), 1.0);
         assert_eq!(smith_g1(Vec3::X, 0.5), 0.0);
-    }
-
-    /// The Fresnel average against a fine midpoint sum of its integral
-    /// `2 * integral of F(mu) mu dmu` over [0, 1].
-    #[test]
-    fn fresnel_average_fits_the_integral() {
-        for eta in [1.0f32, 1.1, 1.33, 1.5, 2.0, 2.4, 3.0] {
-            let n = 200_000;
-            let integral: f64 = (0..n)
-                .map(|i| {
-                    let mu = (i as f64 + 0.5) / n as f64;
-                    2.0 * fresnel_dielectric(mu as f32, eta) as f64 * mu / n as f64
-                })
-                .sum();
-            let fit = fresnel_average(eta) as f64;
-            assert!((fit - integral).abs() <= 1e-5, "eta {eta}: {fit}, integral {integral}");
-        }
     }
 
     #[test]

@@ -5,10 +5,17 @@
 //! on a 32 x 32 grid (`mu` and `r` at `k / 31`), then its cosine-weighted
 //! average `E_avg(r)` over the hemisphere, 32 entries.
 //!
-//! The table is data, so host and coprocessor read the same numbers; it is
-//! checked against a fresh integration by the test below, which also
-//! prints it (`cargo test -p phitrace-shared ggx_albedo -- --ignored
-//! --nocapture`).
+//! The same for the principled surface's dielectric specular layer (the
+//! lobe with the exact dielectric Fresnel, seen from outside), for
+//! `ETAS` IORs from 1 to 3: the base below it gets what the layer does not
+//! reflect, `(1 - E(mu_o)) (1 - E(mu_i)) / (1 - E_avg)` (reciprocal, and a
+//! white base under any layer loses no energy).
+//!
+//! The tables are data, so host and coprocessor read the same numbers;
+//! they are checked against a fresh integration by the tests below, which
+//! also print them (`GGX_TABLE_OUT=shared/src/ggx_albedo_table.in
+//! GGX_DIELECTRIC_OUT=shared/src/ggx_dielectric_table.in cargo test
+//! --release -p phitrace-shared print_the_table -- --ignored`).
 
 /// Grid points per axis.
 pub const N: usize = 32;
@@ -17,6 +24,50 @@ pub const N: usize = 32;
 /// first column at `mu = 1e-4`), then `E_avg(r)` at `r = i / 31`.
 #[rustfmt::skip]
 static TABLE: [f32; N * N + N] = include!("ggx_albedo_table.in");
+
+/// IORs of the dielectric table: `1 + 2 k / (ETAS - 1)`.
+pub const ETAS: usize = 8;
+
+/// The dielectric layer's `E(mu, r)` at IOR index `k`, row `i`, column
+/// `j` (as [`TABLE`]'s), `k` major; then `E_avg(r)` per IOR.
+#[rustfmt::skip]
+static DIELECTRIC: [f32; ETAS * (N * N + N)] = include!("ggx_dielectric_table.in");
+
+/// The IOR's cell in the dielectric table (clamped to [1, 3]) and the
+/// fraction into it.
+#[inline]
+fn eta_cell(eta: f32) -> (usize, f32) {
+    let t = if eta > 1.0 { (eta - 1.0).min(2.0) } else { 0.0 } * 0.5 * (ETAS - 1) as f32;
+    let k = (t as usize).min(ETAS - 2);
+    (k, t - k as f32)
+}
+
+/// Trilinear lookup of the dielectric layer's `E(mu, r)` for IOR `eta`.
+#[inline]
+pub fn dielectric_albedo(mu: f32, r: f32, eta: f32) -> f32 {
+    let (k, fk) = eta_cell(eta);
+    let (i, fi) = split(r);
+    let (j, fj) = split(mu);
+    let at = |k: usize, i: usize, j: usize| DIELECTRIC[k * N * N + i * N + j];
+    let plane = |k: usize| {
+        let a = at(k, i, j) + (at(k, i, j + 1) - at(k, i, j)) * fj;
+        let b = at(k, i + 1, j) + (at(k, i + 1, j + 1) - at(k, i + 1, j)) * fj;
+        a + (b - a) * fi
+    };
+    let (p, q) = (plane(k), plane(k + 1));
+    p + (q - p) * fk
+}
+
+/// Bilinear lookup of the dielectric layer's `E_avg(r)` for IOR `eta`.
+#[inline]
+pub fn dielectric_average(r: f32, eta: f32) -> f32 {
+    let (k, fk) = eta_cell(eta);
+    let (i, fi) = split(r);
+    let avg = &DIELECTRIC[ETAS * N * N..];
+    let line = |k: usize| avg[k * N + i] + (avg[k * N + i + 1] - avg[k * N + i]) * fi;
+    let (p, q) = (line(k), line(k + 1));
+    p + (q - p) * fk
+}
 
 /// Bilinear lookup of `E(mu, r)`.
 #[inline]
@@ -48,7 +99,7 @@ fn split(x: f32) -> (usize, f32) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::bsdf::{Bsdf, MIN_ALPHA};
+    use crate::bsdf::{fresnel_dielectric, Bsdf, MIN_ALPHA};
     use glam::{Vec2, Vec3};
 
     /// `E(mu, r)` by visible-normal sampling on an `n` x `n` stratified grid
@@ -57,6 +108,12 @@ mod tests {
     /// thin as alpha^2 / (1 + alpha^2), so `n` must be in the hundreds
     /// (a 128 grid is off by 8e-3 at r = 0.3, a 512 grid by about 2e-4).
     fn integrate(mu: f32, r: f32, n: usize, shift: f32) -> f64 {
+        integrate_layer(mu, r, None, n, shift)
+    }
+
+    /// The same for the lobe with the dielectric Fresnel of `eta` (None:
+    /// white).
+    fn integrate_layer(mu: f32, r: f32, eta: Option<f32>, n: usize, shift: f32) -> f64 {
         let mu = mu.max(1e-4);
         let wo = Vec3::new((1.0 - mu * mu).max(0.0).sqrt(), 0.0, mu);
         let bsdf = Bsdf::Conductor { f0: Vec3::ONE, alpha: (r * r).max(MIN_ALPHA) };
@@ -65,7 +122,8 @@ mod tests {
             for b in 0..n {
                 let u = Vec2::new((a as f32 + shift) / n as f32, (b as f32 + shift) / n as f32);
                 if let Some(s) = bsdf.sample(wo, u, 0.5) {
-                    sum += s.weight.x as f64;
+                    let fresnel = eta.map_or(1.0, |eta| fresnel_dielectric(wo.dot((wo + s.wi).normalize()), eta));
+                    sum += (s.weight.x * fresnel) as f64;
                 }
             }
         }
@@ -75,6 +133,40 @@ mod tests {
     fn average_of(r: f32, n: usize, shift: f32) -> f64 {
         // 2 * integral of E(mu) mu dmu by the midpoint rule on 64 panels.
         (0..64).map(|k| (k as f64 + 0.5) / 64.0).map(|mu| 2.0 * integrate(mu as f32, r, n, shift) * mu / 64.0).sum()
+    }
+
+    /// The cosine-weighted average of a row's linear interpolant, as the
+    /// lookup gives it.
+    fn row_average(row: &[f64]) -> f64 {
+        let e = |mu: f64| {
+            let t = mu * (N - 1) as f64;
+            let j = (t as usize).min(N - 2);
+            row[j] + (row[j + 1] - row[j]) * (t - j as f64)
+        };
+        (0..4096).map(|k| (k as f64 + 0.5) / 4096.0).map(|mu| 2.0 * e(mu) * mu / 4096.0).sum()
+    }
+
+    #[test]
+    fn the_dielectric_table_is_the_integral() {
+        for k in [0, 2, 5] {
+            let eta = 1.0 + 2.0 * k as f32 / (ETAS - 1) as f32;
+            for i in (0..N).step_by(7) {
+                let r = i as f32 / 31.0;
+                for j in (0..N).step_by(7) {
+                    let mu = j as f32 / 31.0;
+                    let e = integrate_layer(mu, r, Some(eta), 256, 0.37);
+                    let got = dielectric_albedo(mu, r, eta) as f64;
+                    assert!((got - e).abs() < 3e-3, "E({mu}, {r}, {eta}) = {got} against {e}");
+                }
+            }
+        }
+        // A smooth layer of IOR 1.5 reflects what Fresnel says, to the
+        // interpolation between the table's IORs (1.29 and 1.57).
+        for mu in [0.2f32, 0.5, 1.0] {
+            let (e, f) = (dielectric_albedo(mu, 0.0, 1.5), fresnel_dielectric(mu, 1.5));
+            assert!((e - f).abs() < 0.03 * f, "mu {mu}: {e} against Fresnel {f}");
+        }
+        assert!(dielectric_average(0.5, 1.0) < 1e-4, "IOR 1 reflects nothing");
     }
 
     #[test]
@@ -97,27 +189,34 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "prints the table's source"]
+    #[ignore = "prints the tables' source"]
     fn print_the_table() {
-        let rows: Vec<Vec<f64>> =
-            (0..N).map(|i| (0..N).map(|j| integrate(j as f32 / 31.0, i as f32 / 31.0, 512, 0.5)).collect()).collect();
-        // E_avg of the linear interpolant of each row, which is what the
-        // lookup gives: then the compensation adds exactly what it lacks.
-        let avg = rows.iter().map(|row| {
-            let e = |mu: f64| {
-                let t = mu * (N - 1) as f64;
-                let j = (t as usize).min(N - 2);
-                row[j] + (row[j + 1] - row[j]) * (t - j as f64)
-            };
-            (0..4096).map(|k| (k as f64 + 0.5) / 4096.0).map(|mu| 2.0 * e(mu) * mu / 4096.0).sum::<f64>()
-        });
-        let mut out = String::from("[\n");
-        for row in &rows {
-            let row: Vec<String> = row.iter().map(|e| format!("{e:.6}")).collect();
-            out += &format!("    {},\n", row.join(", "));
-        }
-        let avg: Vec<String> = avg.map(|a| format!("{a:.6}")).collect();
-        out += &format!("    {},\n]\n", avg.join(", "));
-        std::fs::write(std::env::var("GGX_TABLE_OUT").unwrap_or("ggx_albedo_table.in".into()), out).unwrap();
+        let grid = |eta: Option<f32>| -> Vec<Vec<f64>> {
+            (0..N)
+                .map(|i| (0..N).map(|j| integrate_layer(j as f32 / 31.0, i as f32 / 31.0, eta, 512, 0.5)).collect())
+                .collect()
+        };
+        let source = |blocks: &[Vec<Vec<f64>>]| {
+            let mut out = String::from("[\n");
+            for rows in blocks {
+                for row in rows {
+                    let row: Vec<String> = row.iter().map(|e| format!("{e:.6}")).collect();
+                    out += &format!("    {},\n", row.join(", "));
+                }
+            }
+            // E_avg of each row's linear interpolant, which is what the
+            // lookup gives: then the compensation adds exactly what it lacks.
+            for rows in blocks {
+                let avg: Vec<String> = rows.iter().map(|row| format!("{:.6}", row_average(row))).collect();
+                out += &format!("    {},\n", avg.join(", "));
+            }
+            out + "]\n"
+        };
+        let white = grid(None);
+        std::fs::write(std::env::var("GGX_TABLE_OUT").unwrap_or("ggx_albedo_table.in".into()), source(&[white]))
+            .unwrap();
+        let layers: Vec<_> = (0..ETAS).map(|k| grid(Some(1.0 + 2.0 * k as f32 / (ETAS - 1) as f32))).collect();
+        let out = std::env::var("GGX_DIELECTRIC_OUT").unwrap_or("ggx_dielectric_table.in".into());
+        std::fs::write(out, source(&layers)).unwrap();
     }
 }

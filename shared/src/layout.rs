@@ -217,10 +217,7 @@ pub struct KMaterial {
     pub normal_texture: u32,
     /// The normal map's scale of its X and Y (glTF `normalTexture.scale`).
     pub normal_scale: f32,
-    /// `crate::bsdf::fresnel_average(ior)`, computed once by the host
-    /// (`PRINCIPLED`).
-    pub fresnel_average: f32,
-    pub pad: u32,
+    pub pad: [u32; 2],
 }
 
 /// Texture formats (`KTexture::format`).

@@ -221,8 +221,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
             metallic_roughness_texture: m.metallic_roughness_texture.unwrap_or(NONE),
             normal_texture: m.normal_texture.unwrap_or(NONE),
             normal_scale: if m.normal_scale.is_finite() { m.normal_scale } else { 1.0 },
-            fresnel_average: phitrace_shared::bsdf::fresnel_average(ior),
-            pad: 0,
+            pad: [0; 2],
         });
     }
 

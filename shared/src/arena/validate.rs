@@ -198,9 +198,6 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
         if !(0.0..=1.0).contains(&m.metallic) {
             return Err(invalid(S::Materials, i, "metallic outside [0, 1]"));
         }
-        if !(0.0..1.0).contains(&m.fresnel_average) {
-            return Err(invalid(S::Materials, i, "fresnel_average outside [0, 1)"));
-        }
         if !m.normal_scale.is_finite() {
             return Err(invalid(S::Materials, i, "normal_scale not finite"));
         }

@@ -163,7 +163,7 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, uv: Vec2) -> 
         metallic *= t.z;
         alpha *= t.y * t.y;
     }
-    Bsdf::Principled { base, metallic, alpha, eta: mat.ior, fresnel_average: mat.fresnel_average }
+    Bsdf::Principled { base, metallic, alpha, eta: mat.ior }
 }
 
 /// A shading normal `n` for the viewer at `wo` (unit, `ng . wo > 0`) turned
