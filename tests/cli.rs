@@ -360,3 +360,35 @@ fn scene_files_pick_the_sampler_and_adaptive_sampling() {
     let (ok, err) = render(&[]);
     assert!(!ok && err.contains("--adaptive -1 must be a threshold of at least 0"), "{err}");
 }
+
+/// A model without a camera is framed with a warning, unless a scene file
+/// (or the command line) gives the camera.
+#[test]
+fn a_given_camera_silences_the_framing_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let positions: Vec<u8> =
+        [[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]].concat().iter().flat_map(|v| v.to_le_bytes()).collect();
+    std::fs::write(dir.path().join("tri.bin"), &positions).unwrap();
+    let gltf = r#"{"asset":{"version":"2.0"},"buffers":[{"uri":"tri.bin","byteLength":36}],
+        "bufferViews":[{"buffer":0,"byteLength":36}],
+        "accessors":[{"bufferView":0,"componentType":5126,"count":3,"type":"VEC3","min":[0,0,0],"max":[1,1,0]}],
+        "meshes":[{"primitives":[{"attributes":{"POSITION":0}}]}],"nodes":[{"mesh":0}],"scenes":[{"nodes":[0]}]}"#;
+    std::fs::write(dir.path().join("tri.gltf"), gltf).unwrap();
+    std::fs::write(
+        dir.path().join("tri.toml"),
+        "model = \"tri.gltf\"\n[camera]\nlook_from = [0.3, 0.3, 3.0]\nlook_at = [0.3, 0.3, 0.0]\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out.exr");
+    let render = |scene: &str, extra: &[&str]| {
+        let path = dir.path().join(scene);
+        let args =
+            ["render", path.to_str().unwrap(), "--res", "8x8", "--samples", "1", "-q", "-o", out.to_str().unwrap()];
+        let o = phitrace(&[&args[..], extra].concat());
+        assert!(o.status.success(), "{}", stderr(&o));
+        stderr(&o)
+    };
+    assert!(render("tri.gltf", &[]).contains("warning: no camera in file"));
+    assert!(!render("tri.toml", &[]).contains("no camera"));
+    assert!(!render("tri.gltf", &["--look-from", "0,0,3", "--look-at", "0,0,0"]).contains("no camera"));
+}

@@ -5,7 +5,9 @@ For each scene and threshold: an adaptive render (`--adaptive T`, at most --max-
 pixel), then a fixed render whose sample count is chosen to take the same render time (from the
 fixed rate measured just before), both against a converged reference (Phitrace, `sobol-owen`,
 --ref-spp). Adaptive and fixed renders alternate, `--rounds` times; the table gives each one's
-median render time and its relative RMSE (RMS error over the mean).
+median render time, its relative RMSE (RMS error over the mean, linear) and its RMSE in display
+space (sRGB-encoded values clamped to [0, 1], the noise as the eye sees it, which is what the
+Cycles-form test evens out).
 
 Usage, from the repository root, with `numpy` and `mitsuba` (for reading EXR):
 
@@ -23,6 +25,15 @@ import tempfile
 import numpy as np
 
 from noise import PHITRACE, read_exr, rel_rmse
+
+
+def srgb(x):
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def display_rmse(img, ref):
+    return float(np.sqrt(np.mean((srgb(img) - srgb(ref)) ** 2)))
 
 
 def render(work, scene, res, spp, extra, threads):
@@ -45,7 +56,7 @@ def main():
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
     a = ap.parse_args()
-    print("| scene | threshold | adaptive: spp taken, seconds, rel. RMSE | fixed: spp, seconds, rel. RMSE | error ratio |")
+    print("| scene | threshold | adaptive: spp taken, seconds, rel. RMSE, sRGB RMSE | fixed: spp, seconds, rel. RMSE, sRGB RMSE | ratios |")
     print("|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as work:
         for scene in a.scenes.split(","):
@@ -54,15 +65,16 @@ def main():
                 adaptive, fixed = [], []
                 for _ in range(a.rounds):
                     img, secs, taken = render(work, scene, a.res, a.max_spp, ["--adaptive", str(t)], a.threads)
-                    adaptive.append((secs, taken, rel_rmse(img, ref)))
+                    adaptive.append((secs, taken, rel_rmse(img, ref), display_rmse(img, ref)))
                     # The fixed rate, measured now, sets the count that takes the same time.
                     _, probe, _ = render(work, scene, a.res, max(1, round(taken)), [], a.threads)
                     spp = max(1, round(taken * secs / probe))
                     img, secs, _ = render(work, scene, a.res, spp, [], a.threads)
-                    fixed.append((secs, spp, rel_rmse(img, ref)))
-                ta, na, ea = (statistics.median(x[i] for x in adaptive) for i in range(3))
-                tf, nf, ef = (statistics.median(x[i] for x in fixed) for i in range(3))
-                print(f"| {scene} | {t} | {na:.0f}, {ta:.2f} s, {ea:.4f} | {nf:.0f}, {tf:.2f} s, {ef:.4f} | {ea / ef:.2f} |", flush=True)
+                    fixed.append((secs, spp, rel_rmse(img, ref), display_rmse(img, ref)))
+                ta, na, ea, da = (statistics.median(x[i] for x in adaptive) for i in range(4))
+                tf, nf, ef, df = (statistics.median(x[i] for x in fixed) for i in range(4))
+                row = f"| {scene} | {t} | {na:.0f}, {ta:.2f} s, {ea:.4f}, {da:.4f} | {nf:.0f}, {tf:.2f} s, {ef:.4f}, {df:.4f} "
+                print(row + f"| {ea / ef:.2f}, {da / df:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -154,7 +154,10 @@ pub fn load_scene_report(args: &SceneArgs) -> Result<(scene_file::Loaded, SceneS
     let limits = ImportOptions { max_file_bytes: args.max_file_size, ..Default::default() };
     let loaded = scene_file::load_with(&spec, &limits).map_err(|e| format!("scene '{}': {e}", args.scene))?;
     if let Some(r) = &loaded.report {
-        for line in &r.ignored {
+        // A camera from the scene file or the command line replaces the
+        // framed one: nothing to warn about then.
+        let camera_given = spec.camera.look_from.is_some();
+        for line in r.ignored.iter().filter(|l| !(camera_given && *l == phitrace::import::NO_CAMERA)) {
             eprintln!("warning: {line}");
         }
     }

@@ -46,6 +46,10 @@ pub const MAX_COORDINATE: f32 = 1e18;
 /// reading, and again while reading (a file may grow).
 pub const MAX_FILE_BYTES: u64 = 4 << 30;
 
+/// The report line of a model without a camera (its bounding box framed
+/// instead); the command line leaves it out where a camera is given.
+pub const NO_CAMERA: &str = "no camera in file: framing the bounding box";
+
 /// How to import a scene.
 #[derive(Clone, Debug)]
 pub struct ImportOptions {
@@ -341,7 +345,7 @@ fn finish(path: &Path, scene: &mut Scene, report: &mut ImportReport) -> Result<(
     }
     if report.default_camera {
         scene.camera = frame_bounding_box(&scene.meshes, 40.0);
-        report.ignore("no camera in file: framing the bounding box");
+        report.ignore(NO_CAMERA);
     }
     Ok(())
 }
