@@ -10,11 +10,12 @@ Usage, from the repository root, in a Python environment with `mitsuba`, `bpy==5
 
     cargo build --release
     python benches/scripts/noise.py --out docs/noise [--res 128] [--ref-spp 8192]
-        [--scenes sphere,cornell] [--renderers phitrace,mitsuba,cycles] [--threads 2]
+        [--scenes sphere,cornell] [--renderers phitrace,mitsuba,cycles] [--threads 2] [--detail 1]
 
 Scenes: `sphere` (builtin:sphere, a 1M-triangle diffuse sphere of albedo 0.6 under a constant
 white sky: the same mesh for every renderer, through `phitrace export`) and `cornell` (Phitrace's
-and Cycles' from the same exported glTF; Mitsuba's own `mi.cornell_box()`). Each renderer renders
+and Cycles' from the same exported glTF; Mitsuba's own `mi.cornell_box()`); any other built-in
+scene (`tatra`: textures and an HDR map) for Phitrace and Cycles (`--renderers phitrace,cycles`). Each renderer renders
 8 bounces (Mitsuba `max_depth` 9), a box filter one pixel wide, seed 0, no adaptive sampling.
 """
 import argparse
@@ -61,6 +62,7 @@ class Phitrace:
         out = os.path.join(self.work, f"p-{sampler}-{spp}.exr")
         cmd = [PHITRACE, "render", self.scene, "--res", f"{self.a.res}x{self.a.res}", "--samples", str(spp)]
         cmd += ["--bounces", "8", "--sampler", sampler, "--device", f"cpu:{self.a.threads}", "-q", "-o", out]
+        cmd += ["--detail", str(self.a.detail)]
         subprocess.run(cmd, check=True)
         return read_exr(out), spp
 
@@ -123,9 +125,15 @@ class Cycles:
 
     def render(self, sampler, spp):
         out = os.path.join(self.work, f"c-{sampler}-{spp}.exr")
-        c, sky = self.export["camera"], self.export["environment"]["color"]
+        c, env = self.export["camera"], self.export["environment"]
+        if "file" in env:
+            # An equirectangular map in Blender's orientation, as Phitrace reads it.
+            assert env.get("rotation", 0.0) == 0.0, "rotated maps are not passed to Cycles"
+            sky = f"file:{env.get('strength', 1.0)}:{os.path.join(self.work, env['file'])}"
+        else:
+            sky = ",".join(map(str, env["color"]))
         args = [self.glb, out, str(self.a.res), str(spp), sampler, str(self.a.threads)]
-        args += [",".join(map(str, v)) for v in (c["look_from"], c["look_at"], sky)] + [str(c["fov"])]
+        args += [",".join(map(str, v)) for v in (c["look_from"], c["look_at"])] + [sky, str(c["fov"])]
         subprocess.run([sys.executable, "-c", CYCLES_SCRIPT, *args], check=True, stdout=subprocess.DEVNULL)
         return read_exr(out), spp
 
@@ -145,7 +153,15 @@ cam = bpy.data.objects.new("cam", cam_d); sc.collection.objects.link(cam)
 p, t = to_bl(v(frm)), to_bl(v(at))
 cam.location = p; cam.rotation_euler = (t - p).to_track_quat("-Z", "Y").to_euler(); sc.camera = cam
 w = bpy.data.worlds.new("w"); sc.world = w; w.use_nodes = True
-w.node_tree.nodes["Background"].inputs["Color"].default_value = (*v(sky), 1.0)
+bg = w.node_tree.nodes["Background"]
+if sky.startswith("file:"):
+    _, strength, path = sky.split(":", 2)
+    env = w.node_tree.nodes.new("ShaderNodeTexEnvironment")
+    env.image = bpy.data.images.load(path); env.interpolation = "Linear"
+    w.node_tree.links.new(env.outputs["Color"], bg.inputs["Color"])
+    bg.inputs["Strength"].default_value = float(strength)
+else:
+    bg.inputs["Color"].default_value = (*v(sky), 1.0)
 sc.render.engine = "CYCLES"; c = sc.cycles
 c.device = "CPU"; c.samples = int(spp); c.use_adaptive_sampling = False; c.use_denoising = False
 c.sampling_pattern = pattern; c.seed = 0
@@ -201,13 +217,15 @@ def main():
     ap.add_argument("--scenes", default="sphere,cornell")
     ap.add_argument("--renderers", default="phitrace,mitsuba,cycles")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--detail", type=float, default=1.0, help="scale of the procedural meshes (tatra, bones)")
     a = ap.parse_args()
     os.makedirs(a.out, exist_ok=True)
     rows = []
     for scene in a.scenes.split(","):
         with tempfile.TemporaryDirectory() as work:
             glb = os.path.join(work, f"{scene}.glb")
-            subprocess.run([PHITRACE, "export", f"builtin:{scene}", "-o", glb], check=True, stdout=subprocess.DEVNULL)
+            export = [PHITRACE, "export", f"builtin:{scene}", "-o", glb, "--detail", str(a.detail)]
+            subprocess.run(export, check=True, stdout=subprocess.DEVNULL)
             for kind in (Phitrace, Mitsuba, Cycles):
                 if kind.name not in a.renderers.split(","):
                     continue
