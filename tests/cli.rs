@@ -361,8 +361,8 @@ fn scene_files_pick_the_sampler_and_adaptive_sampling() {
     assert!(!ok && err.contains("--adaptive -1 must be a threshold of at least 0"), "{err}");
 }
 
-/// A model without a camera is framed with a warning, unless a scene file
-/// (or the command line) gives the camera.
+/// A model without a camera is framed with one warning saying what to set,
+/// none where a scene file (or the command line) gives the camera.
 #[test]
 fn a_given_camera_silences_the_framing_warning() {
     let dir = tempfile::tempdir().unwrap();
@@ -388,7 +388,9 @@ fn a_given_camera_silences_the_framing_warning() {
         assert!(o.status.success(), "{}", stderr(&o));
         stderr(&o)
     };
-    assert!(render("tri.gltf", &[]).contains("warning: no camera in file"));
+    let framed = render("tri.gltf", &[]);
+    assert_eq!(framed.matches("no camera").count(), 1, "one warning: {framed}");
+    assert!(framed.contains("tri.gltf has no camera: framing its bounding box"), "{framed}");
     assert!(!render("tri.toml", &[]).contains("no camera"));
     assert!(!render("tri.gltf", &["--look-from", "0,0,3", "--look-at", "0,0,0"]).contains("no camera"));
 }

@@ -154,10 +154,9 @@ pub fn load_scene_report(args: &SceneArgs) -> Result<(scene_file::Loaded, SceneS
     let limits = ImportOptions { max_file_bytes: args.max_file_size, ..Default::default() };
     let loaded = scene_file::load_with(&spec, &limits).map_err(|e| format!("scene '{}': {e}", args.scene))?;
     if let Some(r) = &loaded.report {
-        // A camera from the scene file or the command line replaces the
-        // framed one: nothing to warn about then.
-        let camera_given = spec.camera.look_from.is_some();
-        for line in r.ignored.iter().filter(|l| !(camera_given && *l == phitrace::import::NO_CAMERA)) {
+        // The scene loader's own line about a missing camera (with what to
+        // set, and only where no camera is given) replaces the importer's.
+        for line in r.ignored.iter().filter(|l| *l != phitrace::import::NO_CAMERA) {
             eprintln!("warning: {line}");
         }
     }

@@ -47,7 +47,8 @@ pub const MAX_COORDINATE: f32 = 1e18;
 pub const MAX_FILE_BYTES: u64 = 4 << 30;
 
 /// The report line of a model without a camera (its bounding box framed
-/// instead); the command line leaves it out where a camera is given.
+/// instead); the command line prints the scene loader's line instead,
+/// which says what to set and is left out where a camera is given.
 pub const NO_CAMERA: &str = "no camera in file: framing the bounding box";
 
 /// How to import a scene.
