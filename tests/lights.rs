@@ -145,3 +145,55 @@ fn bad_lights_are_refused_by_the_build() {
         assert!(matches!(e, Some(BuildError::Light { .. })), "{l:?}: {e:?}");
     }
 }
+
+/// Triangles of a textured emitter are picked by the texture's power over
+/// each one: two quads of one emissive material, one over the black half
+/// of its texture, one over the white half. Every emissive triangle stays
+/// a light (a floor of a thousandth of the texture's mean).
+#[test]
+fn textured_emitters_are_picked_by_their_texels() {
+    use glam::Vec2;
+    use phitrace::scene::{Mesh, Texture, TextureData};
+    let mut scene = plane_scene(vec![], (0.0, 0.0), 5.0);
+    scene.materials.push(Material {
+        name: "screen".into(),
+        emission: Vec3::ONE,
+        emission_texture: Some(0),
+        ..Default::default()
+    });
+    scene.textures = vec![Texture {
+        name: "half".into(),
+        width: 4,
+        height: 1,
+        data: TextureData::Rgba8 {
+            texels: vec![[0, 0, 0, 255], [0, 0, 0, 255], [255, 255, 255, 255], [255, 255, 255, 255]],
+            srgb: false,
+        },
+    }];
+    let quad = |x: f32, u: f32| Mesh {
+        name: format!("quad at u {u}"),
+        positions: vec![
+            Vec3::new(x, 2.0, 0.0),
+            Vec3::new(x + 1.0, 2.0, 0.0),
+            Vec3::new(x + 1.0, 2.0, 1.0),
+            Vec3::new(x, 2.0, 1.0),
+        ],
+        normals: None,
+        uvs: Some(vec![Vec2::new(u, 0.5), Vec2::new(u + 0.1, 0.5), Vec2::new(u + 0.1, 0.5), Vec2::new(u, 0.5)]),
+        tangents: None,
+        indices: vec![[0, 2, 1], [0, 3, 2]],
+        material: 1,
+    };
+    // (u from 0.2 to 0.3 lies between the centres of two black texels.)
+    scene.meshes.push(quad(-2.0, 0.2));
+    scene.meshes.push(quad(1.0, 0.7));
+    let (kd, stats) = phitrace::build::build(&scene, &settings(8, 8, 2)).unwrap();
+    assert_eq!(stats.emissive_triangles, 4, "every emissive triangle is a light");
+    let pmf: Vec<f32> = kd.light_cdf.windows(2).map(|w| w[1] - w[0]).collect();
+    // The lights in BVH order: tell them apart by their triangle's x.
+    let kg = kd.view();
+    let x = |l: usize| kg.triangle(kg.lights[l].index as usize).v0[0];
+    let (dark, bright): (Vec<usize>, Vec<usize>) = (0..4).partition(|&l| x(l) < 0.0);
+    let (d, b): (f32, f32) = (dark.iter().map(|&l| pmf[l]).sum(), bright.iter().map(|&l| pmf[l]).sum());
+    assert!(b > 0.99 && d > 0.0 && d < 0.01, "dark quads {d}, bright quads {b}");
+}

@@ -31,6 +31,38 @@ pub mod sobol_table;
 pub mod tangents;
 pub mod traversal;
 
+/// The mean luminance of emission texture `tex` over the texture
+/// coordinates of triangle `tv`, from 16 points spread over it (the
+/// kernel's own lookups), for picking textured emitters by their power:
+/// a triangle over a dark part of the texture is picked seldom. Never
+/// below a thousandth of the texture's `mean`, so that every triangle that
+/// can emit stays a light (its emission seen by BSDF rays is weighed
+/// against light sampling).
+fn emission_over_triangle(kd: &KernelData, tv: &KTriVerts, tex: u32, mean: f32) -> f32 {
+    let kg = kd.view();
+    let uv = tv.v.map(|v| glam::Vec2::from_array(kd.uvs[v as usize]));
+    const N: usize = 4;
+    let mut sum = 0.0;
+    for a in 0..N {
+        for b in 0..N {
+            // Stratified points on the triangle (the square folded onto it).
+            let (mut u, mut v) = ((a as f32 + 0.5) / N as f32, (b as f32 + 0.5) / N as f32);
+            if u + v > 1.0 {
+                (u, v) = (1.0 - u, 1.0 - v);
+            }
+            let at = uv[0] * (1.0 - u - v) + uv[1] * u + uv[2] * v;
+            let c = phitrace_shared::kernel::texture::eval_texture(
+                &kg,
+                tex,
+                at,
+                phitrace_shared::kernel::texture::WrapV::Repeat,
+            );
+            sum += luminance(c.truncate());
+        }
+    }
+    (sum / (N * N) as f32).max(1e-3 * mean)
+}
+
 /// Settings that go into the arena along with the scene.
 #[derive(Clone, Copy, Debug)]
 pub struct KernelSettings {
@@ -264,11 +296,12 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     // Lights: emissive triangles and the environment, picked by power.
     let mut weights = Vec::new();
     kd.tri_lights = Vec::new();
-    for (i, (t, tv)) in ordered.iter().zip(&kd.tri_verts).enumerate() {
+    for i in 0..ordered.len() {
+        let (t, tv) = (&ordered[i], &kd.tri_verts[i]);
         let m = &kd.materials[tv.material as usize];
         let mut e = luminance(Vec3::from_slice(&m.emission[..3]));
-        if m.emission_texture != NONE {
-            e *= texture_average[m.emission_texture as usize];
+        if m.emission_texture != NONE && e > 0.0 {
+            e *= emission_over_triangle(&kd, tv, m.emission_texture, texture_average[m.emission_texture as usize]);
         }
         let area = 0.5 * Vec3::from_slice(&t.e1[..3]).cross(Vec3::from_slice(&t.e2[..3])).length();
         let sides = if m.flags & material_flags::EMISSION_TWO_SIDED != 0 { 2.0 } else { 1.0 };
