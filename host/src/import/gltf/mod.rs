@@ -19,6 +19,8 @@
 //! dropped with a report line; accessors reaching outside their buffer view
 //! or buffer are an error.
 
+mod accessor;
+mod camera;
 mod material;
 
 use super::image::{decode_ldr, sniff, Limits, Rgba8Image};
@@ -91,7 +93,7 @@ pub(crate) fn load(path: &Path, opts: &ImportOptions, report: &mut ImportReport)
     let mut scene = std::mem::take(&mut ctx.scene);
     match camera {
         Some((cam, aspect)) => {
-            scene.camera = aim(cam, &scene.meshes);
+            scene.camera = camera::aim(cam, &scene.meshes);
             report.camera_aspect_ratio = aspect;
         }
         None => report.default_camera = true,
@@ -376,66 +378,6 @@ struct Ctx<'a> {
     visits: usize,
 }
 
-/// Element layout of an accessor.
-#[derive(Clone, Copy)]
-struct Layout {
-    component: json::accessor::ComponentType,
-    normalized: bool,
-}
-
-impl Layout {
-    fn component_size(&self) -> usize {
-        use json::accessor::ComponentType::*;
-        match self.component {
-            I8 | U8 => 1,
-            I16 | U16 => 2,
-            U32 | F32 => 4,
-        }
-    }
-
-    /// Component `bytes` (little endian) as f32, with glTF's normalisation.
-    fn value(&self, b: &[u8]) -> f32 {
-        use json::accessor::ComponentType::*;
-        let n = self.normalized;
-        match self.component {
-            F32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]),
-            U8 if n => b[0] as f32 / 255.0,
-            U8 => b[0] as f32,
-            I8 if n => (b[0] as i8 as f32 / 127.0).max(-1.0),
-            I8 => b[0] as i8 as f32,
-            U16 if n => u16::from_le_bytes([b[0], b[1]]) as f32 / 65535.0,
-            U16 => u16::from_le_bytes([b[0], b[1]]) as f32,
-            I16 if n => (i16::from_le_bytes([b[0], b[1]]) as f32 / 32767.0).max(-1.0),
-            I16 => i16::from_le_bytes([b[0], b[1]]) as f32,
-            U32 if n => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32 / u32::MAX as f32,
-            U32 => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f32,
-        }
-    }
-
-    fn index(&self, b: &[u8]) -> Option<u32> {
-        use json::accessor::ComponentType::*;
-        match self.component {
-            U8 => Some(b[0] as u32),
-            U16 => Some(u16::from_le_bytes([b[0], b[1]]) as u32),
-            U32 => Some(u32::from_le_bytes([b[0], b[1], b[2], b[3]])),
-            _ => None,
-        }
-    }
-}
-
-fn type_name(t: json::accessor::Type) -> &'static str {
-    use json::accessor::Type::*;
-    match t {
-        Scalar => "SCALAR",
-        Vec2 => "VEC2",
-        Vec3 => "VEC3",
-        Vec4 => "VEC4",
-        Mat2 => "MAT2",
-        Mat3 => "MAT3",
-        Mat4 => "MAT4",
-    }
-}
-
 fn mode_name(m: json::mesh::Mode) -> &'static str {
     use json::mesh::Mode::*;
     match m {
@@ -452,168 +394,6 @@ fn mode_name(m: json::mesh::Mode) -> &'static str {
 impl<'a> Ctx<'a> {
     fn err(&self, m: String) -> ImportError {
         ImportError::malformed(self.path, m)
-    }
-
-    /// The bytes of buffer view `view` from `offset` on, for `count` elements
-    /// of `elem` bytes at the view's stride (or `elem` when tightly packed);
-    /// every range checked. Returns (bytes, stride).
-    fn view_range(
-        &self,
-        view: usize,
-        offset: u64,
-        count: u64,
-        elem: usize,
-        packed: bool,
-        what: &str,
-    ) -> Result<(&[u8], usize), ImportError> {
-        let v = self
-            .root
-            .buffer_views
-            .get(view)
-            .ok_or_else(|| self.err(format!("{what}: buffer view {view} does not exist")))?;
-        let b = v.buffer.value();
-        let data = self
-            .buffers
-            .get(b)
-            .ok_or_else(|| self.err(format!("{what}: buffer view {view} uses buffer {b}, which does not exist")))?;
-        let vstart = v.byte_offset.map_or(0, |o| o.0);
-        let vlen = v.byte_length.0;
-        if vstart.checked_add(vlen).is_none_or(|e| e > data.len() as u64) {
-            return Err(self.err(format!(
-                "{what}: buffer view {view} (offset {vstart}, length {vlen}) lies outside buffer {b} ({} bytes)",
-                data.len()
-            )));
-        }
-        let stride = match v.byte_stride {
-            Some(s) if !packed => s.0,
-            _ => elem,
-        };
-        if stride < elem {
-            return Err(self.err(format!("{what}: byteStride {stride} is smaller than the element size {elem}")));
-        }
-        if count > 0 {
-            let span = (count - 1)
-                .checked_mul(stride as u64)
-                .and_then(|s| s.checked_add(elem as u64))
-                .and_then(|s| s.checked_add(offset));
-            if span.is_none_or(|e| e > vlen) {
-                return Err(self.err(format!(
-                    "{what}: {count} elements of {elem} bytes at stride {stride} from byte {offset} exceed buffer view {view} ({vlen} bytes)"
-                )));
-            }
-        } else if offset > vlen {
-            return Err(self.err(format!("{what}: byteOffset {offset} exceeds buffer view {view} ({vlen} bytes)")));
-        }
-        let start = (vstart + offset) as usize;
-        Ok((&data[start..(vstart + vlen) as usize], stride))
-    }
-
-    /// Accessor `index` as `count * dims` floats (normalised integers
-    /// converted), sparse substitution applied. `dims` must match.
-    fn read_floats(&self, index: usize, dims: &[usize], what: &str) -> Result<(Vec<f32>, usize), ImportError> {
-        let what = format!("{what} (accessor {index})");
-        let acc = self.root.accessors.get(index).ok_or_else(|| self.err(format!("{what} does not exist")))?;
-        let (Checked::Valid(ty), Checked::Valid(ct)) = (acc.type_, acc.component_type) else {
-            return Err(self.err(format!("{what}: invalid type or componentType")));
-        };
-        let d = ty.multiplicity();
-        if !dims.contains(&d)
-            || matches!(ty, json::accessor::Type::Mat2 | json::accessor::Type::Mat3 | json::accessor::Type::Mat4)
-        {
-            return Err(self.err(format!("{what}: type {} is not expected here", type_name(ty))));
-        }
-        let layout = Layout { component: ct.0, normalized: acc.normalized };
-        let count = acc.count.0;
-        let cs = layout.component_size();
-        let elem = cs * d;
-        let mut out = match acc.buffer_view {
-            Some(v) => {
-                let offset = acc.byte_offset.map_or(0, |o| o.0);
-                let (bytes, stride) = self.view_range(v.value(), offset, count, elem, false, &what)?;
-                let mut out = Vec::with_capacity(count as usize * d);
-                for i in 0..count as usize {
-                    let e = &bytes[i * stride..i * stride + elem];
-                    out.extend(e.chunks_exact(cs).map(|c| layout.value(c)));
-                }
-                out
-            }
-            None => {
-                if acc.sparse.is_none() {
-                    return Err(self.err(format!("{what}: no bufferView and not sparse")));
-                }
-                if count > MAX_SPARSE_ONLY {
-                    return Err(self.err(format!(
-                        "{what}: sparse accessor of {count} elements without a buffer view (at most {MAX_SPARSE_ONLY})"
-                    )));
-                }
-                vec![0.0; count as usize * d]
-            }
-        };
-        if let Some(sp) = &acc.sparse {
-            let n = sp.count.0;
-            if n > count {
-                return Err(self.err(format!("{what}: sparse count {n} exceeds count {count}")));
-            }
-            let Checked::Valid(ict) = sp.indices.component_type else {
-                return Err(self.err(format!("{what}: invalid sparse index componentType")));
-            };
-            let il = Layout { component: ict.0, normalized: false };
-            let isz = il.component_size();
-            let (ib, _) = self.view_range(
-                sp.indices.buffer_view.value(),
-                sp.indices.byte_offset.0,
-                n,
-                isz,
-                true,
-                &format!("{what} sparse indices"),
-            )?;
-            let (vb, _) = self.view_range(
-                sp.values.buffer_view.value(),
-                sp.values.byte_offset.0,
-                n,
-                elem,
-                true,
-                &format!("{what} sparse values"),
-            )?;
-            for k in 0..n as usize {
-                let i = il
-                    .index(&ib[k * isz..(k + 1) * isz])
-                    .ok_or_else(|| self.err(format!("{what}: sparse indices must be unsigned")))?
-                    as usize;
-                if i as u64 >= count {
-                    return Err(self.err(format!("{what}: sparse index {i} exceeds count {count}")));
-                }
-                let e = &vb[k * elem..(k + 1) * elem];
-                for (j, c) in e.chunks_exact(cs).enumerate() {
-                    out[i * d + j] = layout.value(c);
-                }
-            }
-        }
-        Ok((out, d))
-    }
-
-    /// Index accessor `index` as u32s.
-    fn read_indices(&self, index: usize, what: &str) -> Result<Vec<u32>, ImportError> {
-        let w = format!("{what} (accessor {index})");
-        let acc = self.root.accessors.get(index).ok_or_else(|| self.err(format!("{w} does not exist")))?;
-        let (Checked::Valid(ty), Checked::Valid(ct)) = (acc.type_, acc.component_type) else {
-            return Err(self.err(format!("{w}: invalid type or componentType")));
-        };
-        use json::accessor::ComponentType::*;
-        if ty != json::accessor::Type::Scalar || !matches!(ct.0, U8 | U16 | U32) {
-            return Err(self.err(format!("{w}: indices must be SCALAR unsigned bytes, shorts or ints")));
-        }
-        if acc.sparse.is_some() || acc.buffer_view.is_none() {
-            // Rare for indices; read as floats (exact below 2^24).
-            let (f, _) = self.read_floats(index, &[1], what)?;
-            return Ok(f.into_iter().map(|v| v as u32).collect());
-        }
-        let layout = Layout { component: ct.0, normalized: false };
-        let cs = layout.component_size();
-        let count = acc.count.0;
-        let view = acc.buffer_view.map(|v| v.value()).unwrap_or(usize::MAX);
-        let (bytes, stride) = self.view_range(view, acc.byte_offset.map_or(0, |o| o.0), count, cs, false, &w)?;
-        Ok((0..count as usize).filter_map(|i| layout.index(&bytes[i * stride..i * stride + cs])).collect())
     }
 
     fn traverse_scene(&mut self) -> Result<(), ImportError> {
@@ -986,113 +766,6 @@ impl<'a> Ctx<'a> {
             self.report.ignore(format!("{} skins: skinning is not supported", self.root.skins.len()));
         }
     }
-
-    fn camera_label(&self, c: usize) -> String {
-        match self.root.cameras.get(c).and_then(|c| c.name.as_deref()) {
-            Some(n) => format!("camera {c} '{n}'"),
-            None => format!("camera {c}"),
-        }
-    }
-
-    /// The camera `opts.camera` names, or the first perspective one met;
-    /// with the `aspectRatio` the file gives.
-    fn pick_camera(&mut self, opts: &ImportOptions) -> Result<Option<(Camera, Option<f32>)>, ImportError> {
-        let root = self.root;
-        let chosen = match &opts.camera {
-            Some(want) => {
-                let by_index = want.parse::<usize>().ok();
-                let found = self.cameras.iter().position(|u| {
-                    Some(u.camera) == by_index
-                        || root.cameras.get(u.camera).and_then(|c| c.name.as_deref()) == Some(want)
-                        || root.nodes.get(u.node).and_then(|n| n.name.as_deref()) == Some(want)
-                });
-                match found {
-                    Some(f) => Some(f),
-                    None => {
-                        let mut names: Vec<String> = self.cameras.iter().map(|u| self.camera_label(u.camera)).collect();
-                        names.dedup();
-                        return Err(ImportError::CameraNotFound {
-                            path: self.path.to_path_buf(),
-                            wanted: want.clone(),
-                            available: if names.is_empty() {
-                                "no cameras in its scene".into()
-                            } else {
-                                names.join(", ")
-                            },
-                        });
-                    }
-                }
-            }
-            None => self.cameras.iter().position(|u| {
-                root.cameras.get(u.camera).is_some_and(|c| {
-                    matches!(c.type_, Checked::Valid(json::camera::Type::Perspective)) && c.perspective.is_some()
-                })
-            }),
-        };
-        for u in &self.cameras {
-            if let Some(c) = root.cameras.get(u.camera) {
-                if !matches!(c.type_, Checked::Valid(json::camera::Type::Perspective)) || c.perspective.is_none() {
-                    self.report
-                        .ignore(format!("{}: only perspective cameras are supported", self.camera_label(u.camera)));
-                }
-            }
-        }
-        let Some(f) = chosen else { return Ok(None) };
-        let u = &self.cameras[f];
-        let label = self.camera_label(u.camera);
-        let c = root.cameras.get(u.camera).ok_or_else(|| self.err(format!("{label} does not exist")))?;
-        let Some(p) =
-            c.perspective.as_ref().filter(|_| matches!(c.type_, Checked::Valid(json::camera::Type::Perspective)))
-        else {
-            self.report.ignore(format!("{label} is not a perspective camera: framing the bounding box"));
-            return Ok(None);
-        };
-        let vfov = p.yfov.to_degrees();
-        if !(vfov > 0.0 && vfov < 180.0) {
-            return Err(self.err(format!("{label}: yfov {} rad is not in (0, pi)", p.yfov)));
-        }
-        let position = u.world.transform_point3(Vec3::ZERO);
-        let forward = u.world.transform_vector3(-Vec3::Z).normalize_or_zero();
-        let up = u.world.transform_vector3(Vec3::Y).normalize_or_zero();
-        if forward == Vec3::ZERO || up == Vec3::ZERO || forward.cross(up).length_squared() < 1e-12 {
-            return Err(self.err(format!("{label}: degenerate camera transform")));
-        }
-        let others = self.cameras.len() - 1;
-        self.report.import(format!(
-            "{label} at {:?}, vertical fov {vfov:.3} deg{}",
-            position.to_array(),
-            if others > 0 { format!(" ({others} other camera instances not used)") } else { String::new() }
-        ));
-        Ok(Some((
-            Camera {
-                position,
-                look_at: position + forward,
-                up,
-                vfov_deg: vfov,
-                aperture_radius: 0.0,
-                focus_distance: 1.0,
-            },
-            p.aspect_ratio,
-        )))
-    }
-}
-
-/// Put the camera's target (and focus distance) at the depth of the
-/// geometry's centre along its view direction, keeping the direction.
-fn aim(mut cam: Camera, meshes: &[Mesh]) -> Camera {
-    let forward = (cam.look_at - cam.position).normalize_or_zero();
-    let mut lo = Vec3::splat(f32::INFINITY);
-    let mut hi = Vec3::splat(f32::NEG_INFINITY);
-    for p in meshes.iter().flat_map(|m| m.positions.iter()) {
-        lo = lo.min(*p);
-        hi = hi.max(*p);
-    }
-    let depth = (0.5 * (lo + hi) - cam.position).dot(forward);
-    if depth.is_finite() && depth > 1e-6 {
-        cam.look_at = cam.position + forward * depth;
-        cam.focus_distance = depth;
-    }
-    cam
 }
 
 #[cfg(test)]

@@ -580,23 +580,16 @@ impl Path {
 #[cfg(test)]
 mod tests {
     use super::valid_reflection;
-    use glam::Vec3A;
+    use crate::sampling::{sample_uniform_sphere, XorShift64};
+    use glam::{Vec2, Vec3A};
 
     /// Where the mirror reflection about a bent normal would leave below
     /// the surface, the normal turns towards the geometric one until it
     /// leaves at the threshold height; elsewhere it stays.
     #[test]
     fn bent_normals_are_turned_until_the_reflection_clears_the_surface() {
-        let mut x = 0x1234_5678_9abc_def0u64;
-        let mut unit = || {
-            let mut r = || {
-                x ^= x << 13;
-                x ^= x >> 7;
-                x ^= x << 17;
-                (x >> 40) as f32 / (1u64 << 23) as f32 - 1.0
-            };
-            Vec3A::new(r(), r(), r()).normalize()
-        };
+        let mut rng = XorShift64(0x1234_5678_9abc_def0);
+        let mut unit = || Vec3A::from(sample_uniform_sphere(Vec2::new(rng.next_f32(), rng.next_f32())));
         let ng = Vec3A::Z;
         let (mut turned, mut kept) = (0, 0);
         for _ in 0..100_000 {
