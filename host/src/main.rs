@@ -17,7 +17,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Render a scene to a linear EXR (or an sRGB PNG preview).
-    Render(render::RenderArgs),
+    Render(Box<render::RenderArgs>),
     /// List what a scene holds: triangles, lights, textures, arena bytes per section.
     Info(info::InfoArgs),
     /// Write a scene as glTF 2.0 binary, with its environment map and a scene file beside it.
@@ -29,10 +29,20 @@ enum Command {
     Bench(bench::BenchArgs),
 }
 
+/// `phitrace render`: one rank of an MPI job when a launcher started several
+/// (and the `mpi` feature is built in), else a render in this process.
+fn render_command(args: render::RenderArgs) -> Result<(), String> {
+    #[cfg(feature = "mpi")]
+    if let Some(t) = phitrace::cluster::mpi::MpiTransport::init()? {
+        return cli::distributed::run(args, &t);
+    }
+    render::run(args)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Render(args) => render::run(args),
+        Command::Render(args) => render_command(*args),
         Command::Info(args) => info::run(args),
         Command::Export(args) => export::run(args),
         Command::Coprocessor(args) => coprocessor::run(args),
@@ -45,7 +55,10 @@ fn main() -> ExitCode {
             ExitCode::from(128 + signal as u8)
         }
         (Err(e), None) => {
-            eprintln!("phitrace: error: {e}");
+            // An empty message: another process (rank 0 of an MPI job) reports the error.
+            if !e.is_empty() {
+                eprintln!("phitrace: error: {e}");
+            }
             ExitCode::FAILURE
         }
     }

@@ -35,6 +35,29 @@ pub struct DeviceSummary {
     pub failed: Option<String>,
 }
 
+/// What one rank of a distributed render did (`docs/cluster.md`).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct RankSummary {
+    pub rank: usize,
+    pub host: String,
+    /// Its device spec.
+    pub device: String,
+    /// Its controllers (listed in `devices` of the summary, in rank order).
+    pub devices: usize,
+    pub units: u64,
+    pub pixels: u64,
+    pub samples: u64,
+    /// Its controllers' mean busy seconds, and the rest of the frame's time.
+    pub busy_seconds: f64,
+    pub idle_seconds: f64,
+    pub msamples_per_second: f64,
+    /// The checksum of the arena it rendered from (every rank's equals rank 0's).
+    pub arena_checksum: u32,
+    /// Bytes of messages it sent and received during the frame.
+    pub bytes_sent: u64,
+    pub bytes_received: u64,
+}
+
 /// A finished render's figures.
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
@@ -66,6 +89,9 @@ pub struct Summary {
     pub output: String,
     pub warnings: Vec<String>,
     pub devices: Vec<DeviceSummary>,
+    /// Every rank of a distributed render (empty on one machine).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub ranks: Vec<RankSummary>,
 }
 
 impl Summary {
@@ -120,6 +146,7 @@ impl Summary {
             output: output.display().to_string(),
             warnings: r.warnings.clone(),
             devices,
+            ranks: Vec::new(),
         }
     }
 
@@ -163,6 +190,22 @@ impl Summary {
             self.msamples_per_second,
             self.output
         );
+        for r in &self.ranks {
+            let _ = writeln!(
+                s,
+                "  rank {} ({}): {} {:>6} units {:>10} pixels, busy {:.3} s, idle {:.3} s, {:.3} Msamples/s, sent {:.1} MiB, arena {:08x}",
+                r.rank,
+                r.host,
+                r.device,
+                r.units,
+                r.pixels,
+                r.busy_seconds,
+                r.idle_seconds,
+                r.msamples_per_second,
+                r.bytes_sent as f64 / (1 << 20) as f64,
+                r.arena_checksum,
+            );
+        }
         for d in &self.devices {
             let _ = writeln!(
                 s,

@@ -5,6 +5,8 @@
 
 pub mod bench;
 pub mod coprocessor;
+#[cfg(feature = "mpi")]
+pub mod distributed;
 pub mod export;
 pub mod info;
 pub mod progress;

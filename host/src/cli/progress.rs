@@ -3,7 +3,7 @@
 //! not a terminal), fed from the render's progress counters.
 
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use phitrace::render::{ControllerPlan, Progress};
+use phitrace::render::Progress;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
@@ -14,25 +14,25 @@ pub struct ProgressDisplay {
 }
 
 impl ProgressDisplay {
-    /// Bars for a frame of `total` camera samples rendered by `plans`.
-    pub fn new(show: bool, total: u64, plans: &[ControllerPlan]) -> ProgressDisplay {
+    /// Bars for a frame of `total` camera samples rendered by the controllers `names`.
+    pub fn new(show: bool, total: u64, names: &[String]) -> ProgressDisplay {
         let bars = show.then(|| {
             let multi = MultiProgress::new();
             let style = |t: &str| ProgressStyle::with_template(t).expect("a valid template").progress_chars("=> ");
             let all = multi.add(ProgressBar::new(total));
             all.set_style(style("{elapsed_precise} [{bar:40}] {percent:>3}% all devices, eta {eta}"));
-            let per = plans
+            let per = names
                 .iter()
-                .map(|p| {
+                .map(|name| {
                     let b = multi.add(ProgressBar::new(total));
                     b.set_style(style("         [{bar:40}] {percent:>3}% {msg}"));
-                    b.set_message(p.name.clone());
+                    b.set_message(name.clone());
                     b
                 })
                 .collect();
             (multi, all, per)
         });
-        ProgressDisplay { bars, controllers: plans.len() }
+        ProgressDisplay { bars, controllers: names.len() }
     }
 
     /// Run `work` with fresh progress counters, redrawing the bars every

@@ -5,11 +5,15 @@ use super::progress::ProgressDisplay;
 use super::scene::{kernel_settings, load_scene_file, SceneArgs};
 use super::{given_on_command_line, parse_size, signals};
 use clap::Args;
+use phitrace::build::KernelSettings;
+use phitrace::cluster::device_map::DeviceMap;
 use phitrace::offload::Watchdog;
 use phitrace::output::{check_directory, check_writable, write_text, ImageFormat};
-use phitrace::render::{plan_controllers, CoprocessorOptions, Device, DeviceSpec, Pin, RenderOptions, TileOrder};
+use phitrace::render::{
+    plan_controllers, CoprocessorOptions, Device, DeviceSpec, Pin, RenderOptions, Rendered, TileOrder,
+};
 use phitrace::session::Session;
-use phitrace::summary::Summary;
+use phitrace::summary::{RankSummary, Summary};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -65,50 +69,102 @@ pub struct RenderArgs {
     /// .png grey levels with the largest count white.
     #[arg(long, value_name = "PATH")]
     pub sample_map: Option<PathBuf>,
+    /// Per-host or per-rank device specs of a distributed render, HOST=SPEC or RANK=SPEC joined
+    /// with ',' (e.g. node1=omp:15+mic,node2=omp:16); ranks not named use --device.
+    #[arg(long, value_name = "MAP")]
+    pub device_map: Option<String>,
     /// No progress bar and no summary.
     #[arg(short, long)]
     pub quiet: bool,
 }
 
+/// Render in this process alone (an MPI job's ranks go to `cli::distributed`).
 pub fn run(args: RenderArgs) -> Result<(), String> {
-    // 1. Check what can be checked before anything is loaded.
+    #[cfg(not(feature = "mpi"))]
+    if let Some(n) = phitrace::cluster::launcher_size().filter(|&n| n > 1) {
+        return Err(format!(
+            "started as one of {n} MPI ranks, but this phitrace was built without MPI: each rank would render \
+             the whole frame; build it with `--features mpi` (see the README)"
+        ));
+    }
     signals::install()?;
-    check_samples(args.samples)?;
-    let machine: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
-    let device: DeviceSpec = match &args.device {
-        Some(s) => s.parse().map_err(|e| format!("{e}"))?,
-        None => DeviceSpec::single(Device::Omp { threads: machine.len().max(1) as u32, controllers: 1 }),
-    };
-    let settings = kernel_settings(&args.scene)?;
-    check_writable(&args.output).map_err(|e| e.to_string())?;
-    for path in [&args.stats, &args.tile_map].into_iter().flatten() {
-        check_directory(path).map_err(|e| e.to_string())?;
-    }
-    if let Some(map) = &args.sample_map {
-        check_writable(map).map_err(|e| format!("--sample-map: {e}"))?;
-    }
-    if let Some(map) = &args.tile_map {
-        if ImageFormat::from_path(map).ok() != Some(ImageFormat::Png) {
-            return Err(format!("--tile-map '{}': the tile map is a PNG image", map.display()));
-        }
+    let map = args.device_map.as_deref().map(str::parse::<DeviceMap>).transpose()?;
+    let host = rustix::system::uname().nodename().to_string_lossy().into_owned();
+    let device = map.as_ref().and_then(|m| m.spec_for(0, &host)).cloned();
+    let checked = check_args(&args, device, true)?;
+    let (session, opts) = load(&args, checked)?;
+    let plans =
+        plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine_cores()).map_err(|e| e.to_string())?;
+    if !args.quiet {
+        let list: Vec<String> = plans
+            .iter()
+            .map(|p| {
+                let cores = if p.cores.is_empty() { "not pinned".to_string() } else { format!("cores {:?}", p.cores) };
+                format!("{} ({} threads, {cores})", p.name, p.threads)
+            })
+            .collect();
+        eprintln!("{} ({}): {}", opts.device, opts.device.paper_name(), list.join(", "));
     }
 
-    // 2. The scene, and the render settings a scene file may set (the command line wins).
-    let (scene, file) = load_scene_file(&args.scene)?;
-    let samples = if given_on_command_line("samples") { args.samples } else { file.samples.unwrap_or(args.samples) };
-    let tile = if given_on_command_line("tile") { args.tile } else { file.tile.unwrap_or(args.tile) };
-    check_samples(samples)?;
-    if args.passes == 0 || args.passes > samples {
-        return Err(format!("--passes {} must be between 1 and the sample count ({samples})", args.passes));
+    // Render, with a progress display on a terminal.
+    let names: Vec<String> = plans.iter().map(|p| p.name.clone()).collect();
+    let display = ProgressDisplay::new(!args.quiet, frame_samples(&session, &opts), &names);
+    let rendered =
+        display.run(&signals::STOP, |progress| session.render(&opts, progress)).map_err(|e| e.to_string())?;
+    write_outputs(&args, &session, &opts, &rendered, Vec::new())
+}
+
+/// The logical CPUs of this machine.
+pub fn machine_cores() -> Vec<usize> {
+    core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect()
+}
+
+/// Camera samples of the whole frame (for the progress display).
+pub fn frame_samples(session: &Session, opts: &RenderOptions) -> u64 {
+    session.settings.width as u64 * session.settings.height as u64 * opts.samples as u64
+}
+
+/// What the command line asks, checked before anything is loaded.
+pub struct Checked {
+    pub opts: RenderOptions,
+    pub settings: KernelSettings,
+}
+
+/// Check what can be checked before anything is loaded: the sample count,
+/// the kernel settings, the device spec (`device` if given, else
+/// `--device`, else omp on every core) and its controllers, and, where this
+/// process writes them, that the output paths can be written.
+pub fn check_args(args: &RenderArgs, device: Option<DeviceSpec>, writes: bool) -> Result<Checked, String> {
+    check_samples(args.samples)?;
+    let machine = machine_cores();
+    let device: DeviceSpec = match (device, &args.device) {
+        (Some(d), _) => d,
+        (None, Some(s)) => s.parse().map_err(|e| format!("{e}"))?,
+        (None, None) => DeviceSpec::single(Device::Omp { threads: machine.len().max(1) as u32, controllers: 1 }),
+    };
+    let settings = kernel_settings(&args.scene)?;
+    if writes {
+        check_writable(&args.output).map_err(|e| e.to_string())?;
+        for path in [&args.stats, &args.tile_map].into_iter().flatten() {
+            check_directory(path).map_err(|e| e.to_string())?;
+        }
+        if let Some(map) = &args.sample_map {
+            check_writable(map).map_err(|e| format!("--sample-map: {e}"))?;
+        }
+        if let Some(map) = &args.tile_map {
+            if ImageFormat::from_path(map).ok() != Some(ImageFormat::Png) {
+                return Err(format!("--tile-map '{}': the tile map is a PNG image", map.display()));
+            }
+        }
     }
     if !(args.watchdog.is_finite() && args.watchdog >= 0.0 && args.watchdog <= 1e6) {
         return Err(format!("--watchdog {} must be 0 (off) or a number of seconds", args.watchdog));
     }
     let watchdog = (args.watchdog > 0.0).then(|| Watchdog::new(Duration::from_secs_f64(args.watchdog)));
     let opts = RenderOptions {
-        device: device.clone(),
-        samples,
-        tile,
+        device,
+        samples: args.samples,
+        tile: args.tile,
         subtile: args.subtile,
         passes: args.passes,
         tile_order: args.tile_order,
@@ -121,33 +177,41 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
         },
         balance_tail: !args.no_balance,
     };
-    let plans = plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine).map_err(|e| e.to_string())?;
-    check_memory(&settings, device.coprocessors())?;
+    plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine).map_err(|e| e.to_string())?;
+    Ok(Checked { opts, settings })
+}
 
-    // 3. Build the arena.
-    let session = Session::new(&scene, &settings).map_err(|e| e.to_string())?;
-    drop(scene);
-    if !args.quiet {
-        let list: Vec<String> = plans
-            .iter()
-            .map(|p| {
-                let cores = if p.cores.is_empty() { "not pinned".to_string() } else { format!("cores {:?}", p.cores) };
-                format!("{} ({} threads, {cores})", p.name, p.threads)
-            })
-            .collect();
-        eprintln!("{device} ({}): {}", device.paper_name(), list.join(", "));
+/// Load the scene, take the render settings a scene file may set (the
+/// command line wins), and build the arena.
+pub fn load(args: &RenderArgs, checked: Checked) -> Result<(Session, RenderOptions), String> {
+    let Checked { mut opts, settings } = checked;
+    let (scene, file) = load_scene_file(&args.scene)?;
+    if !given_on_command_line("samples") {
+        opts.samples = file.samples.unwrap_or(opts.samples);
     }
+    if !given_on_command_line("tile") {
+        opts.tile = file.tile.unwrap_or(opts.tile);
+    }
+    check_samples(opts.samples)?;
+    if opts.passes == 0 || opts.passes > opts.samples {
+        return Err(format!("--passes {} must be between 1 and the sample count ({})", opts.passes, opts.samples));
+    }
+    check_memory(&settings, opts.device.coprocessors())?;
+    let session = Session::new(&scene, &settings).map_err(|e| e.to_string())?;
+    Ok((session, opts))
+}
 
-    // 4. Render, with a progress display on a terminal.
-    let total = settings.width as u64 * settings.height as u64 * samples as u64;
-    let display = ProgressDisplay::new(!args.quiet, total, &plans);
-    let rendered =
-        display.run(&signals::STOP, |progress| session.render(&opts, progress)).map_err(|e| e.to_string())?;
+/// Write the image, the tile and sample maps, the summary and `--stats`.
+pub fn write_outputs(
+    args: &RenderArgs,
+    session: &Session,
+    opts: &RenderOptions,
+    rendered: &Rendered,
+    ranks: Vec<RankSummary>,
+) -> Result<(), String> {
     for w in &rendered.stats.warnings {
         eprintln!("phitrace: warning: {w}");
     }
-
-    // 5. The image, the tile map, the summary.
     rendered.write_image_until(&args.output, &signals::STOP).map_err(|e| e.to_string())?;
     if let Some(map) = &args.tile_map {
         rendered.write_tile_map(map).map_err(|e| e.to_string())?;
@@ -155,7 +219,8 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
     if let Some(map) = &args.sample_map {
         rendered.write_sample_map(map).map_err(|e| e.to_string())?;
     }
-    let summary = Summary::new(&session, &opts, &rendered, &args.output);
+    let mut summary = Summary::new(session, opts, rendered, &args.output);
+    summary.ranks = ranks;
     if !args.quiet {
         eprint!("{}", summary.text());
     }
@@ -181,7 +246,7 @@ const FRAME_BYTES_PER_PIXEL: u64 = 56;
 
 /// Refuse a frame the machine's available memory cannot hold: its film,
 /// image and every coprocessor's film segment (32 bytes a pixel each).
-fn check_memory(settings: &phitrace::build::KernelSettings, coprocessors: u32) -> Result<(), String> {
+fn check_memory(settings: &KernelSettings, coprocessors: u32) -> Result<(), String> {
     let pixels = settings.width as u64 * settings.height as u64;
     let needed = pixels * (FRAME_BYTES_PER_PIXEL + 32 * coprocessors as u64);
     let available = std::fs::read_to_string("/proc/meminfo").ok().and_then(|m| {

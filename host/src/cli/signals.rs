@@ -14,6 +14,17 @@ use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 pub static STOP: AtomicBool = AtomicBool::new(false);
 /// The first signal received, 0 before any.
 static RECEIVED: AtomicI32 = AtomicI32::new(0);
+/// The rank of an MPI job this process is, once it is one (-1 before).
+static RANK: AtomicI32 = AtomicI32::new(-1);
+
+#[cfg_attr(not(feature = "mpi"), allow(dead_code))]
+/// This process is rank `rank` of an MPI job: a signal ends it at once.
+/// `mpirun` signals every rank when one fails or the job is stopped, and
+/// a rank that waited for the others could wait for one that is gone
+/// (coprocessors end with their host, pending outputs are removed).
+pub fn exit_at_once_as_rank(rank: usize) {
+    RANK.store(rank as i32, Ordering::SeqCst);
+}
 
 /// Start the thread that takes the signals.
 pub fn install() -> Result<(), String> {
@@ -22,6 +33,16 @@ pub fn install() -> Result<(), String> {
         .name("signals".into())
         .spawn(move || {
             for signal in signals.forever() {
+                let rank = RANK.load(Ordering::SeqCst);
+                if rank >= 0 {
+                    phitrace::output::remove_pending();
+                    eprintln!(
+                        "phitrace: rank {rank}: stopped by {} (mpirun stops every rank when one fails or the job is \
+                         stopped); nothing was written",
+                        name(signal)
+                    );
+                    std::process::exit(128 + signal);
+                }
                 if RECEIVED.compare_exchange(0, signal, Ordering::SeqCst, Ordering::SeqCst).is_ok() {
                     STOP.store(true, Ordering::SeqCst);
                     eprintln!("phitrace: {}: stopping; send it again to stop at once", name(signal));

@@ -6,6 +6,7 @@
 use super::schedule::Unit;
 use phitrace_shared::film::PixelAccum;
 use phitrace_shared::tile::Tile;
+use std::collections::HashMap;
 
 /// The image being rendered: a fixed-point sum per pixel.
 #[derive(Clone, Debug)]
@@ -27,12 +28,7 @@ impl Film {
 
     /// Add a rendered tile (its pixels in scanline order).
     pub fn merge_tile(&mut self, tile: &Tile, pixels: &[PixelAccum]) {
-        for (row, src) in pixels.chunks_exact(tile.w as usize).enumerate() {
-            let start = (tile.y as usize + row) * self.width as usize + tile.x as usize;
-            for (dst, s) in self.pixels[start..start + tile.w as usize].iter_mut().zip(src) {
-                dst.merge(s);
-            }
-        }
+        merge_rows(&mut self.pixels, self.width as usize, tile.x as usize, tile.y as usize, tile.w as usize, pixels);
     }
 
     /// Samples taken, over all pixels (with adaptive sampling, fewer than
@@ -47,10 +43,13 @@ impl Film {
     }
 }
 
-/// The film and, per pixel, which controller gave it the most samples in one unit.
+/// The film and, per pixel, which controller gave it the most samples in
+/// one unit. A worker rank of a distributed render keeps no film: each
+/// unit's pixels are *staged* apart until they are sent to the frame's owner.
 pub(crate) struct Output {
     pub(crate) film: Film,
     pub(crate) owner: Vec<(u16, u32)>,
+    staged: Option<HashMap<usize, Vec<PixelAccum>>>,
 }
 
 impl Output {
@@ -62,20 +61,49 @@ impl Output {
         let n = width as usize * height as usize;
         owner.try_reserve_exact(n).map_err(|_| (n * std::mem::size_of::<(u16, u32)>()) as u64)?;
         owner.resize(n, (u16::MAX, 0));
-        Ok(Output { film, owner })
+        Ok(Output { film, owner, staged: None })
     }
 
-    pub(crate) fn merge(&mut self, device: usize, unit: &Unit, px: &[PixelAccum]) {
-        self.film.merge_tile(&unit.tile, px);
+    /// No film: every unit's pixels kept apart until [`Output::take_staged`].
+    pub(crate) fn staged() -> Output {
+        Output { film: Film::new(0, 0), owner: Vec::new(), staged: Some(HashMap::new()) }
+    }
+
+    /// Merge the pixels of `part` (all of unit `i`'s tile, or a piece of it)
+    /// rendered by controller `device`.
+    pub(crate) fn merge(&mut self, device: usize, i: usize, unit: &Unit, part: &Tile, px: &[PixelAccum]) {
+        if let Some(staged) = &mut self.staged {
+            let t = unit.tile;
+            let buf = staged.entry(i).or_insert_with(|| vec![PixelAccum::default(); t.pixels() as usize]);
+            merge_rows(buf, t.w as usize, (part.x - t.x) as usize, (part.y - t.y) as usize, part.w as usize, px);
+            return;
+        }
+        self.film.merge_tile(part, px);
         let n = unit.end - unit.start;
         let w = self.film.width as usize;
-        for y in unit.tile.y..unit.tile.y + unit.tile.h {
+        for y in part.y..part.y + part.h {
             let row = y as usize * w;
-            for o in &mut self.owner[row + unit.tile.x as usize..row + (unit.tile.x + unit.tile.w) as usize] {
+            for o in &mut self.owner[row + part.x as usize..row + (part.x + part.w) as usize] {
                 if n > o.1 || (n == o.1 && (device as u16) < o.0) {
                     *o = (device as u16, n);
                 }
             }
+        }
+    }
+
+    /// The staged pixels of unit `i`, now removed (all zero if none were merged).
+    pub(crate) fn take_staged(&mut self, i: usize, unit: &Unit) -> Vec<PixelAccum> {
+        let staged = self.staged.as_mut().and_then(|s| s.remove(&i));
+        staged.unwrap_or_else(|| vec![PixelAccum::default(); unit.tile.pixels() as usize])
+    }
+}
+
+/// Merge `px` (rows of `w` pixels) into `dst` (rows of `dst_w`) at `(x, y)`.
+fn merge_rows(dst: &mut [PixelAccum], dst_w: usize, x: usize, y: usize, w: usize, px: &[PixelAccum]) {
+    for (row, src) in px.chunks_exact(w.max(1)).enumerate() {
+        let start = (y + row) * dst_w + x;
+        for (d, s) in dst[start..start + w].iter_mut().zip(src) {
+            d.merge(s);
         }
     }
 }

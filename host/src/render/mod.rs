@@ -31,7 +31,7 @@ pub use device::omp::{adaptive_subtiles, SUBTILES_PER_THREAD};
 pub use device::render_tile;
 pub use device::spec::{Device, DeviceSpec, DeviceSpecError};
 pub use film::Film;
-pub(crate) use frame::render_decoded;
+pub(crate) use frame::{frame_units, local_controllers, render_decoded, Frame};
 pub use frame::{render, render_full, Rendered};
 pub use options::{RenderError, RenderOptions};
 pub use phitrace_shared::tile::Tile;

@@ -59,6 +59,13 @@ impl ArenaBuf {
     pub fn zeroed(len: usize) -> ArenaBuf {
         ArenaBuf { blocks: vec![Block([0; SECTION_ALIGN]); len.div_ceil(SECTION_ALIGN)], len }
     }
+    /// [`ArenaBuf::zeroed`], or `None` when memory cannot hold `len` bytes now.
+    pub fn try_zeroed(len: usize) -> Option<ArenaBuf> {
+        let mut blocks = Vec::new();
+        blocks.try_reserve_exact(len.div_ceil(SECTION_ALIGN)).ok()?;
+        blocks.resize(len.div_ceil(SECTION_ALIGN), Block([0; SECTION_ALIGN]));
+        Some(ArenaBuf { blocks, len })
+    }
     pub fn as_bytes(&self) -> &[u8] {
         &bytemuck::cast_slice(&self.blocks)[..self.len]
     }

@@ -44,8 +44,8 @@ pub(super) struct Ctx<'a, 'k> {
 impl Ctx<'_, '_> {
     pub(super) fn finish(&self, st: &mut DeviceStats, i: usize, px: &[PixelAccum]) {
         let unit = &self.queue.units[i];
-        self.output.lock().unwrap().merge(self.device, unit, px);
-        self.queue.complete(i);
+        self.output.lock().unwrap().merge(self.device, i, unit, &unit.tile, px);
+        self.queue.complete(i, self.device);
         st.tiles += 1;
         st.pixels += unit.tile.pixels();
         st.samples += px.iter().map(|p| p.samples).sum::<u64>();

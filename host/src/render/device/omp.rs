@@ -5,7 +5,6 @@
 
 use super::{pin_to, render_tile, stats_for, Ctx};
 use crate::render::plan::ControllerPlan;
-use crate::render::schedule::Unit;
 use crate::render::stats::DeviceStats;
 use phitrace_shared::tile::Tile;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
@@ -49,14 +48,14 @@ pub(in crate::render) fn controller(ctx: &Ctx<'_, '_>, plan: &ControllerPlan, su
                             let t0 = Instant::now();
                             let px = render_tile(ctx.kg, sub, unit.start, unit.end);
                             busy += t0.elapsed().as_secs_f64();
-                            ctx.output.lock().unwrap().merge(ctx.device, &Unit { tile: *sub, ..unit }, &px);
+                            ctx.output.lock().unwrap().merge(ctx.device, i, &unit, sub, &px);
                             taken.fetch_add(px.iter().map(|p| p.samples).sum(), Ordering::Relaxed);
                             ctx.progress.add(ctx.device, sub.pixels() * (unit.end - unit.start) as u64);
                         }
                         // Everyone is done with this unit before the controller moves on.
                         barrier.wait();
                         if t == 0 {
-                            ctx.queue.complete(i);
+                            ctx.queue.complete(i, ctx.device);
                             let mut st = stats.lock().unwrap();
                             st.tiles += 1;
                             st.pixels += unit.tile.pixels();
