@@ -27,6 +27,17 @@ fn distributed(
     map: Option<&str>,
     tweak: impl Fn(usize, &mut Hello) + Sync,
 ) -> Outcome {
+    distributed_stopped(session, specs, map, tweak, false)
+}
+
+/// [`distributed`], with rank 0's render stopped before it starts when `stop` is set.
+fn distributed_stopped(
+    session: &Session,
+    specs: &[RenderOptions],
+    map: Option<&str>,
+    tweak: impl Fn(usize, &mut Hello) + Sync,
+    stop: bool,
+) -> Outcome {
     let ends = LocalTransport::job(specs.len());
     let map: Option<DeviceMap> = map.map(|m| m.parse().unwrap());
     let results: Vec<Result<Option<Frame>, ClusterError>> = std::thread::scope(|s| {
@@ -41,6 +52,9 @@ fn distributed(
                     tweak(rank, &mut mine);
                     let cluster = Cluster::join(t, mine, map)?;
                     let progress = Progress::for_controllers(if rank == 0 { cluster.device_names().len() } else { 0 });
+                    if stop && rank == 0 {
+                        progress.cancel();
+                    }
                     let out = cluster.render(opts, (rank == 0).then_some(session), &progress)?;
                     Ok(out.map(|(r, ranks)| (r.film, r.stats.units_repeated, ranks)))
                 })
@@ -143,4 +157,15 @@ fn bad_jobs_are_refused_before_rendering() {
     whole.balance_tail = false;
     let e = refused(&[whole.clone(), whole.clone(), whole], None, &|_, _| ());
     assert_eq!(e, "3 ranks for a frame of 1 work units: use at most 1 ranks, or smaller tiles");
+}
+
+/// A render stopped on rank 0 stops every rank: the workers are told, give
+/// back what they hold and report; rank 0 says how much was not rendered.
+#[test]
+fn a_render_stopped_on_rank_0_stops_every_rank() {
+    let session = Session::new(&phitrace::builtin::cornell(), &settings(32, 32, 2)).unwrap();
+    let specs = [options("cpu:1", 2, 8), options("cpu:1", 2, 8), options("omp:1", 2, 8)];
+    let (e, others) = distributed_stopped(&session, &specs, None, |_, _| (), true).unwrap_err();
+    assert!(e.starts_with("the render was stopped with "), "{e}");
+    assert_eq!(others, Vec::<String>::new(), "the workers end without an error of their own");
 }

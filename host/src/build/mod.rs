@@ -445,34 +445,14 @@ fn add_mesh(
     if let Some(v) = mesh.positions.iter().position(|p| !p.is_finite()) {
         return Err(BuildError::NonFinite { mesh: mesh.name.clone(), vertex: v });
     }
-    if let Some(n) = &mesh.normals {
-        if n.len() != nv {
-            return Err(BuildError::AttributeCount {
-                mesh: mesh.name.clone(),
-                what: "normals",
-                found: n.len(),
-                vertices: nv,
-            });
-        }
-    }
-    if let Some(uv) = &mesh.uvs {
-        if uv.len() != nv {
-            return Err(BuildError::AttributeCount {
-                mesh: mesh.name.clone(),
-                what: "uvs",
-                found: uv.len(),
-                vertices: nv,
-            });
-        }
-    }
-    if let Some(t) = &mesh.tangents {
-        if t.len() != nv {
-            return Err(BuildError::AttributeCount {
-                mesh: mesh.name.clone(),
-                what: "tangents",
-                found: t.len(),
-                vertices: nv,
-            });
+    let attributes = [
+        ("normals", mesh.normals.as_ref().map(Vec::len)),
+        ("uvs", mesh.uvs.as_ref().map(Vec::len)),
+        ("tangents", mesh.tangents.as_ref().map(Vec::len)),
+    ];
+    for (what, found) in attributes {
+        if let Some(found) = found.filter(|&n| n != nv) {
+            return Err(BuildError::AttributeCount { mesh: mesh.name.clone(), what, found, vertices: nv });
         }
     }
     for (t, idx) in mesh.indices.iter().enumerate() {

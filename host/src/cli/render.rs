@@ -10,7 +10,8 @@ use phitrace::cluster::device_map::DeviceMap;
 use phitrace::offload::Watchdog;
 use phitrace::output::{check_directory, check_writable, write_text, ImageFormat};
 use phitrace::render::{
-    plan_controllers, CoprocessorOptions, Device, DeviceSpec, Pin, RenderOptions, Rendered, TileOrder,
+    local_controllers, machine_cores, ControllerPlan, CoprocessorOptions, Device, DeviceSpec, Pin, RenderOptions,
+    Rendered, TileOrder,
 };
 use phitrace::session::Session;
 use phitrace::summary::{RankSummary, Summary};
@@ -92,9 +93,8 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
     let host = rustix::system::uname().nodename().to_string_lossy().into_owned();
     let device = map.as_ref().and_then(|m| m.spec_for(0, &host)).cloned();
     let checked = check_args(&args, device, true)?;
+    let plans = checked.plans.clone();
     let (session, opts) = load(&args, checked)?;
-    let plans =
-        plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine_cores()).map_err(|e| e.to_string())?;
     if !args.quiet {
         let list: Vec<String> = plans
             .iter()
@@ -114,11 +114,6 @@ pub fn run(args: RenderArgs) -> Result<(), String> {
     write_outputs(&args, &session, &opts, &rendered, Vec::new())
 }
 
-/// The logical CPUs of this machine.
-pub fn machine_cores() -> Vec<usize> {
-    core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect()
-}
-
 /// Camera samples of the whole frame (for the progress display).
 pub fn frame_samples(session: &Session, opts: &RenderOptions) -> u64 {
     session.settings.width as u64 * session.settings.height as u64 * opts.samples as u64
@@ -128,6 +123,8 @@ pub fn frame_samples(session: &Session, opts: &RenderOptions) -> u64 {
 pub struct Checked {
     pub opts: RenderOptions,
     pub settings: KernelSettings,
+    /// The controllers of `opts.device` on this machine.
+    pub plans: Vec<ControllerPlan>,
 }
 
 /// Check what can be checked before anything is loaded: the sample count,
@@ -177,14 +174,14 @@ pub fn check_args(args: &RenderArgs, device: Option<DeviceSpec>, writes: bool) -
         },
         balance_tail: !args.no_balance,
     };
-    plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine).map_err(|e| e.to_string())?;
-    Ok(Checked { opts, settings })
+    let plans = local_controllers(&opts).map_err(|e| e.to_string())?;
+    Ok(Checked { opts, settings, plans })
 }
 
 /// Load the scene, take the render settings a scene file may set (the
 /// command line wins), and build the arena.
 pub fn load(args: &RenderArgs, checked: Checked) -> Result<(Session, RenderOptions), String> {
-    let Checked { mut opts, settings } = checked;
+    let Checked { mut opts, settings, .. } = checked;
     let (scene, file) = load_scene_file(&args.scene)?;
     if !given_on_command_line("samples") {
         opts.samples = file.samples.unwrap_or(opts.samples);

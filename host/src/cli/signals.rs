@@ -17,11 +17,11 @@ static RECEIVED: AtomicI32 = AtomicI32::new(0);
 /// The rank of an MPI job this process is, once it is one (-1 before).
 static RANK: AtomicI32 = AtomicI32::new(-1);
 
-#[cfg_attr(not(feature = "mpi"), allow(dead_code))]
 /// This process is rank `rank` of an MPI job: a signal ends it at once.
 /// `mpirun` signals every rank when one fails or the job is stopped, and
 /// a rank that waited for the others could wait for one that is gone
 /// (coprocessors end with their host, pending outputs are removed).
+#[cfg_attr(not(feature = "mpi"), allow(dead_code))]
 pub fn exit_at_once_as_rank(rank: usize) {
     RANK.store(rank as i32, Ordering::SeqCst);
 }

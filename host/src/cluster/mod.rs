@@ -163,18 +163,10 @@ impl<'t, T: Transport> Cluster<'t, T> {
         progress: &crate::render::Progress,
     ) -> Result<Option<(Rendered, Vec<RankSummary>)>, ClusterError> {
         let t = self.t;
-        let Some(session) = session.filter(|_| t.rank() == 0) else {
-            let arena = receive_arena(t)?;
-            let kg = view_validated(arena.as_bytes()).map_err(|e| ClusterError::Local(e.to_string()))?;
-            expect_verdict(t)?;
-            let units = match receive(t, 0)? {
-                Msg::Units(units) => units,
-                _ => return Err(ClusterError::Unexpected { rank: 0, what: "another message than the units" }),
-            };
-            let plans = local_controllers(opts).map_err(|e| ClusterError::Local(e.to_string()))?;
-            worker::render(t, &kg, arena.as_bytes(), opts, plans, units, progress)?;
-            return Ok(None);
-        };
+        if t.rank() != 0 {
+            return self.work(opts, progress).map(|()| None);
+        }
+        let session = session.ok_or_else(|| ClusterError::Local("rank 0 has no scene to render".into()))?;
         share_arena(t, session.arena())?;
         let kg = session.view();
         let slots: usize = self.hellos.iter().map(|h| h.controllers.len()).sum();
@@ -196,6 +188,21 @@ impl<'t, T: Transport> Cluster<'t, T> {
         (1..t.size()).for_each(|r| t.send(r, &msg));
         let (rendered, ranks) = owner::render(t, &self.hellos, &kg, session.arena(), opts, plans, units, progress)?;
         Ok(Some((rendered, ranks)))
+    }
+
+    /// A worker's part: receive and check the arena and the units, then
+    /// render what rank 0 assigns.
+    fn work(&self, opts: &RenderOptions, progress: &crate::render::Progress) -> Result<(), ClusterError> {
+        let t = self.t;
+        let arena = receive_arena(t)?;
+        let kg = view_validated(arena.as_bytes()).map_err(|e| ClusterError::Local(e.to_string()))?;
+        expect_verdict(t)?;
+        let units = match receive(t, 0)? {
+            Msg::Units(units) => units,
+            _ => return Err(ClusterError::Unexpected { rank: 0, what: "another message than the units" }),
+        };
+        let plans = local_controllers(opts).map_err(|e| ClusterError::Local(e.to_string()))?;
+        worker::render(t, &kg, arena.as_bytes(), opts, plans, units, progress)
     }
 }
 
@@ -251,7 +258,6 @@ pub const BROADCAST_CHUNK: usize = 64 << 20;
 /// Rank 0: broadcast the arena (its length and checksum first), then
 /// collect every rank's word on its copy.
 fn share_arena<T: Transport>(t: &T, arena: &[u8]) -> Result<(), ClusterError> {
-    broadcast_verdict(t, &Ok(()));
     let mut header = [0u8; 12];
     header[..8].copy_from_slice(&(arena.len() as u64).to_le_bytes());
     header[8..].copy_from_slice(&checksum(arena).to_le_bytes());
@@ -276,7 +282,6 @@ fn share_arena<T: Transport>(t: &T, arena: &[u8]) -> Result<(), ClusterError> {
 /// A worker: receive the arena, check it (length, checksum, a full decode)
 /// and tell rank 0 how that went.
 fn receive_arena<T: Transport>(t: &T) -> Result<ArenaBuf, ClusterError> {
-    expect_verdict(t)?;
     let mut header = [0u8; 12];
     t.broadcast(&mut header);
     let len = u64::from_le_bytes(header[..8].try_into().expect("eight bytes"));

@@ -7,9 +7,9 @@
 
 use super::wire::{Hello, Msg, Report};
 use super::{ClusterError, Transport};
-use crate::offload::Counters;
 use crate::render::{ControllerPlan, DeviceStats, Frame, Progress, RenderOptions, Rendered, Unit};
 use crate::summary::RankSummary;
+use phitrace_shared::arena::checksum;
 use phitrace_shared::KernelGlobals;
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -56,11 +56,11 @@ pub(super) fn render<T: Transport>(
     let frame = Frame::owned(kg, plans, units, t.size() - 1, progress)?;
     let start = Instant::now();
     let local_done = AtomicBool::new(false);
-    let (local, seconds) = std::thread::scope(|scope| -> Result<_, ClusterError> {
+    let mut devices = std::thread::scope(|scope| -> Result<_, ClusterError> {
         let local = scope.spawn(|| {
             let results = frame.run(kg, arena, opts, progress);
             local_done.store(true, Ordering::Release);
-            (results, start.elapsed().as_secs_f64())
+            results
         });
         let served = serve(t, &frame, &mut peers, &local_done, progress);
         if served.is_err() {
@@ -70,19 +70,16 @@ pub(super) fn render<T: Transport>(
         let local = local.join().expect("rank 0's controllers panicked");
         served.map(|()| local)
     })?;
-    let seconds = start.elapsed().as_secs_f64().max(seconds);
-    let mut devices = local;
-    let mut ranks = vec![rank_summary(0, &hellos[0], &devices, seconds, arena, 0, 0)];
-    for (r, peer) in peers.iter().enumerate().skip(1) {
-        let report = peer.report.clone().unwrap_or_default();
-        let reported: Vec<DeviceStats> = report.devices.iter().map(|d| device_stats(r, d)).collect();
-        let mut summary =
-            rank_summary(r, &hellos[r], &reported, report.seconds, arena, report.bytes_sent, report.bytes_received);
-        summary.arena_checksum = report.arena_checksum;
-        ranks[0].bytes_sent += peer.bytes_sent;
-        ranks[0].bytes_received += peer.bytes_received;
-        ranks.push(summary);
-        devices.extend(reported);
+    let seconds = start.elapsed().as_secs_f64();
+    let sent = peers.iter().map(|p| p.bytes_sent).sum();
+    let received = peers.iter().map(|p| p.bytes_received).sum();
+    let mut ranks = vec![rank_summary(0, &hellos[0], &devices, seconds, checksum(arena), sent, received)];
+    for (r, peer) in peers.iter_mut().enumerate().skip(1) {
+        let report = peer.report.take().unwrap_or_default();
+        let (sent, received) = (report.bytes_sent, report.bytes_received);
+        ranks.push(rank_summary(r, &hellos[r], &report.devices, report.seconds, report.arena_checksum, sent, received));
+        // Listed after rank 0's, named with their rank.
+        devices.extend(report.devices.into_iter().map(|d| DeviceStats { name: format!("rank{r}:{}", d.name), ..d }));
     }
     let rendered = frame.finish(devices, seconds, progress)?;
     Ok((rendered, ranks))
@@ -189,33 +186,12 @@ fn send<T: Transport>(t: &T, to: usize, msg: &Msg) -> u64 {
     bytes.len() as u64
 }
 
-/// A worker's device as rank 0 lists it: its name prefixed with its rank.
-fn device_stats(rank: usize, d: &super::wire::ReportedDevice) -> DeviceStats {
-    DeviceStats {
-        name: format!("rank{rank}:{}", d.name),
-        threads: d.threads,
-        cores: d.cores.clone(),
-        tiles: d.units,
-        pixels: d.pixels,
-        samples: d.samples,
-        busy_seconds: d.busy_seconds,
-        offload: d.offload.map(|(alloc_bytes, update_bytes, tiles_no_copy, transfer_seconds, busy_seconds)| Counters {
-            alloc_bytes,
-            update_bytes,
-            tiles_no_copy,
-            transfer_seconds,
-            busy_seconds,
-        }),
-        failed: d.failed.clone(),
-    }
-}
-
 fn rank_summary(
     rank: usize,
     hello: &Hello,
     devices: &[DeviceStats],
     seconds: f64,
-    arena: &[u8],
+    arena_checksum: u32,
     bytes_sent: u64,
     bytes_received: u64,
 ) -> RankSummary {
@@ -232,7 +208,7 @@ fn rank_summary(
         busy_seconds: busy,
         idle_seconds: (seconds - busy).max(0.0),
         msamples_per_second: samples as f64 / seconds.max(1e-9) / 1e6,
-        arena_checksum: phitrace_shared::arena::checksum(arena),
+        arena_checksum,
         bytes_sent,
         bytes_received,
     }

@@ -3,7 +3,7 @@
 //! Decoding checks every length against the message, so a damaged message
 //! is an error naming what was wrong, never a panic or a huge allocation.
 
-use crate::render::{Tile, Unit};
+use crate::render::{DeviceStats, Tile, Unit};
 use phitrace_shared::film::PixelAccum;
 use serde::{Deserialize, Serialize};
 
@@ -16,7 +16,8 @@ pub struct Hello {
     pub binary: u32,
     /// The arena format this binary reads.
     pub format_version: u32,
-    /// The device spec this rank renders with (after `--device-map`), or why it has none.
+    /// The device spec this rank renders with (after `--device-map`), or
+    /// why this rank cannot render (any error before the frame).
     pub device: Result<String, String>,
     /// The names of its controllers, in order.
     pub controllers: Vec<String>,
@@ -25,7 +26,7 @@ pub struct Hello {
 /// What a worker rank reports when its part of the frame is over.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Report {
-    pub devices: Vec<ReportedDevice>,
+    pub devices: Vec<DeviceStats>,
     /// Seconds from the start of the frame to the end of its last controller.
     pub seconds: f64,
     /// The checksum of the arena it rendered from, as it computed it.
@@ -33,21 +34,6 @@ pub struct Report {
     /// Bytes this rank sent and received during the frame (messages only).
     pub bytes_sent: u64,
     pub bytes_received: u64,
-}
-
-/// One controller of a worker rank, as it reports.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct ReportedDevice {
-    pub name: String,
-    pub threads: u32,
-    pub cores: Vec<usize>,
-    pub units: u64,
-    pub pixels: u64,
-    pub samples: u64,
-    pub busy_seconds: f64,
-    /// alloc bytes, update bytes, tiles with no copy, transfer seconds, busy seconds.
-    pub offload: Option<(u64, u64, u64, f64, f64)>,
-    pub failed: Option<String>,
 }
 
 /// A message between ranks.
@@ -276,16 +262,22 @@ mod tests {
             controllers: vec!["omp:2".into(), "mic0".into()],
         };
         let report = Report {
-            devices: vec![ReportedDevice {
+            devices: vec![DeviceStats {
                 name: "mic0".into(),
                 threads: 8,
                 cores: vec![1],
-                units: 3,
+                tiles: 3,
                 pixels: 100,
                 samples: 400,
                 busy_seconds: 0.5,
-                offload: Some((1, 2, 3, 0.25, 0.5)),
-                failed: None,
+                offload: Some(crate::offload::Counters {
+                    alloc_bytes: 1,
+                    update_bytes: 2,
+                    tiles_no_copy: 3,
+                    transfer_seconds: 0.25,
+                    busy_seconds: 0.5,
+                }),
+                failed: Some("a reason".into()),
             }],
             seconds: 1.5,
             arena_checksum: 42,

@@ -4,10 +4,10 @@
 //! controller waits for a round trip), sends each finished unit's pixels,
 //! returns the units its devices could not render, and finally reports.
 
-use super::wire::{Msg, Report, ReportedDevice};
+use super::wire::{Msg, Report};
 use super::{ClusterError, Transport};
 use crate::render::MIC_QUEUE_DEPTH;
-use crate::render::{ControllerKind, ControllerPlan, DeviceStats, Frame, Progress, RenderOptions, Unit};
+use crate::render::{ControllerKind, ControllerPlan, Frame, Progress, RenderOptions, Unit};
 use phitrace_shared::arena::checksum;
 use phitrace_shared::KernelGlobals;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -45,7 +45,7 @@ pub(super) fn render<T: Transport>(
         fed.map(|()| local)
     })?;
     report.seconds = seconds;
-    report.devices = devices.iter().map(reported).collect();
+    report.devices = devices;
     let bytes = Msg::Report(report).encode();
     t.send(0, &bytes);
     Ok(())
@@ -120,21 +120,5 @@ fn feed<T: Transport>(
         if !busy {
             std::thread::sleep(Duration::from_micros(200));
         }
-    }
-}
-
-fn reported(d: &DeviceStats) -> ReportedDevice {
-    ReportedDevice {
-        name: d.name.clone(),
-        threads: d.threads,
-        cores: d.cores.clone(),
-        units: d.tiles,
-        pixels: d.pixels,
-        samples: d.samples,
-        busy_seconds: d.busy_seconds,
-        offload: d
-            .offload
-            .map(|o| (o.alloc_bytes, o.update_bytes, o.tiles_no_copy, o.transfer_seconds, o.busy_seconds)),
-        failed: d.failed.clone(),
     }
 }

@@ -88,7 +88,7 @@ pub enum OffloadError {
 }
 
 /// What the runtime copied and ran: the proof of alloc / nocopy semantics.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Counters {
     /// Bytes copied into coprocessor segments by `alloc_kg`.
     pub alloc_bytes: u64,

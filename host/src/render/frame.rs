@@ -56,10 +56,14 @@ pub(crate) fn render_decoded(
     frame.finish(results, start.elapsed().as_secs_f64(), progress)
 }
 
+/// The logical CPUs of this machine.
+pub fn machine_cores() -> Vec<usize> {
+    core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect()
+}
+
 /// The controllers of `opts.device` on this machine.
-pub(crate) fn local_controllers(opts: &RenderOptions) -> Result<Vec<ControllerPlan>, RenderError> {
-    let machine: Vec<usize> = core_affinity::get_core_ids().unwrap_or_default().iter().map(|c| c.id).collect();
-    Ok(plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine)?)
+pub fn local_controllers(opts: &RenderOptions) -> Result<Vec<ControllerPlan>, RenderError> {
+    Ok(plan_controllers(&opts.device, opts.pin, &opts.coprocessor, &machine_cores())?)
 }
 
 /// The work units of the frame of `kg` for `slots` controllers in all.

@@ -5,8 +5,9 @@
 use crate::offload::Counters;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
-/// What one controller did.
-#[derive(Clone, Debug, Default)]
+/// What one controller did (a worker rank of a distributed render sends it
+/// to rank 0 in its report).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct DeviceStats {
     pub name: String,
     pub threads: u32,

@@ -41,14 +41,14 @@ impl Ctx<'_> {
             self.report.ignore(format!("{label}: alpha (mode and factor) ignored, imported opaque"));
         }
         if let Some(t) = &pbr.base_color_texture {
-            out.base_color_texture = self.colour_texture(t, &label, "baseColorTexture")?;
+            out.base_color_texture = self.texture(t.index.value(), t.tex_coord, &label, "baseColorTexture", true)?;
         }
         let metallic = pbr.metallic_factor.0.clamp(0.0, 1.0);
         out.roughness = pbr.roughness_factor.0.clamp(0.0, 1.0);
         out.metallic = metallic;
         if let Some(t) = &pbr.metallic_roughness_texture {
             out.metallic_roughness_texture =
-                self.linear_texture(t.index.value(), t.tex_coord, &label, "metallicRoughnessTexture")?;
+                self.texture(t.index.value(), t.tex_coord, &label, "metallicRoughnessTexture", false)?;
         }
         let ext = mat.extensions.as_ref();
         let transmission = ext.and_then(|e| e.transmission.as_ref()).map_or(0.0, |t| t.transmission_factor.0);
@@ -83,11 +83,11 @@ impl Ctx<'_> {
         let strength = ext.and_then(|e| e.emissive_strength.as_ref()).map_or(1.0, |s| s.emissive_strength.0);
         out.emission = Vec3::from_array(mat.emissive_factor.0) * strength;
         if let Some(t) = &mat.emissive_texture {
-            out.emission_texture = self.colour_texture(t, &label, "emissiveTexture")?;
+            out.emission_texture = self.texture(t.index.value(), t.tex_coord, &label, "emissiveTexture", true)?;
         }
         out.emission_two_sided = mat.double_sided;
         if let Some(n) = &mat.normal_texture {
-            out.normal_texture = self.linear_texture(n.index.value(), n.tex_coord, &label, "normalTexture")?;
+            out.normal_texture = self.texture(n.index.value(), n.tex_coord, &label, "normalTexture", false)?;
             out.normal_scale = if n.scale.is_finite() { n.scale } else { 1.0 };
         }
         if mat.occlusion_texture.is_some() {
@@ -111,48 +111,17 @@ impl Ctx<'_> {
         Ok(id)
     }
 
-    /// A colour (sRGB) texture for a material slot.
-    fn colour_texture(
-        &mut self,
-        info: &json::texture::Info,
-        label: &str,
-        slot: &str,
-    ) -> Result<Option<u32>, ImportError> {
-        if info.tex_coord != 0 {
-            self.report.ignore(format!("{label}: {slot} uses TEXCOORD_{}; TEXCOORD_0 is used instead", info.tex_coord));
-        }
-        let t = info.index.value();
-        let Some(image) = self.root.textures.get(t).map(|t| t.source.value()) else {
-            return Err(self.err(format!("{label}: {slot}: texture {t} does not exist")));
-        };
-        if let Some(&id) = self.textures.get(&image) {
-            return Ok(id);
-        }
-        let id = match self.texture_image(t, label, slot)? {
-            Some(img) => {
-                let name = self.image_name(image);
-                let id = self.scene.textures.len() as u32;
-                self.report.import(format!("texture '{name}': {} x {}, sRGB", img.width, img.height));
-                // The decoded image now lives in the scene.
-                self.images.remove(&image);
-                let img = Rc::try_unwrap(img).unwrap_or_else(|rc| (*rc).clone());
-                self.scene.textures.push(img.into_texture(name, true));
-                Some(id)
-            }
-            None => None,
-        };
-        self.textures.insert(image, id);
-        Ok(id)
-    }
-
-    /// A linear (data) texture for a material slot: the image's bytes as
-    /// they are, without the sRGB decoding of colour textures.
-    fn linear_texture(
+    /// The scene texture of glTF texture `t` for a material slot: colour
+    /// data (`srgb`: base colour, emission) or linear data (metallic-roughness,
+    /// normal maps: the image's bytes as they are). Each image is decoded once
+    /// and imported once per kind.
+    fn texture(
         &mut self,
         t: usize,
         tex_coord: u32,
         label: &str,
         slot: &str,
+        srgb: bool,
     ) -> Result<Option<u32>, ImportError> {
         if tex_coord != 0 {
             self.report.ignore(format!("{label}: {slot} uses TEXCOORD_{tex_coord}; TEXCOORD_0 is used instead"));
@@ -160,22 +129,24 @@ impl Ctx<'_> {
         let Some(image) = self.root.textures.get(t).map(|t| t.source.value()) else {
             return Err(self.err(format!("{label}: {slot}: texture {t} does not exist")));
         };
-        if let Some(&id) = self.linear_textures.get(&image) {
+        if let Some(&id) = self.textures.get(&(image, srgb)) {
             return Ok(id);
         }
         let id = match self.texture_image(t, label, slot)? {
             Some(img) => {
                 let name = self.image_name(image);
                 let id = self.scene.textures.len() as u32;
-                self.report.import(format!("texture '{name}': {} x {}, linear", img.width, img.height));
+                let kind = if srgb { "sRGB" } else { "linear" };
+                self.report.import(format!("texture '{name}': {} x {}, {kind}", img.width, img.height));
+                // The decoded image now lives in the scene.
                 self.images.remove(&image);
                 let img = Rc::try_unwrap(img).unwrap_or_else(|rc| (*rc).clone());
-                self.scene.textures.push(img.into_texture(name, false));
+                self.scene.textures.push(img.into_texture(name, srgb));
                 Some(id)
             }
             None => None,
         };
-        self.linear_textures.insert(image, id);
+        self.textures.insert((image, srgb), id);
         Ok(id)
     }
 
@@ -198,8 +169,8 @@ impl Ctx<'_> {
         if let Some(c) = self.images.get(&i) {
             return Ok(c.clone());
         }
-        if let Some(&Some(id)) = self.textures.get(&i) {
-            // Already moved into the scene as a colour texture: reuse it.
+        if let Some(&Some(id)) = self.textures.get(&(i, true)).or_else(|| self.textures.get(&(i, false))) {
+            // Already moved into the scene (the texels are the same for either kind): reuse it.
             if let Some(crate::scene::Texture {
                 width,
                 height,

@@ -83,7 +83,6 @@ pub(crate) fn load(path: &Path, opts: &ImportOptions, report: &mut ImportReport)
         materials: HashMap::new(),
         images: HashMap::new(),
         textures: HashMap::new(),
-        linear_textures: HashMap::new(),
         cameras: Vec::new(),
         visits: 0,
     };
@@ -369,11 +368,9 @@ struct Ctx<'a> {
     materials: HashMap<Option<usize>, u32>,
     /// Decoded images (None where the image was not decodable and reported).
     images: HashMap<usize, Option<Rc<Rgba8Image>>>,
-    /// glTF image -> scene texture (colour data, sRGB).
-    textures: HashMap<usize, Option<u32>>,
-    /// Images imported as linear (data) textures: metallic-roughness and
-    /// normal maps.
-    linear_textures: HashMap<usize, Option<u32>>,
+    /// (glTF image, sRGB) -> scene texture: colour data (sRGB) or linear
+    /// data (metallic-roughness, normal maps).
+    textures: HashMap<(usize, bool), Option<u32>>,
     cameras: Vec<CameraUse>,
     visits: usize,
 }
