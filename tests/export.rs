@@ -106,3 +106,55 @@ fn punctual_lights_round_trip_through_the_glb() {
         assert!((a.direction.normalize() - b.direction).length() < 1e-6, "{} vs {}", a.direction, b.direction);
     }
 }
+
+/// Alpha modes, each slot's coordinate set, transform and sampler, the
+/// second coordinate set and vertex colours go through the glb and back:
+/// the same values (the transform within rounding) and, without the
+/// transform, the same image bits.
+#[test]
+fn alpha_texture_lookups_and_vertex_colours_round_trip() {
+    use glam::{Vec2, Vec4};
+    use phitrace::scene::{Alpha, Texture, TextureData, TextureMap, Wrap};
+    let mut scene = phitrace::builtin::builtin("plane", 1.0).unwrap();
+    let texels = (0..16u8).map(|i| [16 * i, 200, 255 - 16 * i, if i % 3 == 0 { 40 } else { 255 }]).collect();
+    scene.textures.push(Texture {
+        name: "cutout".into(),
+        width: 4,
+        height: 4,
+        data: TextureData::Rgba8 { texels, srgb: true },
+    });
+    let m = &mut scene.materials[0];
+    m.kind = phitrace::scene::MaterialKind::Principled;
+    m.base_color_texture = Some(0);
+    m.alpha = Alpha::Mask { cutoff: 0.375 };
+    m.alpha_factor = 0.75;
+    m.maps.base_color = TextureMap { set: 1, wrap: [Wrap::Mirror, Wrap::Clamp], nearest: true, ..Default::default() };
+    let plane = &mut scene.meshes[0];
+    plane.uvs = Some(vec![Vec2::ZERO, Vec2::X, Vec2::ONE, Vec2::Y]);
+    plane.uvs1 = Some(vec![Vec2::new(-1.0, 0.5), Vec2::new(3.0, 0.25), Vec2::new(2.0, 1.5), Vec2::new(0.0, -2.0)]);
+    plane.colors = Some(vec![Vec4::new(1.0, 0.5, 0.25, 1.0), Vec4::ONE, Vec4::new(0.5, 0.5, 1.0, 0.5), Vec4::ONE]);
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("cutout.glb");
+    let back = |scene: &Scene| {
+        export(scene, &glb, &ExportOptions::default()).unwrap();
+        let (mut back, report) = phitrace::import::load(&glb, &Default::default()).unwrap();
+        assert!(report.ignored.is_empty(), "{:?}", report.ignored);
+        back.camera = scene.camera;
+        back.environment = scene.environment.clone();
+        back
+    };
+    let imported = back(&scene);
+    let (a, b) = (&scene.materials[0], &imported.materials[0]);
+    assert_eq!((a.alpha, a.alpha_factor, a.maps), (b.alpha, b.alpha_factor, b.maps));
+    let (a, b) = (&scene.meshes[0], &imported.meshes[0]);
+    assert_eq!((&a.uvs1, &a.colors), (&b.uvs1, &b.colors));
+    let s = settings(24, 16, 3);
+    let opts = options("cpu:2", 4, 16);
+    let (fa, fb) = (render_scene(&scene, &s, &opts), render_scene(&imported, &s, &opts));
+    assert!(fa.pixels == fb.pixels, "the imported scene renders other bits");
+    // A transform comes back as offset, rotation and scale.
+    let t = [0.5f32.cos() * 2.0, 0.5f32.sin() * 0.5, 0.25, -(0.5f32.sin()) * 2.0, 0.5f32.cos() * 0.5, -0.5];
+    scene.materials[0].maps.base_color.transform = Some(t);
+    let got = back(&scene).materials[0].maps.base_color.transform.expect("a transform");
+    assert!(got.iter().zip(t).all(|(g, w)| (g - w).abs() < 1e-6), "{got:?} against {t:?}");
+}

@@ -356,7 +356,7 @@ fn shading_in_lanes_gives_the_same_bits() {
         width: 2,
         height: 2,
         format: texture_format::RGBA8_SRGB,
-        pad: [0; 3],
+        ..Default::default()
     });
     textured.byte_texels = vec![[250, 40, 40, 255], [40, 250, 40, 255], [40, 40, 250, 255], [200, 200, 200, 255]];
     for (i, uv) in textured.uvs.iter_mut().enumerate() {

@@ -178,11 +178,10 @@ fn textured_emitters_are_picked_by_their_texels() {
             Vec3::new(x + 1.0, 2.0, 1.0),
             Vec3::new(x, 2.0, 1.0),
         ],
-        normals: None,
         uvs: Some(vec![Vec2::new(u, 0.5), Vec2::new(u + 0.1, 0.5), Vec2::new(u + 0.1, 0.5), Vec2::new(u, 0.5)]),
-        tangents: None,
         indices: vec![[0, 2, 1], [0, 3, 2]],
         material: 1,
+        ..Default::default()
     };
     // (u from 0.2 to 0.3 lies between the centres of two black texels.)
     scene.meshes.push(quad(-2.0, 0.2));

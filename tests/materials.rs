@@ -5,9 +5,7 @@
 mod common;
 use common::*;
 use glam::{Quat, Vec2, Vec3, Vec4};
-use phitrace::scene::{
-    Camera, Environment, Light, LightKind, Material, MaterialKind, Mesh, Scene, Texture, TextureData,
-};
+use phitrace::scene::{Camera, Environment, Material, MaterialKind, Mesh, Scene, Texture, TextureData};
 
 const ALBEDO: f32 = 0.5;
 const IRRADIANCE: f32 = 2.0;
@@ -30,6 +28,7 @@ fn quad(turn: Quat, tangents: Option<Vec4>) -> Mesh {
         tangents: tangents.map(|t| vec![t; 4]),
         indices: vec![[0, 1, 2], [0, 2, 3]],
         material: 0,
+        ..Default::default()
     }
 }
 
@@ -43,14 +42,7 @@ fn lit_quad(mesh: Mesh, material: Material, textures: Vec<Texture>, light_dir: V
         textures,
         camera: Camera::pinhole(Vec3::new(0.0, 3.0, 0.5), Vec3::ZERO, 30.0),
         environment: Environment::Color(Vec3::ZERO),
-        lights: vec![Light {
-            name: "sun".into(),
-            kind: LightKind::Directional,
-            color: Vec3::ONE,
-            intensity: IRRADIANCE,
-            position: Vec3::ZERO,
-            direction: light_dir,
-        }],
+        lights: vec![common::sun(IRRADIANCE, light_dir)],
     }
 }
 

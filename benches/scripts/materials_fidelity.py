@@ -18,6 +18,10 @@ Assets:
 - `textured`: a plane whose metallic and roughness come from one texture (Blender's Separate Color
   node, exported as glTF's metallicRoughnessTexture) and whose normals from a normal map
   (exported as normalTexture), under a constant sky.
+- `leaves`, `veil`, `tiles`: glTF files written directly, as third-party assets are
+  (`gltf_assets.py`): leaf cards cut out by an alpha mask; a blended veil over a ground coloured
+  by its vertex colours; a floor textured through KHR_texture_transform on the second
+  coordinate set with a nearest, mirrored and clamped sampler.
 """
 import argparse
 import os
@@ -27,6 +31,7 @@ import tempfile
 
 import numpy as np
 
+from gltf_assets import ASSETS, write_asset
 from noise import CYCLES_SCRIPT, PHITRACE, read_exr, rel_rmse
 
 BUILD_SCRIPT = r"""
@@ -109,7 +114,7 @@ def main():
     ap.add_argument("--res", default="160x96")
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--ref-spp", type=int, default=2048)
-    ap.add_argument("--assets", default="spheres,textured")
+    ap.add_argument("--assets", default="spheres,textured,leaves,veil,tiles")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--keep", help="keep the assets and images in this folder")
     a = ap.parse_args()
@@ -120,9 +125,14 @@ def main():
         work = a.keep or tmp
         os.makedirs(work, exist_ok=True)
         for asset in a.assets.split(","):
-            glb = os.path.join(work, f"{asset}.glb")
-            subprocess.run([sys.executable, "-c", BUILD_SCRIPT, asset, glb], check=True, stdout=subprocess.DEVNULL)
-            spec = read_camera(glb.replace(".glb", ".toml"))
+            if asset in ASSETS:
+                toml = write_asset(asset, work)
+                glb = toml.replace(".toml", ".gltf")
+            else:
+                glb = os.path.join(work, f"{asset}.glb")
+                subprocess.run([sys.executable, "-c", BUILD_SCRIPT, asset, glb], check=True, stdout=subprocess.DEVNULL)
+                toml = glb.replace(".glb", ".toml")
+            spec = read_camera(toml)
             cam, sky = spec["camera"], spec["environment"]["color"]
 
             def cycles(spp, tag):
@@ -138,7 +148,7 @@ def main():
 
             def phitrace(spp, tag):
                 out = os.path.join(work, f"{asset}-phitrace-{tag}.exr")
-                cmd = [PHITRACE, "render", glb.replace(".glb", ".toml"), "--res", a.res, "--samples", str(spp)]
+                cmd = [PHITRACE, "render", toml, "--res", a.res, "--samples", str(spp)]
                 cmd += ["--bounces", "8", "--device", f"cpu:{a.threads}", "-q", "-o", out]
                 subprocess.run(cmd, check=True)
                 return read_exr(out)

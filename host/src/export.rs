@@ -3,8 +3,8 @@
 //!
 //! What goes where:
 //! - `<stem>.glb`: one mesh (one primitive, one node, no transform) per
-//!   [`Mesh`], in scene order, with POSITION, NORMAL, TEXCOORD_0 (where the
-//!   mesh has texture coordinates) and u32 indices, every float written as
+//!   [`Mesh`], in scene order, with POSITION, NORMAL, TEXCOORD_0,
+//!   TEXCOORD_1 and COLOR_0 (where the mesh has them) and u32 indices, every float written as
 //!   the scene's f32. Flat-shaded meshes (`normals: None`) get three
 //!   vertices per triangle carrying the face normal, as the build makes them.
 //!   Materials as pbrMetallicRoughness (conductor: metallic 1; principled: its metallic; otherwise
@@ -12,7 +12,8 @@
 //!   emissiveFactor with KHR_materials_emissive_strength when the emission
 //!   exceeds 1 (the strength a power of two, so factor * strength is exact),
 //!   KHR_materials_transmission and KHR_materials_ior for glass, doubleSided
-//!   for two-sided emission. 8-bit textures as PNG in the BIN chunk. The
+//!   for two-sided emission, alphaMode, alphaCutoff and the alpha factor; each slot's
+//!   coordinate set, KHR_texture_transform and sampler. 8-bit textures as PNG in the BIN chunk. The
 //!   camera (perspective, node transform) and punctual lights
 //!   (KHR_lights_punctual).
 //! - `<stem>-env.exr`: an environment map, lossless f32 RGBA (glTF has no
@@ -23,8 +24,10 @@
 //!   bit for bit). Importing it renders the scene bit for bit as it was.
 
 use crate::output::{write_bytes, write_image, OutputError};
-use crate::scene::{unit_normal, Environment, LightKind, MaterialKind, Mesh, Scene, TextureData};
-use glam::{Mat3, Quat, Vec2, Vec3};
+use crate::scene::{
+    unit_normal, Alpha, Environment, LightKind, MaterialKind, Mesh, Scene, TextureData, TextureMap, Wrap,
+};
+use glam::{Mat3, Quat, Vec2, Vec3, Vec4};
 use phitrace_shared::kernel::camera::camera_frame;
 use serde_json::{json, Map, Value};
 use std::fmt::Write as _;
@@ -216,7 +219,8 @@ impl Bin {
         let view = self.view(bytemuck::cast_slice(values), Some(34962));
         let ty = match dims {
             2 => "VEC2",
-            _ => "VEC3",
+            3 => "VEC3",
+            _ => "VEC4",
         };
         let mut accessor = json!({"bufferView": view, "componentType": 5126, "count": values.len() / dims, "type": ty});
         if minmax {
@@ -243,36 +247,83 @@ impl Bin {
     }
 }
 
-/// One mesh's vertex streams as written: shared vertices as they are, or
-/// three per triangle with the face normal for a flat mesh.
-fn mesh_streams(mesh: &Mesh) -> (Vec<Vec3>, Vec<Vec3>, Option<Vec<Vec2>>, Vec<u32>) {
+/// One mesh's vertex streams as written.
+struct Streams {
+    positions: Vec<Vec3>,
+    normals: Vec<Vec3>,
+    uvs: Option<Vec<Vec2>>,
+    uvs1: Option<Vec<Vec2>>,
+    colors: Option<Vec<Vec4>>,
+    indices: Vec<u32>,
+}
+
+/// One mesh's vertex streams: shared vertices as they are, or three per
+/// triangle with the face normal for a flat mesh.
+fn mesh_streams(mesh: &Mesh) -> Streams {
     match &mesh.normals {
-        Some(n) => (
-            mesh.positions.clone(),
-            n.iter().map(|&v| unit_normal(v)).collect(),
-            mesh.uvs.clone(),
-            mesh.indices.iter().flatten().copied().collect(),
-        ),
+        Some(n) => Streams {
+            positions: mesh.positions.clone(),
+            normals: n.iter().map(|&v| unit_normal(v)).collect(),
+            uvs: mesh.uvs.clone(),
+            uvs1: mesh.uvs1.clone(),
+            colors: mesh.colors.clone(),
+            indices: mesh.indices.iter().flatten().copied().collect(),
+        },
         None => {
-            let mut p = Vec::with_capacity(3 * mesh.indices.len());
-            let mut n = Vec::with_capacity(3 * mesh.indices.len());
-            let mut uv = mesh.uvs.as_ref().map(|_| Vec::with_capacity(3 * mesh.indices.len()));
+            let corners = || mesh.indices.iter().flatten().map(|&i| i as usize);
+            let per_corner = |a: &Option<Vec<Vec2>>| a.as_ref().map(|a| corners().map(|i| a[i]).collect());
+            let mut normals = Vec::with_capacity(3 * mesh.indices.len());
             for idx in &mesh.indices {
                 let [a, b, c] = idx.map(|i| mesh.positions[i as usize]);
                 // Exactly as the build computes a flat triangle's normal.
-                let face = unit_normal((b - a).cross(c - a));
-                for &i in idx {
-                    p.push(mesh.positions[i as usize]);
-                    n.push(face);
-                    if let (Some(out), Some(src)) = (uv.as_mut(), mesh.uvs.as_ref()) {
-                        out.push(src[i as usize]);
-                    }
-                }
+                normals.extend([unit_normal((b - a).cross(c - a)); 3]);
             }
-            let count = p.len() as u32;
-            (p, n, uv, (0..count).collect())
+            Streams {
+                positions: corners().map(|i| mesh.positions[i]).collect(),
+                normals,
+                uvs: per_corner(&mesh.uvs),
+                uvs1: per_corner(&mesh.uvs1),
+                colors: mesh.colors.as_ref().map(|c| corners().map(|i| c[i]).collect()),
+                indices: (0..3 * mesh.indices.len() as u32).collect(),
+            }
         }
     }
+}
+
+/// glTF's texture info for a slot: the texture, its coordinate set and
+/// its transform as KHR_texture_transform's offset, rotation and scale
+/// (the matrix T x R x S taken apart; it reads back within rounding).
+fn texture_info(index: usize, map: &TextureMap, ext_used: &mut Vec<&'static str>) -> Value {
+    let mut info = json!({"index": index});
+    if map.set != 0 {
+        info["texCoord"] = map.set.into();
+    }
+    if let Some(t) = map.transform {
+        let rotation = (-t[3]).atan2(t[0]);
+        let (sin, cos) = rotation.sin_cos();
+        let sx = if cos.abs() > sin.abs() { t[0] / cos } else { -t[3] / sin };
+        let sy = if cos.abs() > sin.abs() { t[4] / cos } else { t[1] / sin };
+        info["extensions"] = json!({"KHR_texture_transform": {
+            "offset": [jnum(t[2]), jnum(t[5])],
+            "rotation": jnum(rotation),
+            "scale": [jnum(sx), jnum(sy)],
+        }});
+        if !ext_used.contains(&"KHR_texture_transform") {
+            ext_used.push("KHR_texture_transform");
+        }
+    }
+    info
+}
+
+/// glTF's sampler for a slot's wrap modes and filter.
+fn sampler_json(map: &TextureMap) -> Value {
+    let wrap = |w: Wrap| match w {
+        Wrap::Repeat => 10497,
+        Wrap::Clamp => 33071,
+        Wrap::Mirror => 33648,
+    };
+    let filter = if map.nearest { 9728 } else { 9729 };
+    json!({"wrapS": wrap(map.wrap[0]), "wrapT": wrap(map.wrap[1]), "magFilter": filter, "minFilter": filter})
 }
 
 fn png_bytes(width: u32, height: u32, texels: &[[u8; 4]]) -> Result<Vec<u8>, ExportError> {
@@ -297,11 +348,15 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         }
     };
 
-    // Textures: one glTF image and texture per 8-bit scene texture used by a material.
+    // Textures: one glTF image per 8-bit scene texture used by a material,
+    // one glTF texture per image and sampler, one sampler per lookup.
     let mut images = Vec::new();
+    let mut image_of = vec![None; scene.textures.len()];
     let mut textures = Vec::new();
-    let mut texture_of = vec![None; scene.textures.len()];
+    let mut texture_of = std::collections::HashMap::new();
+    let mut samplers: Vec<Value> = Vec::new();
     let mut texture_ref = |t: Option<u32>,
+                           map: &TextureMap,
                            slot: &str,
                            material: &str,
                            report: &mut ExportReport|
@@ -311,8 +366,21 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
             .textures
             .get(t as usize)
             .ok_or_else(|| ExportError::Scene(format!("material '{material}' uses missing texture {t}")))?;
-        if let Some(i) = texture_of[t as usize] {
+        let sampler = sampler_json(map);
+        let sampler = match samplers.iter().position(|s| *s == sampler) {
+            Some(i) => i,
+            None => {
+                samplers.push(sampler);
+                samplers.len() - 1
+            }
+        };
+        if let Some(&i) = texture_of.get(&(t, sampler)) {
             return Ok(Some(i));
+        }
+        if let Some(image) = image_of[t as usize] {
+            textures.push(json!({"source": image, "sampler": sampler}));
+            texture_of.insert((t, sampler), textures.len() - 1);
+            return Ok(Some(textures.len() - 1));
         }
         let TextureData::Rgba8 { texels, srgb } = &tex.data else {
             report.notes.push(format!(
@@ -337,8 +405,9 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         let png = png_bytes(tex.width, tex.height, texels)?;
         let view = bin.view(&png, None);
         images.push(json!({"name": tex.name, "mimeType": "image/png", "bufferView": view}));
-        textures.push(json!({"source": images.len() - 1, "sampler": 0}));
-        texture_of[t as usize] = Some(textures.len() - 1);
+        image_of[t as usize] = Some(images.len() - 1);
+        textures.push(json!({"source": images.len() - 1, "sampler": sampler}));
+        texture_of.insert((t, sampler), textures.len() - 1);
         Ok(Some(textures.len() - 1))
     };
 
@@ -350,25 +419,42 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
             _ => 0.0,
         };
         let mut pbr = json!({
-            "baseColorFactor": [jnum(m.base_color.x), jnum(m.base_color.y), jnum(m.base_color.z), 1.0],
+            "baseColorFactor": [
+                jnum(m.base_color.x),
+                jnum(m.base_color.y),
+                jnum(m.base_color.z),
+                if m.alpha == Alpha::Opaque { 1.0.into() } else { jnum(m.alpha_factor) },
+            ],
             "metallicFactor": jnum(metallic),
             "roughnessFactor": jnum(m.roughness),
         });
-        if let Some(i) = texture_ref(m.base_color_texture, "baseColorTexture", &m.name, report)? {
-            pbr["baseColorTexture"] = json!({"index": i});
+        let maps = &m.maps;
+        if let Some(i) = texture_ref(m.base_color_texture, &maps.base_color, "baseColorTexture", &m.name, report)? {
+            pbr["baseColorTexture"] = texture_info(i, &maps.base_color, &mut ext_used);
         }
-        if let Some(i) = texture_ref(m.metallic_roughness_texture, "metallicRoughnessTexture", &m.name, report)? {
-            pbr["metallicRoughnessTexture"] = json!({"index": i});
+        let (t, map) = (m.metallic_roughness_texture, &maps.metallic_roughness);
+        if let Some(i) = texture_ref(t, map, "metallicRoughnessTexture", &m.name, report)? {
+            pbr["metallicRoughnessTexture"] = texture_info(i, map, &mut ext_used);
         }
         let mut material = json!({"name": m.name, "pbrMetallicRoughness": pbr});
+        match m.alpha {
+            Alpha::Opaque => {}
+            Alpha::Mask { cutoff } => {
+                material["alphaMode"] = "MASK".into();
+                material["alphaCutoff"] = jnum(cutoff);
+            }
+            Alpha::Blend => material["alphaMode"] = "BLEND".into(),
+        }
         match m.kind {
             MaterialKind::Conductor | MaterialKind::Diffuse => {
                 material["extras"] = json!({ crate::import::gltf::EXPORTED_KIND: m.kind.name() });
             }
             _ => {}
         }
-        if let Some(i) = texture_ref(m.normal_texture, "normalTexture", &m.name, report)? {
-            material["normalTexture"] = json!({"index": i, "scale": jnum(m.normal_scale)});
+        if let Some(i) = texture_ref(m.normal_texture, &maps.normal, "normalTexture", &m.name, report)? {
+            let mut info = texture_info(i, &maps.normal, &mut ext_used);
+            info["scale"] = jnum(m.normal_scale);
+            material["normalTexture"] = info;
         }
         let mut exts = Map::new();
         let peak = m.emission.max_element();
@@ -382,8 +468,8 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
                 use_ext("KHR_materials_emissive_strength", &mut ext_used);
             }
         }
-        if let Some(i) = texture_ref(m.emission_texture, "emissiveTexture", &m.name, report)? {
-            material["emissiveTexture"] = json!({"index": i});
+        if let Some(i) = texture_ref(m.emission_texture, &maps.emission, "emissiveTexture", &m.name, report)? {
+            material["emissiveTexture"] = texture_info(i, &maps.emission, &mut ext_used);
         }
         if m.kind == MaterialKind::Dielectric {
             exts.insert("KHR_materials_transmission".into(), json!({"transmissionFactor": 1.0}));
@@ -415,14 +501,20 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         if mesh.indices.iter().flatten().any(|&i| i as usize >= mesh.positions.len()) {
             return Err(ExportError::Scene(format!("mesh '{}' has an index beyond its vertices", mesh.name)));
         }
-        let (p, n, uv, idx) = mesh_streams(mesh);
-        let pa = bin.floats(bytemuck::cast_slice(&p), 3, true);
-        let na = bin.floats(bytemuck::cast_slice(&n), 3, false);
+        let streams = mesh_streams(mesh);
+        let pa = bin.floats(bytemuck::cast_slice(&streams.positions), 3, true);
+        let na = bin.floats(bytemuck::cast_slice(&streams.normals), 3, false);
         let mut attributes = json!({"POSITION": pa, "NORMAL": na});
-        if let Some(uv) = &uv {
+        if let Some(uv) = &streams.uvs {
             attributes["TEXCOORD_0"] = bin.floats(bytemuck::cast_slice(uv), 2, false).into();
         }
-        let indices = bin.indices(&idx);
+        if let Some(uv) = &streams.uvs1 {
+            attributes["TEXCOORD_1"] = bin.floats(bytemuck::cast_slice(uv), 2, false).into();
+        }
+        if let Some(c) = &streams.colors {
+            attributes["COLOR_0"] = bin.floats(bytemuck::cast_slice(c), 4, false).into();
+        }
+        let indices = bin.indices(&streams.indices);
         let primitive = json!({"attributes": attributes, "indices": indices, "material": mesh.material, "mode": 4});
         meshes.push(json!({"name": mesh.name, "primitives": [primitive]}));
         nodes.push(json!({"name": mesh.name, "mesh": meshes.len() - 1}));
@@ -488,7 +580,7 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         doc["materials"] = materials.into();
     }
     if !textures.is_empty() {
-        doc["samplers"] = json!([{"wrapS": 10497, "wrapT": 10497}]);
+        doc["samplers"] = samplers.into();
         doc["textures"] = textures.into();
         doc["images"] = images.into();
     }

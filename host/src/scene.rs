@@ -66,6 +66,11 @@ pub struct Mesh {
     /// glTF's `TANGENT`; where a normal-mapped mesh has none, the build
     /// generates MikkTSpace tangents.
     pub tangents: Option<Vec<Vec4>>,
+    /// Per-vertex texture coordinates of the second set (glTF `TEXCOORD_1`).
+    pub uvs1: Option<Vec<Vec2>>,
+    /// Per-vertex linear RGBA colours (glTF `COLOR_0`): they multiply the
+    /// base colour and its alpha.
+    pub colors: Option<Vec<Vec4>>,
     /// Counter-clockwise triangles (the front side is where the winding is CCW).
     pub indices: Vec<[u32; 3]>,
     /// Index into [`Scene::materials`].
@@ -124,6 +129,60 @@ pub struct Material {
     pub normal_texture: Option<u32>,
     /// Scale of the normal map's X and Y.
     pub normal_scale: f32,
+    /// How much of the surface is there (glTF `alphaMode`).
+    pub alpha: Alpha,
+    /// Multiplies the base colour texture's alpha (glTF `baseColorFactor`'s fourth component).
+    pub alpha_factor: f32,
+    /// How each slot's texture is looked up.
+    pub maps: TextureMaps,
+}
+
+/// How much of a surface is there: its coverage is the alpha factor x the
+/// base colour texture's alpha x the vertex colour's alpha.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Alpha {
+    /// All of it, whatever the coverage.
+    #[default]
+    Opaque,
+    /// All of it where the coverage is at least `cutoff`, none elsewhere.
+    Mask { cutoff: f32 },
+    /// The coverage (stochastic transparency for paths, attenuation for shadow rays).
+    Blend,
+}
+
+/// The texture lookup of each material slot.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TextureMaps {
+    pub base_color: TextureMap,
+    pub metallic_roughness: TextureMap,
+    pub normal: TextureMap,
+    pub emission: TextureMap,
+}
+
+/// How a slot's texture is looked up: which texture coordinates, through
+/// which transform, wrapped and filtered how (glTF's texture info, its
+/// KHR_texture_transform and the texture's sampler).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TextureMap {
+    /// Texture coordinate set: 0 (`Mesh::uvs`) or 1 (`Mesh::uvs1`).
+    pub set: u32,
+    /// (u, v) becomes (t0 u + t1 v + t2, t3 u + t4 v + t5); `None` is the identity.
+    pub transform: Option<[f32; 6]>,
+    /// Wrap modes of u and v.
+    pub wrap: [Wrap; 2],
+    /// The nearest texel instead of bilinear filtering.
+    pub nearest: bool,
+}
+
+/// How texture coordinates outside [0, 1] are mapped.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Wrap {
+    #[default]
+    Repeat,
+    /// To the edge texels.
+    Clamp,
+    /// Repeated, every other period mirrored.
+    Mirror,
 }
 
 impl Default for Material {
@@ -142,6 +201,9 @@ impl Default for Material {
             metallic_roughness_texture: None,
             normal_texture: None,
             normal_scale: 1.0,
+            alpha: Alpha::Opaque,
+            alpha_factor: 1.0,
+            maps: TextureMaps::default(),
         }
     }
 }

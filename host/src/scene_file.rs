@@ -67,14 +67,15 @@ pub struct EnvironmentSpec {
     pub rotation_deg: Option<f32>,
 }
 
-/// Render settings of a scene file. `resolution`, `bounces`, `seed` and
-/// `arithmetic` go into the kernel settings; `samples` and `tile` are for
+/// Render settings of a scene file. `resolution`, `bounces`,
+/// `transparent_bounces`, `seed` and `arithmetic` go into the kernel settings; `samples` and `tile` are for
 /// the renderer.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct RenderSpec {
     pub resolution: Option<(u32, u32)>,
     pub samples: Option<u32>,
     pub bounces: Option<u32>,
+    pub transparent_bounces: Option<u32>,
     pub seed: Option<u32>,
     pub tile: Option<(u32, u32)>,
     pub arithmetic: Option<TriangleArithmetic>,
@@ -114,6 +115,7 @@ impl SceneSpec {
                 resolution: tr.resolution.or(r.resolution),
                 samples: tr.samples.or(r.samples),
                 bounces: tr.bounces.or(r.bounces),
+                transparent_bounces: tr.transparent_bounces.or(r.transparent_bounces),
                 seed: tr.seed.or(r.seed),
                 tile: tr.tile.or(r.tile),
                 arithmetic: tr.arithmetic.or(r.arithmetic),
@@ -253,6 +255,7 @@ struct FileRender {
     resolution: Option<[u32; 2]>,
     samples: Option<u32>,
     bounces: Option<u32>,
+    transparent_bounces: Option<u32>,
     seed: Option<u32>,
     tile: Option<Size>,
     arithmetic: Option<String>,
@@ -335,6 +338,7 @@ pub fn parse(text: &str, folder: &Path) -> Result<SceneSpec, String> {
             resolution: r.resolution.map(|[w, h]| (w, h)),
             samples: r.samples,
             bounces: r.bounces,
+            transparent_bounces: r.transparent_bounces,
             seed: r.seed,
             tile: r.tile.as_ref().map(Size::pair),
             arithmetic,

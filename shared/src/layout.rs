@@ -79,7 +79,14 @@ pub struct KIntegrator {
     /// Adaptive sampling: the samples every pixel takes before its first
     /// check, and between checks half as many (at least 1).
     pub adaptive_min_samples: u32,
-    pub _pad: u32,
+    /// Surfaces of alpha-masked or blended materials a path or shadow ray
+    /// may pass before it ends (the path) or counts as blocked (the shadow
+    /// ray), as Cycles' "transparent" bounces.
+    pub max_transparent_bounces: u32,
+    /// 1: some material has `ALPHA_MASK` or `ALPHA_BLEND` (shadow rays
+    /// that hit something look again for what lets light through); 0: none.
+    pub alpha_surfaces: u32,
+    pub _pad: [u32; 3],
 }
 
 /// The samplers (`KIntegrator::sampler`).
@@ -188,12 +195,22 @@ pub mod material_kind {
 pub mod material_flags {
     /// Emission leaves both sides of the surface, not only the front.
     pub const EMISSION_TWO_SIDED: u32 = 1;
+    /// glTF `MASK`: the surface is there where its coverage (base colour
+    /// alpha x texture alpha x vertex colour alpha) is at least
+    /// `alpha_cutoff`, and not at all elsewhere.
+    pub const ALPHA_MASK: u32 = 2;
+    /// glTF `BLEND`: the surface is there with probability its coverage
+    /// (stochastic transparency); shadow rays are attenuated by 1 - coverage.
+    pub const ALPHA_BLEND: u32 = 4;
+    /// Every flag a material may carry.
+    pub const ALL: u32 = EMISSION_TWO_SIDED | ALPHA_MASK | ALPHA_BLEND;
 }
 
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct KMaterial {
-    /// Linear RGB base colour (albedo, conductor F0, or glass tint).
+    /// Linear RGB base colour (albedo, conductor F0, or glass tint); `w`
+    /// is the alpha factor (`ALPHA_MASK`, `ALPHA_BLEND`).
     pub base_color: [f32; 4],
     /// Emitted radiance, linear RGB.
     pub emission: [f32; 4],
@@ -217,7 +234,9 @@ pub struct KMaterial {
     pub normal_texture: u32,
     /// The normal map's scale of its X and Y (glTF `normalTexture.scale`).
     pub normal_scale: f32,
-    pub pad: [u32; 2],
+    /// `ALPHA_MASK`: the least coverage at which the surface is there.
+    pub alpha_cutoff: f32,
+    pub pad: u32,
 }
 
 /// Texture formats (`KTexture::format`).
@@ -231,16 +250,45 @@ pub mod texture_format {
     pub const COUNT: u32 = 3;
 }
 
+/// How a texture is looked up (`KTexture::sampling`): the wrap mode of u
+/// (bits 0-1) and of v (bits 2-3), the filter, the texture coordinate set
+/// and whether `KTexture::transform` applies.
+pub mod texture_sampling {
+    /// Coordinates repeat (glTF `REPEAT`).
+    pub const REPEAT: u32 = 0;
+    /// Coordinates clamp to the edge texels (glTF `CLAMP_TO_EDGE`).
+    pub const CLAMP: u32 = 1;
+    /// Coordinates repeat mirrored every other period (glTF `MIRRORED_REPEAT`).
+    pub const MIRROR: u32 = 2;
+    /// The wrap mode of u is `sampling & WRAP_MASK`, of v `(sampling >> WRAP_V_SHIFT) & WRAP_MASK`.
+    pub const WRAP_MASK: u32 = 3;
+    pub const WRAP_V_SHIFT: u32 = 2;
+    /// The nearest texel instead of bilinear filtering.
+    pub const NEAREST: u32 = 1 << 4;
+    /// Texture coordinate set 1 (`uvs1`) instead of set 0 (`uvs`).
+    pub const UV_SET_1: u32 = 1 << 5;
+    /// The coordinates go through `transform` first.
+    pub const TRANSFORM: u32 = 1 << 6;
+    /// Every bit that may be set (wrap modes above `MIRROR` are refused apart).
+    pub const ALL: u32 = WRAP_MASK | (WRAP_MASK << WRAP_V_SHIFT) | NEAREST | UV_SET_1 | TRANSFORM;
+}
+
 /// One texture: a `width x height` block of texels starting at `offset` in
-/// `byte_texels` or `float_texels` (rows from the top, v = 0 is row 0).
+/// `byte_texels` or `float_texels` (rows from the top, v = 0 is row 0), and
+/// how it is looked up. Several entries may share texels (one image used
+/// with different coordinate sets or transforms).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct KTexture {
     pub offset: u64,
     pub width: u32,
     pub height: u32,
     pub format: u32,
-    pub pad: [u32; 3],
+    /// Bits of [`texture_sampling`].
+    pub sampling: u32,
+    /// With `TRANSFORM`: the coordinates (u, v) become
+    /// (t0 u + t1 v + t2, t3 u + t4 v + t5) (glTF KHR_texture_transform).
+    pub transform: [f32; 6],
 }
 
 /// Light kinds (`KLight::kind`).
@@ -319,12 +367,12 @@ pub struct KEnvironment {
 
 const _: () = {
     assert!(core::mem::size_of::<KCamera>() == 96);
-    assert!(core::mem::size_of::<KIntegrator>() == 48);
+    assert!(core::mem::size_of::<KIntegrator>() == 64);
     assert!(core::mem::size_of::<KTriangle>() == 48);
     assert!(core::mem::size_of::<KTriangleBlock>() == 384);
     assert!(core::mem::size_of::<KTriVerts>() == 16);
     assert!(core::mem::size_of::<KMaterial>() == 80);
-    assert!(core::mem::size_of::<KTexture>() == 32);
+    assert!(core::mem::size_of::<KTexture>() == 48);
     assert!(core::mem::size_of::<KLight>() == 64);
     assert!(core::mem::size_of::<KEnvironment>() == 48);
     assert!(core::mem::size_of::<CwBvhNode>() == 80);
@@ -453,6 +501,13 @@ sections! {
     /// `TANGENT`: as many as `normals` where a material has a normal map,
     /// else empty.
     Tangents = 20, tangents: [f32; 4];
+    /// Per-vertex linear RGBA colours (glTF `COLOR_0`), multiplying the
+    /// base colour and its alpha: as many as `normals` where a mesh has
+    /// them (white for the others), else empty.
+    Colors = 21, colors: [f32; 4];
+    /// Per-vertex texture coordinates of set 1 (glTF `TEXCOORD_1`): as many
+    /// as `normals` where a texture uses `UV_SET_1`, else empty.
+    Uvs1 = 22, uvs1: [f32; 2];
 }
 
 impl KernelGlobals<'_> {

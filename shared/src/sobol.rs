@@ -52,8 +52,9 @@ pub const LIGHT_PICK: u32 = 3;
 pub const LIGHT_U: u32 = 4;
 /// Point on the picked light, second coordinate.
 pub const LIGHT_V: u32 = 5;
-/// Lobe selection when the light sample is combined by multiple importance sampling.
-pub const LIGHT_LOBE: u32 = 6;
+/// Stochastic transparency: whether an alpha-blended surface is there for
+/// the first such surface of the bounce (later ones hash it with their count).
+pub const TRANSPARENCY: u32 = 6;
 /// Russian roulette path termination.
 pub const TERMINATE: u32 = 7;
 

@@ -1,6 +1,8 @@
 //! Shared helpers of the integration tests.
 #![allow(dead_code)]
 
+pub mod gltf;
+
 use phitrace::build::KernelSettings;
 use phitrace::render::{CoprocessorOptions, DeviceSpec, Film, Pin, RenderOptions};
 use phitrace::scene::Scene;
@@ -32,4 +34,16 @@ pub fn mean_and_error(film: &Film, channel: usize) -> (f64, f64) {
     let mean = v.iter().sum::<f64>() / n;
     let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
     (mean, (var / n).sqrt())
+}
+
+/// A white directional light of irradiance `intensity` shining towards `direction`.
+pub fn sun(intensity: f32, direction: glam::Vec3) -> phitrace::scene::Light {
+    phitrace::scene::Light {
+        name: "sun".into(),
+        kind: phitrace::scene::LightKind::Directional,
+        color: glam::Vec3::ONE,
+        intensity,
+        position: glam::Vec3::ZERO,
+        direction,
+    }
 }

@@ -10,12 +10,12 @@
 //! arena's `decode` to refuse. Tested through the images: `tests/kernel.rs`
 //! (analytic scenes), `tests/lights.rs`, `tests/import.rs`, `tests/golden.rs`.
 
-use crate::scene::{unit_normal, Camera, Environment, Light, LightKind, MaterialKind, Scene, TextureData};
+use crate::scene::{unit_normal, Camera, Environment, Light, LightKind, Scene, TextureData, TextureMap, Wrap};
 pub use bvh::{bvh_params, BvhBuilder, CAREFUL_BVH_TRIANGLES};
 use glam::{Vec3, Vec3A};
 use obvhs::triangle::Triangle;
 use phitrace_shared::kernel::camera::camera_frame;
-use phitrace_shared::kernel::texture::srgb_to_linear;
+use phitrace_shared::kernel::texture::{eval_texture, srgb_to_linear, TexCoords};
 use phitrace_shared::kernel::Isa;
 use phitrace_shared::layout::*;
 use phitrace_shared::sampling::{build_cdf, sin_cos_turns};
@@ -27,6 +27,7 @@ use thiserror::Error;
 use traversal::scan_pays;
 
 pub mod bvh;
+mod material;
 pub mod sobol_table;
 pub mod tangents;
 pub mod traversal;
@@ -40,7 +41,6 @@ pub mod traversal;
 /// against light sampling).
 fn emission_over_triangle(kd: &KernelData, tv: &KTriVerts, tex: u32, mean: f32) -> f32 {
     let kg = kd.view();
-    let uv = tv.v.map(|v| glam::Vec2::from_array(kd.uvs[v as usize]));
     const N: usize = 4;
     let mut sum = 0.0;
     for a in 0..N {
@@ -50,13 +50,7 @@ fn emission_over_triangle(kd: &KernelData, tv: &KTriVerts, tex: u32, mean: f32) 
             if u + v > 1.0 {
                 (u, v) = (1.0 - u, 1.0 - v);
             }
-            let at = uv[0] * (1.0 - u - v) + uv[1] * u + uv[2] * v;
-            let c = phitrace_shared::kernel::texture::eval_texture(
-                &kg,
-                tex,
-                at,
-                phitrace_shared::kernel::texture::WrapV::Repeat,
-            );
+            let c = eval_texture(&kg, tex, &TexCoords::at(&kg, tv, u, v));
             sum += luminance(c.truncate());
         }
     }
@@ -82,6 +76,9 @@ pub struct KernelSettings {
     /// from the threshold, see [`adaptive_min_samples`]).
     pub adaptive_threshold: f32,
     pub adaptive_min_samples: u32,
+    /// Alpha surfaces a path or shadow ray may pass (Cycles' transparent
+    /// bounces; Blender's default is 8).
+    pub max_transparent_bounces: u32,
 }
 
 impl Default for KernelSettings {
@@ -96,6 +93,7 @@ impl Default for KernelSettings {
             sampler: Sampler::default(),
             adaptive_threshold: 0.0,
             adaptive_min_samples: 0,
+            max_transparent_bounces: 8,
         }
     }
 }
@@ -169,6 +167,8 @@ pub enum BuildError {
     MaterialIndex { mesh: String, material: u32, count: usize },
     #[error("material '{material}' uses texture {texture}, but the scene has {count} textures")]
     TextureIndex { material: String, texture: u32, count: usize },
+    #[error("material '{material}' uses texture coordinate set {set}; sets 0 and 1 exist")]
+    TextureSet { material: String, set: u32 },
     #[error("texture '{name}': {width}x{height} texels expected, {found} given")]
     TextureSize { name: String, width: u32, height: u32, found: usize },
     #[error("the scene has {0} triangles; at most {max} are supported", max = u32::MAX - 1)]
@@ -212,49 +212,10 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
 
     // Materials and textures first: geometry refers to materials.
     let texture_average = build_textures(scene, &mut kd)?;
+    let mut entries = material::TextureEntries::default();
     for m in &scene.materials {
-        for t in [m.base_color_texture, m.emission_texture, m.metallic_roughness_texture, m.normal_texture]
-            .into_iter()
-            .flatten()
-        {
-            if t as usize >= scene.textures.len() {
-                return Err(BuildError::TextureIndex {
-                    material: m.name.clone(),
-                    texture: t,
-                    count: scene.textures.len(),
-                });
-            }
-        }
-        let kind = match m.kind {
-            MaterialKind::Diffuse => material_kind::DIFFUSE,
-            MaterialKind::Conductor => material_kind::CONDUCTOR,
-            MaterialKind::Dielectric => material_kind::DIELECTRIC,
-            MaterialKind::Principled => material_kind::PRINCIPLED,
-        };
-        let roughness = if m.roughness.is_finite() { m.roughness.clamp(0.0, 1.0) } else { 0.5 };
-        let ior = if m.ior.is_finite() && m.ior > 0.0 { m.ior } else { 1.5 };
-        let sanitize = |c: Vec3| {
-            if c.is_finite() {
-                c.max(Vec3::ZERO)
-            } else {
-                Vec3::ZERO
-            }
-        };
-        kd.materials.push(KMaterial {
-            base_color: sanitize(m.base_color).extend(1.0).to_array(),
-            emission: sanitize(m.emission).extend(0.0).to_array(),
-            kind,
-            base_color_texture: m.base_color_texture.unwrap_or(NONE),
-            emission_texture: m.emission_texture.unwrap_or(NONE),
-            flags: if m.emission_two_sided { material_flags::EMISSION_TWO_SIDED } else { 0 },
-            alpha: roughness * roughness,
-            ior,
-            metallic: if m.metallic.is_finite() { m.metallic.clamp(0.0, 1.0) } else { 0.0 },
-            metallic_roughness_texture: m.metallic_roughness_texture.unwrap_or(NONE),
-            normal_texture: m.normal_texture.unwrap_or(NONE),
-            normal_scale: if m.normal_scale.is_finite() { m.normal_scale } else { 1.0 },
-            pad: [0; 2],
-        });
+        let k = material::kernel_material(scene, m, &mut kd, &mut entries)?;
+        kd.materials.push(k);
     }
 
     // Geometry, in scene order.
@@ -262,9 +223,14 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     let mut verts: Vec<KTriVerts> = Vec::with_capacity(scene.triangle_count());
     let mut bvh_tris: Vec<Triangle> = Vec::with_capacity(scene.triangle_count());
     // With a normal map anywhere, every vertex has a tangent.
-    let tangents = scene.materials.iter().any(|m| m.normal_texture.is_some());
+    // With a second coordinate set or vertex colours anywhere, every vertex has them.
+    let extras = VertexExtras {
+        tangents: scene.materials.iter().any(|m| m.normal_texture.is_some()),
+        uvs1: material::uses_set_1(scene),
+        colors: scene.meshes.iter().any(|m| m.colors.is_some()),
+    };
     for mesh in &scene.meshes {
-        add_mesh(scene, mesh, tangents, &mut kd, &mut tris, &mut verts, &mut bvh_tris)?;
+        add_mesh(scene, mesh, extras, &mut kd, &mut tris, &mut verts, &mut bvh_tris)?;
     }
     if tris.len() >= u32::MAX as usize {
         return Err(BuildError::TooManyTriangles(tris.len()));
@@ -319,7 +285,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     let radius = scene_radius(&ordered);
     kd.triangle_blocks = KTriangleBlock::pack(&ordered);
     drop(ordered);
-    let env_power = build_environment(scene, &mut kd, &texture_average, radius)?;
+    let env_power = build_environment(scene, &mut kd, &mut entries, &texture_average, radius)?;
     if env_power > 0.0 {
         kd.environment[0].light = kd.lights.len() as u32;
         kd.lights.push(KLight { kind: light_kind::ENVIRONMENT, index: 0, ..Default::default() });
@@ -363,7 +329,11 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
             0 => adaptive_min_samples(settings.adaptive_threshold),
             n => n,
         },
-        _pad: 0,
+        max_transparent_bounces: settings.max_transparent_bounces,
+        alpha_surfaces: u32::from(
+            kd.materials.iter().any(|m| m.flags & (material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND) != 0),
+        ),
+        _pad: [0; 3],
     }];
     kd.sobol_points = qmc::points_table(&directions, points);
     kd.sobol_directions = directions;
@@ -424,11 +394,20 @@ fn punctual_light(l: &Light, radius: f32) -> Result<Option<(KLight, f32)>, Build
     Ok((power > 0.0 && power.is_finite()).then_some((k, power)))
 }
 
+/// The per-vertex sections beyond normals and set-0 coordinates that the
+/// scene needs (every vertex has them where any does).
+#[derive(Clone, Copy)]
+struct VertexExtras {
+    tangents: bool,
+    uvs1: bool,
+    colors: bool,
+}
+
 /// Append one mesh's triangles and per-vertex data.
 fn add_mesh(
     scene: &Scene,
     mesh: &crate::scene::Mesh,
-    with_tangents: bool,
+    extras: VertexExtras,
     kd: &mut KernelData,
     tris: &mut Vec<KTriangle>,
     verts: &mut Vec<KTriVerts>,
@@ -449,6 +428,8 @@ fn add_mesh(
         ("normals", mesh.normals.as_ref().map(Vec::len)),
         ("uvs", mesh.uvs.as_ref().map(Vec::len)),
         ("tangents", mesh.tangents.as_ref().map(Vec::len)),
+        ("uvs1", mesh.uvs1.as_ref().map(Vec::len)),
+        ("colors", mesh.colors.as_ref().map(Vec::len)),
     ];
     for (what, found) in attributes {
         if let Some(found) = found.filter(|&n| n != nv) {
@@ -462,7 +443,21 @@ fn add_mesh(
     }
     // The tangent of each corner: the mesh's, else MikkTSpace's where its
     // material has a normal map, else none (zero; never read).
+    let with_tangents = extras.tangents;
     let normal_mapped = scene.materials[mesh.material as usize].normal_texture.is_some();
+    // The second coordinate set (zero where absent) and the vertex colours
+    // (white where absent, finite and non-negative).
+    let uv1 = |i: u32| mesh.uvs1.as_ref().map_or([0.0; 2], |uv| uv[i as usize].to_array());
+    let color = |i: u32| {
+        mesh.colors.as_ref().map_or([1.0; 4], |c| {
+            let c = c[i as usize];
+            if c.is_finite() {
+                c.max(glam::Vec4::ZERO).to_array()
+            } else {
+                [1.0; 4]
+            }
+        })
+    };
     let generated = (with_tangents && normal_mapped && mesh.tangents.is_none()).then(|| tangents::mikktspace(mesh));
     let corner_tangent = |t: usize, k: usize| -> [f32; 4] {
         match (&generated, &mesh.tangents) {
@@ -487,6 +482,12 @@ fn add_mesh(
         if with_tangents {
             kd.tangents.extend(std::iter::repeat_n([0.0; 4], nv));
         }
+        if extras.uvs1 {
+            kd.uvs1.extend((0..nv as u32).map(uv1));
+        }
+        if extras.colors {
+            kd.colors.extend((0..nv as u32).map(color));
+        }
     }
     for (t, idx) in mesh.indices.iter().enumerate() {
         let [a, b, c] = idx.map(|i| mesh.positions[i as usize]);
@@ -499,6 +500,12 @@ fn add_mesh(
                 kd.uvs.push(mesh.uvs.as_ref().map_or([0.0; 2], |uv| uv[i as usize].to_array()));
                 if with_tangents {
                     kd.tangents.push(corner_tangent(t, k));
+                }
+                if extras.uvs1 {
+                    kd.uvs1.push(uv1(i));
+                }
+                if extras.colors {
+                    kd.colors.push(color(i));
                 }
             }
             [first, first + 1, first + 2]
@@ -519,6 +526,12 @@ fn add_mesh(
                         kd.normals.push(kd.normals[(base + i) as usize]);
                         kd.uvs.push(kd.uvs[(base + i) as usize]);
                         kd.tangents.push(tangent);
+                        if extras.uvs1 {
+                            kd.uvs1.push(kd.uvs1[(base + i) as usize]);
+                        }
+                        if extras.colors {
+                            kd.colors.push(kd.colors[(base + i) as usize]);
+                        }
                         copy
                     }),
                 }
@@ -575,7 +588,14 @@ fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildE
                 (offset, texture_format::RGBA32F, (sum / n as f64) as f32)
             }
         };
-        kd.textures.push(KTexture { offset, width: t.width, height: t.height, format, pad: [0; 3] });
+        kd.textures.push(KTexture {
+            offset,
+            width: t.width,
+            height: t.height,
+            format,
+            sampling: 0,
+            transform: [0.0; 6],
+        });
         averages.push(avg);
     }
     Ok(averages)
@@ -601,7 +621,13 @@ fn scene_radius(tris: &[KTriangle]) -> f32 {
 
 /// Fill the environment section and its importance table; returns its power
 /// estimate for light selection (0 for a black world).
-fn build_environment(scene: &Scene, kd: &mut KernelData, averages: &[f32], radius: f32) -> Result<f32, BuildError> {
+fn build_environment(
+    scene: &Scene,
+    kd: &mut KernelData,
+    entries: &mut material::TextureEntries,
+    averages: &[f32],
+    radius: f32,
+) -> Result<f32, BuildError> {
     let mut env = KEnvironment { texture: NONE, light: NONE, rotation_cos: 1.0, ..Default::default() };
     // Power of a distant emitter of mean luminance L seen by a sphere of radius r.
     let power = |l: f32| std::f32::consts::PI * l * 4.0 * std::f32::consts::PI * radius * radius;
@@ -627,7 +653,9 @@ fn build_environment(scene: &Scene, kd: &mut KernelData, averages: &[f32], radiu
             }
             let (s, c) = sin_cos_turns(rotation_deg / 360.0);
             env.color = [strength, strength, strength, 0.0];
-            env.texture = texture;
+            // Around in longitude, clamped at the poles.
+            let map = TextureMap { wrap: [Wrap::Repeat, Wrap::Clamp], ..Default::default() };
+            env.texture = entries.entry(kd, texture, &map);
             env.rotation_cos = c;
             env.rotation_sin = s;
             env.table_width = t.width;

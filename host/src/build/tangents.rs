@@ -95,9 +95,9 @@ mod tests {
             ],
             normals: Some(vec![Vec3::Z; 4]),
             uvs: Some(vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(1.0, v_sign), Vec2::new(0.0, v_sign)]),
-            tangents: None,
             indices: vec![[0, 1, 2], [0, 2, 3]],
             material: 0,
+            ..Default::default()
         };
         for (v_sign, w) in [(1.0, -1.0), (-1.0, 1.0)] {
             for corner in mikktspace(&quad(v_sign)).iter().flatten() {

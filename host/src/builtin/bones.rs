@@ -36,9 +36,9 @@ pub fn bones(detail: f32) -> Scene {
             positions: Vec::with_capacity(nv),
             normals: Some(Vec::with_capacity(nv)),
             uvs: None,
-            tangents: None,
             indices: Vec::with_capacity(nt),
             material: BONE,
+            ..Default::default()
         };
         for m in built {
             mesh::append(&mut group, &m);

@@ -608,8 +608,8 @@ fn empty_like(m: &Mesh) -> Mesh {
         normals: m.normals.as_ref().map(|_| Vec::new()),
         uvs: m.uvs.as_ref().map(|_| Vec::new()),
         tangents: m.tangents.as_ref().map(|_| Vec::new()),
-        indices: Vec::new(),
         material: m.material,
+        ..Default::default()
     }
 }
 

@@ -39,7 +39,7 @@ fn quads(name: &str, material: u32, corners: &[[f32; 3]]) -> Mesh {
     let indices = (0..corners.len() as u32 / 4)
         .flat_map(|q| [[4 * q, 4 * q + 1, 4 * q + 2], [4 * q, 4 * q + 2, 4 * q + 3]])
         .collect();
-    Mesh { name: name.into(), positions, normals: None, uvs: None, tangents: None, indices, material }
+    Mesh { name: name.into(), positions, indices, material, ..Default::default() }
 }
 
 /// The Cornell box (<https://www.graphics.cornell.edu/online/box/data.html>):
@@ -200,10 +200,9 @@ pub fn plane() -> Scene {
         name: "plane".into(),
         positions: vec![Vec3::new(-s, 0.0, -s), Vec3::new(-s, 0.0, s), Vec3::new(s, 0.0, s), Vec3::new(s, 0.0, -s)],
         normals: Some(vec![Vec3::Y; 4]),
-        uvs: None,
-        tangents: None,
         indices: vec![[0, 1, 2], [0, 2, 3]],
         material: 0,
+        ..Default::default()
     };
     let material = Material { name: "grey".into(), base_color: Vec3::splat(0.5), ..Default::default() };
     let camera = Camera {

@@ -46,6 +46,10 @@ pub struct SceneArgs {
     /// Maximum number of bounces (scattering events after the camera ray).
     #[arg(long, default_value_t = 8)]
     pub bounces: u32,
+    /// Alpha-masked or blended surfaces a path or shadow ray may pass (as Cycles' transparent
+    /// bounces); a path ends there and a shadow ray counts as blocked.
+    #[arg(long, default_value_t = 8)]
+    pub transparent_bounces: u32,
     /// Image size, WIDTHxHEIGHT.
     #[arg(long, default_value = "512x512", value_parser = parse_size)]
     pub res: (u32, u32),
@@ -134,6 +138,7 @@ pub fn scene_spec(args: &SceneArgs) -> Result<SceneSpec, String> {
         render: RenderSpec {
             resolution: given("res", true).then_some(args.res),
             bounces: given("bounces", true).then_some(args.bounces),
+            transparent_bounces: given("transparent-bounces", true).then_some(args.transparent_bounces),
             seed: given("seed", true).then_some(args.seed),
             arithmetic: given("arithmetic", true).then_some(args.arithmetic),
             sampler: given("sampler", true).then_some(args.sampler),
@@ -201,6 +206,7 @@ pub fn kernel_settings(args: &SceneArgs) -> Result<KernelSettings, String> {
         width: w,
         height: h,
         max_bounces: render.bounces.unwrap_or(args.bounces),
+        max_transparent_bounces: render.transparent_bounces.unwrap_or(args.transparent_bounces),
         seed: render.seed.unwrap_or(args.seed),
         arithmetic: render.arithmetic.unwrap_or(args.arithmetic),
         sampler: render.sampler.unwrap_or(args.sampler),

@@ -413,7 +413,7 @@ fn build_mesh(b: Builder, v: &[Vec3], vt: &[Vec2], vn: &[Vec3], material: u32, r
             })
             .collect()
     };
-    Mesh { name: b.name, positions, normals: Some(normals), uvs, tangents: None, indices: b.tris, material }
+    Mesh { name: b.name, positions, normals: Some(normals), uvs, indices: b.tris, material, ..Default::default() }
 }
 
 #[cfg(test)]

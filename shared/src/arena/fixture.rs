@@ -58,8 +58,15 @@ pub(super) fn fixture() -> KernelData {
         },
     ];
     kd.textures = vec![
-        KTexture { offset: 0, width: 2, height: 2, format: texture_format::RGBA8_SRGB, pad: [0; 3] },
-        KTexture { offset: 0, width: 4, height: 2, format: texture_format::RGBA32F, pad: [0; 3] },
+        KTexture { offset: 0, width: 2, height: 2, format: texture_format::RGBA8_SRGB, ..Default::default() },
+        KTexture {
+            offset: 0,
+            width: 4,
+            height: 2,
+            format: texture_format::RGBA32F,
+            sampling: texture_sampling::CLAMP << texture_sampling::WRAP_V_SHIFT,
+            ..Default::default()
+        },
     ];
     kd.byte_texels = vec![[255, 0, 0, 255], [0, 255, 0, 255], [0, 0, 255, 255], [255, 255, 255, 255]];
     kd.float_texels = vec![[1.0; 4]; 8];

@@ -201,6 +201,16 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
         if !m.normal_scale.is_finite() {
             return Err(invalid(S::Materials, i, "normal_scale not finite"));
         }
+        if m.flags & !material_flags::ALL != 0 {
+            return Err(invalid(S::Materials, i, "unknown flags"));
+        }
+        let alpha = m.flags & (material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND);
+        if alpha == material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND {
+            return Err(invalid(S::Materials, i, "both alpha mask and alpha blend"));
+        }
+        if alpha != 0 && !((0.0..=1.0).contains(&m.base_color[3]) && m.alpha_cutoff.is_finite()) {
+            return Err(invalid(S::Materials, i, "alpha factor outside [0, 1] or cutoff not finite"));
+        }
         // A normal map needs the tangents of the vertices it shades.
         if m.normal_texture != NONE && kg.tangents.len() != kg.normals.len() {
             return Err(ArenaError::WrongCount {
@@ -217,9 +227,27 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
             expected: kg.normals.len(),
         });
     }
+    for (section, found) in [(S::Colors, kg.colors.len()), (S::Uvs1, kg.uvs1.len())] {
+        if found != 0 && found != kg.normals.len() {
+            return Err(ArenaError::WrongCount { section, found, expected: kg.normals.len() });
+        }
+    }
     for (i, t) in kg.textures.iter().enumerate() {
         if t.width == 0 || t.height == 0 {
             return Err(invalid(S::Textures, i, "texture has zero width or height"));
+        }
+        let s = t.sampling;
+        let wraps =
+            [s & texture_sampling::WRAP_MASK, (s >> texture_sampling::WRAP_V_SHIFT) & texture_sampling::WRAP_MASK];
+        if s & !texture_sampling::ALL != 0 || wraps.iter().any(|&w| w > texture_sampling::MIRROR) {
+            return Err(invalid(S::Textures, i, "unknown sampling bits"));
+        }
+        if s & texture_sampling::TRANSFORM != 0 && !t.transform.iter().all(|c| c.is_finite()) {
+            return Err(invalid(S::Textures, i, "transform not finite"));
+        }
+        // Coordinate set 1 needs every vertex's.
+        if s & texture_sampling::UV_SET_1 != 0 && kg.uvs1.len() != kg.normals.len() {
+            return Err(ArenaError::WrongCount { section: S::Uvs1, found: kg.uvs1.len(), expected: kg.normals.len() });
         }
         let (texels, name) = match t.format {
             texture_format::RGBA8_SRGB | texture_format::RGBA8_LINEAR => (kg.byte_texels.len(), "offset (byte texels)"),
@@ -639,5 +667,64 @@ mod tests {
         assert!(matches!(e, ArenaError::Invalid { section: S::BvhNodes, .. }), "{e}");
         // Triangles without any BVH.
         assert!(matches!(refuse(|kd| kd.bvh_nodes.clear()), ArenaError::Invalid { section: S::BvhNodes, .. }));
+    }
+
+    /// Alpha flags, texture lookups, vertex colours and the second
+    /// coordinate set: each malformed field is refused with its section.
+    #[test]
+    fn alpha_and_texture_lookups_are_checked() {
+        use SectionId as S;
+        let invalid = |e: ArenaError, s: S, text: &str| match e {
+            ArenaError::Invalid { section, what, .. } => {
+                assert!(section == s && what.contains(text), "got {section}: {what}")
+            }
+            other => panic!("expected {s} invalid ({text}), got {other}"),
+        };
+        invalid(refuse(|kd| kd.materials[0].flags = 64), S::Materials, "unknown flags");
+        let both = material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND;
+        invalid(refuse(|kd| kd.materials[0].flags = both), S::Materials, "both alpha");
+        invalid(
+            refuse(|kd| {
+                kd.materials[0].flags = material_flags::ALPHA_BLEND;
+                kd.materials[0].base_color[3] = 1.5;
+            }),
+            S::Materials,
+            "alpha factor",
+        );
+        invalid(
+            refuse(|kd| {
+                kd.materials[0].flags = material_flags::ALPHA_MASK;
+                kd.materials[0].alpha_cutoff = f32::NAN;
+            }),
+            S::Materials,
+            "cutoff",
+        );
+        invalid(refuse(|kd| kd.textures[0].sampling = 1 << 9), S::Textures, "sampling");
+        invalid(refuse(|kd| kd.textures[0].sampling = 3), S::Textures, "sampling");
+        invalid(
+            refuse(|kd| {
+                kd.textures[0].sampling = texture_sampling::TRANSFORM;
+                kd.textures[0].transform[4] = f32::INFINITY;
+            }),
+            S::Textures,
+            "transform",
+        );
+        let count = |e: ArenaError, s: S| match e {
+            ArenaError::WrongCount { section, .. } => assert_eq!(section, s),
+            other => panic!("expected a wrong count of {s}, got {other}"),
+        };
+        count(refuse(|kd| kd.textures[0].sampling = texture_sampling::UV_SET_1), S::Uvs1);
+        count(refuse(|kd| kd.colors = vec![[1.0; 4]; kd.normals.len() + 1]), S::Colors);
+        count(refuse(|kd| kd.uvs1 = vec![[0.0; 2]; 1]), S::Uvs1);
+        // Well-formed, they decode.
+        let mut kd = fixture();
+        kd.materials[0].flags = material_flags::ALPHA_MASK;
+        kd.materials[0].alpha_cutoff = 0.5;
+        kd.textures[0].sampling = texture_sampling::UV_SET_1
+            | texture_sampling::NEAREST
+            | texture_sampling::MIRROR << texture_sampling::WRAP_V_SHIFT;
+        kd.uvs1 = vec![[0.5; 2]; kd.normals.len()];
+        kd.colors = vec![[1.0; 4]; kd.normals.len()];
+        decode(encode(&kd.view()).as_bytes()).expect("a well-formed arena decodes");
     }
 }

@@ -1,8 +1,9 @@
 //! Hit points: position, normals, texture coordinates, and robust ray spawning.
 
 use super::bvh::Hit;
-use crate::layout::{KernelGlobals, BLOCK_LANES};
-use glam::{Vec2, Vec3A, Vec4};
+use super::texture::TexCoords;
+use crate::layout::{KTriVerts, KernelGlobals, BLOCK_LANES};
+use glam::{Vec3A, Vec4};
 
 /// What the integrator needs to know about a surface hit.
 #[derive(Clone, Copy, Debug)]
@@ -12,7 +13,10 @@ pub struct SurfacePoint {
     pub ng: Vec3A,
     /// Unit interpolated shading normal, on the same side as `ng`.
     pub ns: Vec3A,
-    pub uv: Vec2,
+    /// Texture coordinates of both sets.
+    pub tc: TexCoords,
+    /// The interpolated vertex colour (RGBA; white without `colors`).
+    pub color: Vec4,
     pub material: u32,
     /// Whether the ray arrived on the front side.
     pub front: bool,
@@ -46,7 +50,6 @@ pub fn hit_geometry(kg: &KernelGlobals<'_>, hit: &Hit) -> (Vec3A, Vec3A, Vec3A) 
 pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoint {
     let tv = &kg.tri_verts[hit.prim as usize];
     let (u, v) = (hit.u, hit.v);
-    let w = 1.0 - u - v;
     let (p, cross, ns) = hit_geometry(kg, hit);
     let len = cross.length();
     let ng = if len > 0.0 { cross / len } else { Vec3A::Z };
@@ -56,9 +59,21 @@ pub fn surface_point(kg: &KernelGlobals<'_>, hit: &Hit, d: Vec3A) -> SurfacePoin
     } else if ns.dot(ng) < 0.0 {
         ns = -ns;
     }
-    let t = |i: usize| Vec2::from_array(kg.uvs[tv.v[i] as usize]);
-    let uv = w * t(0) + u * t(1) + v * t(2);
-    SurfacePoint { p, ng, ns, uv, material: tv.material, front: ng.dot(d) < 0.0, area: 0.5 * len }
+    let tc = TexCoords::at(kg, tv, u, v);
+    let color = vertex_color(kg, tv, u, v);
+    SurfacePoint { p, ng, ns, tc, color, material: tv.material, front: ng.dot(d) < 0.0, area: 0.5 * len }
+}
+
+/// The vertex colour of triangle `tv` interpolated with weights
+/// `1 - u - v`, `u`, `v`; white where the scene has no vertex colours.
+#[inline(always)]
+pub fn vertex_color(kg: &KernelGlobals<'_>, tv: &KTriVerts, u: f32, v: f32) -> Vec4 {
+    match (kg.colors.get(tv.v[0] as usize), kg.colors.get(tv.v[1] as usize), kg.colors.get(tv.v[2] as usize)) {
+        (Some(a), Some(b), Some(c)) => {
+            (1.0 - u - v) * Vec4::from_array(*a) + u * Vec4::from_array(*b) + v * Vec4::from_array(*c)
+        }
+        _ => Vec4::ONE,
+    }
 }
 
 /// Move a ray origin off the surface along `n` (the side the new ray leaves

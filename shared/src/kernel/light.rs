@@ -8,7 +8,9 @@
 //! so next-event estimation gives them MIS weight 1. Units: one candela is one
 //! W/sr, one lux one W/m^2 (see [`crate::layout::KLight`]).
 
-use super::texture::{eval_texture, WrapV};
+use super::alpha::{coverage, has_alpha, presence};
+use super::geometry::vertex_color;
+use super::texture::{eval_texture, TexCoords};
 use crate::layout::{light_kind, material_flags, KernelGlobals, NONE};
 use crate::sampling::{
     acos, atan2, is_black, sample_cdf, sample_uniform_sphere, sample_uniform_triangle, sin_cos_turns,
@@ -49,10 +51,10 @@ pub fn spot_falloff(cos_angle: f32, cos_inner: f32, cos_outer: f32) -> f32 {
     }
 }
 
-/// Radiance emitted by material `m` at texture coordinate `uv`, seen from the
+/// Radiance emitted by material `m` at texture coordinates `tc`, seen from the
 /// front side or not.
 #[inline]
-pub fn emission(kg: &KernelGlobals<'_>, m: u32, uv: Vec2, front: bool) -> Vec3 {
+pub fn emission(kg: &KernelGlobals<'_>, m: u32, tc: &TexCoords, front: bool) -> Vec3 {
     let mat = &kg.materials[m as usize];
     let e = Vec3::from_slice(&mat.emission[..3]);
     if is_black(e) || (!front && mat.flags & material_flags::EMISSION_TWO_SIDED == 0) {
@@ -61,7 +63,7 @@ pub fn emission(kg: &KernelGlobals<'_>, m: u32, uv: Vec2, front: bool) -> Vec3 {
     if mat.emission_texture == NONE {
         e
     } else {
-        e * eval_texture(kg, mat.emission_texture, uv, WrapV::Repeat).truncate()
+        e * eval_texture(kg, mat.emission_texture, tc).truncate()
     }
 }
 
@@ -97,7 +99,7 @@ pub fn env_radiance(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3 {
         return color;
     }
     let uv = equirect_uv(to_map(kg, d));
-    color * eval_texture(kg, env.texture, uv, WrapV::Clamp).truncate()
+    color * eval_texture(kg, env.texture, &TexCoords::set0(uv)).truncate()
 }
 
 /// Solid-angle density of sampling the environment towards `d`, excluding
@@ -176,9 +178,13 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
             let wi = to_light / dist;
             let cos_light = -cross.normalize().dot(wi);
             let tv = &kg.tri_verts[prim];
-            let uv_at = |i: usize| Vec2::from_array(kg.uvs[tv.v[i] as usize]);
-            let uv = (1.0 - b1 - b2) * uv_at(0) + b1 * uv_at(1) + b2 * uv_at(2);
-            let radiance = emission(kg, tv.material, uv, cos_light > 0.0);
+            let tc = TexCoords::at(kg, tv, b1, b2);
+            let mut radiance = emission(kg, tv.material, &tc, cos_light > 0.0);
+            let mat = &kg.materials[tv.material as usize];
+            if has_alpha(mat) {
+                // What a path would see of a partly present emitter.
+                radiance *= presence(mat, coverage(kg, mat, &tc, vertex_color(kg, tv, b1, b2)));
+            }
             if is_black(radiance) || cos_light == 0.0 {
                 return None;
             }

@@ -18,6 +18,7 @@
 //! built-in scene's image.
 
 mod adaptive;
+pub mod alpha;
 pub mod bvh;
 pub mod camera;
 mod dims;

@@ -1,7 +1,9 @@
-//! Texture lookups: bilinear filtering of byte (RGBA8) and float (RGBA f32)
-//! images, repeat wrapping, sRGB decoding.
+//! Texture lookups: byte (RGBA8) and float (RGBA f32) images, bilinear or
+//! nearest, repeated, clamped or mirrored, through an optional affine
+//! transform of either coordinate set (glTF samplers and
+//! KHR_texture_transform); sRGB decoding.
 
-use crate::layout::{texture_format, KernelGlobals};
+use crate::layout::{texture_format, texture_sampling, KTexture, KTriVerts, KernelGlobals};
 use glam::{Vec2, Vec4};
 
 /// sRGB-encoded byte to linear, from a table: entry `i` is the sRGB
@@ -50,38 +52,87 @@ const SRGB_TO_LINEAR: [f32; 256] = [
     0.9386857, 0.9473065, 0.9559733, 0.9646863, 0.9734453, 0.9822506, 0.9911021, 1.0,
 ];
 
-/// How texture coordinates outside [0, 1) are mapped in v.
-#[derive(Clone, Copy, PartialEq, Eq)]
-pub enum WrapV {
-    Repeat,
-    /// Clamp to the first and last row (equirectangular maps).
-    Clamp,
+/// The texture coordinates of a surface point, set 0 and set 1 (zero
+/// where the scene has no set 1).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TexCoords(pub [Vec2; 2]);
+
+impl TexCoords {
+    /// Set 0 only (set 1 zero).
+    #[inline(always)]
+    pub fn set0(uv: Vec2) -> TexCoords {
+        TexCoords([uv, Vec2::ZERO])
+    }
+
+    /// Both sets interpolated over triangle `tv` with barycentric weights
+    /// `w = 1 - u - v`, `u` and `v`.
+    #[inline(always)]
+    pub fn at(kg: &KernelGlobals<'_>, tv: &KTriVerts, u: f32, v: f32) -> TexCoords {
+        let w = 1.0 - u - v;
+        let t = |i: usize| Vec2::from_array(kg.uvs[tv.v[i] as usize]);
+        let uv0 = w * t(0) + u * t(1) + v * t(2);
+        let uv1 = match (kg.uvs1.get(tv.v[0] as usize), kg.uvs1.get(tv.v[1] as usize), kg.uvs1.get(tv.v[2] as usize)) {
+            (Some(a), Some(b), Some(c)) => {
+                w * Vec2::from_array(*a) + u * Vec2::from_array(*b) + v * Vec2::from_array(*c)
+            }
+            _ => Vec2::ZERO,
+        };
+        TexCoords([uv0, uv1])
+    }
 }
 
-/// Linear RGBA of texture `tex` at `uv` (u to the right, v down the rows),
-/// bilinearly filtered, wrapping in u. `tex` must be a valid index, which
-/// the arena decoder guarantees for every index stored in the arena.
+/// Linear RGBA of texture `tex` at the surface's coordinates `tc`: the
+/// texture's coordinate set, through its transform, wrapped and filtered as
+/// its `sampling` says. `tex` must be a valid index, which the arena
+/// decoder guarantees for every index stored in the arena.
 #[inline]
-pub fn eval_texture(kg: &KernelGlobals<'_>, tex: u32, uv: Vec2, wrap_v: WrapV) -> Vec4 {
+pub fn eval_texture(kg: &KernelGlobals<'_>, tex: u32, tc: &TexCoords) -> Vec4 {
     let Some(t) = kg.textures.get(tex as usize) else {
         return Vec4::ONE;
     };
+    let s = t.sampling;
+    let mut uv = tc.0[usize::from(s & texture_sampling::UV_SET_1 != 0)];
+    if s & texture_sampling::TRANSFORM != 0 {
+        let m = &t.transform;
+        uv = Vec2::new(m[0] * uv.x + m[1] * uv.y + m[2], m[3] * uv.x + m[4] * uv.y + m[5]);
+    }
+    lookup(kg, t, uv)
+}
+
+/// The continuous texel coordinate of `c` (in [0, 1] over the image) for
+/// `n` texels and wrap mode `wrap`: texel centres at half-integers.
+#[inline(always)]
+fn texel_coord(c: f32, n: i64, wrap: u32) -> f32 {
+    match wrap {
+        texture_sampling::CLAMP => c.clamp(0.0, 1.0) * n as f32 - 0.5,
+        texture_sampling::MIRROR => {
+            let m = c - 2.0 * (0.5 * c).floor();
+            (if m > 1.0 { 2.0 - m } else { m }) * n as f32 - 0.5
+        }
+        _ => (c - c.floor()) * n as f32 - 0.5,
+    }
+}
+
+/// Texel index `i` of `n` wrapped: around for `REPEAT`, to the edge
+/// otherwise (a mirrored coordinate is in [0, 1], so its neighbours past
+/// the edge are the edge texels mirrored).
+#[inline(always)]
+fn texel_index(i: i64, n: i64, wrap: u32) -> i64 {
+    if wrap == texture_sampling::REPEAT {
+        i.rem_euclid(n)
+    } else {
+        i.clamp(0, n - 1)
+    }
+}
+
+/// Texture `t` at `uv` (u to the right, v down the rows), after any
+/// transform. NaN coordinates map to texel 0 through the casts.
+#[inline]
+fn lookup(kg: &KernelGlobals<'_>, t: &KTexture, uv: Vec2) -> Vec4 {
     let (w, h) = (t.width as i64, t.height as i64);
-    // Texel centres sit at half-integers; NaN maps to 0 through the casts.
-    let x = (uv.x - uv.x.floor()) * w as f32 - 0.5;
-    let y = match wrap_v {
-        WrapV::Repeat => (uv.y - uv.y.floor()) * h as f32 - 0.5,
-        WrapV::Clamp => uv.y.clamp(0.0, 1.0) * h as f32 - 0.5,
-    };
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let (x0, y0) = (x0 as i64, y0 as i64);
-    let col = |i: i64| i.rem_euclid(w);
-    let row = |i: i64| match wrap_v {
-        WrapV::Repeat => i.rem_euclid(h),
-        WrapV::Clamp => i.clamp(0, h - 1),
-    };
-    let (c0, c1, r0, r1) = (col(x0), col(x0 + 1), row(y0), row(y0 + 1));
+    let s = t.sampling;
+    let (wrap_u, wrap_v) =
+        (s & texture_sampling::WRAP_MASK, (s >> texture_sampling::WRAP_V_SHIFT) & texture_sampling::WRAP_MASK);
     let fetch = |c: i64, r: i64| -> Vec4 {
         let i = t.offset as usize + (r * w + c) as usize;
         match t.format {
@@ -95,6 +146,17 @@ pub fn eval_texture(kg: &KernelGlobals<'_>, tex: u32, uv: Vec2, wrap_v: WrapV) -
             }),
         }
     };
+    let x = texel_coord(uv.x, w, wrap_u);
+    let y = texel_coord(uv.y, h, wrap_v);
+    if s & texture_sampling::NEAREST != 0 {
+        let (c, r) = ((x + 0.5).floor() as i64, (y + 0.5).floor() as i64);
+        return fetch(texel_index(c, w, wrap_u), texel_index(r, h, wrap_v));
+    }
+    let (x0, y0) = (x.floor(), y.floor());
+    let (fx, fy) = (x - x0, y - y0);
+    let (x0, y0) = (x0 as i64, y0 as i64);
+    let (c0, c1) = (texel_index(x0, w, wrap_u), texel_index(x0 + 1, w, wrap_u));
+    let (r0, r1) = (texel_index(y0, h, wrap_v), texel_index(y0 + 1, h, wrap_v));
     let top = fetch(c0, r0).lerp(fetch(c1, r0), fx);
     let bottom = fetch(c0, r1).lerp(fetch(c1, r1), fx);
     top.lerp(bottom, fy)
@@ -118,5 +180,89 @@ mod tests {
         }
         assert_eq!(srgb_to_linear(0), 0.0);
         assert_eq!(srgb_to_linear(255), 1.0);
+    }
+
+    /// A 4 x 2 linear byte texture whose texels are all different, looked
+    /// up with `sampling` and `transform`.
+    fn lookup_with(sampling: u32, transform: [f32; 6], tc: TexCoords) -> Vec4 {
+        let mut kd = crate::layout::KernelData::default();
+        kd.byte_texels = (0..8u8).map(|i| [10 * i, 100 + i, 200 - i, 255 - 20 * i]).collect();
+        kd.textures = vec![KTexture {
+            offset: 0,
+            width: 4,
+            height: 2,
+            format: texture_format::RGBA8_LINEAR,
+            sampling,
+            transform,
+        }];
+        eval_texture(&kd.view(), 0, &tc)
+    }
+
+    fn at(u: f32, v: f32) -> TexCoords {
+        TexCoords::set0(Vec2::new(u, v))
+    }
+
+    /// Texel `i` of the test texture as the lookup decodes it.
+    fn texel(i: u8) -> Vec4 {
+        Vec4::new((10 * i) as f32, (100 + i) as f32, (200 - i) as f32, (255 - 20 * i) as f32) / 255.0
+    }
+
+    /// Repeat, clamp and mirror each map coordinates outside [0, 1] as
+    /// glTF's samplers do, in u and in v independently; nearest filtering
+    /// gives the texel the point falls in.
+    #[test]
+    fn wrap_modes_and_nearest_filtering() {
+        use texture_sampling::*;
+        let v_shift = |w: u32| w << WRAP_V_SHIFT;
+        let none = [0.0; 6];
+        let pairs = [
+            (REPEAT, (1.3, 0.7), (0.3, 0.7)),
+            (REPEAT, (-0.2, 0.7), (0.8, 0.7)),
+            (CLAMP, (1.7, 0.7), (1.0, 0.7)),
+            (CLAMP, (-3.0, 0.3), (0.0, 0.3)),
+            (MIRROR, (1.2, 0.6), (0.8, 0.6)),
+            (MIRROR, (-0.3, 0.6), (0.3, 0.6)),
+            (MIRROR, (2.4, 0.6), (0.4, 0.6)),
+        ];
+        for (wrap, (u, v), (u_in, v_in)) in pairs {
+            for nearest in [0, NEAREST] {
+                let got = lookup_with(wrap | nearest, none, at(u, v));
+                let want = lookup_with(wrap | nearest, none, at(u_in, v_in));
+                assert!((got - want).abs().max_element() < 1e-5, "u wrap {wrap}: {u} gives {got}, {u_in} {want}");
+                let got = lookup_with(v_shift(wrap) | nearest, none, at(v, u));
+                let want = lookup_with(v_shift(wrap) | nearest, none, at(v_in, u_in));
+                assert!((got - want).abs().max_element() < 1e-5, "v wrap {wrap}: {u} gives {got}, {u_in} {want}");
+            }
+        }
+        // Nearest: the texel the point is in, exactly; bilinear at a texel
+        // centre gives that texel too.
+        assert_eq!(lookup_with(NEAREST, none, at(0.3, 0.2)), texel(1));
+        assert_eq!(lookup_with(NEAREST, none, at(0.99, 0.9)), texel(7));
+        assert_eq!(lookup_with(0, none, at(0.375, 0.75)), texel(5));
+        // Bilinear between two texels: their mean; clamped at the edge: the edge texel.
+        let mid = lookup_with(0, none, at(0.25, 0.25));
+        assert!((mid - 0.5 * (texel(0) + texel(1))).abs().max_element() < 1e-6, "{mid}");
+        assert_eq!(lookup_with(CLAMP, none, at(0.0, 0.25)), texel(0));
+        // Repeat wraps across the edge: between the last and the first texel.
+        let seam = lookup_with(0, none, at(0.0, 0.25));
+        assert!((seam - 0.5 * (texel(3) + texel(0))).abs().max_element() < 1e-6, "{seam}");
+    }
+
+    /// The transform maps the coordinates before the lookup, and set 1
+    /// reads the second coordinates.
+    #[test]
+    fn transforms_and_coordinate_sets() {
+        use texture_sampling::*;
+        let m = [0.5, -0.25, 0.125, 0.75, 2.0, -0.375];
+        for (u, v) in [(0.1, 0.2), (0.7, 0.9), (-0.4, 1.3)] {
+            let got = lookup_with(TRANSFORM, m, at(u, v));
+            let want = lookup_with(0, [0.0; 6], at(m[0] * u + m[1] * v + m[2], m[3] * u + m[4] * v + m[5]));
+            assert_eq!(got, want, "at ({u}, {v})");
+        }
+        // Without the flag the transform is not applied.
+        assert_eq!(lookup_with(0, m, at(0.1, 0.2)), lookup_with(0, [0.0; 6], at(0.1, 0.2)));
+        let two = TexCoords([Vec2::new(0.1, 0.2), Vec2::new(0.6, 0.8)]);
+        assert_eq!(lookup_with(UV_SET_1, [0.0; 6], two), lookup_with(0, [0.0; 6], at(0.6, 0.8)));
+        assert_eq!(lookup_with(0, [0.0; 6], two), lookup_with(0, [0.0; 6], at(0.1, 0.2)));
     }
 }

@@ -4,6 +4,7 @@
 //! for data slots). What renders and how is in docs/materials.md.
 
 use super::*;
+use crate::scene::{Alpha, TextureMap, Wrap};
 
 impl Ctx<'_> {
     /// The scene material for glTF material `index` (None = the glTF
@@ -37,18 +38,35 @@ impl Ctx<'_> {
             base_color: Vec3::new(f[0], f[1], f[2]),
             ..Default::default()
         };
-        if f[3] < 1.0 || !matches!(mat.alpha_mode, Checked::Valid(json::material::AlphaMode::Opaque)) {
-            self.report.ignore(format!("{label}: alpha (mode and factor) ignored, imported opaque"));
-        }
+        use json::material::AlphaMode;
+        out.alpha_factor = f[3];
+        out.alpha = match mat.alpha_mode {
+            Checked::Valid(AlphaMode::Opaque) => Alpha::Opaque,
+            Checked::Valid(AlphaMode::Mask) => {
+                let cutoff = mat.alpha_cutoff.map_or(0.5, |c| c.0);
+                if !cutoff.is_finite() {
+                    return Err(self.err(format!("{label}: alphaCutoff {cutoff} is not a number")));
+                }
+                Alpha::Mask { cutoff }
+            }
+            Checked::Valid(AlphaMode::Blend) => Alpha::Blend,
+            Checked::Invalid => {
+                self.report.ignore(format!("{label}: unknown alphaMode, imported opaque"));
+                Alpha::Opaque
+            }
+        };
         if let Some(t) = &pbr.base_color_texture {
-            out.base_color_texture = self.texture(t.index.value(), t.tex_coord, &label, "baseColorTexture", true)?;
+            let transform = t.extensions.as_ref().and_then(|e| e.texture_transform.clone());
+            (out.base_color_texture, out.maps.base_color) =
+                self.texture(t.index.value(), t.tex_coord, transform, &label, "baseColorTexture", true)?;
         }
         let metallic = pbr.metallic_factor.0.clamp(0.0, 1.0);
         out.roughness = pbr.roughness_factor.0.clamp(0.0, 1.0);
         out.metallic = metallic;
         if let Some(t) = &pbr.metallic_roughness_texture {
-            out.metallic_roughness_texture =
-                self.texture(t.index.value(), t.tex_coord, &label, "metallicRoughnessTexture", false)?;
+            let transform = t.extensions.as_ref().and_then(|e| e.texture_transform.clone());
+            (out.metallic_roughness_texture, out.maps.metallic_roughness) =
+                self.texture(t.index.value(), t.tex_coord, transform, &label, "metallicRoughnessTexture", false)?;
         }
         let ext = mat.extensions.as_ref();
         let transmission = ext.and_then(|e| e.transmission.as_ref()).map_or(0.0, |t| t.transmission_factor.0);
@@ -83,11 +101,21 @@ impl Ctx<'_> {
         let strength = ext.and_then(|e| e.emissive_strength.as_ref()).map_or(1.0, |s| s.emissive_strength.0);
         out.emission = Vec3::from_array(mat.emissive_factor.0) * strength;
         if let Some(t) = &mat.emissive_texture {
-            out.emission_texture = self.texture(t.index.value(), t.tex_coord, &label, "emissiveTexture", true)?;
+            let transform = t.extensions.as_ref().and_then(|e| e.texture_transform.clone());
+            (out.emission_texture, out.maps.emission) =
+                self.texture(t.index.value(), t.tex_coord, transform, &label, "emissiveTexture", true)?;
         }
         out.emission_two_sided = mat.double_sided;
         if let Some(n) = &mat.normal_texture {
-            out.normal_texture = self.texture(n.index.value(), n.tex_coord, &label, "normalTexture", false)?;
+            // gltf-json types no transform for the normal map: read it from the raw extension.
+            let transform = match n.extensions.as_ref().and_then(|e| e.others.get("KHR_texture_transform")) {
+                Some(v) => Some(serde_json::from_value(v.clone()).map_err(|e| {
+                    self.err(format!("{label}: normalTexture: KHR_texture_transform is not readable: {e}"))
+                })?),
+                None => None,
+            };
+            (out.normal_texture, out.maps.normal) =
+                self.texture(n.index.value(), n.tex_coord, transform, &label, "normalTexture", false)?;
             out.normal_scale = if n.scale.is_finite() { n.scale } else { 1.0 };
         }
         if mat.occlusion_texture.is_some() {
@@ -104,6 +132,11 @@ impl Ctx<'_> {
         if out.normal_texture.is_some() {
             what += ", normal map";
         }
+        match out.alpha {
+            Alpha::Opaque => {}
+            Alpha::Mask { cutoff } => what += &format!(", alpha mask (cutoff {cutoff})"),
+            Alpha::Blend => what += ", alpha blend",
+        }
         self.report.import(format!("{label}: {what}"));
         let id = self.scene.materials.len() as u32;
         self.scene.materials.push(out);
@@ -111,26 +144,25 @@ impl Ctx<'_> {
         Ok(id)
     }
 
-    /// The scene texture of glTF texture `t` for a material slot: colour
-    /// data (`srgb`: base colour, emission) or linear data (metallic-roughness,
-    /// normal maps: the image's bytes as they are). Each image is decoded once
-    /// and imported once per kind.
+    /// The scene texture of glTF texture `t` for a material slot, and how
+    /// the slot looks it up: colour data (`srgb`: base colour, emission) or
+    /// linear data (metallic-roughness, normal maps: the image's bytes as
+    /// they are). Each image is decoded once and imported once per kind.
     fn texture(
         &mut self,
         t: usize,
         tex_coord: u32,
+        transform: Option<json::extensions::texture::TextureTransform>,
         label: &str,
         slot: &str,
         srgb: bool,
-    ) -> Result<Option<u32>, ImportError> {
-        if tex_coord != 0 {
-            self.report.ignore(format!("{label}: {slot} uses TEXCOORD_{tex_coord}; TEXCOORD_0 is used instead"));
-        }
+    ) -> Result<(Option<u32>, TextureMap), ImportError> {
         let Some(image) = self.root.textures.get(t).map(|t| t.source.value()) else {
             return Err(self.err(format!("{label}: {slot}: texture {t} does not exist")));
         };
+        let map = self.texture_map(t, tex_coord, transform.as_ref(), label, slot)?;
         if let Some(&id) = self.textures.get(&(image, srgb)) {
-            return Ok(id);
+            return Ok((id, map));
         }
         let id = match self.texture_image(t, label, slot)? {
             Some(img) => {
@@ -147,7 +179,59 @@ impl Ctx<'_> {
             None => None,
         };
         self.textures.insert((image, srgb), id);
-        Ok(id)
+        Ok((id, map))
+    }
+
+    /// How a slot looks up glTF texture `t`: its coordinate set (the
+    /// transform's `texCoord` first), KHR_texture_transform as the matrix
+    /// T x R x S of the extension, the sampler's wrap modes and filter (as
+    /// Blender's importer: nearest where the filters that are given are
+    /// nearest, mipmaps ignored).
+    fn texture_map(
+        &mut self,
+        t: usize,
+        tex_coord: u32,
+        transform: Option<&json::extensions::texture::TextureTransform>,
+        label: &str,
+        slot: &str,
+    ) -> Result<TextureMap, ImportError> {
+        let mut map = TextureMap::default();
+        let set = transform.and_then(|x| x.tex_coord).unwrap_or(tex_coord);
+        map.set = match set {
+            0 | 1 => set,
+            n => {
+                self.report.ignore(format!("{label}: {slot} uses TEXCOORD_{n}; TEXCOORD_0 is used instead"));
+                0
+            }
+        };
+        if let Some(x) = transform {
+            let (o, r, s) = (x.offset.0, x.rotation.0, x.scale.0);
+            if !(o.iter().chain(&s).all(|c| c.is_finite()) && r.is_finite()) {
+                return Err(self.err(format!("{label}: {slot}: KHR_texture_transform has non-finite values")));
+            }
+            let (sin, cos) = (r.sin(), r.cos());
+            map.transform = Some([cos * s[0], sin * s[1], o[0], -sin * s[0], cos * s[1], o[1]]);
+            self.report.import(format!(
+                "{label}: {slot}: texture transform (offset {} {}, rotation {r} rad, scale {} {})",
+                o[0], o[1], s[0], s[1]
+            ));
+        }
+        let sampler = self.root.textures.get(t).and_then(|t| t.sampler).and_then(|s| self.root.samplers.get(s.value()));
+        if let Some(s) = sampler {
+            use json::texture::{MagFilter, MinFilter, WrappingMode};
+            let wrap = |w: &Checked<WrappingMode>| match w {
+                Checked::Valid(WrappingMode::ClampToEdge) => Wrap::Clamp,
+                Checked::Valid(WrappingMode::MirroredRepeat) => Wrap::Mirror,
+                _ => Wrap::Repeat,
+            };
+            map.wrap = [wrap(&s.wrap_s), wrap(&s.wrap_t)];
+            use MinFilter::{Nearest, NearestMipmapLinear, NearestMipmapNearest};
+            let min =
+                s.min_filter.map(|f| matches!(f, Checked::Valid(Nearest | NearestMipmapNearest | NearestMipmapLinear)));
+            let mag = s.mag_filter.map(|f| matches!(f, Checked::Valid(MagFilter::Nearest)));
+            map.nearest = matches!((min, mag), (Some(true), Some(true)) | (Some(true), None) | (None, Some(true)));
+        }
+        Ok(map)
     }
 
     /// The name of image `image` for reports.

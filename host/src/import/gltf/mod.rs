@@ -37,8 +37,13 @@ use std::path::Path;
 use std::rc::Rc;
 
 /// Extensions whose data this importer reads.
-const SUPPORTED: &[&str] =
-    &["KHR_materials_emissive_strength", "KHR_materials_ior", "KHR_materials_transmission", "KHR_mesh_quantization"];
+const SUPPORTED: &[&str] = &[
+    "KHR_materials_emissive_strength",
+    "KHR_materials_ior",
+    "KHR_materials_transmission",
+    "KHR_mesh_quantization",
+    "KHR_texture_transform",
+];
 /// Extensions without which the geometry cannot be read.
 const UNREADABLE: &[(&str, &str)] = &[
     ("KHR_draco_mesh_compression", "Draco-compressed geometry cannot be decoded"),
@@ -339,6 +344,8 @@ struct LocalPrim {
     positions: Vec<Vec3>,
     normals: Vec<Vec3>,
     uvs: Option<Vec<Vec2>>,
+    uvs1: Option<Vec<Vec2>>,
+    colors: Option<Vec<Vec4>>,
     tangents: Option<Vec<Vec4>>,
     indices: Vec<[u32; 3]>,
     material: u32,
@@ -611,6 +618,8 @@ impl<'a> Ctx<'a> {
                 positions,
                 normals: Some(normals),
                 uvs: prim.uvs.clone(),
+                uvs1: prim.uvs1.clone(),
+                colors: prim.colors.clone(),
                 tangents,
                 indices: if flip {
                     prim.indices.iter().map(|t| [t[0], t[2], t[1]]).collect()
@@ -657,6 +666,8 @@ impl<'a> Ctx<'a> {
         let mut position = None;
         let mut normal = None;
         let mut uv = None;
+        let mut uv1 = None;
+        let mut color = None;
         let mut tangent = None;
         for (sem, acc) in &prim.attributes {
             use json::mesh::Semantic;
@@ -664,11 +675,15 @@ impl<'a> Ctx<'a> {
                 Checked::Valid(Semantic::Positions) => position = Some(acc.value()),
                 Checked::Valid(Semantic::Normals) => normal = Some(acc.value()),
                 Checked::Valid(Semantic::TexCoords(0)) => uv = Some(acc.value()),
+                Checked::Valid(Semantic::TexCoords(1)) => uv1 = Some(acc.value()),
                 Checked::Valid(Semantic::TexCoords(n)) => {
-                    self.report.ignore(format!("{what}: TEXCOORD_{n} ignored (only TEXCOORD_0 is used)"))
+                    self.report.ignore(format!("{what}: TEXCOORD_{n} ignored (TEXCOORD_0 and _1 are used)"))
                 }
                 Checked::Valid(Semantic::Tangents) => tangent = Some(acc.value()),
-                Checked::Valid(Semantic::Colors(_)) => self.report.ignore(format!("{what}: vertex colours ignored")),
+                Checked::Valid(Semantic::Colors(0)) => color = Some(acc.value()),
+                Checked::Valid(Semantic::Colors(n)) => {
+                    self.report.ignore(format!("{what}: COLOR_{n} ignored (COLOR_0 is used, as in Blender)"))
+                }
                 Checked::Valid(_) => {}
                 Checked::Invalid => self.report.ignore(format!("{what}: an attribute with an unknown name ignored")),
             }
@@ -727,14 +742,10 @@ impl<'a> Ctx<'a> {
                 smooth_normals(&positions, &indices)
             }
         };
-        let uvs = match uv {
-            Some(a) => {
-                let (v, _) = self.read_floats(a, &[2], &format!("{what} TEXCOORD_0"))?;
-                if v.len() / 2 != n {
-                    return Err(self.err(format!("{what}: TEXCOORD_0 has {} entries for {n} positions", v.len() / 2)));
-                }
-                Some(v.chunks_exact(2).map(Vec2::from_slice).collect())
-            }
+        let uvs = self.texcoords(uv, n, &what, 0)?;
+        let uvs1 = self.texcoords(uv1, n, &what, 1)?;
+        let colors = match color {
+            Some(a) => Some(self.colors(a, n, &what)?),
             None => None,
         };
         let tangents = match tangent {
@@ -755,7 +766,44 @@ impl<'a> Ctx<'a> {
             None => None,
         };
         let material = self.material(prim.material.map(|m| m.value()))?;
-        Ok(Some(LocalPrim { name, positions, normals, uvs, tangents, indices, material }))
+        Ok(Some(LocalPrim { name, positions, normals, uvs, uvs1, colors, tangents, indices, material }))
+    }
+
+    /// Texture coordinate set `set` of a primitive of `n` vertices from
+    /// accessor `a`, if there is one.
+    fn texcoords(&self, a: Option<usize>, n: usize, what: &str, set: u32) -> Result<Option<Vec<Vec2>>, ImportError> {
+        let Some(a) = a else { return Ok(None) };
+        let (v, _) = self.read_floats(a, &[2], &format!("{what} TEXCOORD_{set}"))?;
+        if v.len() / 2 != n {
+            return Err(self.err(format!("{what}: TEXCOORD_{set} has {} entries for {n} positions", v.len() / 2)));
+        }
+        Ok(Some(v.chunks_exact(2).map(Vec2::from_slice).collect()))
+    }
+
+    /// `COLOR_0` of a primitive of `n` vertices from accessor `a`: RGB or
+    /// RGBA (alpha 1), float or normalized unsigned bytes or shorts, as
+    /// glTF allows; linear, as glTF stores it.
+    fn colors(&self, a: usize, n: usize, what: &str) -> Result<Vec<Vec4>, ImportError> {
+        let label = format!("{what} COLOR_0 (accessor {a})");
+        if let Some(acc) = self.root.accessors.get(a) {
+            use json::accessor::ComponentType::{F32, U16, U8};
+            let allowed = match acc.component_type {
+                Checked::Valid(json::accessor::GenericComponentType(F32)) => true,
+                Checked::Valid(json::accessor::GenericComponentType(U8 | U16)) => acc.normalized,
+                _ => false,
+            };
+            if !allowed {
+                return Err(self.err(format!("{label}: must be float or normalized unsigned byte or short")));
+            }
+        }
+        let (v, d) = self.read_floats(a, &[3, 4], &format!("{what} COLOR_0"))?;
+        if v.len() / d != n {
+            return Err(self.err(format!("{what}: COLOR_0 has {} entries for {n} positions", v.len() / d)));
+        }
+        if v.iter().any(|c| !c.is_finite()) {
+            return Err(self.err(format!("{what}: COLOR_0 has non-finite values")));
+        }
+        Ok(v.chunks_exact(d).map(|c| Vec4::new(c[0], c[1], c[2], if d == 4 { c[3] } else { 1.0 })).collect())
     }
 
     fn report_unused(&mut self) {

@@ -219,8 +219,8 @@ fn path_trace_samples(
             (path_a.o, path_a.d, path_a.pending.as_ref().map(|p| &p.0)),
             (path_b.o, path_b.d, path_b.pending.as_ref().map(|p| &p.0)),
         );
-        let live_a = path_a.advance(kg, dims_a, hit_a, blocked_a);
-        let live_b = path_b.advance(kg, dims_b, hit_b, blocked_b);
+        let live_a = path_a.advance(test, kg, dims_a, hit_a, blocked_a);
+        let live_b = path_b.advance(test, kg, dims_b, hit_b, blocked_b);
         for (slot, live) in [(&mut a, live_a), (&mut b, live_b)] {
             if !live {
                 if let Some((sample, _, path)) = slot.take() {
@@ -290,7 +290,7 @@ fn path_trace_lanes<F: RowFilm + ?Sized>(
         for (i, entry) in slots.iter_mut().enumerate() {
             let Some(slot) = entry else { continue };
             let (hit, blocked) = traced[i];
-            slot.path.settle_shadow_in(&buffers.state, i, blocked);
+            slot.path.settle_shadow_in(test, kg, &buffers.state, i, blocked);
             let live = match &hit {
                 Some(hit) if slot.path.gather_diffuse(kg, &mut ctx, &slot.dims, hit, &mut buffers, i) => {
                     gathered[i] = true;

@@ -16,13 +16,14 @@
 //! one-path and lane loops against each other, bit for bit.
 
 use crate::bsdf::Bsdf;
+use crate::kernel::alpha::{self, has_alpha};
 use crate::kernel::bvh::{intersect_closest_with, occluded_with, trace_pair, Hit, RayTests, ShadowQuery};
 use crate::kernel::camera::camera_ray;
 use crate::kernel::dims::SampleDims;
-use crate::kernel::geometry::{hit_geometry, offset_ray_origin, surface_point};
+use crate::kernel::geometry::{hit_geometry, offset_ray_origin, surface_point, vertex_color, SurfacePoint};
 use crate::kernel::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3};
 use crate::kernel::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
-use crate::kernel::texture::{eval_texture, WrapV};
+use crate::kernel::texture::{eval_texture, TexCoords};
 use crate::layout::{light_kind, material_flags, material_kind, KMaterial, KernelGlobals, NONE};
 use crate::sampling::{is_black, power_heuristic, CdfSampler, Frame};
 use crate::sobol;
@@ -145,21 +146,38 @@ impl<'a> LaneContext<'a> {
     }
 }
 
-/// A material the lane code shades: diffuse, without emission (a base
-/// colour texture is looked up when the bounce is gathered).
+/// A material the lane code shades: diffuse, without emission, normal map
+/// or alpha (a base colour texture is looked up when the bounce is gathered).
 #[inline(always)]
 pub(super) fn lane_material(m: &KMaterial) -> bool {
-    m.kind == material_kind::DIFFUSE && m.normal_texture == NONE && is_black(Vec3::from_slice(&m.emission[..3]))
+    m.kind == material_kind::DIFFUSE
+        && m.normal_texture == NONE
+        && !has_alpha(m)
+        && is_black(Vec3::from_slice(&m.emission[..3]))
+}
+
+/// What reaches the end of shadow ray `q` of light `light`: all of it
+/// where nothing is in the way, what the alpha surfaces let through where
+/// something is (nothing in a scene without them).
+#[inline(always)]
+fn shadow_light(test: impl RayTests, kg: &KernelGlobals<'_>, q: &ShadowQuery, light: Vec3, blocked: bool) -> Vec3 {
+    if !blocked {
+        return light;
+    }
+    if kg.integrator[0].alpha_surfaces == 0 {
+        return Vec3::ZERO;
+    }
+    light * alpha::shadow_transmission(test, kg, q)
 }
 
 /// The principled BSDF of `mat` at texture coordinates `uv`, its metallic
 /// and roughness scaled by the texel of its metallic-roughness texture
 /// (glTF: B metallic, G roughness; alpha is roughness squared).
 #[inline(never)]
-fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, uv: Vec2) -> Bsdf {
+fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoords) -> Bsdf {
     let (mut metallic, mut alpha) = (mat.metallic, mat.alpha);
     if mat.metallic_roughness_texture != NONE {
-        let t = eval_texture(kg, mat.metallic_roughness_texture, uv, WrapV::Repeat);
+        let t = eval_texture(kg, mat.metallic_roughness_texture, tc);
         metallic *= t.z;
         alpha *= t.y * t.y;
     }
@@ -203,7 +221,7 @@ fn valid_reflection(ng: Vec3A, wo: Vec3A, n: Vec3A) -> Vec3A {
 /// bitangent `cross(n, t) * w`; the texel's X and Y scaled by
 /// `normal_scale`. Where the frame or the result degenerates, `ns`.
 #[inline(never)]
-fn normal_mapped(kg: &KernelGlobals<'_>, mat: &KMaterial, hit: &Hit, ns: Vec3A, uv: Vec2) -> Vec3A {
+fn normal_mapped(kg: &KernelGlobals<'_>, mat: &KMaterial, hit: &Hit, ns: Vec3A, tc: &TexCoords) -> Vec3A {
     let tv = &kg.tri_verts[hit.prim as usize];
     let (Some(t0), Some(t1), Some(t2)) =
         (kg.tangents.get(tv.v[0] as usize), kg.tangents.get(tv.v[1] as usize), kg.tangents.get(tv.v[2] as usize))
@@ -220,7 +238,7 @@ fn normal_mapped(kg: &KernelGlobals<'_>, mat: &KMaterial, hit: &Hit, ns: Vec3A, 
     }
     let sign = if t(3) < 0.0 { -1.0 } else { 1.0 };
     let bitangent = ns.cross(tangent) * sign;
-    let texel = eval_texture(kg, mat.normal_texture, uv, WrapV::Repeat);
+    let texel = eval_texture(kg, mat.normal_texture, tc);
     let scale = mat.normal_scale;
     let m = Vec3A::new((2.0 * texel.x - 1.0) * scale, (2.0 * texel.y - 1.0) * scale, 2.0 * texel.z - 1.0);
     let n = (tangent * m.x + bitangent * m.y + ns * m.z).normalize_or_zero();
@@ -248,6 +266,9 @@ pub(super) struct Path {
     prev_pdf: f32,
     prev_delta: bool,
     bounce: u32,
+    /// Alpha surfaces passed: along the whole path, and since the last bounce.
+    transparent: u32,
+    passed: u32,
     /// The last bounce's shadow ray and what it brings if unblocked: traced
     /// together with the next ray (the two are independent), added before
     /// anything that ray finds, so the sum keeps its order.
@@ -273,6 +294,8 @@ impl Path {
             prev_pdf: 0.0,
             prev_delta: true,
             bounce: 0,
+            transparent: 0,
+            passed: 0,
             pending: None,
             in_lanes: false,
         }
@@ -290,7 +313,7 @@ impl Path {
     pub(super) fn run_alone(&mut self, test: impl RayTests, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>) {
         loop {
             let (hit, blocked) = self.trace(test, kg);
-            if !self.advance(kg, dims, hit, blocked) {
+            if !self.advance(test, kg, dims, hit, blocked) {
                 return;
             }
         }
@@ -302,12 +325,13 @@ impl Path {
     #[inline(always)]
     pub(super) fn advance(
         &mut self,
+        test: impl RayTests,
         kg: &KernelGlobals<'_>,
         dims: &SampleDims<'_>,
         hit: Option<Hit>,
         blocked: bool,
     ) -> bool {
-        self.settle_shadow(blocked);
+        self.settle_shadow(test, kg, blocked);
         self.advance_hit(kg, dims, hit)
     }
 
@@ -324,12 +348,19 @@ impl Path {
 
     /// [`Path::settle_shadow`] for a path that may be in the lanes.
     #[inline(always)]
-    pub(super) fn settle_shadow_in(&mut self, state: &DiffuseBounces, lane: usize, blocked: bool) {
+    pub(super) fn settle_shadow_in(
+        &mut self,
+        test: impl RayTests,
+        kg: &KernelGlobals<'_>,
+        state: &DiffuseBounces,
+        lane: usize,
+        blocked: bool,
+    ) {
         if !self.in_lanes {
-            return self.settle_shadow(blocked);
+            return self.settle_shadow(test, kg, blocked);
         }
-        if state.shadow[lane] != 0 && !blocked {
-            self.radiance += Vec3::from(lane_vec(&state.shadow_light, lane));
+        if let Some(q) = lane_shadow(state, lane) {
+            self.radiance += shadow_light(test, kg, &q, lane_vec(&state.shadow_light, lane).into(), blocked);
         }
     }
 
@@ -352,12 +383,39 @@ impl Path {
     /// The pending shadow ray was traced: add what it brings unless it is
     /// `blocked`.
     #[inline(always)]
-    fn settle_shadow(&mut self, blocked: bool) {
-        if let Some((_, light)) = self.pending.take() {
-            if !blocked {
-                self.radiance += light;
-            }
+    fn settle_shadow(&mut self, test: impl RayTests, kg: &KernelGlobals<'_>, blocked: bool) {
+        if let Some((q, light)) = self.pending.take() {
+            self.radiance += shadow_light(test, kg, &q, light, blocked);
         }
+    }
+
+    /// Whether the path meets the surface at `sp` of alpha material `mat`
+    /// rather than passing it. The bounce's transparency dimension decides
+    /// for its first such surface, hashed with the count for the later
+    /// ones; past the last bounce (which has no dimensions) a hash of the
+    /// camera's first dimension and the bounce.
+    #[inline(never)]
+    fn meets(&self, kg: &KernelGlobals<'_>, dims: &SampleDims<'_>, mat: &KMaterial, sp: &SurfacePoint) -> bool {
+        let r = if self.bounce < kg.integrator[0].max_bounces {
+            alpha::decision(dims.bounce(self.bounce)[sobol::TRANSPARENCY as usize], self.passed)
+        } else {
+            alpha::decision(dims.camera()[sobol::FILTER_U as usize], 1 + self.bounce + self.passed)
+        };
+        alpha::meets(mat, alpha::coverage(kg, mat, &sp.tc, sp.color), r)
+    }
+
+    /// The path passes the surface at `sp` (not there for it): on along the
+    /// same ray, no bounce taken. False once it has passed
+    /// `max_transparent_bounces` surfaces.
+    #[inline(never)]
+    fn pass(&mut self, kg: &KernelGlobals<'_>, sp: &SurfacePoint) -> bool {
+        if self.transparent >= kg.integrator[0].max_transparent_bounces {
+            return false;
+        }
+        self.transparent += 1;
+        self.passed += 1;
+        self.o = offset_ray_origin(sp.p, if sp.front { -sp.ng } else { sp.ng });
+        true
     }
 
     /// [`Path::advance`] once the shadow ray is settled.
@@ -375,9 +433,13 @@ impl Path {
             return false;
         };
         let sp = surface_point(kg, &hit, d);
+        let mat = &kg.materials[sp.material as usize];
+        if has_alpha(mat) && !self.meets(kg, dims, mat, &sp) {
+            return self.pass(kg, &sp);
+        }
 
         // Emission seen by this ray, weighted against light sampling.
-        let le = emission(kg, sp.material, sp.uv, sp.front);
+        let le = emission(kg, sp.material, &sp.tc, sp.front);
         if !is_black(le) {
             let w = if self.prev_delta {
                 1.0
@@ -395,17 +457,19 @@ impl Path {
 
         // Build the BSDF in a shading frame on the side the ray came from
         // (glass keeps the outside frame and sees which side from wo).
-        let mat = &kg.materials[sp.material as usize];
         let mut color = Vec3::from_slice(&mat.base_color[..3]);
         if mat.base_color_texture != NONE {
-            color *= eval_texture(kg, mat.base_color_texture, sp.uv, WrapV::Repeat).truncate();
+            color *= eval_texture(kg, mat.base_color_texture, &sp.tc).truncate();
+        }
+        if !kg.colors.is_empty() {
+            color *= sp.color.truncate();
         }
         let wo = -d;
         let facing = if sp.front { sp.ng } else { -sp.ng };
         let (bsdf, ng) = match mat.kind {
             material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, sp.ng),
             material_kind::CONDUCTOR => (Bsdf::Conductor { f0: color, alpha: mat.alpha }, facing),
-            material_kind::PRINCIPLED => (principled(kg, mat, color, sp.uv), facing),
+            material_kind::PRINCIPLED => (principled(kg, mat, color, &sp.tc), facing),
             _ => (Bsdf::Diffuse { albedo: color }, facing),
         };
         let ns = if mat.normal_texture == NONE {
@@ -415,7 +479,7 @@ impl Path {
                 sp.ns
             }
         } else {
-            let mapped = normal_mapped(kg, mat, &hit, sp.ns, sp.uv);
+            let mapped = normal_mapped(kg, mat, &hit, sp.ns, &sp.tc);
             let mapped = if ng.dot(mapped) < 0.0 { -mapped } else { mapped };
             if mat.kind == material_kind::DIELECTRIC {
                 mapped
@@ -462,6 +526,7 @@ impl Path {
         self.prev_pdf = bs.pdf;
         self.prev_delta = bs.delta;
         self.bounce += 1;
+        self.passed = 0;
 
         // Possibly end the path with Russian roulette.
         if self.bounce > integ.rr_start_bounce {
@@ -523,10 +588,10 @@ impl Path {
         // coordinates (interpolated as `surface_point` does) times the colour.
         let mut color = Vec3::from_slice(&mat.base_color[..3]);
         if mat.base_color_texture != NONE {
-            let (u, v) = (hit.u, hit.v);
-            let t = |i: usize| Vec2::from_array(kg.uvs[tv.v[i] as usize]);
-            let uv = (1.0 - u - v) * t(0) + u * t(1) + v * t(2);
-            color *= eval_texture(kg, mat.base_color_texture, uv, WrapV::Repeat).truncate();
+            color *= eval_texture(kg, mat.base_color_texture, &TexCoords::at(kg, tv, hit.u, hit.v)).truncate();
+        }
+        if !kg.colors.is_empty() {
+            color *= vertex_color(kg, tv, hit.u, hit.v).truncate();
         }
         put(&mut hits.albedo, color.to_array());
         if !self.in_lanes {
@@ -560,6 +625,7 @@ impl Path {
         }
         self.in_lanes = true;
         self.bounce += 1;
+        self.passed = 0;
         true
     }
 
@@ -569,9 +635,8 @@ impl Path {
     pub(super) fn finish(self, test: impl RayTests, kg: &KernelGlobals<'_>) -> Vec3 {
         let mut radiance = self.radiance;
         if let Some((shadow, light)) = self.pending {
-            if !occluded_with(test, kg, shadow.origin, shadow.dir, shadow.tmax) {
-                radiance += light;
-            }
+            let blocked = occluded_with(test, kg, shadow.origin, shadow.dir, shadow.tmax);
+            radiance += shadow_light(test, kg, &shadow, light, blocked);
         }
         radiance
     }
