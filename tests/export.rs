@@ -107,8 +107,8 @@ fn punctual_lights_round_trip_through_the_glb() {
     }
 }
 
-/// Alpha modes, each slot's coordinate set, transform and sampler, the
-/// second coordinate set and vertex colours go through the glb and back:
+/// Alpha modes, absorption, each slot's coordinate set, transform and
+/// sampler, the second coordinate set and vertex colours go through the glb and back:
 /// the same values (the transform within rounding) and, without the
 /// transform, the same image bits.
 #[test]
@@ -127,6 +127,7 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     m.kind = phitrace::scene::MaterialKind::Principled;
     m.base_color_texture = Some(0);
     m.alpha = Alpha::Mask { cutoff: 0.375 };
+    m.absorption = glam::Vec3::new(0.5, 2.0, 0.0);
     m.alpha_factor = 0.75;
     m.maps.base_color = TextureMap { set: 1, wrap: [Wrap::Mirror, Wrap::Clamp], nearest: true, ..Default::default() };
     let plane = &mut scene.meshes[0];
@@ -146,6 +147,7 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     let imported = back(&scene);
     let (a, b) = (&scene.materials[0], &imported.materials[0]);
     assert_eq!((a.alpha, a.alpha_factor, a.maps), (b.alpha, b.alpha_factor, b.maps));
+    assert!((a.absorption - b.absorption).abs().max_element() < 1e-6, "{} {}", a.absorption, b.absorption);
     let (a, b) = (&scene.meshes[0], &imported.meshes[0]);
     assert_eq!((&a.uvs1, &a.colors), (&b.uvs1, &b.colors));
     let s = settings(24, 16, 3);

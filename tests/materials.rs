@@ -61,9 +61,23 @@ fn decoded(c: [u8; 3]) -> Vec3 {
     Vec3::from_array(c.map(|v| 2.0 * (v as f32 / 255.0) - 1.0))
 }
 
+/// Cycles' bump correction of a diffuse lobe (Conty Estevez et al. 2019)
+/// for a normal `n` bent from the smooth normal `smooth`, light from `l`:
+/// 0 where `l` is on the other side of the smooth surface than `n` says,
+/// else the GGX shadowing of a microsurface as rough as the bend.
+fn bump_shadowing(smooth: Vec3, n: Vec3, l: Vec3) -> f64 {
+    let (cos_si, cos_sn) = (smooth.dot(l) as f64, smooth.dot(n) as f64);
+    if cos_si * cos_sn * n.dot(l) as f64 <= 0.0 {
+        return 0.0;
+    }
+    let alpha2 = (0.125 * (1.0 / (cos_sn * cos_sn) - 1.0)).clamp(0.0, 1.0);
+    1.0 / (1.0 + 0.5 * ((1.0 + alpha2 * (1.0 / (cos_si * cos_si) - 1.0)).sqrt() - 1.0))
+}
+
 /// A normal map that tilts every normal by 30 degrees towards the tangent
-/// renders like the quad itself tilted by 30 degrees, and like the
-/// Lambertian formula for the decoded normal.
+/// renders like the quad itself tilted by 30 degrees times Cycles' bump
+/// correction, and like the Lambertian formula for the decoded normal
+/// times that correction.
 #[test]
 fn a_normal_map_shades_like_the_tilted_surface() {
     let tilt = 30f32.to_radians();
@@ -84,11 +98,13 @@ fn a_normal_map_shades_like_the_tilted_surface() {
         let tilted = mean_red(&lit_quad(quad(turned, None), diffuse(None), vec![], -light_from));
         let m = decoded(c);
         let n = (Vec3::X * m.x + Vec3::Z * -m.y + Vec3::Y * m.z).normalize();
-        let expected = (ALBEDO * IRRADIANCE / std::f32::consts::PI * n.dot(light_from).max(0.0)) as f64;
+        let g = bump_shadowing(Vec3::Y, n, light_from);
+        assert!(g > 0.5 && g <= 1.0, "{g}");
+        let expected = (ALBEDO * IRRADIANCE / std::f32::consts::PI * n.dot(light_from).max(0.0)) as f64 * g;
         assert!((mapped - expected).abs() <= 1e-4 * expected, "light from {light_from}: {mapped}, formula {expected}");
         assert!(
-            (mapped - tilted).abs() <= 0.01 * tilted,
-            "light from {light_from}: mapped {mapped}, tilted quad {tilted}"
+            (mapped - tilted * g).abs() <= 0.01 * tilted,
+            "light from {light_from}: mapped {mapped}, tilted quad {tilted} x {g}"
         );
     }
     // Without the map the quad is lit by the cosine of the light's angle.
@@ -113,7 +129,8 @@ fn the_tangent_sign_and_generated_tangents_orient_the_map() {
     let m = decoded(c);
     let lambert = |b: Vec3| {
         let n = (Vec3::X * m.x + b * m.y + Vec3::Y * m.z).normalize();
-        (ALBEDO * IRRADIANCE / std::f32::consts::PI * n.dot(light_from).max(0.0)) as f64
+        let g = bump_shadowing(Vec3::Y, n, light_from);
+        (ALBEDO * IRRADIANCE / std::f32::consts::PI * n.dot(light_from).max(0.0)) as f64 * g
     };
     assert!((plus - lambert(Vec3::NEG_Z)).abs() < 1e-4 * lambert(Vec3::NEG_Z), "w = +1: {plus}");
     assert!((minus - lambert(Vec3::Z)).abs() < 1e-4 * lambert(Vec3::Z), "w = -1: {minus}");

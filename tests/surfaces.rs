@@ -288,8 +288,9 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
 
 /// The importer reads alpha modes, cutoffs and factors, both coordinate
 /// sets, COLOR_0 (normalized bytes), KHR_texture_transform (with its
-/// texCoord, on the normal map too) and samplers as Blender's importer
-/// does; a COLOR_0 of integers that are not normalized is refused.
+/// texCoord, on the normal map too), samplers and KHR_materials_volume as
+/// Blender's importer does; a COLOR_0 of integers that are not normalized
+/// is refused.
 #[test]
 fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     let dir = tempfile::tempdir().unwrap();
@@ -313,10 +314,11 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
                     "extensions":{"KHR_texture_transform":{"offset":[0.5,0.25],"rotation":0.3,"scale":[2,3],"texCoord":1}}}},
                  "normalTexture":{"index":1,"texCoord":1,
                     "extensions":{"KHR_texture_transform":{"scale":[4,4]}}}},
-                {"name":"glass","alphaMode":"BLEND","pbrMetallicRoughness":{"baseColorFactor":[1,1,1,0.25]}}],
+                {"name":"glass","alphaMode":"BLEND","pbrMetallicRoughness":{"baseColorFactor":[1,1,1,0.25]},
+                 "extensions":{"KHR_materials_volume":{"thicknessFactor":1,"attenuationDistance":0.5,"attenuationColor":[0.5,1,0.25]}}}],
             "samplers":[{"wrapS":33071,"wrapT":33648,"magFilter":9728,"minFilter":9984},{"minFilter":9987}],
             "textures":[{"source":0,"sampler":0},{"source":0,"sampler":1}],"images":[{"uri":"t.png"}],
-            "extensionsUsed":["KHR_texture_transform"],
+            "extensionsUsed":["KHR_texture_transform","KHR_materials_volume"],
             "nodes":[{"mesh":0}],"scenes":[{"nodes":[0]}]"#;
         b.write(dir.path(), name, rest)
     };
@@ -336,6 +338,9 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     assert_eq!((normal.set, normal.wrap, normal.nearest), (1, [Wrap::Repeat; 2], false));
     assert_eq!(scene.materials[1].alpha, Alpha::Blend);
     assert_eq!(scene.materials[1].alpha_factor, 0.25);
+    // Blender's Volume Absorption: (1 - colour) / distance.
+    assert_eq!(scene.materials[1].absorption, Vec3::new(1.0, 0.0, 1.5));
+    assert_eq!(leaf.absorption, Vec3::ZERO);
     let mesh = &scene.meshes[0];
     assert_eq!(mesh.uvs1.as_ref().unwrap()[1], Vec2::new(0.25, 0.5));
     let colors = mesh.colors.as_ref().expect("COLOR_0 read");
@@ -353,4 +358,38 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     };
     let e = e.to_string();
     assert!(e.contains("COLOR_0") && e.contains("normalized"), "{e}");
+}
+
+/// A closed cube that is not there (a mask no texel passes) but absorbs
+/// inside (KHR_materials_volume): a ray through it keeps exp(-sigma L) of
+/// the sky, L its length inside, channel by channel.
+#[test]
+fn volume_absorption_attenuates_by_the_length_inside() {
+    let sigma = Vec3::new(0.2, 0.7, 1.5);
+    let m = Material { absorption: sigma, ..partial(Alpha::Mask { cutoff: 0.5 }, 0.0, None) };
+    let mut scene = over_the_sky(m, vec![]);
+    let corners: Vec<Vec3> = (0..8)
+        .map(|i| {
+            Vec3::new(
+                if i & 1 == 0 { -1.0 } else { 1.0 },
+                if i & 2 == 0 { -1.0 } else { 1.0 },
+                if i & 4 == 0 { -1.0 } else { 1.0 },
+            )
+        })
+        .collect();
+    // Counter-clockwise seen from outside.
+    let faces = [[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]];
+    let indices = faces.iter().flat_map(|f| [[f[0], f[1], f[2]], [f[0], f[2], f[3]]]).collect();
+    scene.meshes = vec![Mesh { name: "cube".into(), positions: corners, indices, material: 0, ..Default::default() }];
+    scene.camera = Camera::pinhole(Vec3::new(0.0, 0.0, 6.0), Vec3::ZERO, 4.0);
+    let film = render_scene(&scene, &settings(8, 8, 2), &options("cpu:2", 4, 16));
+    // Every pixel looks through the front and back faces (z = 1, z = -1)
+    // at most 2.9 degrees off the axis: L from 2 to 2 / cos(2.9 degrees).
+    let longest = 2.0 / 2.9f32.to_radians().cos();
+    for p in film.to_rgba() {
+        for k in 0..3 {
+            let (hi, lo) = ((-2.0 * sigma[k]).exp(), (-longest * sigma[k]).exp());
+            assert!(p[k] <= hi * 1.000_01 && p[k] >= lo * 0.999_99, "channel {k}: {}, expected {lo} to {hi}", p[k]);
+        }
+    }
 }

@@ -191,7 +191,31 @@ def tiles(folder):
     return doc.write((0.0, 2.5, 4.0), (0.0, 0.3, 0.0), 45)
 
 
-ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles}
+def sphere(radius, center, nu=96, nv=48):
+    """A UV sphere: positions, normals, indices (counter-clockwise from outside)."""
+    th, ph = np.meshgrid(np.linspace(0, np.pi, nv + 1), np.linspace(0, 2 * np.pi, nu + 1), indexing="ij")
+    n = np.stack([np.sin(th) * np.cos(ph), np.cos(th), -np.sin(th) * np.sin(ph)], -1).reshape(-1, 3)
+    i = np.arange((nv + 1) * (nu + 1)).reshape(nv + 1, nu + 1)
+    q = np.stack([i[:-1, :-1], i[1:, :-1], i[1:, 1:], i[:-1, :-1], i[1:, 1:], i[:-1, 1:]], -1).reshape(-1, 3)
+    return np.float64(center) + radius * n, n, q
+
+
+def amber(folder):
+    """A glass sphere that absorbs inside (KHR_materials_transmission, KHR_materials_volume: amber
+    over half its radius) on a ground."""
+    doc = Doc(folder, "amber")
+    ground(doc)
+    m = doc.material({"name": "amber", "pbrMetallicRoughness": {"metallicFactor": 0, "roughnessFactor": 0},
+                      "extensions": {"KHR_materials_transmission": {"transmissionFactor": 1},
+                                     "KHR_materials_volume": {"thicknessFactor": 1.0, "attenuationDistance": 0.5,
+                                                              "attenuationColor": [0.9, 0.55, 0.2]}}})
+    doc.j["extensionsUsed"] += ["KHR_materials_transmission", "KHR_materials_volume"]
+    p, n, i = sphere(0.8, (0.0, 0.8, 0.0))
+    doc.mesh(p, n, i, m)
+    return doc.write((0.0, 1.6, 4.0), (0.0, 0.6, 0.0), 35)
+
+
+ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber}
 
 
 def write_asset(name, folder):

@@ -18,10 +18,11 @@ Assets:
 - `textured`: a plane whose metallic and roughness come from one texture (Blender's Separate Color
   node, exported as glTF's metallicRoughnessTexture) and whose normals from a normal map
   (exported as normalTexture), under a constant sky.
-- `leaves`, `veil`, `tiles`: glTF files written directly, as third-party assets are
+- `leaves`, `veil`, `tiles`, `amber`: glTF files written directly, as third-party assets are
   (`gltf_assets.py`): leaf cards cut out by an alpha mask; a blended veil over a ground coloured
   by its vertex colours; a floor textured through KHR_texture_transform on the second
-  coordinate set with a nearest, mirrored and clamped sampler.
+  coordinate set with a nearest, mirrored and clamped sampler; a glass sphere that absorbs
+  inside (KHR_materials_volume).
 """
 import argparse
 import os
@@ -114,7 +115,7 @@ def main():
     ap.add_argument("--res", default="160x96")
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--ref-spp", type=int, default=2048)
-    ap.add_argument("--assets", default="spheres,textured,leaves,veil,tiles")
+    ap.add_argument("--assets", default="spheres,textured,leaves,veil,tiles,amber")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--keep", help="keep the assets and images in this folder")
     a = ap.parse_args()
@@ -142,6 +143,9 @@ def main():
                 args += [",".join(map(str, v)) for v in (cam["look_from"], cam["look_at"], sky)] + [str(cam["fov"])]
                 script = CYCLES_SCRIPT.replace("sc.render.resolution_x = sc.render.resolution_y = int(res)",
                                                f"sc.render.resolution_x = {w}; sc.render.resolution_y = {h}")
+                # Unbiased, as the comparison needs: no Filter Glossy (Blender's default 1.0 widens
+                # glossy lobes after a diffuse bounce, which brightens contact regions).
+                script = script.replace("c.sample_clamp_direct", "c.blur_glossy = 0.0; c.sample_clamp_direct")
                 subprocess.run([sys.executable, "-c", script, *args], check=True, stdout=subprocess.DEVNULL,
                                stderr=subprocess.DEVNULL)
                 return read_exr(out)

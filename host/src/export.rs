@@ -12,7 +12,8 @@
 //!   emissiveFactor with KHR_materials_emissive_strength when the emission
 //!   exceeds 1 (the strength a power of two, so factor * strength is exact),
 //!   KHR_materials_transmission and KHR_materials_ior for glass, doubleSided
-//!   for two-sided emission, alphaMode, alphaCutoff and the alpha factor; each slot's
+//!   for two-sided emission, alphaMode, alphaCutoff and the alpha factor, KHR_materials_volume
+//!   for absorption; each slot's
 //!   coordinate set, KHR_texture_transform and sampler. 8-bit textures as PNG in the BIN chunk. The
 //!   camera (perspective, node transform) and punctual lights
 //!   (KHR_lights_punctual).
@@ -479,6 +480,17 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         }
         if m.emission_two_sided {
             material["doubleSided"] = true.into();
+        }
+        let peak = m.absorption.max_element();
+        if peak > 0.0 && m.absorption.is_finite() {
+            // (1 - colour) / distance, as the importer reads it back (within rounding).
+            let distance = 1.0 / peak;
+            let color = Vec3::ONE - m.absorption * distance;
+            exts.insert(
+                "KHR_materials_volume".into(),
+                json!({"thicknessFactor": 1.0, "attenuationDistance": jnum(distance), "attenuationColor": jvec3(color)}),
+            );
+            use_ext("KHR_materials_volume", &mut ext_used);
         }
         if !exts.is_empty() {
             material["extensions"] = exts.into();

@@ -135,6 +135,9 @@ pub struct Material {
     pub alpha_factor: f32,
     /// How each slot's texture is looked up.
     pub maps: TextureMaps,
+    /// Absorption coefficient per metre of the inside of a closed mesh of
+    /// this material (glTF KHR_materials_volume); zero for none.
+    pub absorption: Vec3,
 }
 
 /// How much of a surface is there: its coverage is the alpha factor x the
@@ -204,6 +207,7 @@ impl Default for Material {
             alpha: Alpha::Opaque,
             alpha_factor: 1.0,
             maps: TextureMaps::default(),
+            absorption: Vec3::ZERO,
         }
     }
 }

@@ -46,19 +46,19 @@ pub enum Bsdf {
     /// `> 0` (else no sample), clamped to `[1 / MAX_ETA, MAX_ETA]`; `tint`
     /// multiplies transmitted light only.
     Dielectric { eta: f32, tint: Vec3 },
-    /// glTF's metallic-roughness surface (Cycles' Principled BSDF without
-    /// its extra layers), one-sided like the conductor:
+    /// glTF's metallic-roughness surface as Cycles' Principled BSDF renders
+    /// it (without its extra layers), one-sided like the conductor:
     /// `metallic * conductor(base) + (1 - metallic) * (specular + diffuse)`.
     /// The conductor is [`Bsdf::Conductor`] with `f0 = base`; the specular
     /// layer the same GGX lobe with the exact dielectric Fresnel of `eta`
-    /// (white); the diffuse base `base / pi`, coupled to the layer above by
-    /// `(1 - E(cos o)) (1 - E(cos i)) / (1 - E_avg)`, `E` the layer's
-    /// albedo (reciprocal; a white base under any layer loses no energy);
-    /// the conductor gains Kulla and Conty's lobe for the energy single
-    /// scattering loses (a white rough metal keeps it all, as Cycles'
-    /// multiscatter GGX). `E` and the metal's loss come from the tables
-    /// of [`crate::ggx_albedo`]. Both GGX lobes share `alpha`, clamped as
-    /// the conductor's; `metallic` is clamped to [0, 1] and `eta` to
+    /// (white); both GGX lobes scaled for multiple scattering as Cycles'
+    /// multiscatter GGX does, by `1 + F_ms (1 - E(cos o)) / E(cos o)`; the
+    /// diffuse base `base / pi` weighted by `1 - A(cos o)`, `A` the
+    /// compensated layer's albedo towards the viewer (Cycles' layering: a
+    /// white base under any layer loses no energy, and like Cycles' the
+    /// surface is not reciprocal). `E` and `A` come from the tables of
+    /// [`crate::ggx_albedo`]. Both GGX lobes share `alpha`, clamped as the
+    /// conductor's; `metallic` is clamped to [0, 1] and `eta` to
     /// [1, MAX_ETA].
     Principled { base: Vec3, metallic: f32, alpha: f32, eta: f32 },
 }
@@ -296,23 +296,30 @@ fn ggx_sample(alpha: f32, wo: Vec3, u: Vec2) -> Option<(Vec3, GgxLobe)> {
     Some((wi, ggx_lobe(alpha, wo, wi)))
 }
 
-/// The principled surface at one `wo`: its parameters clamped, the
-/// Fresnel reflectance at `wo`, and the probability of sampling its GGX
-/// lobes (the rest goes to the diffuse base): the share of the reflected
-/// energy they carry, from `wo` alone.
+/// The principled surface at one `wo`, as Cycles' Principled BSDF layers
+/// it: its parameters clamped; each GGX lobe's multiple-scattering scale
+/// `1 + F_ms (1 - E(mu_o)) / E(mu_o)` (Cycles' multiscatter GGX: the
+/// single-scattering lobe scaled, from `wo` alone), `F_ms = F_ss E_avg /
+/// (1 - F_ss (1 - E_avg))` with the Fresnel's hemispherical average `F_ss`;
+/// the diffuse base's weight, what the compensated specular layer does not
+/// reflect towards `wo`; and the probability of sampling the GGX lobes
+/// (the rest goes to the diffuse base), their share of the energy at `wo`.
 struct PrincipledAt {
     base: Vec3,
     metallic: f32,
     eta: f32,
-    /// The dielectric layer: `1 - E(mu_o)`, and `1 / (1 - E_avg)`.
+    /// The metal's and the specular layer's multiple-scattering scales.
+    metal_scale: Vec3,
+    specular_scale: f32,
+    /// `1 - A(mu_o)`: the specular layer's albedo `A` taken from the base.
     through_o: f32,
-    through_norm: f32,
     p_glossy: f32,
-    /// The metal's multiple scattering: roughness, `1 - E(mu_o)`, and
-    /// `F_ms / (pi (1 - E_avg))`.
-    r: f32,
-    lost_o: f32,
-    ms: Vec3,
+}
+
+/// `F_ms` of a lobe whose Fresnel averages `f_ss` over the hemisphere.
+#[inline]
+fn multiple_fresnel(f_ss: Vec3, e_avg: f32) -> Vec3 {
+    f_ss * e_avg / (Vec3::ONE - f_ss * (1.0 - e_avg))
 }
 
 #[inline]
@@ -321,34 +328,34 @@ fn principled_params(base: Vec3, metallic: f32, alpha: f32, eta: f32, wo: Vec3) 
     let m = if metallic > 0.0 { metallic.min(1.0) } else { 0.0 };
     let eta = if eta > 1.0 { eta.min(MAX_ETA) } else { 1.0 };
     let r = clamp_alpha(alpha).sqrt();
-    let through_o = (1.0 - ggx_albedo::dielectric_albedo(wo.z, r, eta)).max(0.0);
-    let through_norm = 1.0 / (1.0 - ggx_albedo::dielectric_average(r, eta)).max(1e-3);
-    // Kulla and Conty's lobe for the energy single scattering loses, with
-    // the Schlick Fresnel's average F0 + (1 - F0) / 21.
-    let lost_o = 1.0 - ggx_albedo::albedo(wo.z, r);
+    let e_o = ggx_albedo::albedo(wo.z, r).max(1e-3);
     let e_avg = ggx_albedo::average(r);
-    let fresnel = base + (Vec3::ONE - base) * (1.0 / 21.0);
-    let f_ms = fresnel * fresnel * e_avg / (Vec3::ONE - fresnel * (1.0 - e_avg));
-    let ms = f_ms * (FRAC_1_PI / (1.0 - e_avg).max(1e-3));
-    let glossy = m * (1.0 - lost_o) + (1.0 - m) * (1.0 - through_o);
-    let diffuse = (1.0 - m) * through_o * (base.x + base.y + base.z) * (1.0 / 3.0) + m * lost_o;
+    let missing = (1.0 - e_o) / e_o;
+    // The metal: Schlick's average F0 + (1 - F0) / 21.
+    let metal_ss = base + (Vec3::ONE - base) * (1.0 / 21.0);
+    let metal_scale = Vec3::ONE + multiple_fresnel(metal_ss, e_avg) * missing;
+    // The dielectric layer: the exact Fresnel's average, in Cycles' fit.
+    let specular_ss = (eta - 1.0) / (4.08567 + 1.00071 * eta);
+    let specular_scale = 1.0 + multiple_fresnel(Vec3::splat(specular_ss), e_avg).x * missing;
+    let layer = ggx_albedo::dielectric_albedo(wo.z, r, eta) * specular_scale;
+    let through_o = (1.0 - layer).clamp(0.0, 1.0);
+    let metal = (ggx_albedo::albedo(wo.z, r) * metal_scale * fresnel_schlick(base, wo.z)).element_sum() / 3.0;
+    let glossy = m * metal + (1.0 - m) * layer.min(1.0);
+    let diffuse = (1.0 - m) * through_o * base.element_sum() * (1.0 / 3.0);
     let p_glossy = if glossy + diffuse > 0.0 { glossy / (glossy + diffuse) } else { 1.0 };
-    PrincipledAt { base, metallic: m, eta, through_o, through_norm, p_glossy, r, lost_o, ms }
+    PrincipledAt { base, metallic: m, eta, metal_scale, specular_scale, through_o, p_glossy }
 }
 
 impl PrincipledAt {
-    /// `(f cos, pdf)` for a GGX lobe `g` at `wi`.
+    /// `(f cos, pdf)` for a GGX lobe `g` at `wi`, the diffuse base scaled
+    /// by `shadowing` (the bump correction, 1 without a normal map).
     #[inline]
-    fn value(&self, g: GgxLobe, wi: Vec3) -> (Vec3, f32) {
+    fn value(&self, g: GgxLobe, wi: Vec3, shadowing: f32) -> (Vec3, f32) {
         let m = self.metallic;
-        let through_i = (1.0 - ggx_albedo::dielectric_albedo(wi.z, self.r, self.eta)).max(0.0);
-        let dielectric = (1.0 - m) * fresnel_dielectric(g.cos_oh, self.eta);
-        let glossy = fresnel_schlick(self.base, g.cos_oh) * m + Vec3::splat(dielectric);
-        let coupling = self.through_o * through_i * self.through_norm;
-        let diffuse = self.base * ((1.0 - m) * coupling * wi.z * FRAC_1_PI);
-        let lost_i = 1.0 - ggx_albedo::albedo(wi.z, self.r);
-        let multiple = self.ms * (m * self.lost_o * lost_i * wi.z);
-        let fcos = glossy * g.fcos + diffuse + multiple;
+        let metal = fresnel_schlick(self.base, g.cos_oh) * self.metal_scale * m;
+        let specular = (1.0 - m) * fresnel_dielectric(g.cos_oh, self.eta) * self.specular_scale;
+        let diffuse = self.base * ((1.0 - m) * self.through_o * wi.z * FRAC_1_PI * shadowing);
+        let fcos = (metal + Vec3::splat(specular)) * g.fcos + diffuse;
         let pdf = self.p_glossy * g.pdf + (1.0 - self.p_glossy) * wi.z * FRAC_1_PI;
         (fcos, pdf)
     }
@@ -360,7 +367,7 @@ fn principled_eval(base: Vec3, metallic: f32, alpha: f32, eta: f32, wo: Vec3, wi
         return (Vec3::ZERO, 0.0);
     }
     let p = principled_params(base, metallic, alpha, eta, wo);
-    p.value(ggx_lobe(alpha, wo, wi), wi)
+    p.value(ggx_lobe(alpha, wo, wi), wi, 1.0)
 }
 
 #[inline(never)]
@@ -383,11 +390,80 @@ fn principled_sample(
     if !(wi.z > 0.0) {
         return None;
     }
-    let (fcos, pdf) = p.value(ggx_lobe(alpha, wo, wi), wi);
+    let (fcos, pdf) = p.value(ggx_lobe(alpha, wo, wi), wi, 1.0);
     if !(pdf > 0.0 && pdf.is_finite()) {
         return None;
     }
     Some(BsdfSample { wi, weight: fcos / pdf, pdf, delta: false })
+}
+
+/// Cycles' bump correction for a shading normal that a normal map bent
+/// away from the surface's smooth normal (Conty Estevez, Lecocq and Stein,
+/// "A Microfacet-Based Shadowing Function to Solve the Bump Terminator
+/// Problem", Ray Tracing Gems, 2019): `smooth` is the smooth normal in the
+/// frame of the bent one (`z`). Light from the other side of the smooth
+/// surface than the bent normal says is none; a diffuse lobe is shadowed
+/// as by a GGX microsurface as rough as the bend, which keeps the bumps
+/// from lighting up past the terminator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Bump {
+    pub smooth: Vec3,
+}
+
+impl Bump {
+    /// Whether light from `wi` counts, and the diffuse shadowing there.
+    #[inline]
+    fn at(&self, wi: Vec3) -> (bool, f32) {
+        let (cos_si, cos_sn) = (self.smooth.dot(wi), self.smooth.z);
+        if cos_si * cos_sn * wi.z < 0.0 {
+            return (false, 0.0);
+        }
+        let (cos_i, cos_d) = (cos_si.abs(), cos_sn.abs());
+        if cos_d >= 1.0 || cos_i >= 1.0 {
+            return (true, 1.0);
+        }
+        if cos_i < 1e-6 {
+            return (true, 0.0);
+        }
+        let alpha2 = (0.125 * (1.0 / (cos_d * cos_d) - 1.0)).clamp(0.0, 1.0);
+        (true, 1.0 / (1.0 + 0.5 * ((1.0 + alpha2 * (1.0 / (cos_i * cos_i) - 1.0)).sqrt() - 1.0)))
+    }
+}
+
+impl Bsdf {
+    /// [`Bsdf::eval`] with the bump correction of `bump`.
+    #[inline(never)]
+    pub fn eval_bumped(&self, bump: &Bump, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+        let (valid, shadowing) = bump.at(wi);
+        let (fcos, pdf) = match *self {
+            Bsdf::Principled { base, metallic, alpha, eta } if wo.z > 0.0 && wi.z > 0.0 => {
+                principled_params(base, metallic, alpha, eta, wo).value(ggx_lobe(alpha, wo, wi), wi, shadowing)
+            }
+            Bsdf::Diffuse { .. } => {
+                let (f, pdf) = self.eval(wo, wi);
+                (f * shadowing, pdf)
+            }
+            _ => self.eval(wo, wi),
+        };
+        (if valid { fcos } else { Vec3::ZERO }, pdf)
+    }
+
+    /// [`Bsdf::sample`] with the bump correction of `bump`: the same
+    /// directions and densities, the weights corrected (`None` where no
+    /// light would come).
+    #[inline(never)]
+    pub fn sample_bumped(&self, bump: &Bump, wo: Vec3, u: Vec2, u_lobe: f32) -> Option<BsdfSample> {
+        let mut s = self.sample(wo, u, u_lobe)?;
+        if s.delta {
+            return Some(s);
+        }
+        let (fcos, pdf) = self.eval_bumped(bump, wo, s.wi);
+        if !(pdf > 0.0 && pdf.is_finite()) || fcos == Vec3::ZERO {
+            return None;
+        }
+        s.weight = fcos / pdf;
+        Some(s)
+    }
 }
 
 /// Smooth dielectric (pbrt-v4 `DielectricBxDF`, specular case). Reflection
@@ -647,6 +723,41 @@ mod tests {
         }
     }
 
+    /// With the bump correction, sampling still matches evaluation, light
+    /// from the other side of the smooth surface is none, and the diffuse
+    /// shadowing lies in [0, 1] and is 1 for an unbent normal.
+    #[test]
+    fn bumped_sampling_matches_bumped_evaluation() {
+        let mut rng = Pcg32::new(21, 6);
+        for bsdf in reflective_bsdfs() {
+            for _ in 0..40 {
+                let mut smooth = random_upper(&mut rng);
+                smooth.z = smooth.z.max(0.3);
+                let bump = Bump { smooth: smooth.normalize() };
+                let wo = random_upper(&mut rng);
+                for _ in 0..200 {
+                    let Some(s) = bsdf.sample_bumped(&bump, wo, rng.next_vec2(), rng.next_f32()) else {
+                        continue;
+                    };
+                    let (f, pdf) = bsdf.eval_bumped(&bump, wo, s.wi);
+                    assert!(rel_close(s.pdf, pdf, 1e-3) && f.min_element() >= 0.0, "{bsdf:?} {s:?}");
+                    for c in 0..3 {
+                        assert!(rel_close(s.weight[c], f[c] / pdf, 1e-3), "{bsdf:?} {wo} {s:?}: {f} / {pdf}");
+                    }
+                    assert!(bump.smooth.dot(s.wi) >= 0.0, "light from below the smooth surface");
+                    let (plain, _) = bsdf.eval(wo, s.wi);
+                    assert!((f - plain).max_element() <= 1e-6 * plain.max_element().max(1.0), "{f} above {plain}");
+                }
+            }
+        }
+        let flat = Bump { smooth: Vec3::Z };
+        for _ in 0..1000 {
+            let (wo, wi) = (random_upper(&mut rng), random_upper(&mut rng));
+            let b = Bsdf::Diffuse { albedo: Vec3::ONE };
+            assert_eq!(b.eval_bumped(&flat, wo, wi), b.eval(wo, wi));
+        }
+    }
+
     #[test]
     fn conductor_matches_textbook_formula() {
         // f = D F G2 / (4 cos θo cos θi), Λ(w) = (-1 + sqrt(1 + α² tan² θ)) / 2,
@@ -746,10 +857,13 @@ mod tests {
         }
     }
 
+    /// Reciprocity of the diffuse and the conductor. The principled surface
+    /// weighs its base and its multiple scattering by the viewer's direction,
+    /// as Cycles' Principled BSDF does, and is not reciprocal.
     #[test]
     fn reciprocity() {
         let mut rng = Pcg32::new(13, 4);
-        for bsdf in reflective_bsdfs() {
+        for bsdf in reflective_bsdfs().into_iter().filter(|b| !matches!(b, Bsdf::Principled { .. })) {
             for _ in 0..20_000 {
                 let (wo, wi) = (random_upper(&mut rng), random_upper(&mut rng));
                 if wo.z <= 1e-4 || wi.z <= 1e-4 {

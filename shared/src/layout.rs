@@ -236,7 +236,12 @@ pub struct KMaterial {
     pub normal_scale: f32,
     /// `ALPHA_MASK`: the least coverage at which the surface is there.
     pub alpha_cutoff: f32,
-    pub pad: u32,
+    /// Absorption coefficient (per unit distance, per channel) of the
+    /// inside of a closed mesh: a path segment that reaches the back of
+    /// this material's surface is attenuated by exp(-absorption x length)
+    /// (glTF KHR_materials_volume as Blender maps it). Zero: none.
+    pub absorption: [f32; 3],
+    pub pad: [u32; 2],
 }
 
 /// Texture formats (`KTexture::format`).
@@ -371,7 +376,7 @@ const _: () = {
     assert!(core::mem::size_of::<KTriangle>() == 48);
     assert!(core::mem::size_of::<KTriangleBlock>() == 384);
     assert!(core::mem::size_of::<KTriVerts>() == 16);
-    assert!(core::mem::size_of::<KMaterial>() == 80);
+    assert!(core::mem::size_of::<KMaterial>() == 96);
     assert!(core::mem::size_of::<KTexture>() == 48);
     assert!(core::mem::size_of::<KLight>() == 64);
     assert!(core::mem::size_of::<KEnvironment>() == 48);

@@ -153,6 +153,29 @@ pub fn acos(x: f32) -> f32 {
     atan2(((1.0 - x) * (1.0 + x)).sqrt(), x)
 }
 
+/// `e^x` for `x <= 0` from IEEE additions and multiplications only (no
+/// libm, so every machine gives the same bits): `x = k ln 2 + r` with
+/// `|r| <= ln 2 / 2`, a degree-7 Taylor polynomial of `e^r` (relative error
+/// below 3e-7), scaled by `2^k` through the exponent bits. 0 below -87
+/// (where `e^x` leaves the normal floats), 1 for `x >= 0`, NaN gives 0.
+#[inline]
+pub fn exp_neg(x: f32) -> f32 {
+    if x.is_nan() || x < -87.0 {
+        return 0.0;
+    }
+    if x >= 0.0 {
+        return 1.0;
+    }
+    let k = (x * std::f32::consts::LOG2_E - 0.5).ceil();
+    // ln 2 in two parts, so that k ln 2 is exact to f32 precision.
+    let r = (x - k * 0.693_145_75) - k * 1.428_606_8e-6;
+    let mut p = 1.0 / 5040.0;
+    for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+        p = p * r + c;
+    }
+    p * f32::from_bits(((k as i32 + 127) as u32) << 23)
+}
+
 /// Uniform point on the unit disk by the concentric (Shirley-Chiu 1997)
 /// mapping, which keeps strata compact. Density `1/π` per unit area.
 #[inline]
@@ -369,6 +392,24 @@ pub fn build_cdf(weights: &[f32]) -> (Vec<f32>, f32) {
 pub(crate) mod tests {
     use super::*;
     use core::f32::consts::PI;
+
+    /// `exp_neg` is `e^x` to 3e-7 relative over its range, 1 at 0 and 0
+    /// far below.
+    #[test]
+    fn exp_neg_is_the_exponential() {
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = -87.0 * i as f32 / 200_000.0;
+            let exact = f64::from(x).exp();
+            let rel = (f64::from(exp_neg(x)) - exact).abs() / exact;
+            worst = worst.max(rel);
+        }
+        assert!(worst < 3e-7, "worst relative error {worst}");
+        assert_eq!(exp_neg(0.0), 1.0);
+        assert_eq!(exp_neg(3.0), 1.0);
+        assert_eq!(exp_neg(-100.0), 0.0);
+        assert_eq!(exp_neg(f32::NAN), 0.0);
+    }
 
     /// PCG32 (O'Neill 2014, XSH RR), for deterministic tests.
     pub(crate) struct Pcg32 {

@@ -134,6 +134,7 @@ pub(super) fn kernel_material(
         normal_texture,
         normal_scale: if m.normal_scale.is_finite() { m.normal_scale } else { 1.0 },
         alpha_cutoff,
-        pad: 0,
+        absorption: if m.absorption.is_finite() { m.absorption.max(Vec3::ZERO).to_array() } else { [0.0; 3] },
+        pad: [0; 2],
     })
 }

@@ -201,6 +201,9 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
         if !m.normal_scale.is_finite() {
             return Err(invalid(S::Materials, i, "normal_scale not finite"));
         }
+        if !m.absorption.iter().all(|a| a.is_finite() && *a >= 0.0) {
+            return Err(invalid(S::Materials, i, "absorption negative or not finite"));
+        }
         if m.flags & !material_flags::ALL != 0 {
             return Err(invalid(S::Materials, i, "unknown flags"));
         }
@@ -681,6 +684,7 @@ mod tests {
             other => panic!("expected {s} invalid ({text}), got {other}"),
         };
         invalid(refuse(|kd| kd.materials[0].flags = 64), S::Materials, "unknown flags");
+        invalid(refuse(|kd| kd.materials[1].absorption[2] = -1.0), S::Materials, "absorption");
         let both = material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND;
         invalid(refuse(|kd| kd.materials[0].flags = both), S::Materials, "both alpha");
         invalid(

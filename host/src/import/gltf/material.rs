@@ -98,6 +98,18 @@ impl Ctx<'_> {
             Some("diffuse") if plain && metallic == 0.0 => MaterialKind::Diffuse,
             _ => MaterialKind::Principled,
         };
+        if let Some(v) = ext.and_then(|e| e.volume.as_ref()) {
+            // As Blender maps it onto a Volume Absorption node (density
+            // 1 / distance, colour c), whose coefficient is (1 - c) x density.
+            let (d, c) = (v.attenuation_distance.0, Vec3::from_array(v.attenuation_color.0));
+            if v.thickness_factor.0 > 0.0 && d > 0.0 && d.is_finite() && c.is_finite() {
+                out.absorption = (Vec3::ONE - c).max(Vec3::ZERO) / d;
+                self.report.import(format!("{label}: volume absorption {} per metre", out.absorption));
+            }
+            if v.thickness_texture.is_some() {
+                self.report.import(format!("{label}: thicknessTexture not used (paths measure the thickness)"));
+            }
+        }
         let strength = ext.and_then(|e| e.emissive_strength.as_ref()).map_or(1.0, |s| s.emissive_strength.0);
         out.emission = Vec3::from_array(mat.emissive_factor.0) * strength;
         if let Some(t) = &mat.emissive_texture {

@@ -15,7 +15,7 @@
 //! `tests/kernel.rs` checks the values against analytic scenes and the
 //! one-path and lane loops against each other, bit for bit.
 
-use crate::bsdf::Bsdf;
+use crate::bsdf::{Bsdf, Bump};
 use crate::kernel::alpha::{self, has_alpha};
 use crate::kernel::bvh::{intersect_closest_with, occluded_with, trace_pair, Hit, RayTests, ShadowQuery};
 use crate::kernel::camera::camera_ray;
@@ -25,7 +25,7 @@ use crate::kernel::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3};
 use crate::kernel::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
 use crate::kernel::texture::{eval_texture, TexCoords};
 use crate::layout::{light_kind, material_flags, material_kind, KMaterial, KernelGlobals, NONE};
-use crate::sampling::{is_black, power_heuristic, CdfSampler, Frame};
+use crate::sampling::{exp_neg, is_black, power_heuristic, CdfSampler, Frame};
 use crate::sobol;
 use glam::{Vec2, Vec3, Vec3A};
 
@@ -434,6 +434,10 @@ impl Path {
         };
         let sp = surface_point(kg, &hit, d);
         let mat = &kg.materials[sp.material as usize];
+        if !sp.front && mat.absorption != [0.0; 3] {
+            // The segment ran inside the material's volume.
+            self.throughput *= Vec3::from_array(mat.absorption.map(|a| exp_neg(-a * hit.t)));
+        }
         if has_alpha(mat) && !self.meets(kg, dims, mat, &sp) {
             return self.pass(kg, &sp);
         }
@@ -491,6 +495,12 @@ impl Path {
         let n = if ns.dot(wo).signum() == ng.dot(wo).signum() { ns } else { ng };
         let frame = Frame::from_normal(n.into());
         let wo_local = frame.to_local(wo.into());
+        // A normal map's bent normal takes Cycles' bump correction against
+        // the smooth normal (the same side as the bent one).
+        let bump = (mat.normal_texture != NONE && mat.kind != material_kind::DIELECTRIC).then(|| {
+            let smooth = if ng.dot(sp.ns) < 0.0 { -sp.ns } else { sp.ns };
+            Bump { smooth: frame.to_local(smooth.into()) }
+        });
 
         // Sample direct light (next-event estimation), weighted against BSDF
         // sampling; its shadow ray is traced with the next ray.
@@ -498,7 +508,11 @@ impl Path {
             let u_pick = u[sobol::LIGHT_PICK as usize];
             if let Some(ls) = sample_light(kg, sp.p, u_pick, pair(sobol::LIGHT_U)) {
                 let same_side = ls.wi.dot(ng) > 0.0;
-                let (f, bsdf_pdf) = bsdf.eval(wo_local, frame.to_local(ls.wi.into()));
+                let wi_local = frame.to_local(ls.wi.into());
+                let (f, bsdf_pdf) = match &bump {
+                    None => bsdf.eval(wo_local, wi_local),
+                    Some(b) => bsdf.eval_bumped(b, wo_local, wi_local),
+                };
                 if same_side && !is_black(f) {
                     let origin = offset_ray_origin(sp.p, ng);
                     let tmax = if ls.dist.is_finite() { ls.dist * (1.0 - 1e-4) } else { f32::INFINITY };
@@ -511,7 +525,12 @@ impl Path {
         }
 
         // Sample the BSDF for the next direction.
-        let Some(bs) = bsdf.sample(wo_local, pair(sobol::BSDF_U), u[sobol::BSDF_LOBE as usize]) else {
+        let (u_bsdf, u_lobe) = (pair(sobol::BSDF_U), u[sobol::BSDF_LOBE as usize]);
+        let sampled = match &bump {
+            None => bsdf.sample(wo_local, u_bsdf, u_lobe),
+            Some(b) => bsdf.sample_bumped(b, wo_local, u_bsdf, u_lobe),
+        };
+        let Some(bs) = sampled else {
             return false;
         };
         let wi = Vec3A::from(frame.to_world(bs.wi));
