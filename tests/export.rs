@@ -128,6 +128,7 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     m.base_color_texture = Some(0);
     m.alpha = Alpha::Mask { cutoff: 0.375 };
     m.absorption = glam::Vec3::new(0.5, 2.0, 0.0);
+    (m.coat, m.coat_roughness, m.specular, m.specular_tint) = (0.75, 0.125, 0.5, glam::Vec3::new(1.0, 0.5, 0.25));
     m.alpha_factor = 0.75;
     m.maps.base_color = TextureMap { set: 1, wrap: [Wrap::Mirror, Wrap::Clamp], nearest: true, ..Default::default() };
     let plane = &mut scene.meshes[0];
@@ -148,6 +149,10 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     let (a, b) = (&scene.materials[0], &imported.materials[0]);
     assert_eq!((a.alpha, a.alpha_factor, a.maps), (b.alpha, b.alpha_factor, b.maps));
     assert!((a.absorption - b.absorption).abs().max_element() < 1e-6, "{} {}", a.absorption, b.absorption);
+    assert_eq!(
+        (a.coat, a.coat_roughness, a.specular, a.specular_tint),
+        (b.coat, b.coat_roughness, b.specular, b.specular_tint)
+    );
     let (a, b) = (&scene.meshes[0], &imported.meshes[0]);
     assert_eq!((&a.uvs1, &a.colors), (&b.uvs1, &b.colors));
     let s = settings(24, 16, 3);

@@ -235,8 +235,9 @@ fn coordinate_sets_and_transforms_pick_the_texels() {
     assert_ne!(film_bits(&shifted, "cpu:2", 16), reference, "a shift moves the pattern");
 }
 
-/// Every feature of this file in one scene: the same bits on every device
-/// and tile size.
+/// Every feature of this file in one scene, with a coated principled
+/// surface under a weaker, tinted specular layer: the same bits on every
+/// device and tile size.
 #[test]
 fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
     let cutout =
@@ -272,7 +273,18 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
     let mut canopy = square(1.0, 10.0, 1);
     canopy.uvs = Some(canopy.uvs.unwrap().iter().map(|uv| *uv * 7.0).collect());
     scene.meshes.push(canopy);
-    scene.meshes.push(square(-0.5, 10.0, 0));
+    scene.materials.push(Material {
+        kind: phitrace::scene::MaterialKind::Principled,
+        base_color: Vec3::new(0.6, 0.2, 0.1),
+        metallic: 0.3,
+        roughness: 0.6,
+        specular: 0.5,
+        specular_tint: Vec3::new(1.0, 0.7, 0.4),
+        coat: 0.8,
+        coat_roughness: 0.1,
+        ..Default::default()
+    });
+    scene.meshes.push(square(-0.5, 10.0, 2));
     scene.camera = Camera::pinhole(Vec3::new(0.5, 2.0, 2.5), Vec3::new(0.0, 0.5, 0.0), 60.0);
     scene.environment = Environment::Color(Vec3::new(0.4, 0.5, 0.7));
     let reference = film_bits(&scene, "cpu:1", 16);
@@ -288,8 +300,8 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
 
 /// The importer reads alpha modes, cutoffs and factors, both coordinate
 /// sets, COLOR_0 (normalized bytes), KHR_texture_transform (with its
-/// texCoord, on the normal map too), samplers and KHR_materials_volume as
-/// Blender's importer does; a COLOR_0 of integers that are not normalized
+/// texCoord, on the normal map too), samplers, KHR_materials_volume,
+/// _clearcoat and _specular as Blender's importer does; a COLOR_0 of integers that are not normalized
 /// is refused.
 #[test]
 fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
@@ -310,6 +322,8 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
                 {"attributes":{"POSITION":0,"NORMAL":1,"TEXCOORD_0":2},"indices":4,"material":1}]}],
             "materials":[
                 {"name":"leaf","alphaMode":"MASK","alphaCutoff":0.3,
+                 "extensions":{"KHR_materials_clearcoat":{"clearcoatFactor":0.7},
+                    "KHR_materials_specular":{"specularFactor":0.5,"specularColorFactor":[1,0.5,0.25]}},
                  "pbrMetallicRoughness":{"baseColorFactor":[1,1,1,0.8],"baseColorTexture":{"index":0,
                     "extensions":{"KHR_texture_transform":{"offset":[0.5,0.25],"rotation":0.3,"scale":[2,3],"texCoord":1}}}},
                  "normalTexture":{"index":1,"texCoord":1,
@@ -318,7 +332,7 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
                  "extensions":{"KHR_materials_volume":{"thicknessFactor":1,"attenuationDistance":0.5,"attenuationColor":[0.5,1,0.25]}}}],
             "samplers":[{"wrapS":33071,"wrapT":33648,"magFilter":9728,"minFilter":9984},{"minFilter":9987}],
             "textures":[{"source":0,"sampler":0},{"source":0,"sampler":1}],"images":[{"uri":"t.png"}],
-            "extensionsUsed":["KHR_texture_transform","KHR_materials_volume"],
+            "extensionsUsed":["KHR_texture_transform","KHR_materials_volume","KHR_materials_clearcoat","KHR_materials_specular"],
             "nodes":[{"mesh":0}],"scenes":[{"nodes":[0]}]"#;
         b.write(dir.path(), name, rest)
     };
@@ -327,6 +341,9 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     let leaf = &scene.materials[0];
     assert_eq!(leaf.alpha, Alpha::Mask { cutoff: 0.3 });
     assert_eq!(leaf.alpha_factor, 0.8);
+    // Blender's defaults: the coat's roughness 0.03 where the file gives none.
+    assert_eq!((leaf.coat, leaf.coat_roughness, leaf.specular), (0.7, 0.03, 0.5));
+    assert_eq!(leaf.specular_tint, Vec3::new(1.0, 0.5, 0.25));
     let map = leaf.maps.base_color;
     assert_eq!((map.set, map.wrap, map.nearest), (1, [Wrap::Clamp, Wrap::Mirror], true));
     let (s, c) = 0.3f32.sin_cos();

@@ -215,7 +215,28 @@ def amber(folder):
     return doc.write((0.0, 1.6, 4.0), (0.0, 0.6, 0.0), 35)
 
 
-ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber}
+def coated(folder):
+    """Three spheres on a ground: a rough red base under a glossy clear coat
+    (KHR_materials_clearcoat), a weaker, tinted specular layer (KHR_materials_specular), a rough
+    metal under half a coat."""
+    doc = Doc(folder, "coated")
+    ground(doc)
+    doc.j["extensionsUsed"] += ["KHR_materials_clearcoat", "KHR_materials_specular"]
+    for k, (pbr, ext) in enumerate([
+        ({"baseColorFactor": [0.7, 0.08, 0.05, 1], "metallicFactor": 0, "roughnessFactor": 0.6},
+         {"KHR_materials_clearcoat": {"clearcoatFactor": 1.0, "clearcoatRoughnessFactor": 0.05}}),
+        ({"baseColorFactor": [0.1, 0.3, 0.6, 1], "metallicFactor": 0, "roughnessFactor": 0.3},
+         {"KHR_materials_specular": {"specularFactor": 0.4, "specularColorFactor": [1.0, 0.6, 0.3]}}),
+        ({"baseColorFactor": [0.9, 0.7, 0.3, 1], "metallicFactor": 1, "roughnessFactor": 0.5},
+         {"KHR_materials_clearcoat": {"clearcoatFactor": 0.5, "clearcoatRoughnessFactor": 0.1}}),
+    ]):
+        m = doc.material({"name": f"coated{k}", "pbrMetallicRoughness": pbr, "extensions": ext})
+        p, n, i = sphere(0.8, (2.0 * (k - 1), 0.8, 0.0))
+        doc.mesh(p, n, i, m)
+    return doc.write((0.0, 2.0, 6.5), (0.0, 0.6, 0.0), 35)
+
+
+ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber, "coated": coated}
 
 
 def write_asset(name, folder):

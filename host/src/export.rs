@@ -13,7 +13,7 @@
 //!   exceeds 1 (the strength a power of two, so factor * strength is exact),
 //!   KHR_materials_transmission and KHR_materials_ior for glass, doubleSided
 //!   for two-sided emission, alphaMode, alphaCutoff and the alpha factor, KHR_materials_volume
-//!   for absorption; each slot's
+//!   for absorption, KHR_materials_clearcoat and _specular (their factors); each slot's
 //!   coordinate set, KHR_texture_transform and sampler. 8-bit textures as PNG in the BIN chunk. The
 //!   camera (perspective, node transform) and punctual lights
 //!   (KHR_lights_punctual).
@@ -480,6 +480,20 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         }
         if m.emission_two_sided {
             material["doubleSided"] = true.into();
+        }
+        if m.kind == MaterialKind::Principled && m.coat > 0.0 {
+            exts.insert(
+                "KHR_materials_clearcoat".into(),
+                json!({"clearcoatFactor": jnum(m.coat), "clearcoatRoughnessFactor": jnum(m.coat_roughness)}),
+            );
+            use_ext("KHR_materials_clearcoat", &mut ext_used);
+        }
+        if m.kind == MaterialKind::Principled && (m.specular != 1.0 || m.specular_tint != Vec3::ONE) {
+            exts.insert(
+                "KHR_materials_specular".into(),
+                json!({"specularFactor": jnum(m.specular), "specularColorFactor": jvec3(m.specular_tint)}),
+            );
+            use_ext("KHR_materials_specular", &mut ext_used);
         }
         let peak = m.absorption.max_element();
         if peak > 0.0 && m.absorption.is_finite() {

@@ -138,6 +138,14 @@ pub struct Material {
     /// Absorption coefficient per metre of the inside of a closed mesh of
     /// this material (glTF KHR_materials_volume); zero for none.
     pub absorption: Vec3,
+    /// `Principled`: the specular layer's strength (F0 = F0(ior) x it) and
+    /// tint (glTF KHR_materials_specular's factors).
+    pub specular: f32,
+    pub specular_tint: Vec3,
+    /// `Principled`: a clear coat of this weight (0: none) and perceptual
+    /// roughness (glTF KHR_materials_clearcoat's factors).
+    pub coat: f32,
+    pub coat_roughness: f32,
 }
 
 /// How much of a surface is there: its coverage is the alpha factor x the
@@ -208,6 +216,10 @@ impl Default for Material {
             alpha_factor: 1.0,
             maps: TextureMaps::default(),
             absorption: Vec3::ZERO,
+            specular: 1.0,
+            specular_tint: Vec3::ONE,
+            coat: 0.0,
+            coat_roughness: 0.03,
         }
     }
 }

@@ -60,8 +60,31 @@ pub enum Bsdf {
     /// [`crate::ggx_albedo`]. Both GGX lobes share `alpha`, clamped as the
     /// conductor's; `metallic` is clamped to [0, 1] and `eta` to
     /// [1, MAX_ETA].
-    Principled { base: Vec3, metallic: f32, alpha: f32, eta: f32 },
+    Principled { base: Vec3, metallic: f32, alpha: f32, eta: f32, layers: Layers },
 }
+
+/// The principled surface's layers beyond glTF's core model, as Cycles'
+/// Principled BSDF has them: the specular layer's strength and tint (glTF
+/// KHR_materials_specular; Blender's Specular IOR Level is half the
+/// strength: `F0 = F0(eta) x specular`, the tint multiplying it) and a
+/// clear coat over everything (KHR_materials_clearcoat: a white GGX
+/// dielectric layer of IOR 1.5 and its own `alpha`, of weight `coat`,
+/// taking from the layers below what it reflects towards the viewer).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Layers {
+    pub specular: f32,
+    pub tint: Vec3,
+    pub coat: f32,
+    pub coat_alpha: f32,
+}
+
+impl Layers {
+    /// glTF's core model: the full specular layer, white, no coat.
+    pub const NONE: Layers = Layers { specular: 1.0, tint: Vec3::ONE, coat: 0.0, coat_alpha: 0.0 };
+}
+
+/// The IOR of the clear coat (Blender's default).
+pub const COAT_ETA: f32 = 1.5;
 
 /// A sampled incident direction.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -96,7 +119,9 @@ impl Bsdf {
             }
             Bsdf::Conductor { f0, alpha } => conductor_eval(f0, alpha, wo, wi),
             Bsdf::Dielectric { .. } => (Vec3::ZERO, 0.0),
-            Bsdf::Principled { base, metallic, alpha, eta } => principled_eval(base, metallic, alpha, eta, wo, wi),
+            Bsdf::Principled { base, metallic, alpha, eta, layers } => {
+                principled_eval(base, metallic, alpha, eta, &layers, wo, wi)
+            }
         }
     }
 
@@ -119,8 +144,8 @@ impl Bsdf {
             }
             Bsdf::Conductor { f0, alpha } => conductor_sample(f0, alpha, wo, u),
             Bsdf::Dielectric { eta, tint } => dielectric_sample(eta, tint, wo, u_lobe),
-            Bsdf::Principled { base, metallic, alpha, eta } => {
-                principled_sample(base, metallic, alpha, eta, wo, u, u_lobe)
+            Bsdf::Principled { base, metallic, alpha, eta, layers } => {
+                principled_sample(base, metallic, alpha, eta, &layers, wo, u, u_lobe)
             }
         }
     }
@@ -301,18 +326,30 @@ fn ggx_sample(alpha: f32, wo: Vec3, u: Vec2) -> Option<(Vec3, GgxLobe)> {
 /// `1 + F_ms (1 - E(mu_o)) / E(mu_o)` (Cycles' multiscatter GGX: the
 /// single-scattering lobe scaled, from `wo` alone), `F_ms = F_ss E_avg /
 /// (1 - F_ss (1 - E_avg))` with the Fresnel's hemispherical average `F_ss`;
-/// the diffuse base's weight, what the compensated specular layer does not
-/// reflect towards `wo`; and the probability of sampling the GGX lobes
-/// (the rest goes to the diffuse base), their share of the energy at `wo`.
+/// the weight of each layer, what the layers above do not reflect towards
+/// the viewer; and the probabilities of sampling the coat's and the base's
+/// GGX lobes (the rest goes to the diffuse base), their shares of the
+/// energy at `wo`.
 struct PrincipledAt {
     base: Vec3,
     metallic: f32,
+    alpha: f32,
+    /// The specular layer: its IOR (after the strength), `F0` x tint, `F0`.
     eta: f32,
+    f0_tint: Vec3,
+    f0: f32,
     /// The metal's and the specular layer's multiple-scattering scales.
     metal_scale: Vec3,
-    specular_scale: f32,
-    /// `1 - A(mu_o)`: the specular layer's albedo `A` taken from the base.
+    specular_scale: Vec3,
+    /// `1 - max A(mu_o)`: what the specular layer leaves the base.
     through_o: f32,
+    /// The coat: weight, alpha, multiple-scattering scale, and `1 - coat
+    /// A_coat(mu_o)`: what it leaves every layer below.
+    coat: f32,
+    coat_alpha: f32,
+    coat_scale: f32,
+    below: f32,
+    p_coat: f32,
     p_glossy: f32,
 }
 
@@ -322,52 +359,136 @@ fn multiple_fresnel(f_ss: Vec3, e_avg: f32) -> Vec3 {
     f_ss * e_avg / (Vec3::ONE - f_ss * (1.0 - e_avg))
 }
 
+/// The hemispherical average of the exact dielectric Fresnel of `eta`
+/// above 1, in Cycles' fit.
 #[inline]
-fn principled_params(base: Vec3, metallic: f32, alpha: f32, eta: f32, wo: Vec3) -> PrincipledAt {
+fn dielectric_fresnel_average(eta: f32) -> f32 {
+    (eta - 1.0) / (4.08567 + 1.00071 * eta)
+}
+
+/// A dielectric GGX layer of IOR `eta` and roughness `r` seen from `mu_o`:
+/// its multiple-scattering scale and its albedo (both per channel for a
+/// tinted `F0`: the Fresnel `f0t + (1 - f0t) w`, `w` the exact Fresnel's
+/// rise from `f0` to 1).
+#[inline]
+fn dielectric_layer(mu_o: f32, r: f32, eta: f32, f0: f32, f0_tint: Vec3) -> (Vec3, Vec3) {
+    let e_o = ggx_albedo::albedo(mu_o, r).max(1e-3);
+    let missing = (1.0 - e_o) / e_o;
+    let rise = |avg: f32| if f0 < 1.0 { ((avg - f0) / (1.0 - f0)).clamp(0.0, 1.0) } else { 1.0 };
+    let f_ss = f0_tint + (Vec3::ONE - f0_tint) * rise(dielectric_fresnel_average(eta));
+    let scale = Vec3::ONE + multiple_fresnel(f_ss, ggx_albedo::average(r)) * missing;
+    // The exact Fresnel's albedo, and the albedo of its rise alone.
+    let e_f = ggx_albedo::dielectric_albedo(mu_o, r, eta);
+    let e_rise = if f0 < 1.0 { ((e_f - f0 * e_o) / (1.0 - f0)).max(0.0) } else { e_o };
+    let albedo = (f0_tint * e_o + (Vec3::ONE - f0_tint) * e_rise) * scale;
+    (scale, albedo)
+}
+
+#[inline]
+fn principled_params(base: Vec3, metallic: f32, alpha: f32, eta: f32, layers: &Layers, wo: Vec3) -> PrincipledAt {
     let base = base.clamp(Vec3::ZERO, Vec3::ONE);
     let m = if metallic > 0.0 { metallic.min(1.0) } else { 0.0 };
     let eta = if eta > 1.0 { eta.min(MAX_ETA) } else { 1.0 };
     let r = clamp_alpha(alpha).sqrt();
+    // The specular strength moves the IOR (F0 = F0(eta) x strength), as
+    // Cycles' Specular IOR Level does; the tint multiplies F0.
+    let (eta, tint) = if layers.specular == 1.0 && layers.tint == Vec3::ONE {
+        (eta, Vec3::ONE)
+    } else {
+        let root = (fresnel_dielectric(1.0, eta) * layers.specular.clamp(0.0, 2.0)).sqrt().min(0.999);
+        ((1.0 + root) / (1.0 - root), layers.tint.clamp(Vec3::ZERO, Vec3::ONE))
+    };
+    let f0 = fresnel_dielectric(1.0, eta);
+    let f0_tint = tint * f0;
     let e_o = ggx_albedo::albedo(wo.z, r).max(1e-3);
-    let e_avg = ggx_albedo::average(r);
     let missing = (1.0 - e_o) / e_o;
     // The metal: Schlick's average F0 + (1 - F0) / 21.
     let metal_ss = base + (Vec3::ONE - base) * (1.0 / 21.0);
-    let metal_scale = Vec3::ONE + multiple_fresnel(metal_ss, e_avg) * missing;
-    // The dielectric layer: the exact Fresnel's average, in Cycles' fit.
-    let specular_ss = (eta - 1.0) / (4.08567 + 1.00071 * eta);
-    let specular_scale = 1.0 + multiple_fresnel(Vec3::splat(specular_ss), e_avg).x * missing;
-    let layer = ggx_albedo::dielectric_albedo(wo.z, r, eta) * specular_scale;
-    let through_o = (1.0 - layer).clamp(0.0, 1.0);
+    let metal_scale = Vec3::ONE + multiple_fresnel(metal_ss, ggx_albedo::average(r)) * missing;
+    let (specular_scale, layer) =
+        if eta > 1.0 { dielectric_layer(wo.z, r, eta, f0, f0_tint) } else { (Vec3::ZERO, Vec3::ZERO) };
+    let through_o = (1.0 - layer.max_element()).clamp(0.0, 1.0);
+    // The coat over everything.
+    let coat = layers.coat.clamp(0.0, 1.0);
+    let coat_alpha = clamp_alpha(layers.coat_alpha);
+    let (coat_scale, coat_albedo) = if coat > 0.0 {
+        let f0 = fresnel_dielectric(1.0, COAT_ETA);
+        let (scale, albedo) = dielectric_layer(wo.z, coat_alpha.sqrt(), COAT_ETA, f0, Vec3::splat(f0));
+        (scale.x, albedo.x.min(1.0))
+    } else {
+        (0.0, 0.0)
+    };
+    let below = (1.0 - coat * coat_albedo).clamp(0.0, 1.0);
     let metal = (ggx_albedo::albedo(wo.z, r) * metal_scale * fresnel_schlick(base, wo.z)).element_sum() / 3.0;
-    let glossy = m * metal + (1.0 - m) * layer.min(1.0);
-    let diffuse = (1.0 - m) * through_o * base.element_sum() * (1.0 / 3.0);
-    let p_glossy = if glossy + diffuse > 0.0 { glossy / (glossy + diffuse) } else { 1.0 };
-    PrincipledAt { base, metallic: m, eta, metal_scale, specular_scale, through_o, p_glossy }
+    let glossy = below * (m * metal + (1.0 - m) * layer.element_sum().min(3.0) / 3.0);
+    let diffuse = below * (1.0 - m) * through_o * base.element_sum() * (1.0 / 3.0);
+    let coated = coat * coat_albedo;
+    let total = coated + glossy + diffuse;
+    let (p_coat, p_glossy) = if total > 0.0 { (coated / total, glossy / total) } else { (0.0, 1.0) };
+    PrincipledAt {
+        base,
+        metallic: m,
+        alpha,
+        eta,
+        f0_tint,
+        f0,
+        metal_scale,
+        specular_scale,
+        through_o,
+        coat,
+        coat_alpha,
+        coat_scale,
+        below,
+        p_coat,
+        p_glossy,
+    }
 }
 
 impl PrincipledAt {
-    /// `(f cos, pdf)` for a GGX lobe `g` at `wi`, the diffuse base scaled
-    /// by `shadowing` (the bump correction, 1 without a normal map).
+    /// `(f cos, pdf)` at `wi` (both above the surface), the diffuse base
+    /// scaled by `shadowing` (the bump correction, 1 without a normal map).
     #[inline]
-    fn value(&self, g: GgxLobe, wi: Vec3, shadowing: f32) -> (Vec3, f32) {
+    fn value(&self, wo: Vec3, wi: Vec3, shadowing: f32) -> (Vec3, f32) {
+        let g = ggx_lobe(self.alpha, wo, wi);
         let m = self.metallic;
         let metal = fresnel_schlick(self.base, g.cos_oh) * self.metal_scale * m;
-        let specular = (1.0 - m) * fresnel_dielectric(g.cos_oh, self.eta) * self.specular_scale;
+        let specular = if self.eta > 1.0 {
+            let rise = if self.f0 < 1.0 {
+                ((fresnel_dielectric(g.cos_oh, self.eta) - self.f0) / (1.0 - self.f0)).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
+            (self.f0_tint + (Vec3::ONE - self.f0_tint) * rise) * self.specular_scale * (1.0 - m)
+        } else {
+            Vec3::ZERO
+        };
         let diffuse = self.base * ((1.0 - m) * self.through_o * wi.z * FRAC_1_PI * shadowing);
-        let fcos = (metal + Vec3::splat(specular)) * g.fcos + diffuse;
-        let pdf = self.p_glossy * g.pdf + (1.0 - self.p_glossy) * wi.z * FRAC_1_PI;
+        let mut fcos = ((metal + specular) * g.fcos + diffuse) * self.below;
+        let mut pdf = self.p_glossy * g.pdf + (1.0 - self.p_glossy - self.p_coat) * wi.z * FRAC_1_PI;
+        if self.coat > 0.0 {
+            let c = ggx_lobe(self.coat_alpha, wo, wi);
+            let f = fresnel_dielectric(c.cos_oh, COAT_ETA) * self.coat_scale * self.coat;
+            fcos += Vec3::splat(f * c.fcos);
+            pdf += self.p_coat * c.pdf;
+        }
         (fcos, pdf)
     }
 }
 
 #[inline(never)]
-fn principled_eval(base: Vec3, metallic: f32, alpha: f32, eta: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+fn principled_eval(
+    base: Vec3,
+    metallic: f32,
+    alpha: f32,
+    eta: f32,
+    layers: &Layers,
+    wo: Vec3,
+    wi: Vec3,
+) -> (Vec3, f32) {
     if !(wo.z > 0.0 && wi.z > 0.0) {
         return (Vec3::ZERO, 0.0);
     }
-    let p = principled_params(base, metallic, alpha, eta, wo);
-    p.value(ggx_lobe(alpha, wo, wi), wi, 1.0)
+    principled_params(base, metallic, alpha, eta, layers, wo).value(wo, wi, 1.0)
 }
 
 #[inline(never)]
@@ -377,6 +498,7 @@ fn principled_sample(
     metallic: f32,
     alpha: f32,
     eta: f32,
+    layers: &Layers,
     wo: Vec3,
     u: Vec2,
     u_lobe: f32,
@@ -384,13 +506,19 @@ fn principled_sample(
     if !(wo.z > 0.0) {
         return None;
     }
-    let p = principled_params(base, metallic, alpha, eta, wo);
+    let p = principled_params(base, metallic, alpha, eta, layers, wo);
     // NaN or negative u_lobe picks the GGX lobes (where they have any share).
-    let wi = if !(u_lobe >= p.p_glossy) { ggx_sample(alpha, wo, u)?.0 } else { sample_cosine_hemisphere(u) };
+    let wi = if u_lobe < p.p_coat {
+        ggx_sample(p.coat_alpha, wo, u)?.0
+    } else if !(u_lobe >= p.p_coat + p.p_glossy) {
+        ggx_sample(alpha, wo, u)?.0
+    } else {
+        sample_cosine_hemisphere(u)
+    };
     if !(wi.z > 0.0) {
         return None;
     }
-    let (fcos, pdf) = p.value(ggx_lobe(alpha, wo, wi), wi, 1.0);
+    let (fcos, pdf) = p.value(wo, wi, 1.0);
     if !(pdf > 0.0 && pdf.is_finite()) {
         return None;
     }
@@ -436,8 +564,8 @@ impl Bsdf {
     pub fn eval_bumped(&self, bump: &Bump, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
         let (valid, shadowing) = bump.at(wi);
         let (fcos, pdf) = match *self {
-            Bsdf::Principled { base, metallic, alpha, eta } if wo.z > 0.0 && wi.z > 0.0 => {
-                principled_params(base, metallic, alpha, eta, wo).value(ggx_lobe(alpha, wo, wi), wi, shadowing)
+            Bsdf::Principled { base, metallic, alpha, eta, layers } if wo.z > 0.0 && wi.z > 0.0 => {
+                principled_params(base, metallic, alpha, eta, &layers, wo).value(wo, wi, shadowing)
             }
             Bsdf::Diffuse { .. } => {
                 let (f, pdf) = self.eval(wo, wi);
@@ -503,9 +631,10 @@ mod tests {
     use core::f32::consts::PI;
 
     /// Chi-square tests in this module (Bonferroni correction): Diffuse,
-    /// Conductor at alpha 0.05, 0.3 and 0.8 and Principled at three
-    /// (metallic, alpha) pairs, each at three incident angles.
-    const CHI2_TESTS: f64 = 21.0;
+    /// Conductor at alpha 0.05, 0.3 and 0.8, Principled at three (metallic,
+    /// alpha) pairs and with a coat and a tinted specular layer, each at
+    /// three incident angles.
+    const CHI2_TESTS: f64 = 24.0;
     const SIGNIFICANCE: f64 = 0.01;
     const CHI2_SAMPLES: usize = 1_000_000;
     const COS_BINS: usize = 20;
@@ -653,7 +782,7 @@ mod tests {
     }
 
     fn chi2_principled(metallic: f32, alpha: f32, seed: u64) {
-        let bsdf = Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic, alpha, eta: 1.5 };
+        let bsdf = Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic, alpha, eta: 1.5, layers: Layers::NONE };
         for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
             chi2_bsdf(&format!("principled metallic {metallic} alpha {alpha} wo {deg}°"), bsdf, wo, seed + k as u64);
         }
@@ -674,6 +803,54 @@ mod tests {
         chi2_principled(0.2, 0.8, 700);
     }
 
+    /// A glossy coat over a rough, tinted, weaker specular layer.
+    const LAYERED: Layers = Layers { specular: 0.6, tint: Vec3::new(1.0, 0.6, 0.3), coat: 0.8, coat_alpha: 0.02 };
+
+    #[test]
+    fn chi2_principled_coated() {
+        let bsdf =
+            Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.5, eta: 1.5, layers: LAYERED };
+        for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
+            chi2_bsdf(&format!("coated principled wo {deg}°"), bsdf, wo, 800 + k as u64);
+        }
+    }
+
+    /// The layers: a white coated surface keeps its energy (the coat takes
+    /// what it reflects from the layers below); no specular layer leaves
+    /// the white base all of it; a tinted specular layer keeps less, and
+    /// the coat alone over a black base reflects what its albedo says.
+    #[test]
+    fn layers_keep_or_take_energy_as_they_should() {
+        const N: usize = 100_000;
+        let mut rng = Pcg32::new(31, 9);
+        let mut mean_of = |bsdf: Bsdf, wo: Vec3| {
+            let mut sum = Vec3::ZERO.as_dvec3();
+            for _ in 0..N {
+                if let Some(s) = bsdf.sample(wo, rng.next_vec2(), rng.next_f32()) {
+                    sum += s.weight.as_dvec3();
+                }
+            }
+            sum / N as f64
+        };
+        let white = |layers| Bsdf::Principled { base: Vec3::ONE, metallic: 0.0, alpha: 0.3, eta: 1.5, layers };
+        let coated = Layers { coat: 1.0, coat_alpha: 0.01, ..Layers::NONE };
+        let bare = Layers { specular: 0.0, ..Layers::NONE };
+        let tinted = Layers { tint: Vec3::new(1.0, 0.2, 0.2), specular: 2.0, ..Layers::NONE };
+        for deg in [0.0, 40.0, 75.0] {
+            let wo = dir(deg, 0.4);
+            let m = mean_of(white(coated), wo);
+            assert!((m - 1.0).abs().max_element() < 0.01, "coated white at {deg}°: {m}");
+            let m = mean_of(white(bare), wo);
+            assert!((m - 1.0).abs().max_element() < 1e-4, "no specular layer at {deg}°: {m}");
+            let m = mean_of(white(tinted), wo);
+            assert!(m.x > 0.99 && m.y < m.x - 0.01 && (m.y - m.z).abs() < 0.01, "tinted at {deg}°: {m}");
+            let black = Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.3, eta: 1.0, layers: coated };
+            let m = mean_of(black, wo);
+            let f0 = fresnel_dielectric(1.0, COAT_ETA) as f64;
+            assert!(m.x >= 0.9 * f0 && m.x < 0.5, "the coat alone at {deg}°: {m}");
+        }
+    }
+
     fn rel_close(a: f32, b: f32, tol: f32) -> bool {
         (a - b).abs() <= tol * a.abs().max(b.abs()) + 1e-30
     }
@@ -688,11 +865,37 @@ mod tests {
         for alpha in [0.0, 0.01, 0.05, 0.3, 0.8, 1.0] {
             v.push(Bsdf::Conductor { f0: Vec3::new(0.95, 0.64, 0.54), alpha });
             for metallic in [0.0, 0.4, 1.0] {
-                v.push(Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic, alpha, eta: 1.5 });
+                v.push(Bsdf::Principled {
+                    base: Vec3::new(0.8, 0.5, 0.2),
+                    metallic,
+                    alpha,
+                    eta: 1.5,
+                    layers: Layers::NONE,
+                });
             }
         }
-        v.push(Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.3, eta: 2.4 });
-        v.push(Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.3, eta: 1.5 });
+        v.push(Bsdf::Principled {
+            base: Vec3::new(0.8, 0.5, 0.2),
+            metallic: 0.3,
+            alpha: 0.3,
+            eta: 2.4,
+            layers: Layers::NONE,
+        });
+        v.push(Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.3, eta: 1.5, layers: Layers::NONE });
+        v.push(Bsdf::Principled {
+            base: Vec3::new(0.8, 0.5, 0.2),
+            metallic: 0.3,
+            alpha: 0.5,
+            eta: 1.5,
+            layers: LAYERED,
+        });
+        v.push(Bsdf::Principled {
+            base: Vec3::new(0.3, 0.5, 0.9),
+            metallic: 0.0,
+            alpha: 0.05,
+            eta: 1.5,
+            layers: Layers { specular: 0.0, coat: 0.5, coat_alpha: 0.3, ..Layers::NONE },
+        });
         v
     }
 
@@ -831,7 +1034,7 @@ mod tests {
         for (metallic, alpha) in
             [(0.0, 0.05), (0.0, 0.3), (0.0, 0.8), (0.5, 0.3), (1.0, 0.05), (1.0, 0.3), (1.0, 0.8), (1.0, 1.0)]
         {
-            let bsdf = Bsdf::Principled { base: Vec3::ONE, metallic, alpha, eta: 1.5 };
+            let bsdf = Bsdf::Principled { base: Vec3::ONE, metallic, alpha, eta: 1.5, layers: Layers::NONE };
             for deg in [0.0, 30.0, 60.0, 80.0] {
                 let wo = dir(deg, 0.7);
                 let (mut sum, mut sum2) = (0.0f64, 0.0f64);

@@ -241,7 +241,13 @@ pub struct KMaterial {
     /// this material's surface is attenuated by exp(-absorption x length)
     /// (glTF KHR_materials_volume as Blender maps it). Zero: none.
     pub absorption: [f32; 3],
-    pub pad: [u32; 2],
+    /// `PRINCIPLED`: the specular layer's strength (glTF `specularFactor`:
+    /// F0 is F0(ior) times it, 1 by default) and tint (`specularColorFactor`).
+    pub specular: f32,
+    pub specular_tint: [f32; 3],
+    /// `PRINCIPLED`: the clear coat's weight (0: none) and GGX alpha.
+    pub coat: f32,
+    pub coat_alpha: f32,
 }
 
 /// Texture formats (`KTexture::format`).
@@ -376,7 +382,7 @@ const _: () = {
     assert!(core::mem::size_of::<KTriangle>() == 48);
     assert!(core::mem::size_of::<KTriangleBlock>() == 384);
     assert!(core::mem::size_of::<KTriVerts>() == 16);
-    assert!(core::mem::size_of::<KMaterial>() == 96);
+    assert!(core::mem::size_of::<KMaterial>() == 112);
     assert!(core::mem::size_of::<KTexture>() == 48);
     assert!(core::mem::size_of::<KLight>() == 64);
     assert!(core::mem::size_of::<KEnvironment>() == 48);

@@ -135,6 +135,14 @@ pub(super) fn kernel_material(
         normal_scale: if m.normal_scale.is_finite() { m.normal_scale } else { 1.0 },
         alpha_cutoff,
         absorption: if m.absorption.is_finite() { m.absorption.max(Vec3::ZERO).to_array() } else { [0.0; 3] },
-        pad: [0; 2],
+        specular: if m.specular.is_finite() { m.specular.clamp(0.0, 2.0) } else { 1.0 },
+        specular_tint: if m.specular_tint.is_finite() {
+            m.specular_tint.clamp(Vec3::ZERO, Vec3::ONE)
+        } else {
+            Vec3::ONE
+        }
+        .to_array(),
+        coat: if m.coat.is_finite() { m.coat.clamp(0.0, 1.0) } else { 0.0 },
+        coat_alpha: if m.coat_roughness.is_finite() { m.coat_roughness.clamp(0.0, 1.0).powi(2) } else { 0.0009 },
     })
 }

@@ -201,6 +201,10 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
         if !m.normal_scale.is_finite() {
             return Err(invalid(S::Materials, i, "normal_scale not finite"));
         }
+        let layers = [m.specular, m.coat, m.coat_alpha].into_iter().chain(m.specular_tint);
+        if !layers.into_iter().all(|x| x.is_finite() && x >= 0.0) {
+            return Err(invalid(S::Materials, i, "specular, tint or coat negative or not finite"));
+        }
         if !m.absorption.iter().all(|a| a.is_finite() && *a >= 0.0) {
             return Err(invalid(S::Materials, i, "absorption negative or not finite"));
         }
@@ -685,6 +689,8 @@ mod tests {
         };
         invalid(refuse(|kd| kd.materials[0].flags = 64), S::Materials, "unknown flags");
         invalid(refuse(|kd| kd.materials[1].absorption[2] = -1.0), S::Materials, "absorption");
+        invalid(refuse(|kd| kd.materials[0].coat = f32::NAN), S::Materials, "coat");
+        invalid(refuse(|kd| kd.materials[0].specular_tint[1] = -0.5), S::Materials, "tint");
         let both = material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND;
         invalid(refuse(|kd| kd.materials[0].flags = both), S::Materials, "both alpha");
         invalid(

@@ -110,6 +110,22 @@ impl Ctx<'_> {
                 self.report.import(format!("{label}: thicknessTexture not used (paths measure the thickness)"));
             }
         }
+        if let Some(sp) = ext.and_then(|e| e.specular.as_ref()) {
+            // As Blender maps it: Specular IOR Level = factor / 2, Specular Tint = the colour.
+            out.specular = sp.specular_factor.0;
+            out.specular_tint = Vec3::from_array(sp.specular_color_factor.0);
+            if !(out.specular.is_finite() && out.specular_tint.is_finite()) {
+                return Err(self.err(format!("{label}: KHR_materials_specular has non-finite factors")));
+            }
+            self.report.import(format!("{label}: specular {}, tint {}", out.specular, out.specular_tint));
+            if sp.specular_texture.is_some() || sp.specular_color_texture.is_some() {
+                self.report
+                    .ignore(format!("{label}: specularTexture and specularColorTexture not used (the factors are)"));
+            }
+        }
+        if let Some(v) = ext.and_then(|e| e.others.get("KHR_materials_clearcoat")) {
+            self.clearcoat(&mut out, v, &label)?;
+        }
         let strength = ext.and_then(|e| e.emissive_strength.as_ref()).map_or(1.0, |s| s.emissive_strength.0);
         out.emission = Vec3::from_array(mat.emissive_factor.0) * strength;
         if let Some(t) = &mat.emissive_texture {
@@ -134,6 +150,14 @@ impl Ctx<'_> {
             // As Cycles: ambient occlusion is what the path tracer computes.
             self.report.import(format!("{label}: occlusionTexture not used (the renderer traces occlusion)"));
         }
+        if out.kind != MaterialKind::Principled
+            && (out.coat > 0.0 || out.specular != 1.0 || out.specular_tint != Vec3::ONE)
+        {
+            self.report.ignore(format!(
+                "{label}: the clear coat and specular factors of a {} are not rendered",
+                out.kind.name()
+            ));
+        }
         let mut what = out.kind.name().to_string();
         if out.kind == MaterialKind::Principled {
             what += &format!(" (metallic {}, roughness {})", out.metallic, out.roughness);
@@ -154,6 +178,45 @@ impl Ctx<'_> {
         self.scene.materials.push(out);
         self.materials.insert(index, id);
         Ok(id)
+    }
+
+    /// KHR_materials_clearcoat's factors onto `out`, as Blender's importer
+    /// maps them (the coat's roughness 0.03 where the file gives neither
+    /// factor nor texture); its textures are reported as not used.
+    fn clearcoat(&mut self, out: &mut Material, v: &serde_json::Value, label: &str) -> Result<(), ImportError> {
+        #[derive(serde::Deserialize)]
+        #[serde(rename_all = "camelCase")]
+        struct Clearcoat {
+            #[serde(default)]
+            clearcoat_factor: f32,
+            clearcoat_roughness_factor: Option<f32>,
+            clearcoat_texture: Option<serde_json::Value>,
+            clearcoat_roughness_texture: Option<serde_json::Value>,
+            clearcoat_normal_texture: Option<serde_json::Value>,
+        }
+        let c: Clearcoat = serde_json::from_value(v.clone())
+            .map_err(|e| self.err(format!("{label}: KHR_materials_clearcoat is not readable: {e}")))?;
+        let roughness =
+            c.clearcoat_roughness_factor.unwrap_or(if c.clearcoat_roughness_texture.is_some() { 0.0 } else { 0.03 });
+        if !(c.clearcoat_factor.is_finite() && roughness.is_finite()) {
+            return Err(self.err(format!("{label}: KHR_materials_clearcoat has non-finite factors")));
+        }
+        out.coat = c.clearcoat_factor;
+        out.coat_roughness = roughness;
+        if out.coat > 0.0 {
+            self.report.import(format!("{label}: clear coat {} (roughness {roughness})", out.coat));
+        }
+        for (name, t) in [
+            ("clearcoatTexture", &c.clearcoat_texture),
+            ("clearcoatRoughnessTexture", &c.clearcoat_roughness_texture),
+            ("clearcoatNormalTexture", &c.clearcoat_normal_texture),
+        ] {
+            if t.is_some() {
+                self.report
+                    .ignore(format!("{label}: {name} not used (the factors are; the coat takes the base's normal)"));
+            }
+        }
+        Ok(())
     }
 
     /// The scene texture of glTF texture `t` for a material slot, and how

@@ -38,8 +38,10 @@ use std::rc::Rc;
 
 /// Extensions whose data this importer reads.
 const SUPPORTED: &[&str] = &[
+    "KHR_materials_clearcoat",
     "KHR_materials_emissive_strength",
     "KHR_materials_ior",
+    "KHR_materials_specular",
     "KHR_materials_transmission",
     "KHR_materials_volume",
     "KHR_mesh_quantization",

@@ -15,7 +15,7 @@
 //! `tests/kernel.rs` checks the values against analytic scenes and the
 //! one-path and lane loops against each other, bit for bit.
 
-use crate::bsdf::{Bsdf, Bump};
+use crate::bsdf::{Bsdf, Bump, Layers};
 use crate::kernel::alpha::{self, has_alpha};
 use crate::kernel::bvh::{intersect_closest_with, occluded_with, trace_pair, Hit, RayTests, ShadowQuery};
 use crate::kernel::camera::camera_ray;
@@ -181,7 +181,13 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoord
         metallic *= t.z;
         alpha *= t.y * t.y;
     }
-    Bsdf::Principled { base, metallic, alpha, eta: mat.ior }
+    let layers = Layers {
+        specular: mat.specular,
+        tint: Vec3::from_array(mat.specular_tint),
+        coat: mat.coat,
+        coat_alpha: mat.coat_alpha,
+    };
+    Bsdf::Principled { base, metallic, alpha, eta: mat.ior, layers }
 }
 
 /// A shading normal `n` for the viewer at `wo` (unit, `ng . wo > 0`) turned
