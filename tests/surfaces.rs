@@ -8,7 +8,9 @@ mod common;
 use common::gltf::{png_rgba, Buf};
 use common::{options, render_scene, settings};
 use glam::{Vec2, Vec3, Vec4};
-use phitrace::scene::{Alpha, Camera, Environment, Material, Mesh, Scene, Texture, TextureData, TextureMap, Wrap};
+use phitrace::scene::{
+    Alpha, Camera, Environment, Material, MaterialKind, Mesh, Scene, Texture, TextureData, TextureMap, Wrap,
+};
 
 const ALBEDO: f32 = 0.5;
 const IRRADIANCE: f32 = 2.0;
@@ -236,8 +238,8 @@ fn coordinate_sets_and_transforms_pick_the_texels() {
 }
 
 /// Every feature of this file in one scene, with a coated principled
-/// surface under a weaker, tinted specular layer: the same bits on every
-/// device and tile size.
+/// surface under a weaker, tinted specular layer and a pane of rough glass:
+/// the same bits on every device and tile size.
 #[test]
 fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
     let cutout =
@@ -274,7 +276,7 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
     canopy.uvs = Some(canopy.uvs.unwrap().iter().map(|uv| *uv * 7.0).collect());
     scene.meshes.push(canopy);
     scene.materials.push(Material {
-        kind: phitrace::scene::MaterialKind::Principled,
+        kind: MaterialKind::Principled,
         base_color: Vec3::new(0.6, 0.2, 0.1),
         metallic: 0.3,
         roughness: 0.6,
@@ -285,6 +287,14 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
         ..Default::default()
     });
     scene.meshes.push(square(-0.5, 10.0, 2));
+    scene.materials.push(Material {
+        kind: MaterialKind::Dielectric,
+        base_color: Vec3::new(0.9, 0.95, 1.0),
+        roughness: 0.4,
+        rough_transmission: true,
+        ..Default::default()
+    });
+    scene.meshes.push(square(0.6, 0.8, 3));
     scene.camera = Camera::pinhole(Vec3::new(0.5, 2.0, 2.5), Vec3::new(0.0, 0.5, 0.0), 60.0);
     scene.environment = Environment::Color(Vec3::new(0.4, 0.5, 0.7));
     let reference = film_bits(&scene, "cpu:1", 16);
@@ -319,7 +329,8 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
         b.accessors.push(format!(r#"{{"bufferView":{v},"componentType":5121,{color_type}"count":4,"type":"VEC4"}}"#));
         let rest = r#""meshes":[{"primitives":[
                 {"attributes":{"POSITION":0,"NORMAL":1,"TEXCOORD_0":2,"TEXCOORD_1":3,"COLOR_0":5},"indices":4,"material":0},
-                {"attributes":{"POSITION":0,"NORMAL":1,"TEXCOORD_0":2},"indices":4,"material":1}]}],
+                {"attributes":{"POSITION":0,"NORMAL":1,"TEXCOORD_0":2},"indices":4,"material":1},
+                {"attributes":{"POSITION":0,"NORMAL":1},"indices":4,"material":2}]}],
             "materials":[
                 {"name":"leaf","alphaMode":"MASK","alphaCutoff":0.3,
                  "extensions":{"KHR_materials_clearcoat":{"clearcoatFactor":0.7},
@@ -329,10 +340,12 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
                  "normalTexture":{"index":1,"texCoord":1,
                     "extensions":{"KHR_texture_transform":{"scale":[4,4]}}}},
                 {"name":"glass","alphaMode":"BLEND","pbrMetallicRoughness":{"baseColorFactor":[1,1,1,0.25]},
-                 "extensions":{"KHR_materials_volume":{"thicknessFactor":1,"attenuationDistance":0.5,"attenuationColor":[0.5,1,0.25]}}}],
+                 "extensions":{"KHR_materials_volume":{"thicknessFactor":1,"attenuationDistance":0.5,"attenuationColor":[0.5,1,0.25]}}},
+                {"name":"frost","pbrMetallicRoughness":{"metallicFactor":0,"roughnessFactor":0.4},
+                 "extensions":{"KHR_materials_transmission":{"transmissionFactor":1}}}],
             "samplers":[{"wrapS":33071,"wrapT":33648,"magFilter":9728,"minFilter":9984},{"minFilter":9987}],
             "textures":[{"source":0,"sampler":0},{"source":0,"sampler":1}],"images":[{"uri":"t.png"}],
-            "extensionsUsed":["KHR_texture_transform","KHR_materials_volume","KHR_materials_clearcoat","KHR_materials_specular"],
+            "extensionsUsed":["KHR_texture_transform","KHR_materials_volume","KHR_materials_clearcoat","KHR_materials_specular","KHR_materials_transmission"],
             "nodes":[{"mesh":0}],"scenes":[{"nodes":[0]}]"#;
         b.write(dir.path(), name, rest)
     };
@@ -358,6 +371,9 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     // Blender's Volume Absorption: (1 - colour) / distance.
     assert_eq!(scene.materials[1].absorption, Vec3::new(1.0, 0.0, 1.5));
     assert_eq!(leaf.absorption, Vec3::ZERO);
+    // Glass with a roughness is rough glass.
+    let frost = &scene.materials[2];
+    assert_eq!((frost.kind, frost.rough_transmission, frost.roughness), (MaterialKind::Dielectric, true, 0.4));
     let mesh = &scene.meshes[0];
     assert_eq!(mesh.uvs1.as_ref().unwrap()[1], Vec2::new(0.25, 0.5));
     let colors = mesh.colors.as_ref().expect("COLOR_0 read");

@@ -236,7 +236,22 @@ def coated(folder):
     return doc.write((0.0, 2.0, 6.5), (0.0, 0.6, 0.0), 35)
 
 
-ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber, "coated": coated}
+def frosted(folder):
+    """Two spheres of rough glass (KHR_materials_transmission with roughness 0.15 and 0.5) on a
+    ground."""
+    doc = Doc(folder, "frosted")
+    ground(doc)
+    doc.j["extensionsUsed"] += ["KHR_materials_transmission"]
+    for k, r in enumerate([0.15, 0.5]):
+        m = doc.material({"name": f"frosted{k}", "pbrMetallicRoughness": {
+            "baseColorFactor": [0.95, 0.95, 1.0, 1], "metallicFactor": 0, "roughnessFactor": r},
+            "extensions": {"KHR_materials_transmission": {"transmissionFactor": 1}}})
+        p, n, i = sphere(0.8, (2.0 * k - 1.0, 0.8, 0.0))
+        doc.mesh(p, n, i, m)
+    return doc.write((0.0, 1.8, 5.0), (0.0, 0.6, 0.0), 35)
+
+
+ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber, "coated": coated, "frosted": frosted}
 
 
 def write_asset(name, folder):

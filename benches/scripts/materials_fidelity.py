@@ -11,6 +11,7 @@ Usage, from the repository root, in the environment of `benches/scripts/noise.py
     cargo build --release
     python benches/scripts/materials_fidelity.py [--res 160x96] [--spp 64] [--ref-spp 2048]
         [--assets spheres,textured] [--keep DIR]
+    python benches/scripts/materials_fidelity.py --speed --res 480x288 --assets textured,coated
 
 Assets:
 - `spheres`: a row of five spheres, metallic x roughness (0, 0.2), (0, 0.6), (1, 0.2), (1, 0.6),
@@ -18,15 +19,16 @@ Assets:
 - `textured`: a plane whose metallic and roughness come from one texture (Blender's Separate Color
   node, exported as glTF's metallicRoughnessTexture) and whose normals from a normal map
   (exported as normalTexture), under a constant sky.
-- `leaves`, `veil`, `tiles`, `amber`, `coated`: glTF files written directly, as third-party assets are
+- `leaves`, `veil`, `tiles`, `amber`, `coated`, `frosted`: glTF files written directly, as third-party assets are
   (`gltf_assets.py`): leaf cards cut out by an alpha mask; a blended veil over a ground coloured
   by its vertex colours; a floor textured through KHR_texture_transform on the second
   coordinate set with a nearest, mirrored and clamped sampler; a glass sphere that absorbs
   inside (KHR_materials_volume); spheres with a clear coat and a tinted, weaker specular layer
-  (KHR_materials_clearcoat, KHR_materials_specular).
+  (KHR_materials_clearcoat, KHR_materials_specular); spheres of rough glass.
 """
 import argparse
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -116,13 +118,20 @@ def main():
     ap.add_argument("--res", default="160x96")
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--ref-spp", type=int, default=2048)
-    ap.add_argument("--assets", default="spheres,textured,leaves,veil,tiles,amber,coated")
+    ap.add_argument("--assets", default="spheres,textured,leaves,veil,tiles,amber,coated,frosted")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--keep", help="keep the assets and images in this folder")
+    ap.add_argument("--speed", action="store_true",
+                    help="instead: Msamples/s of both at --res and --spp, three interleaved rounds "
+                         "(Cycles' render call, Phitrace's sampling time)")
     a = ap.parse_args()
     w, h = map(int, a.res.split("x"))
-    print("| asset | Phitrace mean / Cycles mean | Phitrace rel. RMSE | Cycles rel. RMSE | ratio |")
-    print("|---|---|---|---|---|")
+    if a.speed:
+        print("| asset | round | Phitrace Msamples/s | Cycles Msamples/s | ratio |")
+        print("|---|---|---|---|---|")
+    else:
+        print("| asset | Phitrace mean / Cycles mean | Phitrace rel. RMSE | Cycles rel. RMSE | ratio |")
+        print("|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         work = a.keep or tmp
         os.makedirs(work, exist_ok=True)
@@ -137,7 +146,7 @@ def main():
             spec = read_camera(toml)
             cam, sky = spec["camera"], spec["environment"]["color"]
 
-            def cycles(spp, tag):
+            def cycles(spp, tag, timed=False):
                 out = os.path.join(work, f"{asset}-cycles-{tag}.exr")
                 # Cycles renders square pixels of the image size given; the script takes one size.
                 args = [glb, out, str(w), str(spp), "TABULATED_SOBOL", str(a.threads)]
@@ -147,16 +156,29 @@ def main():
                 # Unbiased, as the comparison needs: no Filter Glossy (Blender's default 1.0 widens
                 # glossy lobes after a diffuse bounce, which brightens contact regions).
                 script = script.replace("c.sample_clamp_direct", "c.blur_glossy = 0.0; c.sample_clamp_direct")
-                subprocess.run([sys.executable, "-c", script, *args], check=True, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.DEVNULL)
+                script = script.replace("bpy.ops.render.render(write_still=True)",
+                                        "import time; t0 = time.time(); bpy.ops.render.render(write_still=True); "
+                                        "print('render seconds', time.time() - t0)")
+                run = subprocess.run([sys.executable, "-c", script, *args], check=True, capture_output=True, text=True)
+                if timed:
+                    seconds = float(re.search(r"render seconds ([0-9.]+)", run.stdout).group(1))
+                    return w * h * spp / seconds / 1e6
                 return read_exr(out)
 
-            def phitrace(spp, tag):
+            def phitrace(spp, tag, timed=False):
                 out = os.path.join(work, f"{asset}-phitrace-{tag}.exr")
                 cmd = [PHITRACE, "render", toml, "--res", a.res, "--samples", str(spp)]
-                cmd += ["--bounces", "8", "--device", f"cpu:{a.threads}", "-q", "-o", out]
-                subprocess.run(cmd, check=True)
+                cmd += ["--bounces", "8", "--device", f"cpu:{a.threads}", "-o", out]
+                run = subprocess.run(cmd if timed else cmd + ["-q"], check=True, capture_output=True, text=True)
+                if timed:
+                    return float(re.search(r"([0-9.]+) Msamples/s ->", run.stdout + run.stderr).group(1))
                 return read_exr(out)
+
+            if a.speed:
+                for r in range(3):
+                    c, p = cycles(a.spp, "speed", timed=True), phitrace(a.spp, "speed", timed=True)
+                    print(f"| {asset} | {r + 1} | {p:.3f} | {c:.3f} | {p / c:.2f} |", flush=True)
+                continue
 
             ref = cycles(a.ref_spp, "ref")
             c, p = cycles(a.spp, "n"), phitrace(a.spp, "n")

@@ -427,7 +427,8 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
                 if m.alpha == Alpha::Opaque { 1.0.into() } else { jnum(m.alpha_factor) },
             ],
             "metallicFactor": jnum(metallic),
-            "roughnessFactor": jnum(m.roughness),
+            // Smooth glass is roughness 0 in glTF.
+            "roughnessFactor": jnum(if m.kind == MaterialKind::Dielectric && !m.rough_transmission { 0.0 } else { m.roughness }),
         });
         let maps = &m.maps;
         if let Some(i) = texture_ref(m.base_color_texture, &maps.base_color, "baseColorTexture", &m.name, report)? {

@@ -146,6 +146,9 @@ pub struct Material {
     /// roughness (glTF KHR_materials_clearcoat's factors).
     pub coat: f32,
     pub coat_roughness: f32,
+    /// `Dielectric`: rough glass of `roughness` (glTF transmission with a
+    /// roughness above 0); otherwise the glass is smooth.
+    pub rough_transmission: bool,
 }
 
 /// How much of a surface is there: its coverage is the alpha factor x the
@@ -220,6 +223,7 @@ impl Default for Material {
             specular_tint: Vec3::ONE,
             coat: 0.0,
             coat_roughness: 0.03,
+            rough_transmission: false,
         }
     }
 }

@@ -46,6 +46,13 @@ pub enum Bsdf {
     /// `> 0` (else no sample), clamped to `[1 / MAX_ETA, MAX_ETA]`; `tint`
     /// multiplies transmitted light only.
     Dielectric { eta: f32, tint: Vec3 },
+    /// Rough dielectric interface (Walter, Marschner, Li and Torrance,
+    /// "Microfacet Models for Refraction through Rough Surfaces", 2007):
+    /// GGX reflection and refraction with the exact Fresnel of `eta` (as
+    /// [`Bsdf::Dielectric`]: inside over outside, `tint` on transmitted
+    /// light, radiance compressed by `1 / eta'^2`), single scattering;
+    /// `alpha` clamped as the conductor's.
+    RoughDielectric { eta: f32, tint: Vec3, alpha: f32 },
     /// glTF's metallic-roughness surface as Cycles' Principled BSDF renders
     /// it (without its extra layers), one-sided like the conductor:
     /// `metallic * conductor(base) + (1 - metallic) * (specular + diffuse)`.
@@ -119,6 +126,7 @@ impl Bsdf {
             }
             Bsdf::Conductor { f0, alpha } => conductor_eval(f0, alpha, wo, wi),
             Bsdf::Dielectric { .. } => (Vec3::ZERO, 0.0),
+            Bsdf::RoughDielectric { eta, tint, alpha } => rough_dielectric_eval(eta, tint, alpha, wo, wi),
             Bsdf::Principled { base, metallic, alpha, eta, layers } => {
                 principled_eval(base, metallic, alpha, eta, &layers, wo, wi)
             }
@@ -144,6 +152,7 @@ impl Bsdf {
             }
             Bsdf::Conductor { f0, alpha } => conductor_sample(f0, alpha, wo, u),
             Bsdf::Dielectric { eta, tint } => dielectric_sample(eta, tint, wo, u_lobe),
+            Bsdf::RoughDielectric { eta, tint, alpha } => rough_dielectric_sample(eta, tint, alpha, wo, u, u_lobe),
             Bsdf::Principled { base, metallic, alpha, eta, layers } => {
                 principled_sample(base, metallic, alpha, eta, &layers, wo, u, u_lobe)
             }
@@ -304,6 +313,17 @@ fn ggx_sample(alpha: f32, wo: Vec3, u: Vec2) -> Option<(Vec3, GgxLobe)> {
     if !(wo.z > 0.0) {
         return None;
     }
+    let m = ggx_visible_normal(alpha, wo, u);
+    let wi = 2.0 * wo.dot(m) * m - wo;
+    if !(wi.z > 0.0) {
+        return None;
+    }
+    Some((wi, ggx_lobe(alpha, wo, wi)))
+}
+
+/// A visible GGX normal for `wo` (`wo.z > 0`), by spherical caps.
+#[inline]
+fn ggx_visible_normal(alpha: f32, wo: Vec3, u: Vec2) -> Vec3 {
     let a = clamp_alpha(alpha);
     // Stretch wo to the alpha = 1 configuration.
     let v = Vec3::new(wo.x * a, wo.y * a, wo.z).normalize();
@@ -313,12 +333,147 @@ fn ggx_sample(alpha: f32, wo: Vec3, u: Vec2) -> Option<(Vec3, GgxLobe)> {
     let (s, c) = sin_cos_turns(u.x);
     let hs = Vec3::new(sin_theta * c + v.x, sin_theta * s + v.y, z + v.z);
     // Unstretch.
-    let m = Vec3::new(hs.x * a, hs.y * a, hs.z).normalize_or_zero();
-    let wi = 2.0 * wo.dot(m) * m - wo;
-    if !(wi.z > 0.0) {
+    Vec3::new(hs.x * a, hs.y * a, hs.z).normalize_or_zero()
+}
+
+/// The rough dielectric's `(f cos, pdf)` for `wo`, `wi` on either side:
+/// with `eta'` the IOR of `wi`'s side over `wo`'s, reflection `D G2 F /
+/// (4 |wo.z|)`, refraction `|wo.h| |wi.h| D G2 (1 - F) tint / (|wo.z|
+/// (wo.h + eta' wi.h)^2)` (radiance compressed by `1 / eta'^2`); densities
+/// of the visible-normal sampling, times F or 1 - F.
+#[inline(never)]
+fn rough_dielectric_eval(eta: f32, tint: Vec3, alpha: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+    let (fcos, pdf) = rough_dielectric_eval_single(eta, tint, alpha, wo, wi);
+    (fcos * glass_energy_scale(eta, alpha, wo), pdf)
+}
+
+/// `1 / E(mu_o)` of the rough glass lobe (its energy albedo from the
+/// glass table), which makes it keep its energy as Cycles' multiscatter
+/// GGX glass does.
+#[inline]
+fn glass_energy_scale(eta: f32, alpha: f32, wo: Vec3) -> f32 {
+    let eta = eta.clamp(1.0 / MAX_ETA, MAX_ETA);
+    // The table's IOR is inside over outside, from 1 up.
+    let (eta_table, inside) = if eta >= 1.0 { (eta, wo.z < 0.0) } else { (1.0 / eta, wo.z > 0.0) };
+    1.0 / ggx_albedo::glass_albedo(wo.z.abs(), clamp_alpha(alpha).sqrt(), eta_table, inside).max(0.1)
+}
+
+/// The rough glass lobe without its energy compensation.
+#[inline]
+fn rough_dielectric_eval_single(eta: f32, tint: Vec3, alpha: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+    if wo.z == 0.0 || wi.z == 0.0 || !(eta > 0.0 && eta.is_finite()) {
+        return (Vec3::ZERO, 0.0);
+    }
+    let eta = eta.clamp(1.0 / MAX_ETA, MAX_ETA);
+    let a2 = alpha2(alpha);
+    let reflect = wo.z * wi.z > 0.0;
+    let etap = if reflect {
+        1.0
+    } else if wo.z > 0.0 {
+        eta
+    } else {
+        1.0 / eta
+    };
+    let mut h = if reflect { wo + wi } else { wo + wi * etap };
+    if h.length_squared() == 0.0 {
+        return (Vec3::ZERO, 0.0);
+    }
+    h = h.normalize();
+    if h.z < 0.0 {
+        h = -h;
+    }
+    let (cos_oh, cos_ih) = (wo.dot(h), wi.dot(h));
+    // Microfacets seen from the wrong side give nothing.
+    if cos_oh * wo.z <= 0.0 || cos_ih * wi.z <= 0.0 {
+        return (Vec3::ZERO, 0.0);
+    }
+    let d = ggx_d_a2(h, a2);
+    let (so, si) = (ggx_s(wo, a2), ggx_s(wi, a2));
+    let (zo, zi) = (wo.z.abs(), wi.z.abs());
+    let g2 = 2.0 * zo * zi / (so * zi + si * zo);
+    let g1 = 2.0 * zo / (zo + so);
+    let f = fresnel_dielectric(cos_oh, eta);
+    let visible = g1 * d * cos_oh.abs() / zo;
+    if reflect {
+        let fcos = d * g2 * f / (4.0 * zo);
+        return (Vec3::splat(fcos), visible * f / (4.0 * cos_oh.abs()));
+    }
+    let denom = cos_oh + etap * cos_ih;
+    let denom2 = denom * denom;
+    if !(denom2 > 0.0) {
+        return (Vec3::ZERO, 0.0);
+    }
+    let jacobian = etap * etap * cos_ih.abs() / denom2;
+    let fcos = cos_oh.abs() * cos_ih.abs() * d * g2 * (1.0 - f) / (zo * denom2);
+    (tint * fcos, visible * (1.0 - f) * jacobian)
+}
+
+/// A direction from the rough dielectric: a visible normal for `wo` (on
+/// its side), then reflection with probability F or refraction through it.
+#[inline(never)]
+fn rough_dielectric_sample(eta: f32, tint: Vec3, alpha: f32, wo: Vec3, u: Vec2, u_lobe: f32) -> Option<BsdfSample> {
+    let mut s = rough_dielectric_sample_with(eta, tint, alpha, wo, u, u_lobe)?;
+    s.weight *= glass_energy_scale(eta, alpha, wo);
+    Some(s)
+}
+
+/// A sample of the white rough glass lobe without its energy compensation
+/// (for the glass table).
+#[cfg_attr(not(test), allow(dead_code))]
+pub(crate) fn rough_dielectric_single(eta: f32, alpha: f32, wo: Vec3, u: Vec2, u_lobe: f32) -> Option<BsdfSample> {
+    rough_dielectric_sample_with(eta, Vec3::ONE, alpha, wo, u, u_lobe)
+}
+
+#[inline]
+fn rough_dielectric_sample_with(
+    eta: f32,
+    tint: Vec3,
+    alpha: f32,
+    wo: Vec3,
+    u: Vec2,
+    u_lobe: f32,
+) -> Option<BsdfSample> {
+    if wo.z == 0.0 || !(eta > 0.0 && eta.is_finite()) {
         return None;
     }
-    Some((wi, ggx_lobe(alpha, wo, wi)))
+    let eta_c = eta.clamp(1.0 / MAX_ETA, MAX_ETA);
+    let side = if wo.z > 0.0 { 1.0 } else { -1.0 };
+    let wo_up = wo * side;
+    let m = ggx_visible_normal(alpha, wo_up, u);
+    let cos_om = wo_up.dot(m);
+    if !(cos_om > 0.0) {
+        return None;
+    }
+    // IOR of the other side over this side's.
+    let etap = if wo.z > 0.0 { eta_c } else { 1.0 / eta_c };
+    let f = fresnel_dielectric(cos_om, etap);
+    // A reflection must stay on wo's side, a refraction cross to the other
+    // (else the evaluation would read it as the other lobe).
+    let wi_up = if u_lobe.max(0.0) < f {
+        let r = 2.0 * cos_om * m - wo_up;
+        if !(r.z > 0.0) {
+            return None;
+        }
+        r
+    } else {
+        let inv = 1.0 / etap;
+        let sin2_t = (1.0 - cos_om * cos_om).max(0.0) * inv * inv;
+        if sin2_t >= 1.0 {
+            return None;
+        }
+        let cos_t = (1.0 - sin2_t).sqrt();
+        let t = (-wo_up * inv + m * (cos_om * inv - cos_t)).normalize();
+        if !(t.z < 0.0) {
+            return None;
+        }
+        t
+    };
+    let wi = wi_up * side;
+    let (fcos, pdf) = rough_dielectric_eval_single(eta, tint, alpha, wo, wi);
+    if !(pdf > 0.0 && pdf.is_finite()) || fcos == Vec3::ZERO {
+        return None;
+    }
+    Some(BsdfSample { wi, weight: fcos / pdf, pdf, delta: false })
 }
 
 /// The principled surface at one `wo`, as Cycles' Principled BSDF layers
@@ -371,12 +526,12 @@ fn dielectric_fresnel_average(eta: f32) -> f32 {
 /// tinted `F0`: the Fresnel `f0t + (1 - f0t) w`, `w` the exact Fresnel's
 /// rise from `f0` to 1).
 #[inline]
-fn dielectric_layer(mu_o: f32, r: f32, eta: f32, f0: f32, f0_tint: Vec3) -> (Vec3, Vec3) {
-    let e_o = ggx_albedo::albedo(mu_o, r).max(1e-3);
+#[allow(clippy::too_many_arguments)]
+fn dielectric_layer(mu_o: f32, r: f32, e_o: f32, e_avg: f32, eta: f32, f0: f32, f0_tint: Vec3) -> (Vec3, Vec3) {
     let missing = (1.0 - e_o) / e_o;
     let rise = |avg: f32| if f0 < 1.0 { ((avg - f0) / (1.0 - f0)).clamp(0.0, 1.0) } else { 1.0 };
     let f_ss = f0_tint + (Vec3::ONE - f0_tint) * rise(dielectric_fresnel_average(eta));
-    let scale = Vec3::ONE + multiple_fresnel(f_ss, ggx_albedo::average(r)) * missing;
+    let scale = Vec3::ONE + multiple_fresnel(f_ss, e_avg) * missing;
     // The exact Fresnel's albedo, and the albedo of its rise alone.
     let e_f = ggx_albedo::dielectric_albedo(mu_o, r, eta);
     let e_rise = if f0 < 1.0 { ((e_f - f0 * e_o) / (1.0 - f0)).max(0.0) } else { e_o };
@@ -400,26 +555,29 @@ fn principled_params(base: Vec3, metallic: f32, alpha: f32, eta: f32, layers: &L
     };
     let f0 = fresnel_dielectric(1.0, eta);
     let f0_tint = tint * f0;
-    let e_o = ggx_albedo::albedo(wo.z, r).max(1e-3);
+    let e_single = ggx_albedo::albedo(wo.z, r);
+    let e_o = e_single.max(1e-3);
+    let e_avg = ggx_albedo::average(r);
     let missing = (1.0 - e_o) / e_o;
     // The metal: Schlick's average F0 + (1 - F0) / 21.
     let metal_ss = base + (Vec3::ONE - base) * (1.0 / 21.0);
-    let metal_scale = Vec3::ONE + multiple_fresnel(metal_ss, ggx_albedo::average(r)) * missing;
+    let metal_scale = Vec3::ONE + multiple_fresnel(metal_ss, e_avg) * missing;
     let (specular_scale, layer) =
-        if eta > 1.0 { dielectric_layer(wo.z, r, eta, f0, f0_tint) } else { (Vec3::ZERO, Vec3::ZERO) };
+        if eta > 1.0 { dielectric_layer(wo.z, r, e_o, e_avg, eta, f0, f0_tint) } else { (Vec3::ZERO, Vec3::ZERO) };
     let through_o = (1.0 - layer.max_element()).clamp(0.0, 1.0);
     // The coat over everything.
     let coat = layers.coat.clamp(0.0, 1.0);
     let coat_alpha = clamp_alpha(layers.coat_alpha);
     let (coat_scale, coat_albedo) = if coat > 0.0 {
-        let f0 = fresnel_dielectric(1.0, COAT_ETA);
-        let (scale, albedo) = dielectric_layer(wo.z, coat_alpha.sqrt(), COAT_ETA, f0, Vec3::splat(f0));
+        let (f0, rc) = (fresnel_dielectric(1.0, COAT_ETA), coat_alpha.sqrt());
+        let (e_c, e_c_avg) = (ggx_albedo::albedo(wo.z, rc).max(1e-3), ggx_albedo::average(rc));
+        let (scale, albedo) = dielectric_layer(wo.z, rc, e_c, e_c_avg, COAT_ETA, f0, Vec3::splat(f0));
         (scale.x, albedo.x.min(1.0))
     } else {
         (0.0, 0.0)
     };
     let below = (1.0 - coat * coat_albedo).clamp(0.0, 1.0);
-    let metal = (ggx_albedo::albedo(wo.z, r) * metal_scale * fresnel_schlick(base, wo.z)).element_sum() / 3.0;
+    let metal = (e_single * metal_scale * fresnel_schlick(base, wo.z)).element_sum() / 3.0;
     let glossy = below * (m * metal + (1.0 - m) * layer.element_sum().min(3.0) / 3.0);
     let diffuse = below * (1.0 - m) * through_o * base.element_sum() * (1.0 / 3.0);
     let coated = coat * coat_albedo;
@@ -506,23 +664,33 @@ fn principled_sample(
     if !(wo.z > 0.0) {
         return None;
     }
-    let p = principled_params(base, metallic, alpha, eta, layers, wo);
-    // NaN or negative u_lobe picks the GGX lobes (where they have any share).
-    let wi = if u_lobe < p.p_coat {
-        ggx_sample(p.coat_alpha, wo, u)?.0
-    } else if !(u_lobe >= p.p_coat + p.p_glossy) {
-        ggx_sample(alpha, wo, u)?.0
-    } else {
-        sample_cosine_hemisphere(u)
-    };
-    if !(wi.z > 0.0) {
-        return None;
+    principled_params(base, metallic, alpha, eta, layers, wo).sample(wo, u, u_lobe, None)
+}
+
+impl PrincipledAt {
+    /// A direction from the coat's or the base's GGX lobe or the cosine
+    /// lobe, picked by `u_lobe`, and its weight under the mixture's density
+    /// (with the bump correction of `bump`, if any).
+    #[inline(never)]
+    fn sample(&self, wo: Vec3, u: Vec2, u_lobe: f32, bump: Option<&Bump>) -> Option<BsdfSample> {
+        // NaN or negative u_lobe picks the GGX lobes (where they have any share).
+        let wi = if u_lobe < self.p_coat {
+            ggx_sample(self.coat_alpha, wo, u)?.0
+        } else if !(u_lobe >= self.p_coat + self.p_glossy) {
+            ggx_sample(self.alpha, wo, u)?.0
+        } else {
+            sample_cosine_hemisphere(u)
+        };
+        if !(wi.z > 0.0) {
+            return None;
+        }
+        let (valid, shadowing) = bump.map_or((true, 1.0), |b| b.at(wi));
+        let (fcos, pdf) = self.value(wo, wi, shadowing);
+        if !(valid && pdf > 0.0 && pdf.is_finite()) || (bump.is_some() && fcos == Vec3::ZERO) {
+            return None;
+        }
+        Some(BsdfSample { wi, weight: fcos / pdf, pdf, delta: false })
     }
-    let (fcos, pdf) = p.value(wo, wi, 1.0);
-    if !(pdf > 0.0 && pdf.is_finite()) {
-        return None;
-    }
-    Some(BsdfSample { wi, weight: fcos / pdf, pdf, delta: false })
 }
 
 /// Cycles' bump correction for a shading normal that a normal map bent
@@ -558,34 +726,75 @@ impl Bump {
     }
 }
 
+/// A BSDF seen from one `wo`, with the bump correction of a normal map (if
+/// any): what depends on `wo` alone (the principled surface's layer
+/// weights and sampling probabilities) is worked out once, for the light
+/// sample's evaluation and the next direction's sample.
+pub struct BsdfAt {
+    bsdf: Bsdf,
+    wo: Vec3,
+    principled: Option<PrincipledAt>,
+    bump: Option<Bump>,
+}
+
 impl Bsdf {
-    /// [`Bsdf::eval`] with the bump correction of `bump`.
-    #[inline(never)]
-    pub fn eval_bumped(&self, bump: &Bump, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
-        let (valid, shadowing) = bump.at(wi);
-        let (fcos, pdf) = match *self {
-            Bsdf::Principled { base, metallic, alpha, eta, layers } if wo.z > 0.0 && wi.z > 0.0 => {
-                principled_params(base, metallic, alpha, eta, &layers, wo).value(wo, wi, shadowing)
+    /// This BSDF seen from `wo`, bump-corrected by `bump`.
+    #[inline(always)]
+    pub fn at(&self, wo: Vec3, bump: Option<Bump>) -> BsdfAt {
+        let principled = match *self {
+            Bsdf::Principled { base, metallic, alpha, eta, layers } if wo.z > 0.0 => {
+                Some(principled_params(base, metallic, alpha, eta, &layers, wo))
             }
-            Bsdf::Diffuse { .. } => {
-                let (f, pdf) = self.eval(wo, wi);
+            _ => None,
+        };
+        BsdfAt { bsdf: *self, wo, principled, bump }
+    }
+}
+
+impl BsdfAt {
+    /// [`Bsdf::eval`] at `wi`, with the bump correction.
+    #[inline(always)]
+    pub fn eval(&self, wi: Vec3) -> (Vec3, f32) {
+        let Some(bump) = &self.bump else {
+            return match &self.principled {
+                Some(p) if wi.z > 0.0 => p.value(self.wo, wi, 1.0),
+                _ => self.bsdf.eval(self.wo, wi),
+            };
+        };
+        self.eval_bumped(bump, wi)
+    }
+
+    #[inline(never)]
+    fn eval_bumped(&self, bump: &Bump, wi: Vec3) -> (Vec3, f32) {
+        let (valid, shadowing) = bump.at(wi);
+        let (fcos, pdf) = match (&self.principled, self.bsdf) {
+            (Some(p), _) if wi.z > 0.0 => p.value(self.wo, wi, shadowing),
+            (_, Bsdf::Diffuse { .. }) => {
+                let (f, pdf) = self.bsdf.eval(self.wo, wi);
                 (f * shadowing, pdf)
             }
-            _ => self.eval(wo, wi),
+            _ => self.bsdf.eval(self.wo, wi),
         };
         (if valid { fcos } else { Vec3::ZERO }, pdf)
     }
 
-    /// [`Bsdf::sample`] with the bump correction of `bump`: the same
-    /// directions and densities, the weights corrected (`None` where no
-    /// light would come).
-    #[inline(never)]
-    pub fn sample_bumped(&self, bump: &Bump, wo: Vec3, u: Vec2, u_lobe: f32) -> Option<BsdfSample> {
-        let mut s = self.sample(wo, u, u_lobe)?;
-        if s.delta {
-            return Some(s);
+    /// [`Bsdf::sample`], with the bump correction: the same directions and
+    /// densities, the weights corrected (`None` where no light would come).
+    #[inline(always)]
+    pub fn sample(&self, u: Vec2, u_lobe: f32) -> Option<BsdfSample> {
+        if let Some(p) = &self.principled {
+            return p.sample(self.wo, u, u_lobe, self.bump.as_ref());
         }
-        let (fcos, pdf) = self.eval_bumped(bump, wo, s.wi);
+        let s = self.bsdf.sample(self.wo, u, u_lobe)?;
+        match &self.bump {
+            Some(bump) if !s.delta => self.rebump(bump, s),
+            _ => Some(s),
+        }
+    }
+
+    #[inline(never)]
+    fn rebump(&self, bump: &Bump, mut s: BsdfSample) -> Option<BsdfSample> {
+        let (fcos, pdf) = self.eval_bumped(bump, s.wi);
         if !(pdf > 0.0 && pdf.is_finite()) || fcos == Vec3::ZERO {
             return None;
         }
@@ -633,8 +842,9 @@ mod tests {
     /// Chi-square tests in this module (Bonferroni correction): Diffuse,
     /// Conductor at alpha 0.05, 0.3 and 0.8, Principled at three (metallic,
     /// alpha) pairs and with a coat and a tinted specular layer, each at
-    /// three incident angles.
-    const CHI2_TESTS: f64 = 24.0;
+    /// three incident angles; rough glass from outside at three angles and
+    /// from inside at two.
+    const CHI2_TESTS: f64 = 29.0;
     const SIGNIFICANCE: f64 = 0.01;
     const CHI2_SAMPLES: usize = 1_000_000;
     const COS_BINS: usize = 20;
@@ -815,6 +1025,80 @@ mod tests {
         }
     }
 
+    fn rough_glass(alpha: f32) -> Bsdf {
+        Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::new(1.0, 0.8, 0.6), alpha }
+    }
+
+    #[test]
+    fn chi2_rough_dielectric() {
+        for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
+            chi2_bsdf(&format!("rough glass alpha 0.3 wo {deg}°"), rough_glass(0.3), wo, 900 + k as u64);
+        }
+        // From inside: below the critical angle, and past it (total internal reflection).
+        for (k, deg) in [20.0f32, 50.0].into_iter().enumerate() {
+            let wo = -dir(deg, 1.1);
+            chi2_bsdf(&format!("rough glass alpha 0.2 from inside {deg}°"), rough_glass(0.2), wo, 950 + k as u64);
+        }
+    }
+
+    /// Rough glass: sampling matches evaluation on both sides at every
+    /// roughness; what it reflects plus what it transmits (radiance scaled
+    /// back by eta'^2) is the light that arrives within 3% (the energy
+    /// compensation of the glass table), from outside and from inside;
+    /// smooth enough, it refracts as Snell says.
+    #[test]
+    fn rough_dielectric_samples_evaluates_and_keeps_energy() {
+        let mut rng = Pcg32::new(41, 3);
+        for alpha in [0.01, 0.1, 0.4, 1.0] {
+            let bsdf = rough_glass(alpha);
+            for _ in 0..30 {
+                let mut wo = random_upper(&mut rng);
+                if rng.next_f32() < 0.5 {
+                    wo = -wo;
+                }
+                if wo.z.abs() < 0.05 {
+                    continue;
+                }
+                for _ in 0..300 {
+                    let Some(s) = bsdf.sample(wo, rng.next_vec2(), rng.next_f32()) else {
+                        continue;
+                    };
+                    assert!(!s.delta && (s.wi.length() - 1.0).abs() < 1e-4, "{s:?}");
+                    let (f, pdf) = bsdf.eval(wo, s.wi);
+                    assert!(rel_close(s.pdf, pdf, 2e-3), "alpha {alpha} {wo} {s:?}: eval pdf {pdf}");
+                    for c in 0..3 {
+                        assert!(rel_close(s.weight[c], f[c] / pdf, 2e-3), "alpha {alpha} {wo} {s:?}: {f} / {pdf}");
+                    }
+                }
+            }
+        }
+        for alpha in [0.01f32, 0.2, 0.8] {
+            let bsdf = Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::ONE, alpha };
+            for (deg, inside) in [(0.0f32, false), (45.0, false), (75.0, false), (30.0, true)] {
+                let wo = if inside { -dir(deg, 0.3) } else { dir(deg, 0.3) };
+                let (n, mut sum) = (200_000, 0.0f64);
+                for _ in 0..n {
+                    if let Some(s) = bsdf.sample(wo, rng.next_vec2(), rng.next_f32()) {
+                        let transmitted = s.wi.z * wo.z < 0.0;
+                        let etap: f64 = if !transmitted {
+                            1.0
+                        } else if wo.z > 0.0 {
+                            1.5
+                        } else {
+                            1.0 / 1.5
+                        };
+                        sum += s.weight.x as f64 * etap * etap;
+                    }
+                }
+                let mean = sum / n as f64;
+                assert!((mean - 1.0).abs() < 0.03, "alpha {alpha} wo {deg}° inside {inside}: {mean}");
+            }
+        }
+        // Nearly smooth, light from straight above goes on straight down.
+        let s = rough_glass(1e-3).sample(Vec3::Z, Vec2::new(0.3, 0.5), 0.9).expect("a sample");
+        assert!(s.wi.z < -0.9999, "{s:?}");
+    }
+
     /// The layers: a white coated surface keeps its energy (the coat takes
     /// what it reflects from the layers below); no specular layer leaves
     /// the white base all of it; a tinted specular layer keeps less, and
@@ -939,10 +1223,11 @@ mod tests {
                 let bump = Bump { smooth: smooth.normalize() };
                 let wo = random_upper(&mut rng);
                 for _ in 0..200 {
-                    let Some(s) = bsdf.sample_bumped(&bump, wo, rng.next_vec2(), rng.next_f32()) else {
+                    let seen = bsdf.at(wo, Some(bump));
+                    let Some(s) = seen.sample(rng.next_vec2(), rng.next_f32()) else {
                         continue;
                     };
-                    let (f, pdf) = bsdf.eval_bumped(&bump, wo, s.wi);
+                    let (f, pdf) = seen.eval(s.wi);
                     assert!(rel_close(s.pdf, pdf, 1e-3) && f.min_element() >= 0.0, "{bsdf:?} {s:?}");
                     for c in 0..3 {
                         assert!(rel_close(s.weight[c], f[c] / pdf, 1e-3), "{bsdf:?} {wo} {s:?}: {f} / {pdf}");
@@ -957,7 +1242,7 @@ mod tests {
         for _ in 0..1000 {
             let (wo, wi) = (random_upper(&mut rng), random_upper(&mut rng));
             let b = Bsdf::Diffuse { albedo: Vec3::ONE };
-            assert_eq!(b.eval_bumped(&flat, wo, wi), b.eval(wo, wi));
+            assert_eq!(b.at(wo, Some(flat)).eval(wi), b.eval(wo, wi));
         }
     }
 

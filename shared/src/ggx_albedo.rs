@@ -11,11 +11,16 @@
 //! reflect, `(1 - E(mu_o)) (1 - E(mu_i)) / (1 - E_avg)` (reciprocal, and a
 //! white base under any layer loses no energy).
 //!
+//! The same for the rough glass lobe (reflection and refraction together,
+//! as energy), from either side, on a 16 x 16 grid: its lobe is scaled by
+//! `1 / E(mu_o)` to keep its energy.
+//!
 //! The tables are data, so host and coprocessor read the same numbers;
 //! they are checked against a fresh integration by the tests below, which
 //! also print them (`GGX_TABLE_OUT=shared/src/ggx_albedo_table.in
 //! GGX_DIELECTRIC_OUT=shared/src/ggx_dielectric_table.in cargo test
-//! --release -p phitrace-shared print_the_table -- --ignored`).
+//! --release -p phitrace-shared print_the_table -- --ignored`, and
+//! `GGX_GLASS_OUT=shared/src/ggx_glass_table.in ... print_the_glass_table`).
 
 /// Grid points per axis.
 pub const N: usize = 32;
@@ -33,6 +38,48 @@ pub const ETAS: usize = 8;
 #[rustfmt::skip]
 static DIELECTRIC: [f32; ETAS * (N * N + N)] = include!("ggx_dielectric_table.in");
 
+/// Grid points per axis of the glass table.
+pub const GLASS_N: usize = 16;
+
+/// The rough glass lobe's energy albedo (what it reflects plus what it
+/// refracts, counted as energy: the refracted radiance times eta'^2) as
+/// single scattering gives it, `E(mu, r)` at `mu = j / 15`, `r = i / 15`,
+/// for the `ETAS` IORs (inside over outside) from 1 to 3, seen from outside
+/// (block `2 k`) and from inside (block `2 k + 1`); `k` major. The lobe is
+/// scaled by `1 / E(mu_o)` so that it keeps its energy, as Cycles'
+/// multiscatter GGX glass does.
+#[rustfmt::skip]
+static GLASS: [f32; ETAS * 2 * GLASS_N * GLASS_N] = include!("ggx_glass_table.in");
+
+/// Trilinear lookup of the glass lobe's `E(mu, r)` for IOR `eta` (inside
+/// over outside, clamped to [1, 3]), seen from inside or outside.
+#[inline]
+pub fn glass_albedo(mu: f32, r: f32, eta: f32, inside: bool) -> f32 {
+    let (k, fk) = eta_cell(eta);
+    let cell = |x: f32| {
+        let t = if x > 0.0 { x.min(1.0) } else { 0.0 } * (GLASS_N - 1) as f32;
+        let i = (t as usize).min(GLASS_N - 2);
+        (i, t - i as f32)
+    };
+    let (i, fi) = cell(r);
+    let (j, fj) = cell(mu);
+    let side = usize::from(inside);
+    trilinear(|k, i, j| GLASS[((2 * k + side) * GLASS_N + i) * GLASS_N + j], (k, fk), (i, fi), (j, fj))
+}
+
+/// `at` interpolated at cell `k`, `i`, `j` plus the fractions, `j` first.
+#[inline(always)]
+fn trilinear(at: impl Fn(usize, usize, usize) -> f32, k: (usize, f32), i: (usize, f32), j: (usize, f32)) -> f32 {
+    let ((k, fk), (i, fi), (j, fj)) = (k, i, j);
+    let plane = |k: usize| {
+        let a = at(k, i, j) + (at(k, i, j + 1) - at(k, i, j)) * fj;
+        let b = at(k, i + 1, j) + (at(k, i + 1, j + 1) - at(k, i + 1, j)) * fj;
+        a + (b - a) * fi
+    };
+    let (p, q) = (plane(k), plane(k + 1));
+    p + (q - p) * fk
+}
+
 /// The IOR's cell in the dielectric table (clamped to [1, 3]) and the
 /// fraction into it.
 #[inline]
@@ -48,14 +95,7 @@ pub fn dielectric_albedo(mu: f32, r: f32, eta: f32) -> f32 {
     let (k, fk) = eta_cell(eta);
     let (i, fi) = split(r);
     let (j, fj) = split(mu);
-    let at = |k: usize, i: usize, j: usize| DIELECTRIC[k * N * N + i * N + j];
-    let plane = |k: usize| {
-        let a = at(k, i, j) + (at(k, i, j + 1) - at(k, i, j)) * fj;
-        let b = at(k, i + 1, j) + (at(k, i + 1, j + 1) - at(k, i + 1, j)) * fj;
-        a + (b - a) * fi
-    };
-    let (p, q) = (plane(k), plane(k + 1));
-    p + (q - p) * fk
+    trilinear(|k, i, j| DIELECTRIC[k * N * N + i * N + j], (k, fk), (i, fi), (j, fj))
 }
 
 /// Bilinear lookup of the dielectric layer's `E_avg(r)` for IOR `eta`.
@@ -186,6 +226,77 @@ mod tests {
         // Smooth surfaces keep nearly everything; rough ones lose a lot.
         assert!(albedo(1.0, 0.0) > 0.99 && albedo(1.0, 1.0) < 0.4);
         assert!(average(0.0) > 0.98 && average(1.0) < average(0.5));
+    }
+
+    /// The glass lobe's energy albedo by sampling it (single scattering) on
+    /// an `n` x `n` stratified grid, the lobe choice stratified too.
+    fn integrate_glass(mu: f32, r: f32, eta: f32, inside: bool, n: usize) -> f64 {
+        // IOR 1 is no interface (its half vector degenerates): all gets through.
+        if eta <= 1.0 {
+            return 1.0;
+        }
+        // The first column stands for the grazing end, where sampling degenerates.
+        let mu = mu.max(0.02);
+        let z = if inside { -mu } else { mu };
+        let wo = Vec3::new((1.0 - mu * mu).max(0.0).sqrt(), 0.0, z);
+        let alpha = (r * r).max(MIN_ALPHA);
+        let mut sum = 0.0;
+        for a in 0..n {
+            for b in 0..n {
+                let u = Vec2::new((a as f32 + 0.5) / n as f32, (b as f32 + 0.5) / n as f32);
+                let u_lobe = ((a * 7 + b * 13) % n) as f32 / n as f32 + 0.5 / n as f32;
+                if let Some(s) = crate::bsdf::rough_dielectric_single(eta, alpha, wo, u, u_lobe) {
+                    let through = s.wi.z * wo.z < 0.0;
+                    let etap = if !through {
+                        1.0
+                    } else if inside {
+                        1.0 / eta
+                    } else {
+                        eta
+                    };
+                    sum += (s.weight.x * etap * etap) as f64;
+                }
+            }
+        }
+        sum / (n * n) as f64
+    }
+
+    #[test]
+    fn the_glass_table_is_the_integral() {
+        for k in [0, 3, 6] {
+            let eta = 1.0 + 2.0 * k as f32 / (ETAS - 1) as f32;
+            for inside in [false, true] {
+                for i in (0..GLASS_N).step_by(5) {
+                    let r = i as f32 / 15.0;
+                    for j in (2..GLASS_N).step_by(5) {
+                        let mu = j as f32 / 15.0;
+                        let e = integrate_glass(mu, r, eta, inside, 128);
+                        let got = glass_albedo(mu, r, eta, inside) as f64;
+                        assert!((got - e).abs() < 5e-3, "E({mu}, {r}, {eta}, inside {inside}) = {got} against {e}");
+                    }
+                }
+            }
+        }
+        // Smooth glass keeps everything; rough glass loses some.
+        assert!(glass_albedo(0.8, 0.0, 1.5, false) > 0.99 && glass_albedo(0.8, 1.0, 1.5, false) < 0.95);
+    }
+
+    #[test]
+    #[ignore = "prints the glass table's source"]
+    fn print_the_glass_table() {
+        let mut out = String::from("[\n");
+        for k in 0..ETAS {
+            let eta = 1.0 + 2.0 * k as f32 / (ETAS - 1) as f32;
+            for inside in [false, true] {
+                for i in 0..GLASS_N {
+                    let row: Vec<String> = (0..GLASS_N)
+                        .map(|j| format!("{:.6}", integrate_glass(j as f32 / 15.0, i as f32 / 15.0, eta, inside, 256)))
+                        .collect();
+                    out += &format!("    {},\n", row.join(", "));
+                }
+            }
+        }
+        std::fs::write(std::env::var("GGX_GLASS_OUT").unwrap_or("ggx_glass_table.in".into()), out + "]\n").unwrap();
     }
 
     #[test]

@@ -202,8 +202,11 @@ pub mod material_flags {
     /// glTF `BLEND`: the surface is there with probability its coverage
     /// (stochastic transparency); shadow rays are attenuated by 1 - coverage.
     pub const ALPHA_BLEND: u32 = 4;
+    /// `DIELECTRIC`: rough glass, a GGX interface of `alpha`
+    /// (`crate::bsdf::Bsdf::RoughDielectric`); without it, smooth glass.
+    pub const ROUGH: u32 = 8;
     /// Every flag a material may carry.
-    pub const ALL: u32 = EMISSION_TWO_SIDED | ALPHA_MASK | ALPHA_BLEND;
+    pub const ALL: u32 = EMISSION_TWO_SIDED | ALPHA_MASK | ALPHA_BLEND | ROUGH;
 }
 
 #[repr(C)]

@@ -108,6 +108,9 @@ pub(super) fn kernel_material(
         }
     };
     let mut flags = if m.emission_two_sided { material_flags::EMISSION_TWO_SIDED } else { 0 };
+    if m.kind == MaterialKind::Dielectric && m.rough_transmission && roughness > 0.0 {
+        flags |= material_flags::ROUGH;
+    }
     let (mut alpha_factor, mut alpha_cutoff) = (1.0, 0.0);
     match m.alpha {
         Alpha::Opaque => {}

@@ -150,6 +150,13 @@ impl Ctx<'_> {
             // As Cycles: ambient occlusion is what the path tracer computes.
             self.report.import(format!("{label}: occlusionTexture not used (the renderer traces occlusion)"));
         }
+        if out.kind == MaterialKind::Dielectric {
+            // As Cycles' Principled glass: the roughness roughens the interface.
+            out.rough_transmission = out.roughness > 0.0;
+            if out.metallic_roughness_texture.is_some() {
+                self.report.ignore(format!("{label}: metallicRoughnessTexture of glass not used (the factor is)"));
+            }
+        }
         if out.kind != MaterialKind::Principled
             && (out.coat > 0.0 || out.specular != 1.0 || out.specular_tint != Vec3::ONE)
         {

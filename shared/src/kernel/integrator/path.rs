@@ -477,6 +477,9 @@ impl Path {
         let wo = -d;
         let facing = if sp.front { sp.ng } else { -sp.ng };
         let (bsdf, ng) = match mat.kind {
+            material_kind::DIELECTRIC if mat.flags & material_flags::ROUGH != 0 => {
+                (Bsdf::RoughDielectric { eta: mat.ior, tint: color, alpha: mat.alpha }, sp.ng)
+            }
             material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, sp.ng),
             material_kind::CONDUCTOR => (Bsdf::Conductor { f0: color, alpha: mat.alpha }, facing),
             material_kind::PRINCIPLED => (principled(kg, mat, color, &sp.tc), facing),
@@ -507,6 +510,9 @@ impl Path {
             let smooth = if ng.dot(sp.ns) < 0.0 { -sp.ns } else { sp.ns };
             Bump { smooth: frame.to_local(smooth.into()) }
         });
+        // The principled surface and bent normals are worked out once for
+        // both uses; the plain kinds evaluate as they are.
+        let seen = (bump.is_some() || matches!(bsdf, Bsdf::Principled { .. })).then(|| bsdf.at(wo_local, bump));
 
         // Sample direct light (next-event estimation), weighted against BSDF
         // sampling; its shadow ray is traced with the next ray.
@@ -515,9 +521,9 @@ impl Path {
             if let Some(ls) = sample_light(kg, sp.p, u_pick, pair(sobol::LIGHT_U)) {
                 let same_side = ls.wi.dot(ng) > 0.0;
                 let wi_local = frame.to_local(ls.wi.into());
-                let (f, bsdf_pdf) = match &bump {
+                let (f, bsdf_pdf) = match &seen {
+                    Some(seen) => seen.eval(wi_local),
                     None => bsdf.eval(wo_local, wi_local),
-                    Some(b) => bsdf.eval_bumped(b, wo_local, wi_local),
                 };
                 if same_side && !is_black(f) {
                     let origin = offset_ray_origin(sp.p, ng);
@@ -532,9 +538,9 @@ impl Path {
 
         // Sample the BSDF for the next direction.
         let (u_bsdf, u_lobe) = (pair(sobol::BSDF_U), u[sobol::BSDF_LOBE as usize]);
-        let sampled = match &bump {
+        let sampled = match &seen {
+            Some(seen) => seen.sample(u_bsdf, u_lobe),
             None => bsdf.sample(wo_local, u_bsdf, u_lobe),
-            Some(b) => bsdf.sample_bumped(b, wo_local, u_bsdf, u_lobe),
         };
         let Some(bs) = sampled else {
             return false;
