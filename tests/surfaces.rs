@@ -333,8 +333,10 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
                 {"attributes":{"POSITION":0,"NORMAL":1},"indices":4,"material":2}]}],
             "materials":[
                 {"name":"leaf","alphaMode":"MASK","alphaCutoff":0.3,
-                 "extensions":{"KHR_materials_clearcoat":{"clearcoatFactor":0.7},
-                    "KHR_materials_specular":{"specularFactor":0.5,"specularColorFactor":[1,0.5,0.25]}},
+                 "extensions":{"KHR_materials_clearcoat":{"clearcoatFactor":0.7,"clearcoatTexture":{"index":0},
+                        "clearcoatRoughnessTexture":{"index":1,"texCoord":1}},
+                    "KHR_materials_specular":{"specularFactor":0.5,"specularColorFactor":[1,0.5,0.25],
+                        "specularTexture":{"index":0},"specularColorTexture":{"index":1}}},
                  "pbrMetallicRoughness":{"baseColorFactor":[1,1,1,0.8],"baseColorTexture":{"index":0,
                     "extensions":{"KHR_texture_transform":{"offset":[0.5,0.25],"rotation":0.3,"scale":[2,3],"texCoord":1}}}},
                  "normalTexture":{"index":1,"texCoord":1,
@@ -354,9 +356,18 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     let leaf = &scene.materials[0];
     assert_eq!(leaf.alpha, Alpha::Mask { cutoff: 0.3 });
     assert_eq!(leaf.alpha_factor, 0.8);
-    // Blender's defaults: the coat's roughness 0.03 where the file gives none.
-    assert_eq!((leaf.coat, leaf.coat_roughness, leaf.specular), (0.7, 0.03, 0.5));
+    // Blender's defaults: the coat's roughness 0.03 where the file gives none
+    // (0 where a roughness texture is given without a factor, as glTF's default.)
+    assert_eq!((leaf.coat, leaf.coat_roughness, leaf.specular), (0.7, 0.0, 0.5));
     assert_eq!(leaf.specular_tint, Vec3::new(1.0, 0.5, 0.25));
+    // The layers' textures: data linear, the tint sRGB, each with its lookup.
+    let srgb = |t: Option<u32>| match &scene.textures[t.expect("a texture") as usize].data {
+        TextureData::Rgba8 { srgb, .. } => *srgb,
+        _ => panic!("8-bit"),
+    };
+    assert!(!srgb(leaf.coat_texture) && !srgb(leaf.coat_roughness_texture) && !srgb(leaf.specular_texture));
+    assert!(srgb(leaf.specular_tint_texture));
+    assert_eq!((leaf.maps.coat_roughness.set, leaf.maps.coat.set), (1, 0));
     let map = leaf.maps.base_color;
     assert_eq!((map.set, map.wrap, map.nearest), (1, [Wrap::Clamp, Wrap::Mirror], true));
     let (s, c) = 0.3f32.sin_cos();
@@ -425,4 +436,58 @@ fn volume_absorption_attenuates_by_the_length_inside() {
             assert!(p[k] <= hi * 1.000_01 && p[k] >= lo * 0.999_99, "channel {k}: {}, expected {lo} to {hi}", p[k]);
         }
     }
+}
+
+/// A coat weight texture of value v under a factor of 1 renders the bits
+/// of a factor v without texture; the same for the coat's roughness, the
+/// specular strength and the specular tint.
+#[test]
+fn the_layers_textures_multiply_their_factors() {
+    let v = 128u8;
+    let x = f32::from(v) / 255.0;
+    // Nearest lookups, so that a texel reads back exactly (bilinear
+    // filtering of equal texels rounds).
+    let exact = TextureMap { nearest: true, ..Default::default() };
+    let plain = Material {
+        kind: MaterialKind::Principled,
+        base_color: Vec3::new(0.5, 0.3, 0.2),
+        roughness: 0.5,
+        coat: 1.0,
+        coat_roughness: 0.4,
+        maps: phitrace::scene::TextureMaps {
+            coat: exact,
+            coat_roughness: exact,
+            specular: exact,
+            specular_tint: exact,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let render = |m: Material, textures: Vec<Texture>| {
+        let mut scene = shaded_ground(partial(Alpha::Blend, 0.0, None), textures);
+        scene.materials[0] = m;
+        scene.meshes.truncate(1);
+        scene.environment = Environment::Color(Vec3::splat(0.5));
+        let film = render_scene(&scene, &settings(8, 8, 2), &options("cpu:2", 4, 16));
+        film.pixels.iter().map(|p| bytemuck::cast::<_, [u64; 4]>(*p)).collect::<Vec<_>>()
+    };
+    let data = texture("value", 1, 1, vec![[v, v, v, v]]);
+    let tint = Texture { data: TextureData::Rgba8 { texels: vec![[255, v, v, 255]], srgb: false }, ..data.clone() };
+    let cases = [
+        (Material { coat_texture: Some(0), ..plain.clone() }, Material { coat: x, ..plain.clone() }),
+        (Material { specular_texture: Some(0), ..plain.clone() }, Material { specular: x, ..plain.clone() }),
+        (
+            Material { specular_tint_texture: Some(0), ..plain.clone() },
+            Material { specular_tint: Vec3::new(1.0, x, x), ..plain.clone() },
+        ),
+    ];
+    for (k, (textured, factor)) in cases.into_iter().enumerate() {
+        let t = if k == 2 { tint.clone() } else { data.clone() };
+        let (a, b) = (render(textured, vec![t]), render(factor, vec![]));
+        assert!(a == b, "case {k}: the texture and the factor differ");
+        assert!(a != render(plain.clone(), vec![]), "case {k}: the texture changes nothing");
+    }
+    // The roughness texture's G multiplies the roughness: alpha x G^2.
+    let rough = render(Material { coat_roughness_texture: Some(0), ..plain.clone() }, vec![data]);
+    assert!(rough != render(plain, vec![]), "the roughness texture changes nothing");
 }

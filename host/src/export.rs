@@ -391,7 +391,7 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
             return Ok(None);
         };
         // glTF's colour slots hold sRGB images, its data slots linear ones.
-        let colour = matches!(slot, "baseColorTexture" | "emissiveTexture");
+        let colour = matches!(slot, "baseColorTexture" | "emissiveTexture" | "specularColorTexture");
         if colour && !srgb {
             report.notes.push(format!(
                 "material '{material}': {slot} '{}' is linear 8-bit; glTF colour textures are sRGB, so it reads back brighter",
@@ -419,11 +419,13 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
             MaterialKind::Principled => m.metallic,
             _ => 0.0,
         };
+        // Glass tints each passage by the square root of glTF's colour.
+        let base = if m.kind == MaterialKind::Dielectric { m.base_color * m.base_color } else { m.base_color };
         let mut pbr = json!({
             "baseColorFactor": [
-                jnum(m.base_color.x),
-                jnum(m.base_color.y),
-                jnum(m.base_color.z),
+                jnum(base.x),
+                jnum(base.y),
+                jnum(base.z),
                 if m.alpha == Alpha::Opaque { 1.0.into() } else { jnum(m.alpha_factor) },
             ],
             "metallicFactor": jnum(metallic),
@@ -483,17 +485,31 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
             material["doubleSided"] = true.into();
         }
         if m.kind == MaterialKind::Principled && m.coat > 0.0 {
-            exts.insert(
-                "KHR_materials_clearcoat".into(),
-                json!({"clearcoatFactor": jnum(m.coat), "clearcoatRoughnessFactor": jnum(m.coat_roughness)}),
-            );
+            let mut coat = json!({"clearcoatFactor": jnum(m.coat), "clearcoatRoughnessFactor": jnum(m.coat_roughness)});
+            if let Some(i) = texture_ref(m.coat_texture, &maps.coat, "clearcoatTexture", &m.name, report)? {
+                coat["clearcoatTexture"] = texture_info(i, &maps.coat, &mut ext_used);
+            }
+            let (t, map) = (m.coat_roughness_texture, &maps.coat_roughness);
+            if let Some(i) = texture_ref(t, map, "clearcoatRoughnessTexture", &m.name, report)? {
+                coat["clearcoatRoughnessTexture"] = texture_info(i, map, &mut ext_used);
+            }
+            exts.insert("KHR_materials_clearcoat".into(), coat);
             use_ext("KHR_materials_clearcoat", &mut ext_used);
         }
-        if m.kind == MaterialKind::Principled && (m.specular != 1.0 || m.specular_tint != Vec3::ONE) {
-            exts.insert(
-                "KHR_materials_specular".into(),
-                json!({"specularFactor": jnum(m.specular), "specularColorFactor": jvec3(m.specular_tint)}),
-            );
+        let specular_textures = m.specular_texture.is_some() || m.specular_tint_texture.is_some();
+        if m.kind == MaterialKind::Principled
+            && (m.specular != 1.0 || m.specular_tint != Vec3::ONE || specular_textures)
+        {
+            let mut specular =
+                json!({"specularFactor": jnum(m.specular), "specularColorFactor": jvec3(m.specular_tint)});
+            if let Some(i) = texture_ref(m.specular_texture, &maps.specular, "specularTexture", &m.name, report)? {
+                specular["specularTexture"] = texture_info(i, &maps.specular, &mut ext_used);
+            }
+            let (t, map) = (m.specular_tint_texture, &maps.specular_tint);
+            if let Some(i) = texture_ref(t, map, "specularColorTexture", &m.name, report)? {
+                specular["specularColorTexture"] = texture_info(i, map, &mut ext_used);
+            }
+            exts.insert("KHR_materials_specular".into(), specular);
             use_ext("KHR_materials_specular", &mut ext_used);
         }
         let peak = m.absorption.max_element();

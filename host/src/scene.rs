@@ -146,6 +146,13 @@ pub struct Material {
     /// roughness (glTF KHR_materials_clearcoat's factors).
     pub coat: f32,
     pub coat_roughness: f32,
+    /// Indices into [`Scene::textures`] multiplying the factors above
+    /// (`Principled`; glTF's clearcoatTexture R, clearcoatRoughnessTexture
+    /// G, specularTexture A, specularColorTexture RGB in sRGB).
+    pub coat_texture: Option<u32>,
+    pub coat_roughness_texture: Option<u32>,
+    pub specular_texture: Option<u32>,
+    pub specular_tint_texture: Option<u32>,
     /// `Dielectric`: rough glass of `roughness` (glTF transmission with a
     /// roughness above 0); otherwise the glass is smooth.
     pub rough_transmission: bool,
@@ -171,6 +178,10 @@ pub struct TextureMaps {
     pub metallic_roughness: TextureMap,
     pub normal: TextureMap,
     pub emission: TextureMap,
+    pub coat: TextureMap,
+    pub coat_roughness: TextureMap,
+    pub specular: TextureMap,
+    pub specular_tint: TextureMap,
 }
 
 /// How a slot's texture is looked up: which texture coordinates, through
@@ -223,6 +234,10 @@ impl Default for Material {
             specular_tint: Vec3::ONE,
             coat: 0.0,
             coat_roughness: 0.03,
+            coat_texture: None,
+            coat_roughness_texture: None,
+            specular_texture: None,
+            specular_tint_texture: None,
             rough_transmission: false,
         }
     }

@@ -251,6 +251,13 @@ pub struct KMaterial {
     /// `PRINCIPLED`: the clear coat's weight (0: none) and GGX alpha.
     pub coat: f32,
     pub coat_alpha: f32,
+    /// Indices into `textures` (linear, except the sRGB tint) or `NONE`
+    /// (`PRINCIPLED`): the coat's weight (R) and roughness (G), the
+    /// specular strength (A) and tint (RGB), multiplying the factors above.
+    pub coat_texture: u32,
+    pub coat_roughness_texture: u32,
+    pub specular_texture: u32,
+    pub specular_tint_texture: u32,
 }
 
 /// Texture formats (`KTexture::format`).
@@ -385,7 +392,7 @@ const _: () = {
     assert!(core::mem::size_of::<KTriangle>() == 48);
     assert!(core::mem::size_of::<KTriangleBlock>() == 384);
     assert!(core::mem::size_of::<KTriVerts>() == 16);
-    assert!(core::mem::size_of::<KMaterial>() == 112);
+    assert!(core::mem::size_of::<KMaterial>() == 128);
     assert!(core::mem::size_of::<KTexture>() == 48);
     assert!(core::mem::size_of::<KLight>() == 64);
     assert!(core::mem::size_of::<KEnvironment>() == 48);

@@ -65,6 +65,10 @@ pub(super) fn uses_set_1(scene: &Scene) -> bool {
             (m.metallic_roughness_texture, m.maps.metallic_roughness),
             (m.normal_texture, m.maps.normal),
             (m.emission_texture, m.maps.emission),
+            (m.coat_texture, m.maps.coat),
+            (m.coat_roughness_texture, m.maps.coat_roughness),
+            (m.specular_texture, m.maps.specular),
+            (m.specular_tint_texture, m.maps.specular_tint),
         ]
         .iter()
         .any(|(t, map)| t.is_some() && map.set == 1)
@@ -92,6 +96,10 @@ pub(super) fn kernel_material(
     let emission_texture = slot(m.emission_texture, &m.maps.emission)?;
     let metallic_roughness_texture = slot(m.metallic_roughness_texture, &m.maps.metallic_roughness)?;
     let normal_texture = slot(m.normal_texture, &m.maps.normal)?;
+    let coat_texture = slot(m.coat_texture, &m.maps.coat)?;
+    let coat_roughness_texture = slot(m.coat_roughness_texture, &m.maps.coat_roughness)?;
+    let specular_texture = slot(m.specular_texture, &m.maps.specular)?;
+    let specular_tint_texture = slot(m.specular_tint_texture, &m.maps.specular_tint)?;
     let kind = match m.kind {
         MaterialKind::Diffuse => material_kind::DIFFUSE,
         MaterialKind::Conductor => material_kind::CONDUCTOR,
@@ -147,5 +155,9 @@ pub(super) fn kernel_material(
         .to_array(),
         coat: if m.coat.is_finite() { m.coat.clamp(0.0, 1.0) } else { 0.0 },
         coat_alpha: if m.coat_roughness.is_finite() { m.coat_roughness.clamp(0.0, 1.0).powi(2) } else { 0.0009 },
+        coat_texture,
+        coat_roughness_texture,
+        specular_texture,
+        specular_tint_texture,
     })
 }

@@ -44,6 +44,10 @@ pub(super) fn fixture() -> KernelData {
             emission_texture: NONE,
             metallic_roughness_texture: NONE,
             normal_texture: NONE,
+            coat_texture: NONE,
+            coat_roughness_texture: NONE,
+            specular_texture: NONE,
+            specular_tint_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },
@@ -53,6 +57,10 @@ pub(super) fn fixture() -> KernelData {
             emission_texture: NONE,
             metallic_roughness_texture: NONE,
             normal_texture: NONE,
+            coat_texture: NONE,
+            coat_roughness_texture: NONE,
+            specular_texture: NONE,
+            specular_tint_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },

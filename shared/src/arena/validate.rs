@@ -190,6 +190,10 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
             ("emission_texture", m.emission_texture),
             ("metallic_roughness_texture", m.metallic_roughness_texture),
             ("normal_texture", m.normal_texture),
+            ("coat_texture", m.coat_texture),
+            ("coat_roughness_texture", m.coat_roughness_texture),
+            ("specular_texture", m.specular_texture),
+            ("specular_tint_texture", m.specular_tint_texture),
         ] {
             if t != NONE && t as usize >= textures {
                 return Err(oob(S::Materials, i, field, t as u64, textures));

@@ -118,9 +118,15 @@ impl Ctx<'_> {
                 return Err(self.err(format!("{label}: KHR_materials_specular has non-finite factors")));
             }
             self.report.import(format!("{label}: specular {}, tint {}", out.specular, out.specular_tint));
-            if sp.specular_texture.is_some() || sp.specular_color_texture.is_some() {
-                self.report
-                    .ignore(format!("{label}: specularTexture and specularColorTexture not used (the factors are)"));
+            if let Some(t) = &sp.specular_texture {
+                let transform = t.extensions.as_ref().and_then(|e| e.texture_transform.clone());
+                (out.specular_texture, out.maps.specular) =
+                    self.texture(t.index.value(), t.tex_coord, transform, &label, "specularTexture", false)?;
+            }
+            if let Some(t) = &sp.specular_color_texture {
+                let transform = t.extensions.as_ref().and_then(|e| e.texture_transform.clone());
+                (out.specular_tint_texture, out.maps.specular_tint) =
+                    self.texture(t.index.value(), t.tex_coord, transform, &label, "specularColorTexture", true)?;
             }
         }
         if let Some(v) = ext.and_then(|e| e.others.get("KHR_materials_clearcoat")) {
@@ -153,6 +159,14 @@ impl Ctx<'_> {
         if out.kind == MaterialKind::Dielectric {
             // As Cycles' Principled glass: the roughness roughens the interface.
             out.rough_transmission = out.roughness > 0.0;
+            // Cycles tints each passage through the surface by the square
+            // root of the base colour, so that a closed object shows it once.
+            out.base_color = out.base_color.max(Vec3::ZERO).map(f32::sqrt);
+            if out.base_color_texture.is_some() {
+                self.report.ignore(format!(
+                    "{label}: the base colour texture of glass tints each passage fully (Cycles: its square root)"
+                ));
+            }
             if out.metallic_roughness_texture.is_some() {
                 self.report.ignore(format!("{label}: metallicRoughnessTexture of glass not used (the factor is)"));
             }
@@ -187,9 +201,10 @@ impl Ctx<'_> {
         Ok(id)
     }
 
-    /// KHR_materials_clearcoat's factors onto `out`, as Blender's importer
-    /// maps them (the coat's roughness 0.03 where the file gives neither
-    /// factor nor texture); its textures are reported as not used.
+    /// KHR_materials_clearcoat onto `out`, as Blender's importer maps it
+    /// (the coat's roughness 0.03 where the file gives neither factor nor
+    /// texture; the weight texture's R and the roughness texture's G
+    /// multiply the factors); its normal map is reported as not used.
     fn clearcoat(&mut self, out: &mut Material, v: &serde_json::Value, label: &str) -> Result<(), ImportError> {
         #[derive(serde::Deserialize)]
         #[serde(rename_all = "camelCase")]
@@ -213,15 +228,23 @@ impl Ctx<'_> {
         if out.coat > 0.0 {
             self.report.import(format!("{label}: clear coat {} (roughness {roughness})", out.coat));
         }
-        for (name, t) in [
-            ("clearcoatTexture", &c.clearcoat_texture),
-            ("clearcoatRoughnessTexture", &c.clearcoat_roughness_texture),
-            ("clearcoatNormalTexture", &c.clearcoat_normal_texture),
+        for (name, t, roughness) in [
+            ("clearcoatTexture", &c.clearcoat_texture, false),
+            ("clearcoatRoughnessTexture", &c.clearcoat_roughness_texture, true),
         ] {
-            if t.is_some() {
-                self.report
-                    .ignore(format!("{label}: {name} not used (the factors are; the coat takes the base's normal)"));
+            let Some(t) = t else { continue };
+            let info: json::texture::Info = serde_json::from_value(t.clone())
+                .map_err(|e| self.err(format!("{label}: {name} is not readable: {e}")))?;
+            let transform = info.extensions.as_ref().and_then(|e| e.texture_transform.clone());
+            let slot = self.texture(info.index.value(), info.tex_coord, transform, label, name, false)?;
+            if roughness {
+                (out.coat_roughness_texture, out.maps.coat_roughness) = slot;
+            } else {
+                (out.coat_texture, out.maps.coat) = slot;
             }
+        }
+        if c.clearcoat_normal_texture.is_some() {
+            self.report.ignore(format!("{label}: clearcoatNormalTexture not used (the coat takes the base's normal)"));
         }
         Ok(())
     }

@@ -181,12 +181,26 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoord
         metallic *= t.z;
         alpha *= t.y * t.y;
     }
-    let layers = Layers {
+    let mut layers = Layers {
         specular: mat.specular,
         tint: Vec3::from_array(mat.specular_tint),
         coat: mat.coat,
         coat_alpha: mat.coat_alpha,
     };
+    // The layers' textures (glTF: the coat's R and G, the specular's A and RGB).
+    if mat.coat_texture != NONE {
+        layers.coat *= eval_texture(kg, mat.coat_texture, tc).x;
+    }
+    if mat.coat_roughness_texture != NONE {
+        let g = eval_texture(kg, mat.coat_roughness_texture, tc).y;
+        layers.coat_alpha *= g * g;
+    }
+    if mat.specular_texture != NONE {
+        layers.specular *= eval_texture(kg, mat.specular_texture, tc).w;
+    }
+    if mat.specular_tint_texture != NONE {
+        layers.tint *= eval_texture(kg, mat.specular_tint_texture, tc).truncate();
+    }
     Bsdf::Principled { base, metallic, alpha, eta: mat.ior, layers }
 }
 
