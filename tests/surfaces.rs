@@ -402,6 +402,18 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     };
     let e = e.to_string();
     assert!(e.contains("COLOR_0") && e.contains("normalized"), "{e}");
+    // A clear-coat extension that is not what glTF says is an error naming it.
+    let text = std::fs::read_to_string(dir.path().join("ok.gltf")).unwrap();
+    let bad = text.replacen(r#""clearcoatFactor":0.7"#, r#""clearcoatFactor":"thick""#, 1);
+    std::fs::write(dir.path().join("bad.gltf"), bad).unwrap();
+    std::fs::copy(dir.path().join("ok.bin"), dir.path().join("bad.bin")).unwrap();
+    let bad = std::fs::read_to_string(dir.path().join("bad.gltf")).unwrap().replace("ok.bin", "bad.bin");
+    std::fs::write(dir.path().join("bad.gltf"), bad).unwrap();
+    let Err(e) = phitrace::import::load(&dir.path().join("bad.gltf"), &Default::default()) else {
+        panic!("a malformed clear coat imported");
+    };
+    let e = e.to_string();
+    assert!(e.contains("KHR_materials_clearcoat") && e.contains("leaf"), "{e}");
 }
 
 /// A closed cube that is not there (a mask no texel passes) but absorbs
