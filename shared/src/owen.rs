@@ -224,10 +224,10 @@ mod tests {
     fn directions_are_joe_kuo() {
         use ::sobol::params::JoeKuoD6;
         let params = JoeKuoD6::standard();
-        for d in 1..SET_DIMS {
+        for (d, directions) in DIRECTIONS.iter().enumerate().skip(1) {
             let row = &params.dim_params[d - 1];
             let v = crate::sobol::direction_numbers(row.m.len() as u32, row.a, &row.m).unwrap();
-            assert_eq!(v, DIRECTIONS[d], "dimension {d}");
+            assert_eq!(&v, directions, "dimension {d}");
         }
         assert_eq!(crate::sobol::van_der_corput_directions(), DIRECTIONS[0]);
     }

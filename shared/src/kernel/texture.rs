@@ -185,16 +185,18 @@ mod tests {
     /// A 4 x 2 linear byte texture whose texels are all different, looked
     /// up with `sampling` and `transform`.
     fn lookup_with(sampling: u32, transform: [f32; 6], tc: TexCoords) -> Vec4 {
-        let mut kd = crate::layout::KernelData::default();
-        kd.byte_texels = (0..8u8).map(|i| [10 * i, 100 + i, 200 - i, 255 - 20 * i]).collect();
-        kd.textures = vec![KTexture {
-            offset: 0,
-            width: 4,
-            height: 2,
-            format: texture_format::RGBA8_LINEAR,
-            sampling,
-            transform,
-        }];
+        let kd = crate::layout::KernelData {
+            byte_texels: (0..8u8).map(|i| [10 * i, 100 + i, 200 - i, 255 - 20 * i]).collect(),
+            textures: vec![KTexture {
+                offset: 0,
+                width: 4,
+                height: 2,
+                format: texture_format::RGBA8_LINEAR,
+                sampling,
+                transform,
+            }],
+            ..Default::default()
+        };
         eval_texture(&kd.view(), 0, &tc)
     }
 
