@@ -107,8 +107,8 @@ fn punctual_lights_round_trip_through_the_glb() {
     }
 }
 
-/// Alpha modes, absorption, each slot's coordinate set, transform and
-/// sampler, the second coordinate set and vertex colours go through the glb and back:
+/// Alpha modes, absorption, the layers' factors and textures, each slot's
+/// coordinate set, transform and sampler, the second coordinate set and vertex colours go through the glb and back:
 /// the same values (the transform within rounding) and, without the
 /// transform, the same image bits.
 #[test]
@@ -129,6 +129,8 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     m.alpha = Alpha::Mask { cutoff: 0.375 };
     m.absorption = glam::Vec3::new(0.5, 2.0, 0.0);
     (m.coat, m.coat_roughness, m.specular, m.specular_tint) = (0.75, 0.125, 0.5, glam::Vec3::new(1.0, 0.5, 0.25));
+    (m.sheen_color, m.sheen_roughness, m.sheen_color_texture) = (glam::Vec3::new(0.5, 0.25, 1.0), 0.375, Some(0));
+    m.maps.sheen_color = TextureMap { set: 1, ..Default::default() };
     m.alpha_factor = 0.75;
     m.maps.base_color = TextureMap { set: 1, wrap: [Wrap::Mirror, Wrap::Clamp], nearest: true, ..Default::default() };
     let plane = &mut scene.meshes[0];
@@ -152,6 +154,10 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     assert_eq!(
         (a.coat, a.coat_roughness, a.specular, a.specular_tint),
         (b.coat, b.coat_roughness, b.specular, b.specular_tint)
+    );
+    assert_eq!(
+        (a.sheen_color, a.sheen_roughness, a.sheen_color_texture),
+        (b.sheen_color, b.sheen_roughness, b.sheen_color_texture)
     );
     let (a, b) = (&scene.meshes[0], &imported.meshes[0]);
     assert_eq!((&a.uvs1, &a.colors), (&b.uvs1, &b.colors));

@@ -162,41 +162,52 @@ fn a_stopped_only_coprocessor_fails_the_render_without_output() {
 /// A slow but live coprocessor (stopped and continued in turn, 250 ms
 /// each, so that it runs at half speed with pauses shorter than the
 /// watchdog's limit) is not declared hung: no warning, the same image.
+/// The frame takes more samples until it lasts at least two such cycles
+/// (an optimized build renders the first in about a second).
 #[test]
 fn a_throttled_coprocessor_is_not_declared_hung() {
     let _one = ONE_AT_A_TIME.lock().unwrap();
     let session = Session::new(&phitrace::builtin::cornell(), &settings(128, 96, 6)).unwrap();
-    let reference = session.render(&options("cpu:2", 48, 32), &Progress::default()).unwrap();
-    let mut opts = options("mic", 48, 32);
-    opts.coprocessor.threads = Some(2);
-    opts.coprocessor.watchdog = Some(Watchdog::new(Duration::from_millis(700)));
-    let progress = Progress::for_controllers(1);
-    let done = std::sync::atomic::AtomicBool::new(false);
-    let (r, cycles) = std::thread::scope(|s| {
-        let render = s.spawn(|| {
-            let r = session.render(&opts, &progress);
-            done.store(true, Ordering::Relaxed);
-            r
-        });
-        while progress.per_device[0].load(Ordering::Relaxed) == 0 && !done.load(Ordering::Relaxed) {
-            std::thread::sleep(Duration::from_millis(2));
-        }
-        let mut cycles = 0;
-        if let Some(&pid) = coprocessors().first() {
-            while !done.load(Ordering::Relaxed) {
-                signal(pid, "-STOP");
-                std::thread::sleep(Duration::from_millis(250));
-                signal(pid, "-CONT");
-                std::thread::sleep(Duration::from_millis(250));
-                cycles += 1;
+    for spp in [48, 192, 768] {
+        let reference = session.render(&options("cpu:2", spp, 32), &Progress::default()).unwrap();
+        let mut opts = options("mic", spp, 32);
+        opts.coprocessor.threads = Some(2);
+        opts.coprocessor.watchdog = Some(Watchdog::new(Duration::from_millis(700)));
+        let progress = Progress::for_controllers(1);
+        let done = std::sync::atomic::AtomicBool::new(false);
+        let (r, cycles) = std::thread::scope(|s| {
+            let render = s.spawn(|| {
+                let r = session.render(&opts, &progress);
+                done.store(true, Ordering::Relaxed);
+                r
+            });
+            // Throttled from its start: a coprocessor reports progress by
+            // whole units, which may all end together.
+            let mut pid = None;
+            while pid.is_none() && !done.load(Ordering::Relaxed) {
+                pid = coprocessors().first().copied();
+                std::thread::sleep(Duration::from_millis(1));
             }
+            let mut cycles = 0;
+            if let Some(pid) = pid {
+                while !done.load(Ordering::Relaxed) {
+                    signal(pid, "-STOP");
+                    std::thread::sleep(Duration::from_millis(250));
+                    signal(pid, "-CONT");
+                    std::thread::sleep(Duration::from_millis(250));
+                    cycles += 1;
+                }
+            }
+            (render.join().unwrap(), cycles)
+        });
+        let r = r.expect("a throttled coprocessor finishes the frame");
+        assert!(r.stats.warnings.is_empty(), "{:?}", r.stats.warnings);
+        assert!(r.film.pixels == reference.film.pixels);
+        if cycles >= 2 {
+            return;
         }
-        (render.join().unwrap(), cycles)
-    });
-    let r = r.expect("a throttled coprocessor finishes the frame");
-    assert!(cycles >= 2, "the render was throttled only {cycles} times; make it longer");
-    assert!(r.stats.warnings.is_empty(), "{:?}", r.stats.warnings);
-    assert!(r.film.pixels == reference.film.pixels);
+    }
+    panic!("even at 768 spp the render was throttled fewer than two times");
 }
 
 /// The process id of the first child of `parent`, waiting for it to appear.

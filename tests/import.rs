@@ -672,14 +672,14 @@ fn unknown_extensions_are_reported_draco_is_refused() {
     let dir = tempfile::tempdir().unwrap();
     let b = tri_buf(false);
     let rest = format!(
-        r#"{TRI_MESH},"extensionsUsed":["EXT_unknown_thing","KHR_materials_sheen"],"extensionsRequired":["EXT_unknown_thing"],
+        r#"{TRI_MESH},"extensionsUsed":["EXT_unknown_thing","KHR_materials_iridescence"],"extensionsRequired":["EXT_unknown_thing"],
         "nodes":[{{"mesh":0}}],"scenes":[{{"nodes":[0]}}]"#
     );
     let p = b.write(dir.path(), "ext", &rest);
     let (scene, report) = load(&p);
     assert_eq!(scene.triangle_count(), 1);
     assert!(report.ignored.iter().any(|l| l.contains("EXT_unknown_thing") && l.contains("required")));
-    assert!(report.ignored.iter().any(|l| l.contains("KHR_materials_sheen")));
+    assert!(report.ignored.iter().any(|l| l.contains("KHR_materials_iridescence")));
     let rest = format!(
         r#"{TRI_MESH},"extensionsUsed":["KHR_draco_mesh_compression"],"extensionsRequired":["KHR_draco_mesh_compression"],
         "nodes":[{{"mesh":0}}],"scenes":[{{"nodes":[0]}}]"#

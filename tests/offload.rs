@@ -154,9 +154,10 @@ fn corrupted_arenas_are_refused_and_never_rendered() {
     assert!(matches!(cop.path_trace(Tile { x: 0, y: 0, w: 2, h: 2 }, 0, 1), Err(OffloadError::NotAllocated { .. })));
     // A wrong format version.
     bad.as_bytes_mut().copy_from_slice(arena.as_bytes());
-    bad.as_bytes_mut()[8] = 9;
+    let other = phitrace_shared::arena::FORMAT_VERSION + 1;
+    bad.as_bytes_mut()[8..12].copy_from_slice(&other.to_le_bytes());
     let e = cop.alloc_kg(bad.as_bytes()).unwrap_err();
-    assert!(e.to_string().contains("format version 9"), "{e}");
+    assert!(e.to_string().contains(&format!("format version {other}")), "{e}");
     // A truncated copy never gets as far as the coprocessor.
     let e = cop.alloc_kg(&arena.as_bytes()[..arena.len() - 64]).unwrap_err();
     assert!(e.to_string().contains("truncated"), "{e}");

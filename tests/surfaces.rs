@@ -237,8 +237,9 @@ fn coordinate_sets_and_transforms_pick_the_texels() {
     assert_ne!(film_bits(&shifted, "cpu:2", 16), reference, "a shift moves the pattern");
 }
 
-/// Every feature of this file in one scene, with a coated principled
-/// surface under a weaker, tinted specular layer and a pane of rough glass:
+/// Every feature of this file in one scene, with a coated and sheened
+/// principled surface under a weaker, tinted specular layer and a pane of
+/// rough glass:
 /// the same bits on every device and tile size.
 #[test]
 fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
@@ -284,6 +285,8 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
         specular_tint: Vec3::new(1.0, 0.7, 0.4),
         coat: 0.8,
         coat_roughness: 0.1,
+        sheen_color: Vec3::new(0.9, 0.6, 0.8),
+        sheen_roughness: 0.4,
         ..Default::default()
     });
     scene.meshes.push(square(-0.5, 10.0, 2));
@@ -311,7 +314,7 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
 /// The importer reads alpha modes, cutoffs and factors, both coordinate
 /// sets, COLOR_0 (normalized bytes), KHR_texture_transform (with its
 /// texCoord, on the normal map too), samplers, KHR_materials_volume,
-/// _clearcoat and _specular as Blender's importer does; a COLOR_0 of integers that are not normalized
+/// _clearcoat, _specular and _sheen as Blender's importer does; a COLOR_0 of integers that are not normalized
 /// is refused.
 #[test]
 fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
@@ -336,7 +339,9 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
                  "extensions":{"KHR_materials_clearcoat":{"clearcoatFactor":0.7,"clearcoatTexture":{"index":0},
                         "clearcoatRoughnessTexture":{"index":1,"texCoord":1}},
                     "KHR_materials_specular":{"specularFactor":0.5,"specularColorFactor":[1,0.5,0.25],
-                        "specularTexture":{"index":0},"specularColorTexture":{"index":1}}},
+                        "specularTexture":{"index":0},"specularColorTexture":{"index":1}},
+                    "KHR_materials_sheen":{"sheenColorFactor":[0.5,0.25,1],"sheenRoughnessFactor":0.75,
+                        "sheenColorTexture":{"index":0},"sheenRoughnessTexture":{"index":1,"texCoord":1}}},
                  "pbrMetallicRoughness":{"baseColorFactor":[1,1,1,0.8],"baseColorTexture":{"index":0,
                     "extensions":{"KHR_texture_transform":{"offset":[0.5,0.25],"rotation":0.3,"scale":[2,3],"texCoord":1}}}},
                  "normalTexture":{"index":1,"texCoord":1,
@@ -347,7 +352,7 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
                  "extensions":{"KHR_materials_transmission":{"transmissionFactor":1}}}],
             "samplers":[{"wrapS":33071,"wrapT":33648,"magFilter":9728,"minFilter":9984},{"minFilter":9987}],
             "textures":[{"source":0,"sampler":0},{"source":0,"sampler":1}],"images":[{"uri":"t.png"}],
-            "extensionsUsed":["KHR_texture_transform","KHR_materials_volume","KHR_materials_clearcoat","KHR_materials_specular","KHR_materials_transmission"],
+            "extensionsUsed":["KHR_texture_transform","KHR_materials_volume","KHR_materials_clearcoat","KHR_materials_specular","KHR_materials_sheen","KHR_materials_transmission"],
             "nodes":[{"mesh":0}],"scenes":[{"nodes":[0]}]"#;
         b.write(dir.path(), name, rest)
     };
@@ -368,6 +373,10 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     assert!(!srgb(leaf.coat_texture) && !srgb(leaf.coat_roughness_texture) && !srgb(leaf.specular_texture));
     assert!(srgb(leaf.specular_tint_texture));
     assert_eq!((leaf.maps.coat_roughness.set, leaf.maps.coat.set), (1, 0));
+    // The sheen: the colour and its texture (sRGB), the roughness and its texture (linear, A).
+    assert_eq!((leaf.sheen_color, leaf.sheen_roughness), (Vec3::new(0.5, 0.25, 1.0), 0.75));
+    assert!(srgb(leaf.sheen_color_texture) && !srgb(leaf.sheen_roughness_texture));
+    assert_eq!((leaf.maps.sheen_color.set, leaf.maps.sheen_roughness.set), (0, 1));
     let map = leaf.maps.base_color;
     assert_eq!((map.set, map.wrap, map.nearest), (1, [Wrap::Clamp, Wrap::Mirror], true));
     let (s, c) = 0.3f32.sin_cos();
@@ -414,6 +423,16 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     };
     let e = e.to_string();
     assert!(e.contains("KHR_materials_clearcoat") && e.contains("leaf"), "{e}");
+    // So is a sheen extension.
+    let bad = text
+        .replacen(r#""sheenRoughnessFactor":0.75"#, r#""sheenRoughnessFactor":[1]"#, 1)
+        .replace("ok.bin", "bad.bin");
+    std::fs::write(dir.path().join("bad.gltf"), bad).unwrap();
+    let Err(e) = phitrace::import::load(&dir.path().join("bad.gltf"), &Default::default()) else {
+        panic!("a malformed sheen imported");
+    };
+    let e = e.to_string();
+    assert!(e.contains("KHR_materials_sheen") && e.contains("leaf"), "{e}");
 }
 
 /// A closed cube that is not there (a mask no texel passes) but absorbs
@@ -452,7 +471,7 @@ fn volume_absorption_attenuates_by_the_length_inside() {
 
 /// A coat weight texture of value v under a factor of 1 renders the bits
 /// of a factor v without texture; the same for the coat's roughness, the
-/// specular strength and the specular tint.
+/// specular strength and tint, and the sheen's colour and roughness.
 #[test]
 fn the_layers_textures_multiply_their_factors() {
     let v = 128u8;
@@ -466,11 +485,15 @@ fn the_layers_textures_multiply_their_factors() {
         roughness: 0.5,
         coat: 1.0,
         coat_roughness: 0.4,
+        sheen_color: Vec3::ONE,
+        sheen_roughness: 1.0,
         maps: phitrace::scene::TextureMaps {
             coat: exact,
             coat_roughness: exact,
             specular: exact,
             specular_tint: exact,
+            sheen_color: exact,
+            sheen_roughness: exact,
             ..Default::default()
         },
         ..Default::default()
@@ -492,9 +515,17 @@ fn the_layers_textures_multiply_their_factors() {
             Material { specular_tint_texture: Some(0), ..plain.clone() },
             Material { specular_tint: Vec3::new(1.0, x, x), ..plain.clone() },
         ),
+        (
+            Material { sheen_color_texture: Some(0), ..plain.clone() },
+            Material { sheen_color: Vec3::new(1.0, x, x), ..plain.clone() },
+        ),
+        (
+            Material { sheen_roughness_texture: Some(0), ..plain.clone() },
+            Material { sheen_roughness: x, ..plain.clone() },
+        ),
     ];
     for (k, (textured, factor)) in cases.into_iter().enumerate() {
-        let t = if k == 2 { tint.clone() } else { data.clone() };
+        let t = if k == 2 || k == 3 { tint.clone() } else { data.clone() };
         let (a, b) = (render(textured, vec![t]), render(factor, vec![]));
         assert!(a == b, "case {k}: the texture and the factor differ");
         assert!(a != render(plain.clone(), vec![]), "case {k}: the texture changes nothing");

@@ -251,7 +251,30 @@ def frosted(folder):
     return doc.write((0.0, 1.8, 5.0), (0.0, 0.6, 0.0), 35)
 
 
-ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber, "coated": coated, "frosted": frosted}
+def velvet(folder):
+    """Three spheres of cloth on a ground (KHR_materials_sheen): a white sheen of roughness 0.3 over
+    a dark red base, a tinted rough sheen over a coated blue base (the sheen above the coat), a
+    strong sheen of roughness 0.6 over a black base."""
+    doc = Doc(folder, "velvet")
+    ground(doc)
+    doc.j["extensionsUsed"] += ["KHR_materials_sheen", "KHR_materials_clearcoat"]
+    for k, (pbr, ext) in enumerate([
+        ({"baseColorFactor": [0.3, 0.02, 0.03, 1], "metallicFactor": 0, "roughnessFactor": 0.8},
+         {"KHR_materials_sheen": {"sheenColorFactor": [1.0, 1.0, 1.0], "sheenRoughnessFactor": 0.3}}),
+        ({"baseColorFactor": [0.05, 0.1, 0.4, 1], "metallicFactor": 0, "roughnessFactor": 0.5},
+         {"KHR_materials_sheen": {"sheenColorFactor": [1.0, 0.7, 0.3], "sheenRoughnessFactor": 0.8},
+          "KHR_materials_clearcoat": {"clearcoatFactor": 0.5, "clearcoatRoughnessFactor": 0.2}}),
+        ({"baseColorFactor": [0.0, 0.0, 0.0, 1], "metallicFactor": 0, "roughnessFactor": 1.0},
+         {"KHR_materials_sheen": {"sheenColorFactor": [0.6, 0.8, 1.0], "sheenRoughnessFactor": 0.6}}),
+    ]):
+        m = doc.material({"name": f"velvet{k}", "pbrMetallicRoughness": pbr, "extensions": ext})
+        p, n, i = sphere(0.8, (2.0 * (k - 1), 0.8, 0.0))
+        doc.mesh(p, n, i, m)
+    return doc.write((0.0, 2.0, 6.5), (0.0, 0.6, 0.0), 35)
+
+
+ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber, "coated": coated, "frosted": frosted,
+          "velvet": velvet}
 
 
 def write_asset(name, folder):

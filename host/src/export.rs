@@ -13,7 +13,7 @@
 //!   exceeds 1 (the strength a power of two, so factor * strength is exact),
 //!   KHR_materials_transmission and KHR_materials_ior for glass, doubleSided
 //!   for two-sided emission, alphaMode, alphaCutoff and the alpha factor, KHR_materials_volume
-//!   for absorption, KHR_materials_clearcoat and _specular (their factors); each slot's
+//!   for absorption, KHR_materials_clearcoat, _specular and _sheen (their factors and textures); each slot's
 //!   coordinate set, KHR_texture_transform and sampler. 8-bit textures as PNG in the BIN chunk. The
 //!   camera (perspective, node transform) and punctual lights
 //!   (KHR_lights_punctual).
@@ -484,33 +484,49 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         if m.emission_two_sided {
             material["doubleSided"] = true.into();
         }
-        if m.kind == MaterialKind::Principled && m.coat > 0.0 {
-            let mut coat = json!({"clearcoatFactor": jnum(m.coat), "clearcoatRoughnessFactor": jnum(m.coat_roughness)});
-            if let Some(i) = texture_ref(m.coat_texture, &maps.coat, "clearcoatTexture", &m.name, report)? {
-                coat["clearcoatTexture"] = texture_info(i, &maps.coat, &mut ext_used);
-            }
-            let (t, map) = (m.coat_roughness_texture, &maps.coat_roughness);
-            if let Some(i) = texture_ref(t, map, "clearcoatRoughnessTexture", &m.name, report)? {
-                coat["clearcoatRoughnessTexture"] = texture_info(i, map, &mut ext_used);
-            }
-            exts.insert("KHR_materials_clearcoat".into(), coat);
-            use_ext("KHR_materials_clearcoat", &mut ext_used);
-        }
+        // The principled surface's layers: each extension's factors and its two textures.
+        let principled = m.kind == MaterialKind::Principled;
         let specular_textures = m.specular_texture.is_some() || m.specular_tint_texture.is_some();
-        if m.kind == MaterialKind::Principled
-            && (m.specular != 1.0 || m.specular_tint != Vec3::ONE || specular_textures)
-        {
-            let mut specular =
-                json!({"specularFactor": jnum(m.specular), "specularColorFactor": jvec3(m.specular_tint)});
-            if let Some(i) = texture_ref(m.specular_texture, &maps.specular, "specularTexture", &m.name, report)? {
-                specular["specularTexture"] = texture_info(i, &maps.specular, &mut ext_used);
+        let layers = [
+            (
+                principled && m.coat > 0.0,
+                "KHR_materials_clearcoat",
+                json!({"clearcoatFactor": jnum(m.coat), "clearcoatRoughnessFactor": jnum(m.coat_roughness)}),
+                [
+                    (m.coat_texture, &maps.coat, "clearcoatTexture"),
+                    (m.coat_roughness_texture, &maps.coat_roughness, "clearcoatRoughnessTexture"),
+                ],
+            ),
+            (
+                principled && (m.specular != 1.0 || m.specular_tint != Vec3::ONE || specular_textures),
+                "KHR_materials_specular",
+                json!({"specularFactor": jnum(m.specular), "specularColorFactor": jvec3(m.specular_tint)}),
+                [
+                    (m.specular_texture, &maps.specular, "specularTexture"),
+                    (m.specular_tint_texture, &maps.specular_tint, "specularColorTexture"),
+                ],
+            ),
+            (
+                principled && m.sheen_color != Vec3::ZERO,
+                "KHR_materials_sheen",
+                json!({"sheenColorFactor": jvec3(m.sheen_color), "sheenRoughnessFactor": jnum(m.sheen_roughness)}),
+                [
+                    (m.sheen_color_texture, &maps.sheen_color, "sheenColorTexture"),
+                    (m.sheen_roughness_texture, &maps.sheen_roughness, "sheenRoughnessTexture"),
+                ],
+            ),
+        ];
+        for (used, name, mut ext, slots) in layers {
+            if !used {
+                continue;
             }
-            let (t, map) = (m.specular_tint_texture, &maps.specular_tint);
-            if let Some(i) = texture_ref(t, map, "specularColorTexture", &m.name, report)? {
-                specular["specularColorTexture"] = texture_info(i, map, &mut ext_used);
+            for (t, map, key) in slots {
+                if let Some(i) = texture_ref(t, map, key, &m.name, report)? {
+                    ext[key] = texture_info(i, map, &mut ext_used);
+                }
             }
-            exts.insert("KHR_materials_specular".into(), specular);
-            use_ext("KHR_materials_specular", &mut ext_used);
+            exts.insert(name.into(), ext);
+            use_ext(name, &mut ext_used);
         }
         let peak = m.absorption.max_element();
         if peak > 0.0 && m.absorption.is_finite() {

@@ -153,6 +153,14 @@ pub struct Material {
     pub coat_roughness_texture: Option<u32>,
     pub specular_texture: Option<u32>,
     pub specular_tint_texture: Option<u32>,
+    /// `Principled`: a sheen of this colour (black: none; Cycles' Sheen
+    /// Weight x Sheen Tint) and roughness (glTF KHR_materials_sheen's
+    /// factors), and the textures multiplying them (sheenColorTexture RGB
+    /// in sRGB, sheenRoughnessTexture A).
+    pub sheen_color: Vec3,
+    pub sheen_roughness: f32,
+    pub sheen_color_texture: Option<u32>,
+    pub sheen_roughness_texture: Option<u32>,
     /// `Dielectric`: rough glass of `roughness` (glTF transmission with a
     /// roughness above 0); otherwise the glass is smooth.
     pub rough_transmission: bool,
@@ -182,6 +190,8 @@ pub struct TextureMaps {
     pub coat_roughness: TextureMap,
     pub specular: TextureMap,
     pub specular_tint: TextureMap,
+    pub sheen_color: TextureMap,
+    pub sheen_roughness: TextureMap,
 }
 
 /// How a slot's texture is looked up: which texture coordinates, through
@@ -238,6 +248,10 @@ impl Default for Material {
             coat_roughness_texture: None,
             specular_texture: None,
             specular_tint_texture: None,
+            sheen_color: Vec3::ZERO,
+            sheen_roughness: 0.0,
+            sheen_color_texture: None,
+            sheen_roughness_texture: None,
             rough_transmission: false,
         }
     }

@@ -128,9 +128,10 @@ pub fn average(r: f32) -> f32 {
     avg[i] + (avg[i + 1] - avg[i]) * f
 }
 
-/// The cell of `x` in [0, 1] (clamped; NaN as 0) and the fraction into it.
+/// The cell of `x` in [0, 1] (clamped; NaN as 0) on a grid of `N` points
+/// at `k / (N - 1)`, and the fraction into it (also the sheen table's).
 #[inline]
-fn split(x: f32) -> (usize, f32) {
+pub(crate) fn split(x: f32) -> (usize, f32) {
     let t = if x > 0.0 { x.min(1.0) } else { 0.0 } * (N - 1) as f32;
     let i = (t as usize).min(N - 2);
     (i, t - i as f32)

@@ -258,6 +258,16 @@ pub struct KMaterial {
     pub coat_roughness_texture: u32,
     pub specular_texture: u32,
     pub specular_tint_texture: u32,
+    /// `PRINCIPLED`: the sheen's colour (Cycles' Sheen Weight x Sheen
+    /// Tint, linear; black: none) and roughness (glTF
+    /// KHR_materials_sheen's factors), and their textures' indices or
+    /// `NONE`: the colour's RGB (sRGB) and the roughness's A (linear),
+    /// multiplying the factors.
+    pub sheen_color: [f32; 3],
+    pub sheen_roughness: f32,
+    pub sheen_color_texture: u32,
+    pub sheen_roughness_texture: u32,
+    pub _pad: [u32; 2],
 }
 
 /// Texture formats (`KTexture::format`).
@@ -392,7 +402,7 @@ const _: () = {
     assert!(core::mem::size_of::<KTriangle>() == 48);
     assert!(core::mem::size_of::<KTriangleBlock>() == 384);
     assert!(core::mem::size_of::<KTriVerts>() == 16);
-    assert!(core::mem::size_of::<KMaterial>() == 128);
+    assert!(core::mem::size_of::<KMaterial>() == 160);
     assert!(core::mem::size_of::<KTexture>() == 48);
     assert!(core::mem::size_of::<KLight>() == 64);
     assert!(core::mem::size_of::<KEnvironment>() == 48);

@@ -12,6 +12,7 @@ pub mod bsdf;
 pub mod layout;
 pub mod owen;
 pub mod sampling;
+pub mod sheen_ltc;
 pub mod sobol;
 
 pub use arena::{decode, encode, ArenaBuf, ArenaError};

@@ -69,6 +69,8 @@ pub(super) fn uses_set_1(scene: &Scene) -> bool {
             (m.coat_roughness_texture, m.maps.coat_roughness),
             (m.specular_texture, m.maps.specular),
             (m.specular_tint_texture, m.maps.specular_tint),
+            (m.sheen_color_texture, m.maps.sheen_color),
+            (m.sheen_roughness_texture, m.maps.sheen_roughness),
         ]
         .iter()
         .any(|(t, map)| t.is_some() && map.set == 1)
@@ -100,6 +102,8 @@ pub(super) fn kernel_material(
     let coat_roughness_texture = slot(m.coat_roughness_texture, &m.maps.coat_roughness)?;
     let specular_texture = slot(m.specular_texture, &m.maps.specular)?;
     let specular_tint_texture = slot(m.specular_tint_texture, &m.maps.specular_tint)?;
+    let sheen_color_texture = slot(m.sheen_color_texture, &m.maps.sheen_color)?;
+    let sheen_roughness_texture = slot(m.sheen_roughness_texture, &m.maps.sheen_roughness)?;
     let kind = match m.kind {
         MaterialKind::Diffuse => material_kind::DIFFUSE,
         MaterialKind::Conductor => material_kind::CONDUCTOR,
@@ -159,5 +163,10 @@ pub(super) fn kernel_material(
         coat_roughness_texture,
         specular_texture,
         specular_tint_texture,
+        sheen_color: sanitize(m.sheen_color).to_array(),
+        sheen_roughness: if m.sheen_roughness.is_finite() { m.sheen_roughness.clamp(0.0, 1.0) } else { 0.0 },
+        sheen_color_texture,
+        sheen_roughness_texture,
+        _pad: [0; 2],
     })
 }

@@ -48,6 +48,8 @@ pub(super) fn fixture() -> KernelData {
             coat_roughness_texture: NONE,
             specular_texture: NONE,
             specular_tint_texture: NONE,
+            sheen_color_texture: NONE,
+            sheen_roughness_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },
@@ -61,6 +63,8 @@ pub(super) fn fixture() -> KernelData {
             coat_roughness_texture: NONE,
             specular_texture: NONE,
             specular_tint_texture: NONE,
+            sheen_color_texture: NONE,
+            sheen_roughness_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },

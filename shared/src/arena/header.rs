@@ -10,7 +10,7 @@
 use crate::layout::SectionId;
 
 pub const MAGIC: [u8; 8] = *b"PHITRACE";
-pub const FORMAT_VERSION: u32 = 8;
+pub const FORMAT_VERSION: u32 = 9;
 /// Every section starts on a cache line.
 pub const SECTION_ALIGN: usize = 64;
 pub const PREAMBLE_LEN: usize = 32;

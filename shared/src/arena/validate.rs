@@ -194,6 +194,8 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
             ("coat_roughness_texture", m.coat_roughness_texture),
             ("specular_texture", m.specular_texture),
             ("specular_tint_texture", m.specular_tint_texture),
+            ("sheen_color_texture", m.sheen_color_texture),
+            ("sheen_roughness_texture", m.sheen_roughness_texture),
         ] {
             if t != NONE && t as usize >= textures {
                 return Err(oob(S::Materials, i, field, t as u64, textures));
@@ -205,9 +207,9 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
         if !m.normal_scale.is_finite() {
             return Err(invalid(S::Materials, i, "normal_scale not finite"));
         }
-        let layers = [m.specular, m.coat, m.coat_alpha].into_iter().chain(m.specular_tint);
-        if !layers.into_iter().all(|x| x.is_finite() && x >= 0.0) {
-            return Err(invalid(S::Materials, i, "specular, tint or coat negative or not finite"));
+        let layers = [m.specular, m.coat, m.coat_alpha, m.sheen_roughness].into_iter().chain(m.specular_tint);
+        if !layers.chain(m.sheen_color).all(|x| x.is_finite() && x >= 0.0) {
+            return Err(invalid(S::Materials, i, "specular, tint, coat or sheen negative or not finite"));
         }
         if !m.absorption.iter().all(|a| a.is_finite() && *a >= 0.0) {
             return Err(invalid(S::Materials, i, "absorption negative or not finite"));
@@ -695,6 +697,14 @@ mod tests {
         invalid(refuse(|kd| kd.materials[1].absorption[2] = -1.0), S::Materials, "absorption");
         invalid(refuse(|kd| kd.materials[0].coat = f32::NAN), S::Materials, "coat");
         invalid(refuse(|kd| kd.materials[0].specular_tint[1] = -0.5), S::Materials, "tint");
+        invalid(refuse(|kd| kd.materials[0].sheen_color[0] = f32::INFINITY), S::Materials, "sheen");
+        invalid(refuse(|kd| kd.materials[1].sheen_roughness = -0.1), S::Materials, "sheen");
+        let oob = |e: ArenaError, field: &str| match e {
+            ArenaError::IndexOutOfRange { section: S::Materials, field: f, .. } => assert_eq!(f, field),
+            other => panic!("expected {field} out of bounds, got {other}"),
+        };
+        oob(refuse(|kd| kd.materials[0].sheen_color_texture = 9), "sheen_color_texture");
+        oob(refuse(|kd| kd.materials[1].sheen_roughness_texture = 9), "sheen_roughness_texture");
         let both = material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND;
         invalid(refuse(|kd| kd.materials[0].flags = both), S::Materials, "both alpha");
         invalid(

@@ -20,6 +20,7 @@
 mod dielectric;
 mod ggx;
 mod principled;
+mod sheen;
 #[cfg(test)]
 mod tests;
 
@@ -87,18 +88,25 @@ pub enum Bsdf {
 /// strength: `F0 = F0(eta) x specular`, the tint multiplying it) and a
 /// clear coat over everything (KHR_materials_clearcoat: a white GGX
 /// dielectric layer of IOR 1.5 and its own `alpha`, of weight `coat`,
-/// taking from the layers below what it reflects towards the viewer).
+/// taking from the layers below what it reflects towards the viewer),
+/// and over the coat a sheen (KHR_materials_sheen: Cycles' microfibre
+/// sheen of colour `sheen`, Sheen Weight x Sheen Tint, and roughness
+/// `sheen_roughness`, taking `max(sheen x its albedo)` from everything
+/// below, as Cycles does).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Layers {
     pub specular: f32,
     pub tint: Vec3,
     pub coat: f32,
     pub coat_alpha: f32,
+    pub sheen: Vec3,
+    pub sheen_roughness: f32,
 }
 
 impl Layers {
-    /// glTF's core model: the full specular layer, white, no coat.
-    pub const NONE: Layers = Layers { specular: 1.0, tint: Vec3::ONE, coat: 0.0, coat_alpha: 0.0 };
+    /// glTF's core model: the full specular layer, white, no coat, no sheen.
+    pub const NONE: Layers =
+        Layers { specular: 1.0, tint: Vec3::ONE, coat: 0.0, coat_alpha: 0.0, sheen: Vec3::ZERO, sheen_roughness: 0.0 };
 }
 
 /// The IOR of the clear coat (Blender's default).

@@ -1,11 +1,13 @@
 //! glTF's metallic-roughness surface as Cycles' Principled BSDF layers it:
 //! a metal, a dielectric specular layer over a diffuse base, a clear coat,
-//! each GGX lobe compensated for multiple scattering (see [`super::Bsdf::Principled`]).
+//! each GGX lobe compensated for multiple scattering, and a sheen over it
+//! all (see [`super::Bsdf::Principled`]).
 
 // `!(x > 0.0)` is used on purpose: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use super::ggx::{clamp_alpha, fresnel_dielectric, fresnel_schlick, ggx_lobe, ggx_sample};
+use super::sheen::{sheen_at, SheenAt};
 use super::{BsdfSample, Bump, Layers, COAT_ETA, MAX_ETA};
 use crate::ggx_albedo;
 use crate::sampling::sample_cosine_hemisphere;
@@ -18,9 +20,9 @@ use glam::{Vec2, Vec3};
 /// single-scattering lobe scaled, from `wo` alone), `F_ms = F_ss E_avg /
 /// (1 - F_ss (1 - E_avg))` with the Fresnel's hemispherical average `F_ss`;
 /// the weight of each layer, what the layers above do not reflect towards
-/// the viewer; and the probabilities of sampling the coat's and the base's
-/// GGX lobes (the rest goes to the diffuse base), their shares of the
-/// energy at `wo`.
+/// the viewer; and the probabilities of sampling the sheen, the coat's and
+/// the base's GGX lobes (the rest goes to the diffuse base), their shares
+/// of the energy at `wo`.
 pub(super) struct PrincipledAt {
     base: Vec3,
     metallic: f32,
@@ -34,12 +36,15 @@ pub(super) struct PrincipledAt {
     specular_scale: Vec3,
     /// `1 - max A(mu_o)`: what the specular layer leaves the base.
     through_o: f32,
-    /// The coat: weight, alpha, multiple-scattering scale, and `1 - coat
-    /// A_coat(mu_o)`: what it leaves every layer below.
+    /// The coat: weight (times what the sheen leaves it), alpha,
+    /// multiple-scattering scale, and `(1 - coat A_coat(mu_o))` times what
+    /// the sheen leaves: what reaches every layer below the coat.
     coat: f32,
     coat_alpha: f32,
     coat_scale: f32,
     below: f32,
+    sheen: Option<SheenAt>,
+    p_sheen: f32,
     p_coat: f32,
     p_glossy: f32,
 }
@@ -127,13 +132,23 @@ pub(super) fn principled_params(
     } else {
         (0.0, 0.0)
     };
-    let below = (1.0 - coat * coat_albedo).clamp(0.0, 1.0);
+    // The sheen over the coat.
+    let sheen =
+        if layers.sheen.max_element() > 0.0 { sheen_at(layers.sheen, layers.sheen_roughness, wo) } else { None };
+    let (coat, below, sheened) = match &sheen {
+        Some(s) => {
+            let above = (1.0 - s.albedo.max_element()).clamp(0.0, 1.0);
+            (coat * above, (1.0 - coat * coat_albedo).clamp(0.0, 1.0) * above, s.albedo.element_sum() / 3.0)
+        }
+        None => (coat, (1.0 - coat * coat_albedo).clamp(0.0, 1.0), 0.0),
+    };
     let metal = (e_single * metal_scale * fresnel_schlick(base, wo.z)).element_sum() / 3.0;
     let glossy = below * (m * metal + (1.0 - m) * layer.element_sum().min(3.0) / 3.0);
     let diffuse = below * (1.0 - m) * through_o * base.element_sum() * (1.0 / 3.0);
     let coated = coat * coat_albedo;
-    let total = coated + glossy + diffuse;
-    let (p_coat, p_glossy) = if total > 0.0 { (coated / total, glossy / total) } else { (0.0, 1.0) };
+    let total = coated + glossy + diffuse + sheened;
+    let (p_sheen, p_coat, p_glossy) =
+        if total > 0.0 { (sheened / total, coated / total, glossy / total) } else { (0.0, 0.0, 1.0) };
     PrincipledAt {
         base,
         metallic: m,
@@ -148,6 +163,8 @@ pub(super) fn principled_params(
         coat_alpha,
         coat_scale,
         below,
+        sheen,
+        p_sheen,
         p_coat,
         p_glossy,
     }
@@ -155,7 +172,9 @@ pub(super) fn principled_params(
 
 impl PrincipledAt {
     /// `(f cos, pdf)` at `wi` (both above the surface), the diffuse base
-    /// scaled by `shadowing` (the bump correction, 1 without a normal map).
+    /// and the sheen scaled by `shadowing` (the bump correction, 1 without
+    /// a normal map; Cycles applies it to its diffuse closures, the sheen
+    /// among them).
     #[inline]
     pub(super) fn value(&self, wo: Vec3, wi: Vec3, shadowing: f32) -> (Vec3, f32) {
         let g = ggx_lobe(self.alpha, wo, wi);
@@ -173,12 +192,18 @@ impl PrincipledAt {
         };
         let diffuse = self.base * ((1.0 - m) * self.through_o * wi.z * FRAC_1_PI * shadowing);
         let mut fcos = ((metal + specular) * g.fcos + diffuse) * self.below;
-        let mut pdf = self.p_glossy * g.pdf + (1.0 - self.p_glossy - self.p_coat) * wi.z * FRAC_1_PI;
+        let p_diffuse = 1.0 - self.p_glossy - self.p_coat - self.p_sheen;
+        let mut pdf = self.p_glossy * g.pdf + p_diffuse * wi.z * FRAC_1_PI;
         if self.coat > 0.0 {
             let c = ggx_lobe(self.coat_alpha, wo, wi);
             let f = fresnel_dielectric(c.cos_oh, COAT_ETA) * self.coat_scale * self.coat;
             fcos += Vec3::splat(f * c.fcos);
             pdf += self.p_coat * c.pdf;
+        }
+        if let Some(s) = &self.sheen {
+            let d = s.density(wi);
+            fcos += s.albedo * (d * shadowing);
+            pdf += self.p_sheen * d;
         }
         (fcos, pdf)
     }
@@ -219,15 +244,17 @@ pub(super) fn principled_sample(
 }
 
 impl PrincipledAt {
-    /// A direction from the coat's or the base's GGX lobe or the cosine
-    /// lobe, picked by `u_lobe`, and its weight under the mixture's density
+    /// A direction from the sheen, the coat's or the base's GGX lobe or the
+    /// cosine lobe, picked by `u_lobe`, and its weight under the mixture's density
     /// (with the bump correction of `bump`, if any).
     #[inline(never)]
     pub(super) fn sample(&self, wo: Vec3, u: Vec2, u_lobe: f32, bump: Option<&Bump>) -> Option<BsdfSample> {
         // NaN or negative u_lobe picks the GGX lobes (where they have any share).
-        let wi = if u_lobe < self.p_coat {
+        let wi = if let (Some(s), true) = (&self.sheen, u_lobe < self.p_sheen) {
+            s.sample(u)
+        } else if u_lobe < self.p_sheen + self.p_coat {
             ggx_sample(self.coat_alpha, wo, u)?.0
-        } else if !(u_lobe >= self.p_coat + self.p_glossy) {
+        } else if !(u_lobe >= self.p_sheen + self.p_coat + self.p_glossy) {
             ggx_sample(self.alpha, wo, u)?.0
         } else {
             sample_cosine_hemisphere(u)

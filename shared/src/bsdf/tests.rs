@@ -181,7 +181,11 @@ fn chi2_principled_rough() {
 }
 
 /// A glossy coat over a rough, tinted, weaker specular layer.
-const LAYERED: Layers = Layers { specular: 0.6, tint: Vec3::new(1.0, 0.6, 0.3), coat: 0.8, coat_alpha: 0.02 };
+const LAYERED: Layers =
+    Layers { specular: 0.6, tint: Vec3::new(1.0, 0.6, 0.3), coat: 0.8, coat_alpha: 0.02, ..Layers::NONE };
+
+/// A tinted sheen over all of that.
+const SHEENED: Layers = Layers { sheen: Vec3::new(0.9, 0.7, 0.5), sheen_roughness: 0.5, ..LAYERED };
 
 #[test]
 fn chi2_principled_coated() {
@@ -190,6 +194,52 @@ fn chi2_principled_coated() {
     for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
         chi2_bsdf(&format!("coated principled wo {deg}°"), bsdf, wo, 800 + k as u64);
     }
+}
+
+#[test]
+fn chi2_principled_sheened() {
+    let bsdf =
+        Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.5, eta: 1.5, layers: SHEENED };
+    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
+        chi2_bsdf(&format!("sheened principled wo {deg}°"), bsdf, wo, 850 + k as u64);
+    }
+    // Sheen alone (a black base, no specular layer): the lobe's own sampling.
+    let layers = Layers { specular: 0.0, sheen: Vec3::ONE, sheen_roughness: 0.8, ..Layers::NONE };
+    let bsdf = Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.5, eta: 1.5, layers };
+    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
+        chi2_bsdf(&format!("sheen alone wo {deg}°"), bsdf, wo, 870 + k as u64);
+    }
+}
+
+/// The sheen's lobe integrates to 1 over the hemisphere for every angle
+/// and roughness of the table (a transformed cosine does), so that the
+/// layer reflects exactly its colour x the table's albedo.
+#[test]
+fn sheen_lobe_is_normalized() {
+    use super::sheen::sheen_at;
+    for r in [0.05f32, 0.2, 0.5, 0.8, 1.0] {
+        for deg in [0.0f32, 30.0, 60.0, 80.0] {
+            let Some(s) = sheen_at(Vec3::ONE, r, dir(deg, 0.7)) else {
+                continue;
+            };
+            // Midpoint rule in (cos theta, phi).
+            let (n, m) = (400, 400);
+            let mut sum = 0.0f64;
+            for i in 0..n {
+                let z = (i as f32 + 0.5) / n as f32;
+                let sin = (1.0 - z * z).sqrt();
+                for j in 0..m {
+                    let phi = (j as f32 + 0.5) / m as f32 * core::f32::consts::TAU;
+                    sum += s.density(Vec3::new(sin * phi.cos(), sin * phi.sin(), z)) as f64;
+                }
+            }
+            let integral = sum * core::f64::consts::TAU / (n * m) as f64;
+            assert!((integral - 1.0).abs() < 5e-3, "roughness {r} at {deg}°: {integral}");
+        }
+    }
+    // Black, and roughness 0 (which the fit leaves empty), are no sheen.
+    assert!(sheen_at(Vec3::ZERO, 0.5, Vec3::Z).is_none());
+    assert!(sheen_at(Vec3::ONE, 0.0, dir(40.0, 0.0)).is_none());
 }
 
 fn rough_glass(alpha: f32) -> Bsdf {
@@ -269,7 +319,8 @@ fn rough_dielectric_samples_evaluates_and_keeps_energy() {
 /// The layers: a white coated surface keeps its energy (the coat takes
 /// what it reflects from the layers below); no specular layer leaves
 /// the white base all of it; a tinted specular layer keeps less, and
-/// the coat alone over a black base reflects what its albedo says.
+/// the coat alone over a black base reflects what its albedo says; so
+/// does a sheen, which over white keeps the energy too.
 #[test]
 fn layers_keep_or_take_energy_as_they_should() {
     const N: usize = 100_000;
@@ -299,6 +350,17 @@ fn layers_keep_or_take_energy_as_they_should() {
         let m = mean_of(black, wo);
         let f0 = fresnel_dielectric(1.0, COAT_ETA) as f64;
         assert!(m.x >= 0.9 * f0 && m.x < 0.5, "the coat alone at {deg}°: {m}");
+        // A white sheen takes from the white base what it reflects: the
+        // sum is 1; over black, it reflects the table's albedo.
+        for r in [0.3, 1.0] {
+            let sheen = Layers { specular: 0.0, sheen: Vec3::ONE, sheen_roughness: r, ..Layers::NONE };
+            let m = mean_of(white(sheen), wo);
+            assert!((m - 1.0).abs().max_element() < 0.01, "white sheen {r} over white at {deg}°: {m}");
+            let black = Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.3, eta: 1.5, layers: sheen };
+            let m = mean_of(black, wo);
+            let albedo = crate::sheen_ltc::lookup(wo.z, r).2 as f64;
+            assert!((m - albedo).abs().max_element() < 0.01 * albedo + 1e-3, "sheen {r} at {deg}°: {m}, {albedo}");
+        }
     }
 }
 
@@ -334,6 +396,7 @@ fn reflective_bsdfs() -> Vec<Bsdf> {
     });
     v.push(Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.3, eta: 1.5, layers: Layers::NONE });
     v.push(Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.5, eta: 1.5, layers: LAYERED });
+    v.push(Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.5, eta: 1.5, layers: SHEENED });
     v.push(Bsdf::Principled {
         base: Vec3::new(0.3, 0.5, 0.9),
         metallic: 0.0,

@@ -132,6 +132,9 @@ impl Ctx<'_> {
         if let Some(v) = ext.and_then(|e| e.others.get("KHR_materials_clearcoat")) {
             self.clearcoat(&mut out, v, &label)?;
         }
+        if let Some(v) = ext.and_then(|e| e.others.get("KHR_materials_sheen")) {
+            self.sheen(&mut out, v, &label)?;
+        }
         let strength = ext.and_then(|e| e.emissive_strength.as_ref()).map_or(1.0, |s| s.emissive_strength.0);
         out.emission = Vec3::from_array(mat.emissive_factor.0) * strength;
         if let Some(t) = &mat.emissive_texture {
@@ -172,10 +175,13 @@ impl Ctx<'_> {
             }
         }
         if out.kind != MaterialKind::Principled
-            && (out.coat > 0.0 || out.specular != 1.0 || out.specular_tint != Vec3::ONE)
+            && (out.coat > 0.0
+                || out.specular != 1.0
+                || out.specular_tint != Vec3::ONE
+                || out.sheen_color != Vec3::ZERO)
         {
             self.report.ignore(format!(
-                "{label}: the clear coat and specular factors of a {} are not rendered",
+                "{label}: the clear coat, specular and sheen factors of a {} are not rendered",
                 out.kind.name()
             ));
         }
@@ -228,25 +234,66 @@ impl Ctx<'_> {
         if out.coat > 0.0 {
             self.report.import(format!("{label}: clear coat {} (roughness {roughness})", out.coat));
         }
-        for (name, t, roughness) in [
-            ("clearcoatTexture", &c.clearcoat_texture, false),
-            ("clearcoatRoughnessTexture", &c.clearcoat_roughness_texture, true),
-        ] {
-            let Some(t) = t else { continue };
-            let info: json::texture::Info = serde_json::from_value(t.clone())
-                .map_err(|e| self.err(format!("{label}: {name} is not readable: {e}")))?;
-            let transform = info.extensions.as_ref().and_then(|e| e.texture_transform.clone());
-            let slot = self.texture(info.index.value(), info.tex_coord, transform, label, name, false)?;
-            if roughness {
-                (out.coat_roughness_texture, out.maps.coat_roughness) = slot;
-            } else {
-                (out.coat_texture, out.maps.coat) = slot;
-            }
+        if let Some(t) = &c.clearcoat_texture {
+            (out.coat_texture, out.maps.coat) = self.extension_texture(t, label, "clearcoatTexture", false)?;
+        }
+        if let Some(t) = &c.clearcoat_roughness_texture {
+            (out.coat_roughness_texture, out.maps.coat_roughness) =
+                self.extension_texture(t, label, "clearcoatRoughnessTexture", false)?;
         }
         if c.clearcoat_normal_texture.is_some() {
             self.report.ignore(format!("{label}: clearcoatNormalTexture not used (the coat takes the base's normal)"));
         }
         Ok(())
+    }
+
+    /// KHR_materials_sheen onto `out`, as Blender's importer maps it (Sheen
+    /// Weight 1, Sheen Tint the colour factor x the colour texture's RGB,
+    /// Sheen Roughness the roughness factor x the roughness texture's A;
+    /// both factors 0 by default).
+    fn sheen(&mut self, out: &mut Material, v: &serde_json::Value, label: &str) -> Result<(), ImportError> {
+        #[derive(serde::Deserialize)]
+        #[serde(rename_all = "camelCase")]
+        struct Sheen {
+            #[serde(default)]
+            sheen_color_factor: [f32; 3],
+            #[serde(default)]
+            sheen_roughness_factor: f32,
+            sheen_color_texture: Option<serde_json::Value>,
+            sheen_roughness_texture: Option<serde_json::Value>,
+        }
+        let s: Sheen = serde_json::from_value(v.clone())
+            .map_err(|e| self.err(format!("{label}: KHR_materials_sheen is not readable: {e}")))?;
+        let color = Vec3::from_array(s.sheen_color_factor);
+        if !(color.is_finite() && s.sheen_roughness_factor.is_finite()) {
+            return Err(self.err(format!("{label}: KHR_materials_sheen has non-finite factors")));
+        }
+        (out.sheen_color, out.sheen_roughness) = (color, s.sheen_roughness_factor);
+        self.report.import(format!("{label}: sheen {color} (roughness {})", out.sheen_roughness));
+        if let Some(t) = &s.sheen_color_texture {
+            (out.sheen_color_texture, out.maps.sheen_color) =
+                self.extension_texture(t, label, "sheenColorTexture", true)?;
+        }
+        if let Some(t) = &s.sheen_roughness_texture {
+            (out.sheen_roughness_texture, out.maps.sheen_roughness) =
+                self.extension_texture(t, label, "sheenRoughnessTexture", false)?;
+        }
+        Ok(())
+    }
+
+    /// [`Ctx::texture`] for the texture info `t` of an extension the glTF
+    /// types leave untyped (its JSON read here).
+    fn extension_texture(
+        &mut self,
+        t: &serde_json::Value,
+        label: &str,
+        slot: &str,
+        srgb: bool,
+    ) -> Result<(Option<u32>, TextureMap), ImportError> {
+        let info: json::texture::Info =
+            serde_json::from_value(t.clone()).map_err(|e| self.err(format!("{label}: {slot} is not readable: {e}")))?;
+        let transform = info.extensions.as_ref().and_then(|e| e.texture_transform.clone());
+        self.texture(info.index.value(), info.tex_coord, transform, label, slot, srgb)
     }
 
     /// The scene texture of glTF texture `t` for a material slot, and how

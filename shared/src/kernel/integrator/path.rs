@@ -186,8 +186,11 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoord
         tint: Vec3::from_array(mat.specular_tint),
         coat: mat.coat,
         coat_alpha: mat.coat_alpha,
+        sheen: Vec3::from_array(mat.sheen_color),
+        sheen_roughness: mat.sheen_roughness,
     };
-    // The layers' textures (glTF: the coat's R and G, the specular's A and RGB).
+    // The layers' textures (glTF: the coat's R and G, the specular's A and
+    // RGB, the sheen's RGB and A).
     if mat.coat_texture != NONE {
         layers.coat *= eval_texture(kg, mat.coat_texture, tc).x;
     }
@@ -200,6 +203,12 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoord
     }
     if mat.specular_tint_texture != NONE {
         layers.tint *= eval_texture(kg, mat.specular_tint_texture, tc).truncate();
+    }
+    if mat.sheen_color_texture != NONE {
+        layers.sheen *= eval_texture(kg, mat.sheen_color_texture, tc).truncate();
+    }
+    if mat.sheen_roughness_texture != NONE {
+        layers.sheen_roughness *= eval_texture(kg, mat.sheen_roughness_texture, tc).w;
     }
     Bsdf::Principled { base, metallic, alpha, eta: mat.ior, layers }
 }
