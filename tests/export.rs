@@ -131,6 +131,7 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     (m.coat, m.coat_roughness, m.specular, m.specular_tint) = (0.75, 0.125, 0.5, glam::Vec3::new(1.0, 0.5, 0.25));
     (m.sheen_color, m.sheen_roughness, m.sheen_color_texture) = (glam::Vec3::new(0.5, 0.25, 1.0), 0.375, Some(0));
     m.maps.sheen_color = TextureMap { set: 1, ..Default::default() };
+    (m.transmission, m.ior) = (0.25, 1.375);
     m.alpha_factor = 0.75;
     m.maps.base_color = TextureMap { set: 1, wrap: [Wrap::Mirror, Wrap::Clamp], nearest: true, ..Default::default() };
     let plane = &mut scene.meshes[0];
@@ -142,7 +143,10 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     let back = |scene: &Scene| {
         export(scene, &glb, &ExportOptions::default()).unwrap();
         let (mut back, report) = phitrace::import::load(&glb, &Default::default()).unwrap();
-        assert!(report.ignored.is_empty(), "{:?}", report.ignored);
+        // All of it is read back; only Cycles' layering of a coat and a
+        // sheen over glass is not rendered.
+        let partly = ["material 'grey': the clear coat and sheen cover only the part that is not glass"];
+        assert_eq!(report.ignored, partly);
         back.camera = scene.camera;
         back.environment = scene.environment.clone();
         back
@@ -159,6 +163,7 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
         (a.sheen_color, a.sheen_roughness, a.sheen_color_texture),
         (b.sheen_color, b.sheen_roughness, b.sheen_color_texture)
     );
+    assert_eq!((a.kind, a.transmission, a.ior), (b.kind, b.transmission, b.ior));
     let (a, b) = (&scene.meshes[0], &imported.meshes[0]);
     assert_eq!((&a.uvs1, &a.colors), (&b.uvs1, &b.colors));
     let s = settings(24, 16, 3);

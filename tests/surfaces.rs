@@ -237,9 +237,9 @@ fn coordinate_sets_and_transforms_pick_the_texels() {
     assert_ne!(film_bits(&shifted, "cpu:2", 16), reference, "a shift moves the pattern");
 }
 
-/// Every feature of this file in one scene, with a coated and sheened
-/// principled surface under a weaker, tinted specular layer and a pane of
-/// rough glass:
+/// Every feature of this file in one scene, with a coated, sheened, partly
+/// transmissive principled surface under a weaker, tinted specular layer
+/// and a pane of rough glass:
 /// the same bits on every device and tile size.
 #[test]
 fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
@@ -287,6 +287,7 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
         coat_roughness: 0.1,
         sheen_color: Vec3::new(0.9, 0.6, 0.8),
         sheen_roughness: 0.4,
+        transmission: 0.5,
         ..Default::default()
     });
     scene.meshes.push(square(-0.5, 10.0, 2));
@@ -314,7 +315,7 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
 /// The importer reads alpha modes, cutoffs and factors, both coordinate
 /// sets, COLOR_0 (normalized bytes), KHR_texture_transform (with its
 /// texCoord, on the normal map too), samplers, KHR_materials_volume,
-/// _clearcoat, _specular and _sheen as Blender's importer does; a COLOR_0 of integers that are not normalized
+/// _clearcoat, _specular, _sheen and _transmission as Blender's importer does; a COLOR_0 of integers that are not normalized
 /// is refused.
 #[test]
 fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
@@ -333,7 +334,8 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
         let rest = r#""meshes":[{"primitives":[
                 {"attributes":{"POSITION":0,"NORMAL":1,"TEXCOORD_0":2,"TEXCOORD_1":3,"COLOR_0":5},"indices":4,"material":0},
                 {"attributes":{"POSITION":0,"NORMAL":1,"TEXCOORD_0":2},"indices":4,"material":1},
-                {"attributes":{"POSITION":0,"NORMAL":1},"indices":4,"material":2}]}],
+                {"attributes":{"POSITION":0,"NORMAL":1},"indices":4,"material":2},
+                {"attributes":{"POSITION":0,"NORMAL":1,"TEXCOORD_0":2},"indices":4,"material":3}]}],
             "materials":[
                 {"name":"leaf","alphaMode":"MASK","alphaCutoff":0.3,
                  "extensions":{"KHR_materials_clearcoat":{"clearcoatFactor":0.7,"clearcoatTexture":{"index":0},
@@ -349,10 +351,13 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
                 {"name":"glass","alphaMode":"BLEND","pbrMetallicRoughness":{"baseColorFactor":[1,1,1,0.25]},
                  "extensions":{"KHR_materials_volume":{"thicknessFactor":1,"attenuationDistance":0.5,"attenuationColor":[0.5,1,0.25]}}},
                 {"name":"frost","pbrMetallicRoughness":{"metallicFactor":0,"roughnessFactor":0.4},
-                 "extensions":{"KHR_materials_transmission":{"transmissionFactor":1}}}],
+                 "extensions":{"KHR_materials_transmission":{"transmissionFactor":1}}},
+                {"name":"haze","pbrMetallicRoughness":{"metallicFactor":0.2,"roughnessFactor":0.3},
+                 "extensions":{"KHR_materials_transmission":{"transmissionFactor":0.6,"transmissionTexture":{"index":0}},
+                    "KHR_materials_ior":{"ior":1.4}}}],
             "samplers":[{"wrapS":33071,"wrapT":33648,"magFilter":9728,"minFilter":9984},{"minFilter":9987}],
             "textures":[{"source":0,"sampler":0},{"source":0,"sampler":1}],"images":[{"uri":"t.png"}],
-            "extensionsUsed":["KHR_texture_transform","KHR_materials_volume","KHR_materials_clearcoat","KHR_materials_specular","KHR_materials_sheen","KHR_materials_transmission"],
+            "extensionsUsed":["KHR_texture_transform","KHR_materials_volume","KHR_materials_clearcoat","KHR_materials_specular","KHR_materials_sheen","KHR_materials_transmission","KHR_materials_ior"],
             "nodes":[{"mesh":0}],"scenes":[{"nodes":[0]}]"#;
         b.write(dir.path(), name, rest)
     };
@@ -394,6 +399,11 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     // Glass with a roughness is rough glass.
     let frost = &scene.materials[2];
     assert_eq!((frost.kind, frost.rough_transmission, frost.roughness), (MaterialKind::Dielectric, true, 0.4));
+    // Partial or textured transmission is the principled surface, partly glass.
+    let haze = &scene.materials[3];
+    assert_eq!((haze.kind, haze.transmission, haze.metallic, haze.ior), (MaterialKind::Principled, 0.6, 0.2, 1.4));
+    assert!(!srgb(haze.transmission_texture));
+    assert!(report.ignored.iter().all(|l| !l.contains("transmission")), "{:?}", report.ignored);
     let mesh = &scene.meshes[0];
     assert_eq!(mesh.uvs1.as_ref().unwrap()[1], Vec2::new(0.25, 0.5));
     let colors = mesh.colors.as_ref().expect("COLOR_0 read");
@@ -435,6 +445,62 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     assert!(e.contains("KHR_materials_sheen") && e.contains("leaf"), "{e}");
 }
 
+/// A transmissive principled surface is glass on `transmission x (1 -
+/// metallic)` of its hits (x the texture's R): a quad of IOR 1 (its glass
+/// lets the sky below through unbent, tinted by the square root of the
+/// base colour) under a black ceiling that hides the sky above (so the
+/// rest of the surface, metal or diffuse, shows nothing) shows t x tint
+/// of the sky, within 5 standard errors of the binomial picks.
+#[test]
+fn transmission_is_glass_on_its_share_of_the_surface() {
+    let v = 128u8;
+    let t_texel = f32::from(v) / 255.0;
+    let cases = [
+        (0.5, 0.0, None, 0.5),
+        (0.3, 0.0, None, 0.3),
+        (1.0, 0.5, None, 0.5),
+        (0.8, 0.25, None, 0.6),
+        (1.0, 0.0, Some(0), t_texel),
+    ];
+    for (transmission, metallic, texture, t) in cases {
+        let m = Material {
+            kind: MaterialKind::Principled,
+            base_color: Vec3::splat(0.25),
+            roughness: 0.0,
+            ior: 1.0,
+            metallic,
+            transmission,
+            transmission_texture: texture,
+            maps: phitrace::scene::TextureMaps {
+                transmission: TextureMap { nearest: true, ..Default::default() },
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let mut scene = over_the_sky(m, vec![texture_of_value(v)]);
+        scene.materials.push(Material { base_color: Vec3::ZERO, ..Default::default() });
+        scene.meshes.push(square(3.0, 1000.0, 1));
+        let (size, samples) = (8, 64);
+        let sky = red(&scene, size, 2, samples);
+        let n = (size * size * samples) as f64;
+        let tint = 0.5;
+        let want = t as f64 * tint;
+        let sigma = tint * (t as f64 * (1.0 - t as f64) / n).sqrt();
+        let got = mean(&sky);
+        assert!(
+            (got - want).abs() <= 5.0 * sigma + 1e-4,
+            "transmission {transmission}, metallic {metallic}: {got}, expected {want}"
+        );
+        // Each sample is all glass or none of it.
+        assert!(sky.iter().all(|&x| x <= tint as f32 * 1.0001), "{sky:?}");
+    }
+}
+
+/// A 1 x 1 linear texture of value `v` in every channel.
+fn texture_of_value(v: u8) -> Texture {
+    texture("value", 1, 1, vec![[v, v, v, v]])
+}
+
 /// A closed cube that is not there (a mask no texel passes) but absorbs
 /// inside (KHR_materials_volume): a ray through it keeps exp(-sigma L) of
 /// the sky, L its length inside, channel by channel.
@@ -471,7 +537,8 @@ fn volume_absorption_attenuates_by_the_length_inside() {
 
 /// A coat weight texture of value v under a factor of 1 renders the bits
 /// of a factor v without texture; the same for the coat's roughness, the
-/// specular strength and tint, and the sheen's colour and roughness.
+/// specular strength and tint, the sheen's colour and roughness, and the
+/// share of glass.
 #[test]
 fn the_layers_textures_multiply_their_factors() {
     let v = 128u8;
@@ -494,6 +561,7 @@ fn the_layers_textures_multiply_their_factors() {
             specular_tint: exact,
             sheen_color: exact,
             sheen_roughness: exact,
+            transmission: exact,
             ..Default::default()
         },
         ..Default::default()
@@ -522,6 +590,10 @@ fn the_layers_textures_multiply_their_factors() {
         (
             Material { sheen_roughness_texture: Some(0), ..plain.clone() },
             Material { sheen_roughness: x, ..plain.clone() },
+        ),
+        (
+            Material { transmission: 1.0, transmission_texture: Some(0), ..plain.clone() },
+            Material { transmission: x, ..plain.clone() },
         ),
     ];
     for (k, (textured, factor)) in cases.into_iter().enumerate() {

@@ -273,8 +273,27 @@ def velvet(folder):
     return doc.write((0.0, 2.0, 6.5), (0.0, 0.6, 0.0), 35)
 
 
+def haze(folder):
+    """Three spheres partly of glass on a ground (KHR_materials_transmission below 1, or with metal):
+    half smooth glass over a pale diffuse base, a rough gold half metal and half glass, 80% rough
+    tinted glass."""
+    doc = Doc(folder, "haze")
+    ground(doc)
+    doc.j["extensionsUsed"] += ["KHR_materials_transmission"]
+    for k, (pbr, t) in enumerate([
+        ({"baseColorFactor": [0.9, 0.9, 0.9, 1], "metallicFactor": 0, "roughnessFactor": 0}, 0.5),
+        ({"baseColorFactor": [0.9, 0.7, 0.3, 1], "metallicFactor": 0.5, "roughnessFactor": 0.3}, 1.0),
+        ({"baseColorFactor": [0.2, 0.6, 0.9, 1], "metallicFactor": 0, "roughnessFactor": 0.2}, 0.8),
+    ]):
+        m = doc.material({"name": f"haze{k}", "pbrMetallicRoughness": pbr,
+                          "extensions": {"KHR_materials_transmission": {"transmissionFactor": t}}})
+        p, n, i = sphere(0.8, (2.0 * (k - 1), 0.8, 0.0))
+        doc.mesh(p, n, i, m)
+    return doc.write((0.0, 2.0, 6.5), (0.0, 0.6, 0.0), 35)
+
+
 ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber, "coated": coated, "frosted": frosted,
-          "velvet": velvet}
+          "velvet": velvet, "haze": haze}
 
 
 def write_asset(name, folder):

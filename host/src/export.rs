@@ -13,7 +13,8 @@
 //!   exceeds 1 (the strength a power of two, so factor * strength is exact),
 //!   KHR_materials_transmission and KHR_materials_ior for glass, doubleSided
 //!   for two-sided emission, alphaMode, alphaCutoff and the alpha factor, KHR_materials_volume
-//!   for absorption, KHR_materials_clearcoat, _specular and _sheen (their factors and textures); each slot's
+//!   for absorption, KHR_materials_clearcoat, _specular, _sheen and a principled surface's
+//!   _transmission and _ior (their factors and textures); each slot's
 //!   coordinate set, KHR_texture_transform and sampler. 8-bit textures as PNG in the BIN chunk. The
 //!   camera (perspective, node transform) and punctual lights
 //!   (KHR_lights_punctual).
@@ -449,11 +450,15 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
             }
             Alpha::Blend => material["alphaMode"] = "BLEND".into(),
         }
-        match m.kind {
-            MaterialKind::Conductor | MaterialKind::Diffuse => {
-                material["extras"] = json!({ crate::import::gltf::EXPORTED_KIND: m.kind.name() });
-            }
-            _ => {}
+        // Glass whose texture tints each passage fully reads back as this
+        // glass, not as Cycles' (which tints by the texture's square root).
+        let marked = match m.kind {
+            MaterialKind::Conductor | MaterialKind::Diffuse => true,
+            MaterialKind::Dielectric => m.base_color_texture.is_some(),
+            MaterialKind::Principled => false,
+        };
+        if marked {
+            material["extras"] = json!({ crate::import::gltf::EXPORTED_KIND: m.kind.name() });
         }
         if let Some(i) = texture_ref(m.normal_texture, &maps.normal, "normalTexture", &m.name, report)? {
             let mut info = texture_info(i, &maps.normal, &mut ext_used);
@@ -477,8 +482,10 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         }
         if m.kind == MaterialKind::Dielectric {
             exts.insert("KHR_materials_transmission".into(), json!({"transmissionFactor": 1.0}));
-            exts.insert("KHR_materials_ior".into(), json!({"ior": jnum(m.ior)}));
             use_ext("KHR_materials_transmission", &mut ext_used);
+        }
+        if m.kind == MaterialKind::Dielectric || (m.kind == MaterialKind::Principled && m.ior != 1.5) {
+            exts.insert("KHR_materials_ior".into(), json!({"ior": jnum(m.ior)}));
             use_ext("KHR_materials_ior", &mut ext_used);
         }
         if m.emission_two_sided {
@@ -514,6 +521,12 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
                     (m.sheen_color_texture, &maps.sheen_color, "sheenColorTexture"),
                     (m.sheen_roughness_texture, &maps.sheen_roughness, "sheenRoughnessTexture"),
                 ],
+            ),
+            (
+                principled && m.transmission > 0.0,
+                "KHR_materials_transmission",
+                json!({"transmissionFactor": jnum(m.transmission)}),
+                [(m.transmission_texture, &maps.transmission, "transmissionTexture"), (None, &maps.transmission, "")],
             ),
         ];
         for (used, name, mut ext, slots) in layers {

@@ -161,6 +161,13 @@ pub struct Material {
     pub sheen_roughness: f32,
     pub sheen_color_texture: Option<u32>,
     pub sheen_roughness_texture: Option<u32>,
+    /// `Principled`: the share of glass (glTF KHR_materials_transmission's
+    /// factor, Cycles' Transmission Weight; 0: none), and the texture whose
+    /// R multiplies it. The glass takes `transmission x (1 - metallic)` of
+    /// the surface, of its IOR and roughness, tinting each passage by the
+    /// square root of the base colour.
+    pub transmission: f32,
+    pub transmission_texture: Option<u32>,
     /// `Dielectric`: rough glass of `roughness` (glTF transmission with a
     /// roughness above 0); otherwise the glass is smooth.
     pub rough_transmission: bool,
@@ -192,6 +199,7 @@ pub struct TextureMaps {
     pub specular_tint: TextureMap,
     pub sheen_color: TextureMap,
     pub sheen_roughness: TextureMap,
+    pub transmission: TextureMap,
 }
 
 /// How a slot's texture is looked up: which texture coordinates, through
@@ -252,6 +260,8 @@ impl Default for Material {
             sheen_roughness: 0.0,
             sheen_color_texture: None,
             sheen_roughness_texture: None,
+            transmission: 0.0,
+            transmission_texture: None,
             rough_transmission: false,
         }
     }

@@ -267,7 +267,11 @@ pub struct KMaterial {
     pub sheen_roughness: f32,
     pub sheen_color_texture: u32,
     pub sheen_roughness_texture: u32,
-    pub _pad: [u32; 2],
+    /// `PRINCIPLED`: the share of glass in [0, 1] (glTF
+    /// KHR_materials_transmission, Cycles' Transmission Weight; 0: none)
+    /// and its texture's index or `NONE` (R, linear, multiplying it).
+    pub transmission: f32,
+    pub transmission_texture: u32,
 }
 
 /// Texture formats (`KTexture::format`).

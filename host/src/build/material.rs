@@ -71,6 +71,7 @@ pub(super) fn uses_set_1(scene: &Scene) -> bool {
             (m.specular_tint_texture, m.maps.specular_tint),
             (m.sheen_color_texture, m.maps.sheen_color),
             (m.sheen_roughness_texture, m.maps.sheen_roughness),
+            (m.transmission_texture, m.maps.transmission),
         ]
         .iter()
         .any(|(t, map)| t.is_some() && map.set == 1)
@@ -104,6 +105,7 @@ pub(super) fn kernel_material(
     let specular_tint_texture = slot(m.specular_tint_texture, &m.maps.specular_tint)?;
     let sheen_color_texture = slot(m.sheen_color_texture, &m.maps.sheen_color)?;
     let sheen_roughness_texture = slot(m.sheen_roughness_texture, &m.maps.sheen_roughness)?;
+    let transmission_texture = slot(m.transmission_texture, &m.maps.transmission)?;
     let kind = match m.kind {
         MaterialKind::Diffuse => material_kind::DIFFUSE,
         MaterialKind::Conductor => material_kind::CONDUCTOR,
@@ -167,6 +169,11 @@ pub(super) fn kernel_material(
         sheen_roughness: if m.sheen_roughness.is_finite() { m.sheen_roughness.clamp(0.0, 1.0) } else { 0.0 },
         sheen_color_texture,
         sheen_roughness_texture,
-        _pad: [0; 2],
+        transmission: if m.kind == MaterialKind::Principled && m.transmission.is_finite() {
+            m.transmission.clamp(0.0, 1.0)
+        } else {
+            0.0
+        },
+        transmission_texture,
     })
 }

@@ -50,6 +50,7 @@ pub(super) fn fixture() -> KernelData {
             specular_tint_texture: NONE,
             sheen_color_texture: NONE,
             sheen_roughness_texture: NONE,
+            transmission_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },
@@ -65,6 +66,7 @@ pub(super) fn fixture() -> KernelData {
             specular_tint_texture: NONE,
             sheen_color_texture: NONE,
             sheen_roughness_texture: NONE,
+            transmission_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },

@@ -196,6 +196,7 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
             ("specular_tint_texture", m.specular_tint_texture),
             ("sheen_color_texture", m.sheen_color_texture),
             ("sheen_roughness_texture", m.sheen_roughness_texture),
+            ("transmission_texture", m.transmission_texture),
         ] {
             if t != NONE && t as usize >= textures {
                 return Err(oob(S::Materials, i, field, t as u64, textures));
@@ -203,6 +204,9 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
         }
         if !(0.0..=1.0).contains(&m.metallic) {
             return Err(invalid(S::Materials, i, "metallic outside [0, 1]"));
+        }
+        if !(0.0..=1.0).contains(&m.transmission) {
+            return Err(invalid(S::Materials, i, "transmission outside [0, 1]"));
         }
         if !m.normal_scale.is_finite() {
             return Err(invalid(S::Materials, i, "normal_scale not finite"));
@@ -705,6 +709,9 @@ mod tests {
         };
         oob(refuse(|kd| kd.materials[0].sheen_color_texture = 9), "sheen_color_texture");
         oob(refuse(|kd| kd.materials[1].sheen_roughness_texture = 9), "sheen_roughness_texture");
+        oob(refuse(|kd| kd.materials[0].transmission_texture = 9), "transmission_texture");
+        invalid(refuse(|kd| kd.materials[0].transmission = f32::NAN), S::Materials, "transmission");
+        invalid(refuse(|kd| kd.materials[1].transmission = 1.5), S::Materials, "transmission");
         let both = material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND;
         invalid(refuse(|kd| kd.materials[0].flags = both), S::Materials, "both alpha");
         invalid(

@@ -69,10 +69,9 @@ impl Ctx<'_> {
                 self.texture(t.index.value(), t.tex_coord, transform, &label, "metallicRoughnessTexture", false)?;
         }
         let ext = mat.extensions.as_ref();
-        let transmission = ext.and_then(|e| e.transmission.as_ref()).map_or(0.0, |t| t.transmission_factor.0);
-        if ext.and_then(|e| e.transmission.as_ref()).is_some_and(|t| t.transmission_texture.is_some()) {
-            self.report.ignore(format!("{label}: transmissionTexture ignored (the factor decides)"));
-        }
+        let transmission_ext = ext.and_then(|e| e.transmission.as_ref());
+        let transmission = transmission_ext.map_or(0.0, |t| t.transmission_factor.0.clamp(0.0, 1.0));
+        let transmission_texture = transmission_ext.and_then(|t| t.transmission_texture.as_ref());
         let ior = ext.and_then(|e| e.ior.as_ref()).map(|i| i.ior.0);
         out.ior = match ior {
             Some(i) if i >= 1.0 && i.is_finite() => i,
@@ -82,22 +81,39 @@ impl Ctx<'_> {
             }
             None => 1.5,
         };
-        // Any metalness, constant or per texel, is the principled surface;
-        // none is the diffuse surface (still without its specular layer).
-        // `phitrace export` marks the kinds glTF has no word for (the
-        // built-in scenes' plain Lambertian and plain GGX metal), so that
-        // they read back as they were.
+        // Glass all over (full transmission, no metal, nothing per texel)
+        // is the glass kind; everything else is the principled surface,
+        // partly glass where it transmits. `phitrace export` marks the
+        // kinds glTF has no word for (the built-in scenes' plain
+        // Lambertian, plain GGX metal and glass that its texture tints
+        // fully), so that they read back as they were.
         let exported = mat.extras.as_ref().and_then(|e| {
             let v = serde_json::from_str::<serde_json::Value>(e.get()).ok()?;
             Some(v.get(EXPORTED_KIND)?.as_str()?.to_string())
         });
         let plain = out.metallic_roughness_texture.is_none();
+        let clear_glass = transmission == 1.0
+            && metallic == 0.0
+            && plain
+            && transmission_texture.is_none()
+            && out.base_color_texture.is_none();
         out.kind = match exported.as_deref() {
-            _ if transmission > 0.5 && metallic < 0.5 => MaterialKind::Dielectric,
+            Some("dielectric") if transmission > 0.0 => MaterialKind::Dielectric,
+            _ if clear_glass => MaterialKind::Dielectric,
             Some("conductor") if plain && metallic == 1.0 => MaterialKind::Conductor,
             Some("diffuse") if plain && metallic == 0.0 => MaterialKind::Diffuse,
             _ => MaterialKind::Principled,
         };
+        if out.kind == MaterialKind::Principled && transmission > 0.0 {
+            // As Cycles' Principled BSDF: glass of weight transmission x (1 - metallic).
+            out.transmission = transmission;
+            if let Some(t) = transmission_texture {
+                let transform = t.extensions.as_ref().and_then(|e| e.texture_transform.clone());
+                (out.transmission_texture, out.maps.transmission) =
+                    self.texture(t.index.value(), t.tex_coord, transform, &label, "transmissionTexture", false)?;
+            }
+            self.report.import(format!("{label}: transmission {transmission} (glass over the rest of the surface)"));
+        }
         if let Some(v) = ext.and_then(|e| e.volume.as_ref()) {
             // As Blender maps it onto a Volume Absorption node (density
             // 1 / distance, colour c), whose coefficient is (1 - c) x density.
@@ -165,14 +181,9 @@ impl Ctx<'_> {
             // Cycles tints each passage through the surface by the square
             // root of the base colour, so that a closed object shows it once.
             out.base_color = out.base_color.max(Vec3::ZERO).map(f32::sqrt);
-            if out.base_color_texture.is_some() {
-                self.report.ignore(format!(
-                    "{label}: the base colour texture of glass tints each passage fully (Cycles: its square root)"
-                ));
-            }
-            if out.metallic_roughness_texture.is_some() {
-                self.report.ignore(format!("{label}: metallicRoughnessTexture of glass not used (the factor is)"));
-            }
+        }
+        if out.transmission > 0.0 && (out.coat > 0.0 || out.sheen_color != Vec3::ZERO) {
+            self.report.ignore(format!("{label}: the clear coat and sheen cover only the part that is not glass"));
         }
         if out.kind != MaterialKind::Principled
             && (out.coat > 0.0

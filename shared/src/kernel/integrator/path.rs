@@ -170,16 +170,47 @@ fn shadow_light(test: impl RayTests, kg: &KernelGlobals<'_>, q: &ShadowQuery, li
     light * alpha::shadow_transmission(test, kg, q)
 }
 
-/// The principled BSDF of `mat` at texture coordinates `uv`, its metallic
+/// The principled BSDF of `mat` at texture coordinates `tc`, its metallic
 /// and roughness scaled by the texel of its metallic-roughness texture
-/// (glTF: B metallic, G roughness; alpha is roughness squared).
+/// (glTF: B metallic, G roughness; alpha is roughness squared), and
+/// whether it is its glass. A transmissive surface is glass with
+/// probability `t = transmission (x the texture's R) x (1 - metallic)`,
+/// Cycles' weight of its Principled glass, picked by `u_lobe` (which is
+/// then stretched back over [0, 1) for the part picked): glass of the
+/// surface's IOR and roughness tinting each passage by the square root of
+/// the base colour, as Cycles'; otherwise the rest of the surface, whose
+/// metal then has the share `metallic / (1 - t)` (the metal's and the
+/// dielectric's weights over what is not glass). Picking one part per hit,
+/// for the light sample and the next direction alike, renders the mixture
+/// without bias; the coat and the sheen cover only the part that is not glass.
 #[inline(never)]
-fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoords) -> Bsdf {
+fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoords, u_lobe: &mut f32) -> (Bsdf, bool) {
     let (mut metallic, mut alpha) = (mat.metallic, mat.alpha);
     if mat.metallic_roughness_texture != NONE {
         let t = eval_texture(kg, mat.metallic_roughness_texture, tc);
         metallic *= t.z;
         alpha *= t.y * t.y;
+    }
+    if mat.transmission > 0.0 {
+        let mut t = mat.transmission;
+        if mat.transmission_texture != NONE {
+            t *= eval_texture(kg, mat.transmission_texture, tc).x;
+        }
+        let t = t.clamp(0.0, 1.0) * (1.0 - metallic.clamp(0.0, 1.0));
+        if *u_lobe < t {
+            *u_lobe /= t;
+            let tint = base.max(Vec3::ZERO).map(f32::sqrt);
+            let glass = if alpha > 0.0 {
+                Bsdf::RoughDielectric { eta: mat.ior, tint, alpha }
+            } else {
+                Bsdf::Dielectric { eta: mat.ior, tint }
+            };
+            return (glass, true);
+        }
+        if t > 0.0 {
+            *u_lobe = (*u_lobe - t) / (1.0 - t);
+            metallic /= 1.0 - t;
+        }
     }
     let mut layers = Layers {
         specular: mat.specular,
@@ -210,7 +241,7 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoord
     if mat.sheen_roughness_texture != NONE {
         layers.sheen_roughness *= eval_texture(kg, mat.sheen_roughness_texture, tc).w;
     }
-    Bsdf::Principled { base, metallic, alpha, eta: mat.ior, layers }
+    (Bsdf::Principled { base, metallic, alpha, eta: mat.ior, layers }, false)
 }
 
 /// A shading normal `n` for the viewer at `wo` (unit, `ng . wo > 0`) turned
@@ -498,16 +529,17 @@ impl Path {
             color *= sp.color.truncate();
         }
         let wo = -d;
-        let facing = if sp.front { sp.ng } else { -sp.ng };
-        let (bsdf, ng) = match mat.kind {
+        let mut u_lobe = u[sobol::BSDF_LOBE as usize];
+        let (bsdf, glass) = match mat.kind {
             material_kind::DIELECTRIC if mat.flags & material_flags::ROUGH != 0 => {
-                (Bsdf::RoughDielectric { eta: mat.ior, tint: color, alpha: mat.alpha }, sp.ng)
+                (Bsdf::RoughDielectric { eta: mat.ior, tint: color, alpha: mat.alpha }, true)
             }
-            material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, sp.ng),
-            material_kind::CONDUCTOR => (Bsdf::Conductor { f0: color, alpha: mat.alpha }, facing),
-            material_kind::PRINCIPLED => (principled(kg, mat, color, &sp.tc), facing),
-            _ => (Bsdf::Diffuse { albedo: color }, facing),
+            material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, true),
+            material_kind::CONDUCTOR => (Bsdf::Conductor { f0: color, alpha: mat.alpha }, false),
+            material_kind::PRINCIPLED => principled(kg, mat, color, &sp.tc, &mut u_lobe),
+            _ => (Bsdf::Diffuse { albedo: color }, false),
         };
+        let ng = if glass || sp.front { sp.ng } else { -sp.ng };
         let ns = if mat.normal_texture == NONE {
             if ng.dot(sp.ns) < 0.0 {
                 -sp.ns
@@ -517,7 +549,7 @@ impl Path {
         } else {
             let mapped = normal_mapped(kg, mat, &hit, sp.ns, &sp.tc);
             let mapped = if ng.dot(mapped) < 0.0 { -mapped } else { mapped };
-            if mat.kind == material_kind::DIELECTRIC {
+            if glass {
                 mapped
             } else {
                 valid_reflection(ng, wo, mapped)
@@ -529,7 +561,7 @@ impl Path {
         let wo_local = frame.to_local(wo.into());
         // A normal map's bent normal takes Cycles' bump correction against
         // the smooth normal (the same side as the bent one).
-        let bump = (mat.normal_texture != NONE && mat.kind != material_kind::DIELECTRIC).then(|| {
+        let bump = (mat.normal_texture != NONE && !glass).then(|| {
             let smooth = if ng.dot(sp.ns) < 0.0 { -sp.ns } else { sp.ns };
             Bump { smooth: frame.to_local(smooth.into()) }
         });
@@ -560,7 +592,7 @@ impl Path {
         }
 
         // Sample the BSDF for the next direction.
-        let (u_bsdf, u_lobe) = (pair(sobol::BSDF_U), u[sobol::BSDF_LOBE as usize]);
+        let u_bsdf = pair(sobol::BSDF_U);
         let sampled = match &seen {
             Some(seen) => seen.sample(u_bsdf, u_lobe),
             None => bsdf.sample(wo_local, u_bsdf, u_lobe),
