@@ -123,6 +123,13 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
         height: 4,
         data: TextureData::Rgba8 { texels, srgb: true },
     });
+    let bumps = (0..4u8).map(|i| [100 + 20 * i, 140 - 10 * i, 240, 255]).collect();
+    scene.textures.push(Texture {
+        name: "bumps".into(),
+        width: 2,
+        height: 2,
+        data: TextureData::Rgba8 { texels: bumps, srgb: false },
+    });
     let m = &mut scene.materials[0];
     m.kind = phitrace::scene::MaterialKind::Principled;
     m.base_color_texture = Some(0);
@@ -132,6 +139,7 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     (m.sheen_color, m.sheen_roughness, m.sheen_color_texture) = (glam::Vec3::new(0.5, 0.25, 1.0), 0.375, Some(0));
     m.maps.sheen_color = TextureMap { set: 1, ..Default::default() };
     (m.transmission, m.ior) = (0.25, 1.375);
+    (m.coat_normal_texture, m.coat_normal_scale) = (Some(1), 0.625);
     m.alpha_factor = 0.75;
     m.maps.base_color = TextureMap { set: 1, wrap: [Wrap::Mirror, Wrap::Clamp], nearest: true, ..Default::default() };
     let plane = &mut scene.meshes[0];
@@ -164,6 +172,8 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
         (b.sheen_color, b.sheen_roughness, b.sheen_color_texture)
     );
     assert_eq!((a.kind, a.transmission, a.ior), (b.kind, b.transmission, b.ior));
+    assert_eq!(b.coat_normal_scale, 0.625);
+    assert!(b.coat_normal_texture.is_some());
     let (a, b) = (&scene.meshes[0], &imported.meshes[0]);
     assert_eq!((&a.uvs1, &a.colors), (&b.uvs1, &b.colors));
     let s = settings(24, 16, 3);

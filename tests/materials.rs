@@ -112,6 +112,53 @@ fn a_normal_map_shades_like_the_tilted_surface() {
     assert!((flat - (ALBEDO * IRRADIANCE / std::f32::consts::PI) as f64).abs() < 1e-5, "{flat}");
 }
 
+/// The clear coat's own normal map bends the coat alone: a coat over a
+/// black base without specular layer, its normal map tilting the coat's
+/// normals by 30 degrees, renders like the quad tilted by 30 degrees with
+/// a plain coat (within 2%: the points seen and their view directions
+/// differ a little); with the coat's weight 0 the map changes no bit.
+#[test]
+fn a_coat_normal_map_tilts_the_coat() {
+    let tilt = 30f32.to_radians();
+    let c = [(tilt.sin() + 1.0) / 2.0, 0.5, (tilt.cos() + 1.0) / 2.0].map(|v| (v * 255.0).round() as u8);
+    let map = texel("tilt", [c[0], c[1], c[2], 255]);
+    let coat = |coat_normal_texture: Option<u32>, coat: f32| Material {
+        kind: MaterialKind::Principled,
+        base_color: Vec3::ZERO,
+        roughness: 0.5,
+        specular: 0.0,
+        coat,
+        coat_roughness: 0.5,
+        coat_normal_texture,
+        coat_normal_scale: 1.0,
+        ..Default::default()
+    };
+    let tangent = Some(Vec4::new(1.0, 0.0, 0.0, 1.0));
+    let turned = Quat::from_rotation_z(-tilt);
+    for light_from in [Vec3::new(tilt.sin(), tilt.cos(), 0.0), Vec3::new(0.6, 0.7, 0.3)] {
+        let light_from = light_from.normalize();
+        let mapped =
+            mean_red(&lit_quad(quad(Quat::IDENTITY, tangent), coat(Some(0), 1.0), vec![map.clone()], -light_from));
+        let tilted = mean_red(&lit_quad(quad(turned, None), coat(None, 1.0), vec![], -light_from));
+        let flat = mean_red(&lit_quad(quad(Quat::IDENTITY, tangent), coat(None, 1.0), vec![], -light_from));
+        assert!(
+            tilted > 0.0 && (mapped - tilted).abs() <= 0.02 * tilted,
+            "light from {light_from}: {mapped}, {tilted}"
+        );
+        assert!(
+            (mapped - flat).abs() > 0.1 * flat,
+            "light from {light_from}: the map changes little: {mapped}, {flat}"
+        );
+    }
+    let frame = |m: Material, textures: Vec<Texture>| {
+        let scene = lit_quad(quad(Quat::IDENTITY, tangent), m, textures, -Vec3::Y);
+        render_scene(&scene, &settings(16, 16, 1), &options("omp:2", 4, 16)).pixels
+    };
+    let uncoated = Material { base_color: Vec3::splat(0.4), ..coat(Some(0), 0.0) };
+    let plain = Material { coat_normal_texture: None, ..uncoated.clone() };
+    assert!(frame(uncoated, vec![map.clone()]) == frame(plain, vec![map]), "an absent coat's map changed bits");
+}
+
 /// The bitangent is cross(n, t) * w: the map's Y tilts the normal towards
 /// -z for w = +1 and towards +z for w = -1. The generated tangents put the
 /// map's +Y up the image (along -v, as Blender and Cycles read glTF's

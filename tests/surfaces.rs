@@ -237,8 +237,8 @@ fn coordinate_sets_and_transforms_pick_the_texels() {
     assert_ne!(film_bits(&shifted, "cpu:2", 16), reference, "a shift moves the pattern");
 }
 
-/// Every feature of this file in one scene, with a coated, sheened, partly
-/// transmissive principled surface under a weaker, tinted specular layer
+/// Every feature of this file in one scene, with a coated (its coat's own
+/// normal map), sheened, partly transmissive principled surface under a weaker, tinted specular layer
 /// and a pane of rough glass:
 /// the same bits on every device and tile size.
 #[test]
@@ -288,6 +288,8 @@ fn alpha_and_texture_lookups_render_the_same_bits_on_every_device() {
         sheen_color: Vec3::new(0.9, 0.6, 0.8),
         sheen_roughness: 0.4,
         transmission: 0.5,
+        coat_normal_texture: Some(1),
+        coat_normal_scale: 0.7,
         ..Default::default()
     });
     scene.meshes.push(square(-0.5, 10.0, 2));
@@ -339,7 +341,7 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
             "materials":[
                 {"name":"leaf","alphaMode":"MASK","alphaCutoff":0.3,
                  "extensions":{"KHR_materials_clearcoat":{"clearcoatFactor":0.7,"clearcoatTexture":{"index":0},
-                        "clearcoatRoughnessTexture":{"index":1,"texCoord":1}},
+                        "clearcoatRoughnessTexture":{"index":1,"texCoord":1},"clearcoatNormalTexture":{"index":0,"scale":0.5}},
                     "KHR_materials_specular":{"specularFactor":0.5,"specularColorFactor":[1,0.5,0.25],
                         "specularTexture":{"index":0},"specularColorTexture":{"index":1}},
                     "KHR_materials_sheen":{"sheenColorFactor":[0.5,0.25,1],"sheenRoughnessFactor":0.75,
@@ -378,6 +380,7 @@ fn gltf_alpha_coordinates_colours_and_samplers_are_imported() {
     assert!(!srgb(leaf.coat_texture) && !srgb(leaf.coat_roughness_texture) && !srgb(leaf.specular_texture));
     assert!(srgb(leaf.specular_tint_texture));
     assert_eq!((leaf.maps.coat_roughness.set, leaf.maps.coat.set), (1, 0));
+    assert!(!srgb(leaf.coat_normal_texture) && leaf.coat_normal_scale == 0.5);
     // The sheen: the colour and its texture (sRGB), the roughness and its texture (linear, A).
     assert_eq!((leaf.sheen_color, leaf.sheen_roughness), (Vec3::new(0.5, 0.25, 1.0), 0.75));
     assert!(srgb(leaf.sheen_color_texture) && !srgb(leaf.sheen_roughness_texture));

@@ -292,8 +292,40 @@ def haze(folder):
     return doc.write((0.0, 2.0, 6.5), (0.0, 0.6, 0.0), 35)
 
 
+def peel(folder):
+    """Two coated upright panels on a ground, reflecting the horizon (KHR_materials_clearcoat's
+    clearcoatNormalTexture): a glossy coat over a rough dark red base, the coat's own normal map an
+    egg-box of bumps up to about 20 degrees, the base flat; on the second panel the coat at half
+    weight under a blue sheen."""
+    doc = Doc(folder, "peel")
+    ground(doc)
+    k = 64
+    y, x = (np.mgrid[0:k, 0:k] + 0.5) / k
+    f = 2 * np.pi * 4
+    dx, dy = 0.35 * np.cos(f * x) * np.sin(f * y), 0.35 * np.sin(f * x) * np.cos(f * y)
+    n = np.stack([-dx, dy, np.ones_like(dx)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    rgba = np.concatenate([np.round((n + 1) / 2 * 255), np.full((k, k, 1), 255)], -1)
+    t = doc.texture("bumps", rgba)
+    doc.j["extensionsUsed"] += ["KHR_materials_clearcoat", "KHR_materials_sheen"]
+    for j, ext in enumerate([
+        {"KHR_materials_clearcoat": {"clearcoatFactor": 1.0, "clearcoatRoughnessFactor": 0.05,
+                                     "clearcoatNormalTexture": {"index": t, "scale": 1.0}}},
+        {"KHR_materials_clearcoat": {"clearcoatFactor": 0.5, "clearcoatRoughnessFactor": 0.1,
+                                     "clearcoatNormalTexture": {"index": t, "scale": 0.8}},
+         "KHR_materials_sheen": {"sheenColorFactor": [0.3, 0.5, 1.0], "sheenRoughnessFactor": 0.5}},
+    ]):
+        m = doc.material({"name": f"peel{j}", "pbrMetallicRoughness": {
+            "baseColorFactor": [0.1, 0.02, 0.02, 1], "metallicFactor": 0, "roughnessFactor": 0.6}, "extensions": ext})
+        lean = 0.0
+        up = (0.0, np.cos(lean), -np.sin(lean))
+        p, nrm, i, uv = grid(1.8, 8, (2.1 * j - 1.05, 0.85, 0.0), ((1, 0, 0), up))
+        doc.mesh(p, nrm, i, m, uv0=uv)
+    return doc.write((0.0, 1.6, 4.5), (0.0, 0.7, 0.0), 40)
+
+
 ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber, "coated": coated, "frosted": frosted,
-          "velvet": velvet, "haze": haze}
+          "velvet": velvet, "haze": haze, "peel": peel}
 
 
 def write_asset(name, folder):

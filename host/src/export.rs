@@ -13,7 +13,7 @@
 //!   exceeds 1 (the strength a power of two, so factor * strength is exact),
 //!   KHR_materials_transmission and KHR_materials_ior for glass, doubleSided
 //!   for two-sided emission, alphaMode, alphaCutoff and the alpha factor, KHR_materials_volume
-//!   for absorption, KHR_materials_clearcoat, _specular, _sheen and a principled surface's
+//!   for absorption, KHR_materials_clearcoat (its normal map too), _specular, _sheen and a principled surface's
 //!   _transmission and _ior (their factors and textures); each slot's
 //!   coordinate set, KHR_texture_transform and sampler. 8-bit textures as PNG in the BIN chunk. The
 //!   camera (perspective, node transform) and punctual lights
@@ -540,6 +540,14 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
             }
             exts.insert(name.into(), ext);
             use_ext(name, &mut ext_used);
+        }
+        if let Some(coat) = exts.get_mut("KHR_materials_clearcoat") {
+            let (t, map) = (m.coat_normal_texture, &maps.coat_normal);
+            if let Some(i) = texture_ref(t, map, "clearcoatNormalTexture", &m.name, report)? {
+                let mut info = texture_info(i, map, &mut ext_used);
+                info["scale"] = jnum(m.coat_normal_scale);
+                coat["clearcoatNormalTexture"] = info;
+            }
         }
         let peak = m.absorption.max_element();
         if peak > 0.0 && m.absorption.is_finite() {

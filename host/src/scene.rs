@@ -168,6 +168,11 @@ pub struct Material {
     /// square root of the base colour.
     pub transmission: f32,
     pub transmission_texture: Option<u32>,
+    /// `Principled`: the clear coat's own tangent-space normal map (glTF
+    /// clearcoatNormalTexture, linear; none: the coat takes the surface's
+    /// normal) and its scale.
+    pub coat_normal_texture: Option<u32>,
+    pub coat_normal_scale: f32,
     /// `Dielectric`: rough glass of `roughness` (glTF transmission with a
     /// roughness above 0); otherwise the glass is smooth.
     pub rough_transmission: bool,
@@ -200,6 +205,7 @@ pub struct TextureMaps {
     pub sheen_color: TextureMap,
     pub sheen_roughness: TextureMap,
     pub transmission: TextureMap,
+    pub coat_normal: TextureMap,
 }
 
 /// How a slot's texture is looked up: which texture coordinates, through
@@ -226,6 +232,13 @@ pub enum Wrap {
     Clamp,
     /// Repeated, every other period mirrored.
     Mirror,
+}
+
+impl Material {
+    /// Whether a normal map bends this material's normals (the surface's or its coat's).
+    pub fn has_normal_map(&self) -> bool {
+        self.normal_texture.is_some() || self.coat_normal_texture.is_some()
+    }
 }
 
 impl Default for Material {
@@ -262,6 +275,8 @@ impl Default for Material {
             sheen_roughness_texture: None,
             transmission: 0.0,
             transmission_texture: None,
+            coat_normal_texture: None,
+            coat_normal_scale: 1.0,
             rough_transmission: false,
         }
     }

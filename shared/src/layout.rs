@@ -272,6 +272,13 @@ pub struct KMaterial {
     /// and its texture's index or `NONE` (R, linear, multiplying it).
     pub transmission: f32,
     pub transmission_texture: u32,
+    /// `PRINCIPLED`: the clear coat's own tangent-space normal map (an
+    /// index into `textures`, linear, or `NONE`: the coat takes the
+    /// surface's normal; the meshes using it have `tangents`) and the
+    /// scale of its X and Y.
+    pub coat_normal_texture: u32,
+    pub coat_normal_scale: f32,
+    pub _pad: [u32; 2],
 }
 
 /// Texture formats (`KTexture::format`).
@@ -406,7 +413,7 @@ const _: () = {
     assert!(core::mem::size_of::<KTriangle>() == 48);
     assert!(core::mem::size_of::<KTriangleBlock>() == 384);
     assert!(core::mem::size_of::<KTriVerts>() == 16);
-    assert!(core::mem::size_of::<KMaterial>() == 160);
+    assert!(core::mem::size_of::<KMaterial>() == 176);
     assert!(core::mem::size_of::<KTexture>() == 48);
     assert!(core::mem::size_of::<KLight>() == 64);
     assert!(core::mem::size_of::<KEnvironment>() == 48);

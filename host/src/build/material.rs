@@ -72,6 +72,7 @@ pub(super) fn uses_set_1(scene: &Scene) -> bool {
             (m.sheen_color_texture, m.maps.sheen_color),
             (m.sheen_roughness_texture, m.maps.sheen_roughness),
             (m.transmission_texture, m.maps.transmission),
+            (m.coat_normal_texture, m.maps.coat_normal),
         ]
         .iter()
         .any(|(t, map)| t.is_some() && map.set == 1)
@@ -106,6 +107,7 @@ pub(super) fn kernel_material(
     let sheen_color_texture = slot(m.sheen_color_texture, &m.maps.sheen_color)?;
     let sheen_roughness_texture = slot(m.sheen_roughness_texture, &m.maps.sheen_roughness)?;
     let transmission_texture = slot(m.transmission_texture, &m.maps.transmission)?;
+    let coat_normal_texture = slot(m.coat_normal_texture, &m.maps.coat_normal)?;
     let kind = match m.kind {
         MaterialKind::Diffuse => material_kind::DIFFUSE,
         MaterialKind::Conductor => material_kind::CONDUCTOR,
@@ -175,5 +177,8 @@ pub(super) fn kernel_material(
             0.0
         },
         transmission_texture,
+        coat_normal_texture,
+        coat_normal_scale: if m.coat_normal_scale.is_finite() { m.coat_normal_scale } else { 1.0 },
+        _pad: [0; 2],
     })
 }

@@ -225,7 +225,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     // With a normal map anywhere, every vertex has a tangent.
     // With a second coordinate set or vertex colours anywhere, every vertex has them.
     let extras = VertexExtras {
-        tangents: scene.materials.iter().any(|m| m.normal_texture.is_some()),
+        tangents: scene.materials.iter().any(crate::scene::Material::has_normal_map),
         uvs1: material::uses_set_1(scene),
         colors: scene.meshes.iter().any(|m| m.colors.is_some()),
     };
@@ -444,7 +444,7 @@ fn add_mesh(
     // The tangent of each corner: the mesh's, else MikkTSpace's where its
     // material has a normal map, else none (zero; never read).
     let with_tangents = extras.tangents;
-    let normal_mapped = scene.materials[mesh.material as usize].normal_texture.is_some();
+    let normal_mapped = scene.materials[mesh.material as usize].has_normal_map();
     // The second coordinate set (zero where absent) and the vertex colours
     // (white where absent, finite and non-negative).
     let uv1 = |i: u32| mesh.uvs1.as_ref().map_or([0.0; 2], |uv| uv[i as usize].to_array());

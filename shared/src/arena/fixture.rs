@@ -51,6 +51,7 @@ pub(super) fn fixture() -> KernelData {
             sheen_color_texture: NONE,
             sheen_roughness_texture: NONE,
             transmission_texture: NONE,
+            coat_normal_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },
@@ -67,6 +68,7 @@ pub(super) fn fixture() -> KernelData {
             sheen_color_texture: NONE,
             sheen_roughness_texture: NONE,
             transmission_texture: NONE,
+            coat_normal_texture: NONE,
             ior: 1.5,
             ..Default::default()
         },

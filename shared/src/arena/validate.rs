@@ -197,6 +197,7 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
             ("sheen_color_texture", m.sheen_color_texture),
             ("sheen_roughness_texture", m.sheen_roughness_texture),
             ("transmission_texture", m.transmission_texture),
+            ("coat_normal_texture", m.coat_normal_texture),
         ] {
             if t != NONE && t as usize >= textures {
                 return Err(oob(S::Materials, i, field, t as u64, textures));
@@ -208,8 +209,8 @@ fn check_materials_and_textures(kg: &KernelGlobals<'_>) -> Result<(), ArenaError
         if !(0.0..=1.0).contains(&m.transmission) {
             return Err(invalid(S::Materials, i, "transmission outside [0, 1]"));
         }
-        if !m.normal_scale.is_finite() {
-            return Err(invalid(S::Materials, i, "normal_scale not finite"));
+        if !(m.normal_scale.is_finite() && m.coat_normal_scale.is_finite()) {
+            return Err(invalid(S::Materials, i, "normal_scale or coat_normal_scale not finite"));
         }
         let layers = [m.specular, m.coat, m.coat_alpha, m.sheen_roughness].into_iter().chain(m.specular_tint);
         if !layers.chain(m.sheen_color).all(|x| x.is_finite() && x >= 0.0) {
@@ -710,6 +711,8 @@ mod tests {
         oob(refuse(|kd| kd.materials[0].sheen_color_texture = 9), "sheen_color_texture");
         oob(refuse(|kd| kd.materials[1].sheen_roughness_texture = 9), "sheen_roughness_texture");
         oob(refuse(|kd| kd.materials[0].transmission_texture = 9), "transmission_texture");
+        oob(refuse(|kd| kd.materials[1].coat_normal_texture = 9), "coat_normal_texture");
+        invalid(refuse(|kd| kd.materials[0].coat_normal_scale = f32::NAN), S::Materials, "coat_normal_scale");
         invalid(refuse(|kd| kd.materials[0].transmission = f32::NAN), S::Materials, "transmission");
         invalid(refuse(|kd| kd.materials[1].transmission = 1.5), S::Materials, "transmission");
         let both = material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND;

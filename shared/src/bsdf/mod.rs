@@ -92,7 +92,10 @@ pub enum Bsdf {
 /// and over the coat a sheen (KHR_materials_sheen: Cycles' microfibre
 /// sheen of colour `sheen`, Sheen Weight x Sheen Tint, and roughness
 /// `sheen_roughness`, taking `max(sheen x its albedo)` from everything
-/// below, as Cycles does).
+/// below, as Cycles does). The coat has its own normal `coat_normal`
+/// (unit, in the surface's frame; `z` where the coat has no normal map of
+/// its own), and the sheen the normal between the two, by the coat's
+/// weight, as Cycles' Principled BSDF has them.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Layers {
     pub specular: f32,
@@ -101,12 +104,20 @@ pub struct Layers {
     pub coat_alpha: f32,
     pub sheen: Vec3,
     pub sheen_roughness: f32,
+    pub coat_normal: Vec3,
 }
 
 impl Layers {
     /// glTF's core model: the full specular layer, white, no coat, no sheen.
-    pub const NONE: Layers =
-        Layers { specular: 1.0, tint: Vec3::ONE, coat: 0.0, coat_alpha: 0.0, sheen: Vec3::ZERO, sheen_roughness: 0.0 };
+    pub const NONE: Layers = Layers {
+        specular: 1.0,
+        tint: Vec3::ONE,
+        coat: 0.0,
+        coat_alpha: 0.0,
+        sheen: Vec3::ZERO,
+        sheen_roughness: 0.0,
+        coat_normal: Vec3::Z,
+    };
 }
 
 /// The IOR of the clear coat (Blender's default).

@@ -10,7 +10,7 @@ use super::ggx::{clamp_alpha, fresnel_dielectric, fresnel_schlick, ggx_lobe, ggx
 use super::sheen::{sheen_at, SheenAt};
 use super::{BsdfSample, Bump, Layers, COAT_ETA, MAX_ETA};
 use crate::ggx_albedo;
-use crate::sampling::sample_cosine_hemisphere;
+use crate::sampling::{sample_cosine_hemisphere, Frame};
 use core::f32::consts::FRAC_1_PI;
 use glam::{Vec2, Vec3};
 
@@ -43,6 +43,10 @@ pub(super) struct PrincipledAt {
     coat_alpha: f32,
     coat_scale: f32,
     below: f32,
+    /// The frames of the coat's and the sheen's own normals, where they
+    /// are not the surface's.
+    coat_frame: Option<Frame>,
+    sheen_frame: Option<Frame>,
     sheen: Option<SheenAt>,
     p_sheen: f32,
     p_coat: f32,
@@ -121,20 +125,35 @@ pub(super) fn principled_params(
     let (specular_scale, layer) =
         if eta > 1.0 { dielectric_layer(wo.z, r, e_o, e_avg, eta, f0, f0_tint) } else { (Vec3::ZERO, Vec3::ZERO) };
     let through_o = (1.0 - layer.max_element()).clamp(0.0, 1.0);
-    // The coat over everything.
-    let coat = layers.coat.clamp(0.0, 1.0);
+    // The coat over everything, in the frame of its own normal if it has one.
+    let mut coat = layers.coat.clamp(0.0, 1.0);
     let coat_alpha = clamp_alpha(layers.coat_alpha);
+    let bent = layers.coat_normal != Vec3::Z && coat > 0.0;
+    let coat_frame = bent.then(|| Frame::from_normal(layers.coat_normal));
+    let wo_c = coat_frame.map_or(wo, |f| f.to_local(wo));
+    if !(wo_c.z > 0.0) {
+        coat = 0.0;
+    }
     let (coat_scale, coat_albedo) = if coat > 0.0 {
         let (f0, rc) = (fresnel_dielectric(1.0, COAT_ETA), coat_alpha.sqrt());
-        let (e_c, e_c_avg) = (ggx_albedo::albedo(wo.z, rc).max(1e-3), ggx_albedo::average(rc));
-        let (scale, albedo) = dielectric_layer(wo.z, rc, e_c, e_c_avg, COAT_ETA, f0, Vec3::splat(f0));
+        let (e_c, e_c_avg) = (ggx_albedo::albedo(wo_c.z, rc).max(1e-3), ggx_albedo::average(rc));
+        let (scale, albedo) = dielectric_layer(wo_c.z, rc, e_c, e_c_avg, COAT_ETA, f0, Vec3::splat(f0));
         (scale.x, albedo.x.min(1.0))
     } else {
         (0.0, 0.0)
     };
-    // The sheen over the coat.
-    let sheen =
-        if layers.sheen.max_element() > 0.0 { sheen_at(layers.sheen, layers.sheen_roughness, wo) } else { None };
+    // The sheen over the coat, its normal between the surface's and the coat's.
+    let sheen_frame = if bent && layers.sheen.max_element() > 0.0 {
+        let n = Vec3::Z.lerp(layers.coat_normal, layers.coat.clamp(0.0, 1.0)).normalize_or_zero();
+        (n != Vec3::ZERO).then(|| Frame::from_normal(n))
+    } else {
+        None
+    };
+    let sheen = if layers.sheen.max_element() > 0.0 {
+        sheen_at(layers.sheen, layers.sheen_roughness, sheen_frame.map_or(wo, |f| f.to_local(wo)))
+    } else {
+        None
+    };
     let (coat, below, sheened) = match &sheen {
         Some(s) => {
             let above = (1.0 - s.albedo.max_element()).clamp(0.0, 1.0);
@@ -163,6 +182,8 @@ pub(super) fn principled_params(
         coat_alpha,
         coat_scale,
         below,
+        coat_frame,
+        sheen_frame,
         sheen,
         p_sheen,
         p_coat,
@@ -195,13 +216,16 @@ impl PrincipledAt {
         let p_diffuse = 1.0 - self.p_glossy - self.p_coat - self.p_sheen;
         let mut pdf = self.p_glossy * g.pdf + p_diffuse * wi.z * FRAC_1_PI;
         if self.coat > 0.0 {
-            let c = ggx_lobe(self.coat_alpha, wo, wi);
-            let f = fresnel_dielectric(c.cos_oh, COAT_ETA) * self.coat_scale * self.coat;
-            fcos += Vec3::splat(f * c.fcos);
-            pdf += self.p_coat * c.pdf;
+            let (wo_c, wi_c) = self.coat_frame.map_or((wo, wi), |f| (f.to_local(wo), f.to_local(wi)));
+            if wi_c.z > 0.0 {
+                let c = ggx_lobe(self.coat_alpha, wo_c, wi_c);
+                let f = fresnel_dielectric(c.cos_oh, COAT_ETA) * self.coat_scale * self.coat;
+                fcos += Vec3::splat(f * c.fcos);
+                pdf += self.p_coat * c.pdf;
+            }
         }
         if let Some(s) = &self.sheen {
-            let d = s.density(wi);
+            let d = s.density(self.sheen_frame.map_or(wi, |f| f.to_local(wi)));
             fcos += s.albedo * (d * shadowing);
             pdf += self.p_sheen * d;
         }
@@ -251,9 +275,13 @@ impl PrincipledAt {
     pub(super) fn sample(&self, wo: Vec3, u: Vec2, u_lobe: f32, bump: Option<&Bump>) -> Option<BsdfSample> {
         // NaN or negative u_lobe picks the GGX lobes (where they have any share).
         let wi = if let (Some(s), true) = (&self.sheen, u_lobe < self.p_sheen) {
-            s.sample(u)
+            let wi = s.sample(u);
+            self.sheen_frame.map_or(wi, |f| f.to_world(wi))
         } else if u_lobe < self.p_sheen + self.p_coat {
-            ggx_sample(self.coat_alpha, wo, u)?.0
+            match &self.coat_frame {
+                Some(f) => f.to_world(ggx_sample(self.coat_alpha, f.to_local(wo), u)?.0),
+                None => ggx_sample(self.coat_alpha, wo, u)?.0,
+            }
         } else if !(u_lobe >= self.p_sheen + self.p_coat + self.p_glossy) {
             ggx_sample(self.alpha, wo, u)?.0
         } else {

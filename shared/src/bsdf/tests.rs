@@ -211,6 +211,20 @@ fn chi2_principled_sheened() {
     }
 }
 
+/// The coat's own normal (tilted from the surface's), with the sheen
+/// between the two.
+fn tilted_coat() -> Bsdf {
+    let layers = Layers { coat_normal: Vec3::new(0.3, -0.2, 1.0).normalize(), ..SHEENED };
+    Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.5, eta: 1.5, layers }
+}
+
+#[test]
+fn chi2_principled_tilted_coat() {
+    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
+        chi2_bsdf(&format!("tilted coat wo {deg}°"), tilted_coat(), wo, 880 + k as u64);
+    }
+}
+
 /// The sheen's lobe integrates to 1 over the hemisphere for every angle
 /// and roughness of the table (a transformed cosine does), so that the
 /// layer reflects exactly its colour x the table's albedo.
@@ -397,6 +411,7 @@ fn reflective_bsdfs() -> Vec<Bsdf> {
     v.push(Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.3, eta: 1.5, layers: Layers::NONE });
     v.push(Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.5, eta: 1.5, layers: LAYERED });
     v.push(Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.5, eta: 1.5, layers: SHEENED });
+    v.push(tilted_coat());
     v.push(Bsdf::Principled {
         base: Vec3::new(0.3, 0.5, 0.9),
         metallic: 0.0,

@@ -160,16 +160,7 @@ impl Ctx<'_> {
         }
         out.emission_two_sided = mat.double_sided;
         if let Some(n) = &mat.normal_texture {
-            // gltf-json types no transform for the normal map: read it from the raw extension.
-            let transform = match n.extensions.as_ref().and_then(|e| e.others.get("KHR_texture_transform")) {
-                Some(v) => Some(serde_json::from_value(v.clone()).map_err(|e| {
-                    self.err(format!("{label}: normalTexture: KHR_texture_transform is not readable: {e}"))
-                })?),
-                None => None,
-            };
-            (out.normal_texture, out.maps.normal) =
-                self.texture(n.index.value(), n.tex_coord, transform, &label, "normalTexture", false)?;
-            out.normal_scale = if n.scale.is_finite() { n.scale } else { 1.0 };
+            (out.normal_texture, out.maps.normal, out.normal_scale) = self.normal_map(n, &label, "normalTexture")?;
         }
         if mat.occlusion_texture.is_some() {
             // As Cycles: ambient occlusion is what the path tracer computes.
@@ -252,10 +243,33 @@ impl Ctx<'_> {
             (out.coat_roughness_texture, out.maps.coat_roughness) =
                 self.extension_texture(t, label, "clearcoatRoughnessTexture", false)?;
         }
-        if c.clearcoat_normal_texture.is_some() {
-            self.report.ignore(format!("{label}: clearcoatNormalTexture not used (the coat takes the base's normal)"));
+        if let Some(t) = &c.clearcoat_normal_texture {
+            let slot = "clearcoatNormalTexture";
+            let n: json::material::NormalTexture = serde_json::from_value(t.clone())
+                .map_err(|e| self.err(format!("{label}: {slot} is not readable: {e}")))?;
+            (out.coat_normal_texture, out.maps.coat_normal, out.coat_normal_scale) =
+                self.normal_map(&n, label, slot)?;
         }
         Ok(())
+    }
+
+    /// A tangent-space normal map: its texture (linear), lookup and scale.
+    fn normal_map(
+        &mut self,
+        n: &json::material::NormalTexture,
+        label: &str,
+        slot: &str,
+    ) -> Result<(Option<u32>, TextureMap, f32), ImportError> {
+        // gltf-json types no transform for a normal map: read it from the raw extension.
+        let transform = match n.extensions.as_ref().and_then(|e| e.others.get("KHR_texture_transform")) {
+            Some(v) => Some(
+                serde_json::from_value(v.clone())
+                    .map_err(|e| self.err(format!("{label}: {slot}: KHR_texture_transform is not readable: {e}")))?,
+            ),
+            None => None,
+        };
+        let (texture, map) = self.texture(n.index.value(), n.tex_coord, transform, label, slot, false)?;
+        Ok((texture, map, if n.scale.is_finite() { n.scale } else { 1.0 }))
     }
 
     /// KHR_materials_sheen onto `out`, as Blender's importer maps it (Sheen

@@ -219,6 +219,7 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoord
         coat_alpha: mat.coat_alpha,
         sheen: Vec3::from_array(mat.sheen_color),
         sheen_roughness: mat.sheen_roughness,
+        coat_normal: Vec3::Z,
     };
     // The layers' textures (glTF: the coat's R and G, the specular's A and
     // RGB, the sheen's RGB and A).
@@ -275,13 +276,13 @@ fn valid_reflection(ng: Vec3A, wo: Vec3A, n: Vec3A) -> Vec3A {
     (x * nx + ng * nz).normalize_or_zero()
 }
 
-/// The shading normal `ns` (unit, on the front side) bent by `mat`'s
-/// tangent-space normal map at the hit: glTF's frame of the interpolated
+/// The shading normal `ns` (unit, on the front side) bent by the
+/// tangent-space normal map `texture` (`mat`'s, or its coat's) at the hit: glTF's frame of the interpolated
 /// normal, the interpolated tangent made orthogonal to it, and the
 /// bitangent `cross(n, t) * w`; the texel's X and Y scaled by
-/// `normal_scale`. Where the frame or the result degenerates, `ns`.
+/// `scale`. Where the frame or the result degenerates, `ns`.
 #[inline(never)]
-fn normal_mapped(kg: &KernelGlobals<'_>, mat: &KMaterial, hit: &Hit, ns: Vec3A, tc: &TexCoords) -> Vec3A {
+fn normal_mapped(kg: &KernelGlobals<'_>, texture: u32, scale: f32, hit: &Hit, ns: Vec3A, tc: &TexCoords) -> Vec3A {
     let tv = &kg.tri_verts[hit.prim as usize];
     let (Some(t0), Some(t1), Some(t2)) =
         (kg.tangents.get(tv.v[0] as usize), kg.tangents.get(tv.v[1] as usize), kg.tangents.get(tv.v[2] as usize))
@@ -298,8 +299,7 @@ fn normal_mapped(kg: &KernelGlobals<'_>, mat: &KMaterial, hit: &Hit, ns: Vec3A, 
     }
     let sign = if t(3) < 0.0 { -1.0 } else { 1.0 };
     let bitangent = ns.cross(tangent) * sign;
-    let texel = eval_texture(kg, mat.normal_texture, tc);
-    let scale = mat.normal_scale;
+    let texel = eval_texture(kg, texture, tc);
     let m = Vec3A::new((2.0 * texel.x - 1.0) * scale, (2.0 * texel.y - 1.0) * scale, 2.0 * texel.z - 1.0);
     let n = (tangent * m.x + bitangent * m.y + ns * m.z).normalize_or_zero();
     if n == Vec3A::ZERO {
@@ -530,7 +530,7 @@ impl Path {
         }
         let wo = -d;
         let mut u_lobe = u[sobol::BSDF_LOBE as usize];
-        let (bsdf, glass) = match mat.kind {
+        let (mut bsdf, glass) = match mat.kind {
             material_kind::DIELECTRIC if mat.flags & material_flags::ROUGH != 0 => {
                 (Bsdf::RoughDielectric { eta: mat.ior, tint: color, alpha: mat.alpha }, true)
             }
@@ -547,7 +547,7 @@ impl Path {
                 sp.ns
             }
         } else {
-            let mapped = normal_mapped(kg, mat, &hit, sp.ns, &sp.tc);
+            let mapped = normal_mapped(kg, mat.normal_texture, mat.normal_scale, &hit, sp.ns, &sp.tc);
             let mapped = if ng.dot(mapped) < 0.0 { -mapped } else { mapped };
             if glass {
                 mapped
@@ -565,6 +565,16 @@ impl Path {
             let smooth = if ng.dot(sp.ns) < 0.0 { -sp.ns } else { sp.ns };
             Bump { smooth: frame.to_local(smooth.into()) }
         });
+        // A coat with a normal map of its own: that normal, made valid for
+        // reflection as the surface's is, in the surface's frame.
+        if let (Bsdf::Principled { layers, .. }, true) = (&mut bsdf, mat.coat_normal_texture != NONE) {
+            let cn = normal_mapped(kg, mat.coat_normal_texture, mat.coat_normal_scale, &hit, sp.ns, &sp.tc);
+            let cn = valid_reflection(ng, wo, if ng.dot(cn) < 0.0 { -cn } else { cn });
+            let local = frame.to_local(cn.into());
+            if local.z > 0.0 {
+                layers.coat_normal = local.normalize();
+            }
+        }
         // The principled surface and bent normals are worked out once for
         // both uses; the plain kinds evaluate as they are.
         let seen = (bump.is_some() || matches!(bsdf, Bsdf::Principled { .. })).then(|| bsdf.at(wo_local, bump));
