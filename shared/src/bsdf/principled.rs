@@ -92,8 +92,29 @@ pub(super) fn dielectric_layer(
     (scale, albedo)
 }
 
+/// [`PrincipledAt`] of these parameters. Most surfaces have neither a
+/// sheen nor a coat normal of their own; they take a build of the code
+/// without either (the other costs them several percent of their speed).
 #[inline]
 pub(super) fn principled_params(
+    base: Vec3,
+    metallic: f32,
+    alpha: f32,
+    eta: f32,
+    layers: &Layers,
+    wo: Vec3,
+) -> PrincipledAt {
+    if layers.sheen.max_element() > 0.0 || layers.coat_normal != Vec3::Z {
+        layered_params::<true>(base, metallic, alpha, eta, layers, wo)
+    } else {
+        layered_params::<false>(base, metallic, alpha, eta, layers, wo)
+    }
+}
+
+/// [`principled_params`], with (`EXTRA`) or without the sheen and the
+/// coat's own normal.
+#[inline(never)]
+fn layered_params<const EXTRA: bool>(
     base: Vec3,
     metallic: f32,
     alpha: f32,
@@ -128,7 +149,7 @@ pub(super) fn principled_params(
     // The coat over everything, in the frame of its own normal if it has one.
     let mut coat = layers.coat.clamp(0.0, 1.0);
     let coat_alpha = clamp_alpha(layers.coat_alpha);
-    let bent = layers.coat_normal != Vec3::Z && coat > 0.0;
+    let bent = EXTRA && layers.coat_normal != Vec3::Z && coat > 0.0;
     let coat_frame = bent.then(|| Frame::from_normal(layers.coat_normal));
     let wo_c = coat_frame.map_or(wo, |f| f.to_local(wo));
     if !(wo_c.z > 0.0) {
@@ -149,7 +170,7 @@ pub(super) fn principled_params(
     } else {
         None
     };
-    let sheen = if layers.sheen.max_element() > 0.0 {
+    let sheen = if EXTRA && layers.sheen.max_element() > 0.0 {
         sheen_at(layers.sheen, layers.sheen_roughness, sheen_frame.map_or(wo, |f| f.to_local(wo)))
     } else {
         None

@@ -530,7 +530,7 @@ impl Path {
         }
         let wo = -d;
         let mut u_lobe = u[sobol::BSDF_LOBE as usize];
-        let (mut bsdf, glass) = match mat.kind {
+        let (bsdf, glass) = match mat.kind {
             material_kind::DIELECTRIC if mat.flags & material_flags::ROUGH != 0 => {
                 (Bsdf::RoughDielectric { eta: mat.ior, tint: color, alpha: mat.alpha }, true)
             }
@@ -567,14 +567,19 @@ impl Path {
         });
         // A coat with a normal map of its own: that normal, made valid for
         // reflection as the surface's is, in the surface's frame.
-        if let (Bsdf::Principled { layers, .. }, true) = (&mut bsdf, mat.coat_normal_texture != NONE) {
-            let cn = normal_mapped(kg, mat.coat_normal_texture, mat.coat_normal_scale, &hit, sp.ns, &sp.tc);
-            let cn = valid_reflection(ng, wo, if ng.dot(cn) < 0.0 { -cn } else { cn });
-            let local = frame.to_local(cn.into());
-            if local.z > 0.0 {
-                layers.coat_normal = local.normalize();
+        // (By value: a borrow of `bsdf` would keep it in memory for the rest of the bounce.)
+        let bsdf = match bsdf {
+            Bsdf::Principled { base, metallic, alpha, eta, mut layers } if mat.coat_normal_texture != NONE => {
+                let cn = normal_mapped(kg, mat.coat_normal_texture, mat.coat_normal_scale, &hit, sp.ns, &sp.tc);
+                let cn = valid_reflection(ng, wo, if ng.dot(cn) < 0.0 { -cn } else { cn });
+                let local = frame.to_local(cn.into());
+                if local.z > 0.0 {
+                    layers.coat_normal = local.normalize();
+                }
+                Bsdf::Principled { base, metallic, alpha, eta, layers }
             }
-        }
+            other => other,
+        };
         // The principled surface and bent normals are worked out once for
         // both uses; the plain kinds evaluate as they are.
         let seen = (bump.is_some() || matches!(bsdf, Bsdf::Principled { .. })).then(|| bsdf.at(wo_local, bump));
