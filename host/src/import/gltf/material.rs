@@ -197,6 +197,9 @@ impl Ctx<'_> {
         if out.normal_texture.is_some() {
             what += ", normal map";
         }
+        if out.coat_normal_texture.is_some() {
+            what += ", the coat's own normal map";
+        }
         match out.alpha {
             Alpha::Opaque => {}
             Alpha::Mask { cutoff } => what += &format!(", alpha mask (cutoff {cutoff})"),
