@@ -144,6 +144,9 @@ fn vec3(v: Vec3) -> String {
 }
 
 /// [`num`] as a JSON number: the f32's exact value as an f64.
+/// A material slot an extension writes: its texture, its lookup, its JSON key.
+type Slot<'a> = (Option<u32>, &'a TextureMap, &'static str);
+
 fn jnum(x: f32) -> Value {
     Value::from(if x.is_finite() { x as f64 } else { 0.0 })
 }
@@ -494,12 +497,12 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
         // The principled surface's layers: each extension's factors and its two textures.
         let principled = m.kind == MaterialKind::Principled;
         let specular_textures = m.specular_texture.is_some() || m.specular_tint_texture.is_some();
-        let layers = [
+        let layers: [(bool, &str, Value, &[Slot]); 4] = [
             (
                 principled && m.coat > 0.0,
                 "KHR_materials_clearcoat",
                 json!({"clearcoatFactor": jnum(m.coat), "clearcoatRoughnessFactor": jnum(m.coat_roughness)}),
-                [
+                &[
                     (m.coat_texture, &maps.coat, "clearcoatTexture"),
                     (m.coat_roughness_texture, &maps.coat_roughness, "clearcoatRoughnessTexture"),
                 ],
@@ -508,7 +511,7 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
                 principled && (m.specular != 1.0 || m.specular_tint != Vec3::ONE || specular_textures),
                 "KHR_materials_specular",
                 json!({"specularFactor": jnum(m.specular), "specularColorFactor": jvec3(m.specular_tint)}),
-                [
+                &[
                     (m.specular_texture, &maps.specular, "specularTexture"),
                     (m.specular_tint_texture, &maps.specular_tint, "specularColorTexture"),
                 ],
@@ -517,7 +520,7 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
                 principled && m.sheen_color != Vec3::ZERO,
                 "KHR_materials_sheen",
                 json!({"sheenColorFactor": jvec3(m.sheen_color), "sheenRoughnessFactor": jnum(m.sheen_roughness)}),
-                [
+                &[
                     (m.sheen_color_texture, &maps.sheen_color, "sheenColorTexture"),
                     (m.sheen_roughness_texture, &maps.sheen_roughness, "sheenRoughnessTexture"),
                 ],
@@ -526,14 +529,14 @@ fn glb_bytes(scene: &Scene, opts: &ExportOptions, report: &mut ExportReport) -> 
                 principled && m.transmission > 0.0,
                 "KHR_materials_transmission",
                 json!({"transmissionFactor": jnum(m.transmission)}),
-                [(m.transmission_texture, &maps.transmission, "transmissionTexture"), (None, &maps.transmission, "")],
+                &[(m.transmission_texture, &maps.transmission, "transmissionTexture")],
             ),
         ];
         for (used, name, mut ext, slots) in layers {
             if !used {
                 continue;
             }
-            for (t, map, key) in slots {
+            for &(t, map, key) in slots {
                 if let Some(i) = texture_ref(t, map, key, &m.name, report)? {
                     ext[key] = texture_info(i, map, &mut ext_used);
                 }

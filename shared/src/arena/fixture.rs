@@ -37,41 +37,26 @@ pub(super) fn fixture() -> KernelData {
     kd.bvh_nodes = cw.nodes;
     kd.normals = vec![[0.0, 1.0, 0.0]; 8];
     kd.uvs = vec![[0.0, 0.0]; 8];
+    // Every texture slot empty; the first material's base colour textured.
+    let untextured = KMaterial {
+        base_color_texture: NONE,
+        emission_texture: NONE,
+        metallic_roughness_texture: NONE,
+        normal_texture: NONE,
+        coat_texture: NONE,
+        coat_roughness_texture: NONE,
+        specular_texture: NONE,
+        specular_tint_texture: NONE,
+        sheen_color_texture: NONE,
+        sheen_roughness_texture: NONE,
+        transmission_texture: NONE,
+        coat_normal_texture: NONE,
+        ior: 1.5,
+        ..Default::default()
+    };
     kd.materials = vec![
-        KMaterial {
-            base_color: [0.5; 4],
-            base_color_texture: 0,
-            emission_texture: NONE,
-            metallic_roughness_texture: NONE,
-            normal_texture: NONE,
-            coat_texture: NONE,
-            coat_roughness_texture: NONE,
-            specular_texture: NONE,
-            specular_tint_texture: NONE,
-            sheen_color_texture: NONE,
-            sheen_roughness_texture: NONE,
-            transmission_texture: NONE,
-            coat_normal_texture: NONE,
-            ior: 1.5,
-            ..Default::default()
-        },
-        KMaterial {
-            emission: [4.0, 4.0, 4.0, 0.0],
-            base_color_texture: NONE,
-            emission_texture: NONE,
-            metallic_roughness_texture: NONE,
-            normal_texture: NONE,
-            coat_texture: NONE,
-            coat_roughness_texture: NONE,
-            specular_texture: NONE,
-            specular_tint_texture: NONE,
-            sheen_color_texture: NONE,
-            sheen_roughness_texture: NONE,
-            transmission_texture: NONE,
-            coat_normal_texture: NONE,
-            ior: 1.5,
-            ..Default::default()
-        },
+        KMaterial { base_color: [0.5; 4], base_color_texture: 0, ..untextured },
+        KMaterial { emission: [4.0, 4.0, 4.0, 0.0], ..untextured },
     ];
     kd.textures = vec![
         KTexture { offset: 0, width: 2, height: 2, format: texture_format::RGBA8_SRGB, ..Default::default() },

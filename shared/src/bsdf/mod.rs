@@ -66,7 +66,8 @@ pub enum Bsdf {
     /// `alpha` clamped as the conductor's.
     RoughDielectric { eta: f32, tint: Vec3, alpha: f32 },
     /// glTF's metallic-roughness surface as Cycles' Principled BSDF renders
-    /// it (without its extra layers), one-sided like the conductor:
+    /// it (its layers beyond glTF's core model in [`Layers`]), one-sided
+    /// like the conductor:
     /// `metallic * conductor(base) + (1 - metallic) * (specular + diffuse)`.
     /// The conductor is [`Bsdf::Conductor`] with `f0 = base`; the specular
     /// layer the same GGX lobe with the exact dielectric Fresnel of `eta`

@@ -131,16 +131,12 @@ fn chi2_bsdf(name: &str, bsdf: Bsdf, wo: Vec3, seed: u64) -> f64 {
 #[test]
 fn chi2_diffuse() {
     let bsdf = Bsdf::Diffuse { albedo: Vec3::new(0.8, 0.5, 0.2) };
-    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
-        chi2_bsdf(&format!("diffuse wo {deg}°"), bsdf, wo, 100 + k as u64);
-    }
+    chi2_at_test_wos("diffuse", bsdf, 100);
 }
 
 fn chi2_conductor(alpha: f32, seed: u64) {
     let bsdf = Bsdf::Conductor { f0: Vec3::new(0.9, 0.6, 0.3), alpha };
-    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
-        chi2_bsdf(&format!("conductor alpha {alpha} wo {deg}°"), bsdf, wo, seed + k as u64);
-    }
+    chi2_at_test_wos(&format!("conductor alpha {alpha}"), bsdf, seed);
 }
 
 #[test]
@@ -160,9 +156,7 @@ fn chi2_conductor_alpha_08() {
 
 fn chi2_principled(metallic: f32, alpha: f32, seed: u64) {
     let bsdf = Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic, alpha, eta: 1.5, layers: Layers::NONE };
-    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
-        chi2_bsdf(&format!("principled metallic {metallic} alpha {alpha} wo {deg}°"), bsdf, wo, seed + k as u64);
-    }
+    chi2_at_test_wos(&format!("principled metallic {metallic} alpha {alpha}"), bsdf, seed);
 }
 
 #[test]
@@ -191,24 +185,18 @@ const SHEENED: Layers = Layers { sheen: Vec3::new(0.9, 0.7, 0.5), sheen_roughnes
 fn chi2_principled_coated() {
     let bsdf =
         Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.5, eta: 1.5, layers: LAYERED };
-    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
-        chi2_bsdf(&format!("coated principled wo {deg}°"), bsdf, wo, 800 + k as u64);
-    }
+    chi2_at_test_wos("coated principled", bsdf, 800);
 }
 
 #[test]
 fn chi2_principled_sheened() {
     let bsdf =
         Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.5, eta: 1.5, layers: SHEENED };
-    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
-        chi2_bsdf(&format!("sheened principled wo {deg}°"), bsdf, wo, 850 + k as u64);
-    }
+    chi2_at_test_wos("sheened principled", bsdf, 850);
     // Sheen alone (a black base, no specular layer): the lobe's own sampling.
     let layers = Layers { specular: 0.0, sheen: Vec3::ONE, sheen_roughness: 0.8, ..Layers::NONE };
     let bsdf = Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.5, eta: 1.5, layers };
-    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
-        chi2_bsdf(&format!("sheen alone wo {deg}°"), bsdf, wo, 870 + k as u64);
-    }
+    chi2_at_test_wos("sheen alone", bsdf, 870);
 }
 
 /// The coat's own normal (tilted from the surface's), with the sheen
@@ -220,9 +208,7 @@ fn tilted_coat() -> Bsdf {
 
 #[test]
 fn chi2_principled_tilted_coat() {
-    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
-        chi2_bsdf(&format!("tilted coat wo {deg}°"), tilted_coat(), wo, 880 + k as u64);
-    }
+    chi2_at_test_wos("tilted coat", tilted_coat(), 880);
 }
 
 /// The sheen's lobe integrates to 1 over the hemisphere for every angle
@@ -234,6 +220,12 @@ fn sheen_lobe_is_normalized() {
     for r in [0.05f32, 0.2, 0.5, 0.8, 1.0] {
         for deg in [0.0f32, 30.0, 60.0, 80.0] {
             let Some(s) = sheen_at(Vec3::ONE, r, dir(deg, 0.7)) else {
+                // Only where the fit itself has no lobe.
+                let (a, _, albedo) = crate::sheen_ltc::lookup(dir(deg, 0.7).z, r);
+                assert!(
+                    a.abs() < 1e-5 || albedo < 1e-5,
+                    "roughness {r} at {deg}°: no sheen, but a {a}, albedo {albedo}"
+                );
                 continue;
             };
             // Midpoint rule in (cos theta, phi).
@@ -256,15 +248,20 @@ fn sheen_lobe_is_normalized() {
     assert!(sheen_at(Vec3::ONE, 0.0, dir(40.0, 0.0)).is_none());
 }
 
+/// [`chi2_bsdf`] at each of [`test_wos`], seeds from `seed` on.
+fn chi2_at_test_wos(name: &str, bsdf: Bsdf, seed: u64) {
+    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
+        chi2_bsdf(&format!("{name} wo {deg}°"), bsdf, wo, seed + k as u64);
+    }
+}
+
 fn rough_glass(alpha: f32) -> Bsdf {
     Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::new(1.0, 0.8, 0.6), alpha }
 }
 
 #[test]
 fn chi2_rough_dielectric() {
-    for (k, (deg, wo)) in test_wos().into_iter().enumerate() {
-        chi2_bsdf(&format!("rough glass alpha 0.3 wo {deg}°"), rough_glass(0.3), wo, 900 + k as u64);
-    }
+    chi2_at_test_wos("rough glass alpha 0.3", rough_glass(0.3), 900);
     // From inside: below the critical angle, and past it (total internal reflection).
     for (k, deg) in [20.0f32, 50.0].into_iter().enumerate() {
         let wo = -dir(deg, 1.1);
