@@ -80,7 +80,10 @@ fn cornell_box_has_red_left_and_green_right() {
 /// Importance sampling of an environment map is unbiased: a Lambertian plane
 /// under a map with a bright sun and a graded sky renders albedo * E / pi,
 /// with E the irradiance from the kernel's own map lookup integrated by
-/// quadrature (independent of the sampling tables). Also with the map rotated.
+/// quadrature (independent of the sampling tables). Also with the map
+/// rotated, and with both tables: the default sampler's, which sends light
+/// samples to the sun and leaves the sky to BSDF sampling, and the paper
+/// sampler's, which sends many to the sun's dim neighbours.
 #[test]
 fn environment_map_lighting_matches_quadrature() {
     use glam::{Vec3, Vec3A};
@@ -96,7 +99,9 @@ fn environment_map_lighting_matches_quadrature() {
             texels.push([v, 0.8 * v, 0.6 * v, 1.0]);
         }
     }
-    for rotation_deg in [0.0f32, 70.0] {
+    use phitrace::build::Sampler;
+    let mut errors = Vec::new();
+    for (rotation_deg, sampler) in [(0.0f32, Sampler::SobolOwen), (70.0, Sampler::SobolOwen), (0.0, Sampler::SobolCp)] {
         let mut scene = builtin::plane();
         scene.textures.push(Texture {
             name: "sky".into(),
@@ -105,30 +110,47 @@ fn environment_map_lighting_matches_quadrature() {
             data: TextureData::RgbaF32(texels.clone()),
         });
         scene.environment = Environment::Map { texture: 0, strength: 1.5, rotation_deg };
-        let s = settings(24, 24, 1);
+        let s = phitrace::build::KernelSettings { sampler, ..settings(24, 24, 1) };
         let (kd, _) = phitrace::build::build(&scene, &s).unwrap();
         let arena = phitrace_shared::encode(&kd.view());
         let kg = phitrace_shared::decode(arena.as_bytes()).unwrap();
         // Irradiance on the upward plane, by midpoint quadrature over the sphere.
+        // Also: the share of light samples that go where the map is brighter
+        // than 10 (the sun and its bilinear spill; the sky is at most 1.8).
         let (nu, nv) = (1024, 512);
-        let mut e = Vec3::ZERO;
-        for j in 0..nv / 2 {
+        let (mut e, mut sun_share) = (Vec3::ZERO, 0.0f32);
+        for j in 0..nv {
             let theta = PI * (j as f32 + 0.5) / nv as f32;
             for i in 0..nu {
                 let phi = 2.0 * PI * (i as f32 + 0.5) / nu as f32;
                 let d = Vec3A::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
                 let l = phitrace_shared::kernel::light::env_radiance(&kg, d);
-                e += l * theta.cos() * theta.sin() * (PI / nv as f32) * (2.0 * PI / nu as f32);
+                let solid_angle = theta.sin() * (PI / nv as f32) * (2.0 * PI / nu as f32);
+                if j < nv / 2 {
+                    e += l * theta.cos() * solid_angle;
+                }
+                if l.x > 10.0 {
+                    sun_share += phitrace_shared::kernel::light::env_pdf(&kg, d) * solid_angle;
+                }
             }
+        }
+        eprintln!("{sampler:?}: {sun_share} of the light samples go to the sun");
+        if sampler == Sampler::SobolOwen {
+            assert!(sun_share > 0.95, "{sun_share}");
+        } else {
+            assert!(sun_share < 0.5, "{sun_share}");
         }
         let expected = 0.5 * e / PI;
         let film = render_scene(&scene, &s, &options("cpu:2", 64, 24));
+        errors.push(mean_and_error(&film, 0).1);
         for c in 0..3 {
             let (mean, err) = mean_and_error(&film, c);
-            eprintln!("rotation {rotation_deg}: channel {c}: {mean} +- {err}, expected {}", expected[c]);
+            eprintln!("{sampler:?}, rotation {rotation_deg}: channel {c}: {mean} +- {err}, expected {}", expected[c]);
             assert!((mean - expected[c] as f64).abs() < 5.0 * err + 2e-3 * expected[c] as f64, "channel {c}");
         }
     }
+    // The default table's error is well below the paper's (about 2.5x here).
+    assert!(errors[0] < 0.6 * errors[2], "{errors:?}");
 }
 
 /// A clear glass sphere under a uniform white sky is invisible too: smooth

@@ -151,19 +151,12 @@ def main():
             def cycles(spp, tag, timed=False):
                 out = os.path.join(work, f"{asset}-cycles-{tag}.exr")
                 # Cycles renders square pixels of the image size given; the script takes one size.
-                args = [glb, out, str(w), str(spp), "TABULATED_SOBOL", str(a.threads)]
+                args = [glb, out, a.res, str(spp), "TABULATED_SOBOL", str(a.threads)]
                 args += [",".join(map(str, v)) for v in (cam["look_from"], cam["look_at"], sky)] + [str(cam["fov"])]
-                script = CYCLES_SCRIPT.replace("sc.render.resolution_x = sc.render.resolution_y = int(res)",
-                                               f"sc.render.resolution_x = {w}; sc.render.resolution_y = {h}")
-                # Unbiased, as the comparison needs: no Filter Glossy (Blender's default 1.0 widens
-                # glossy lobes after a diffuse bounce, which brightens contact regions).
-                script = script.replace("c.sample_clamp_direct", "c.blur_glossy = 0.0; c.sample_clamp_direct")
-                script = script.replace("bpy.ops.render.render(write_still=True)",
-                                        "import time; t0 = time.time(); bpy.ops.render.render(write_still=True); "
-                                        "print('render seconds', time.time() - t0)")
-                run = subprocess.run([sys.executable, "-c", script, *args], check=True, capture_output=True, text=True)
+                run = subprocess.run([sys.executable, "-c", CYCLES_SCRIPT, *args], check=True, capture_output=True,
+                                     text=True)
                 if timed:
-                    seconds = float(re.search(r"render seconds ([0-9.]+)", run.stdout).group(1))
+                    seconds = float(re.search(rf"render seconds {spp} ([0-9.]+)", run.stdout).group(1))
                     return w * h * spp / seconds / 1e6
                 return read_exr(out)
 

@@ -138,11 +138,16 @@ class Cycles:
         return read_exr(out), spp
 
 
-# Run in a child process: bpy keeps state between renders.
+# Run in a child process: bpy keeps state between renders. Arguments: glb, out, res (N or WxH), spp,
+# pattern, threads, look_from, look_at, sky (r,g,b or file:strength:path), fov, and optionally seed
+# and "timed": render once at 1 sample and then at spp, printing each render call's seconds.
+# Filter Glossy is off (Blender's default 1.0 widens glossy lobes after a diffuse bounce: a bias).
 CYCLES_SCRIPT = r"""
-import math, sys, bpy
+import math, sys, time, bpy
 from mathutils import Vector
-glb, out, res, spp, pattern, threads, frm, at, sky, fov = sys.argv[1:]
+glb, out, res, spp, pattern, threads, frm, at, sky, fov = sys.argv[1:11]
+seed = int(sys.argv[11]) if len(sys.argv) > 11 else 0
+timed = sys.argv[12:13] == ["timed"]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 bpy.ops.import_scene.gltf(filepath=glb)
 sc = bpy.context.scene
@@ -164,16 +169,21 @@ else:
     bg.inputs["Color"].default_value = (*v(sky), 1.0)
 sc.render.engine = "CYCLES"; c = sc.cycles
 c.device = "CPU"; c.samples = int(spp); c.use_adaptive_sampling = False; c.use_denoising = False
-c.sampling_pattern = pattern; c.seed = 0
+c.sampling_pattern = pattern; c.seed = seed
 c.max_bounces = c.diffuse_bounces = c.glossy_bounces = c.transmission_bounces = 8
-c.sample_clamp_direct = c.sample_clamp_indirect = 0.0
+c.blur_glossy = 0.0; c.sample_clamp_direct = c.sample_clamp_indirect = 0.0
 c.pixel_filter_type = "BOX"; c.filter_width = 1.0
-sc.render.resolution_x = sc.render.resolution_y = int(res); sc.render.resolution_percentage = 100
+w, _, h = res.partition("x")
+sc.render.resolution_x, sc.render.resolution_y = int(w), int(h or w); sc.render.resolution_percentage = 100
 sc.render.threads_mode = "FIXED"; sc.render.threads = int(threads)
 sc.view_settings.view_transform = "Standard"
 sc.render.image_settings.file_format = "OPEN_EXR"; sc.render.image_settings.color_depth = "32"
 sc.render.filepath = out
-bpy.ops.render.render(write_still=True)
+if timed:
+    c.samples = 1; t0 = time.perf_counter(); bpy.ops.render.render(write_still=False)
+    print("render seconds 1", time.perf_counter() - t0); c.samples = int(spp)
+t0 = time.perf_counter(); bpy.ops.render.render(write_still=True)
+print("render seconds", spp, time.perf_counter() - t0)
 """
 
 

@@ -36,6 +36,9 @@ pub struct Session {
     pub build: BuildStats,
     /// Seconds to encode the arena and validate it.
     pub encode_seconds: f64,
+    /// Seconds the scene took to read from its file or to generate (0 where
+    /// the caller made it and did not say), set by whoever made it.
+    pub import_seconds: f64,
 }
 
 impl Session {
@@ -54,7 +57,14 @@ impl Session {
             settings: *settings,
             build,
             encode_seconds: started.elapsed().as_secs_f64(),
+            import_seconds: 0.0,
         })
+    }
+
+    /// Seconds from the scene file to the arena: import, build (BVH and
+    /// the rest), encoding and validation.
+    pub fn prepare_seconds(&self) -> f64 {
+        self.import_seconds + self.build.total_seconds + self.encode_seconds
     }
 
     /// The arena's bytes, as every device receives them.

@@ -77,6 +77,10 @@ pub struct Summary {
     pub pinned: bool,
     pub tile: [u32; 2],
     pub subtile: [u32; 2],
+    /// Import, build and arena encoding: from the file to the arena.
+    pub prepare_seconds: f64,
+    /// Reading the scene file (or generating a built-in scene).
+    pub import_seconds: f64,
     pub bvh_seconds: f64,
     pub build_seconds: f64,
     pub arena_bytes: usize,
@@ -134,6 +138,8 @@ impl Summary {
             pinned: r.pinned,
             tile: [opts.tile.0, opts.tile.1],
             subtile: [opts.subtile.0, opts.subtile.1],
+            prepare_seconds: session.prepare_seconds(),
+            import_seconds: session.import_seconds,
             bvh_seconds: session.build.bvh_seconds,
             build_seconds: session.build.total_seconds,
             arena_bytes: session.arena().len(),
@@ -162,9 +168,11 @@ impl Summary {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "{}: {} triangles, BVH {:.3} s, arena {:.1} MiB (encoded in {:.3} s)",
+            "{}: {} triangles, prepared in {:.3} s (import {:.3} s, BVH {:.3} s, arena {:.1} MiB encoded in {:.3} s)",
             self.scene,
             self.triangles,
+            self.prepare_seconds,
+            self.import_seconds,
             self.bvh_seconds,
             self.arena_bytes as f64 / (1 << 20) as f64,
             self.encode_seconds,

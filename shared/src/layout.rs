@@ -401,7 +401,9 @@ pub struct KEnvironment {
     pub rotation_cos: f32,
     pub rotation_sin: f32,
     /// Size of the importance table (`env_marginal_cdf` has `height + 1`
-    /// entries, `env_conditional_cdf` `height * (width + 1)`); 0 when constant.
+    /// entries, `env_conditional_cdf` `height * (width + 1)`): the map's
+    /// size times 1, 2 or 4 (cells of a quarter, a half or a whole texel);
+    /// 0 when constant.
     pub table_width: u32,
     pub table_height: u32,
     pub pad: [u32; 2],

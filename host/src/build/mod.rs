@@ -12,6 +12,7 @@
 
 use crate::scene::{unit_normal, Camera, Environment, Light, LightKind, Scene, TextureData, TextureMap, Wrap};
 pub use bvh::{bvh_params, BvhBuilder, CAREFUL_BVH_TRIANGLES};
+use environment::{build_env_table, EnvTable};
 use glam::{Vec3, Vec3A};
 use obvhs::triangle::Triangle;
 use phitrace_shared::kernel::camera::camera_frame;
@@ -27,6 +28,7 @@ use thiserror::Error;
 use traversal::scan_pays;
 
 pub mod bvh;
+mod environment;
 mod material;
 pub mod sobol_table;
 pub mod tangents;
@@ -285,7 +287,7 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
     let radius = scene_radius(&ordered);
     kd.triangle_blocks = KTriangleBlock::pack(&ordered);
     drop(ordered);
-    let env_power = build_environment(scene, &mut kd, &mut entries, &texture_average, radius)?;
+    let env_power = build_environment(scene, &mut kd, &mut entries, &texture_average, radius, settings.sampler)?;
     if env_power > 0.0 {
         kd.environment[0].light = kd.lights.len() as u32;
         kd.lights.push(KLight { kind: light_kind::ENVIRONMENT, index: 0, ..Default::default() });
@@ -627,6 +629,7 @@ fn build_environment(
     entries: &mut material::TextureEntries,
     averages: &[f32],
     radius: f32,
+    sampler: Sampler,
 ) -> Result<f32, BuildError> {
     let mut env = KEnvironment { texture: NONE, light: NONE, rotation_cos: 1.0, ..Default::default() };
     // Power of a distant emitter of mean luminance L seen by a sphere of radius r.
@@ -658,53 +661,19 @@ fn build_environment(
             env.texture = entries.entry(kd, texture, &map);
             env.rotation_cos = c;
             env.rotation_sin = s;
-            env.table_width = t.width;
-            env.table_height = t.height;
-            build_env_table(kd, texture as usize, t.width as usize, t.height as usize);
+            let table = match sampler {
+                Sampler::SobolCp => EnvTable::Peak,
+                Sampler::SobolOwen => EnvTable::Compensated,
+            };
+            let k = table.refinement(t.width as usize, t.height as usize) as u32;
+            env.table_width = k * t.width;
+            env.table_height = k * t.height;
+            build_env_table(kd, texture as usize, t.width as usize, t.height as usize, table);
             power(strength * averages[texture as usize])
         }
     };
     kd.environment = vec![env];
     Ok(if p.is_finite() { p } else { 0.0 })
-}
-
-/// Piecewise-constant importance table of an equirectangular map: per texel,
-/// the largest luminance in its 3x3 neighbourhood (the kernel filters the map
-/// bilinearly, so a bright texel lights its neighbours' cells too; without
-/// this, a small sun leaks into cells sampled as dim sky and gives fireflies)
-/// times sin(theta), the solid angle of its row.
-fn build_env_table(kd: &mut KernelData, texture: usize, w: usize, h: usize) {
-    let tex = kd.textures[texture];
-    let texel = |i: usize| -> f32 {
-        let i = tex.offset as usize + i;
-        match tex.format {
-            texture_format::RGBA32F => luminance(Vec3::from_slice(&kd.float_texels[i][..3])),
-            f => {
-                let p = kd.byte_texels[i];
-                let d = |c: u8| if f == texture_format::RGBA8_SRGB { srgb_to_linear(c) } else { c as f32 / 255.0 };
-                luminance(Vec3::new(d(p[0]), d(p[1]), d(p[2])))
-            }
-        }
-    };
-    let lum: Vec<f32> = (0..w * h).map(texel).collect();
-    let lum = &lum;
-    let mut row_weights = Vec::with_capacity(h);
-    let mut conditional = Vec::with_capacity(h * (w + 1));
-    let mut row = vec![0.0f32; w];
-    for y in 0..h {
-        let sin_theta = sin_cos_turns(0.5 * (y as f32 + 0.5) / h as f32).0;
-        let rows = [y.saturating_sub(1), y, (y + 1).min(h - 1)];
-        for (x, r) in row.iter_mut().enumerate() {
-            let cols = [(x + w - 1) % w, x, (x + 1) % w];
-            let peak = rows.iter().flat_map(|&yy| cols.iter().map(move |&xx| lum[yy * w + xx])).fold(0.0f32, f32::max);
-            *r = peak * sin_theta;
-        }
-        let (cdf, total) = build_cdf(&row);
-        conditional.extend_from_slice(&cdf);
-        row_weights.push(total);
-    }
-    kd.env_marginal_cdf = build_cdf(&row_weights).0;
-    kd.env_conditional_cdf = conditional;
 }
 
 fn build_camera(cam: &Camera, s: &KernelSettings) -> Result<KCamera, BuildError> {

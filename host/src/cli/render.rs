@@ -182,7 +182,9 @@ pub fn check_args(args: &RenderArgs, device: Option<DeviceSpec>, writes: bool) -
 /// command line wins), and build the arena.
 pub fn load(args: &RenderArgs, checked: Checked) -> Result<(Session, RenderOptions), String> {
     let Checked { mut opts, settings, .. } = checked;
+    let started = std::time::Instant::now();
     let (scene, file) = load_scene_file(&args.scene)?;
+    let import_seconds = started.elapsed().as_secs_f64();
     if !given_on_command_line("samples") {
         opts.samples = file.samples.unwrap_or(opts.samples);
     }
@@ -194,7 +196,8 @@ pub fn load(args: &RenderArgs, checked: Checked) -> Result<(Session, RenderOptio
         return Err(format!("--passes {} must be between 1 and the sample count ({})", opts.passes, opts.samples));
     }
     check_memory(&settings, opts.device.coprocessors())?;
-    let session = Session::new(&scene, &settings).map_err(|e| e.to_string())?;
+    let mut session = Session::new(&scene, &settings).map_err(|e| e.to_string())?;
+    session.import_seconds = import_seconds;
     Ok((session, opts))
 }
 

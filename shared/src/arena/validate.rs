@@ -332,7 +332,7 @@ fn check_lights(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
 }
 
 /// Step 8: a finite colour and rotation, its light and map, and an
-/// importance table of the map's size whose rows are CDFs.
+/// importance table of the map's size times 1, 2 or 4 whose rows are CDFs.
 fn check_environment(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
     use SectionId as S;
     let env = &kg.environment[0];
@@ -348,8 +348,9 @@ fn check_environment(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
         let Some(t) = kg.textures.get(env.texture as usize) else {
             return Err(oob(S::Environment, 0, "texture", env.texture as u64, textures));
         };
-        if (t.width as usize, t.height as usize) != (w, h) {
-            return Err(invalid(S::Environment, 0, "importance table size differs from the map's"));
+        let (mw, mh) = (t.width as usize, t.height as usize);
+        if ![1, 2, 4].iter().any(|&k| (k * mw, k * mh) == (w, h)) {
+            return Err(invalid(S::Environment, 0, "importance table is not the map's size times 1, 2 or 4"));
         }
     } else if w != 0 || h != 0 {
         return Err(invalid(S::Environment, 0, "constant environment with an importance table"));
@@ -566,6 +567,20 @@ mod tests {
             refuse(|kd| kd.env_conditional_cdf[2] = 2.0),
             ArenaError::Invalid { section: S::EnvConditionalCdf, .. }
         ));
+        // A table of k times the map's size (k = 2 decodes; k = 3 does not).
+        let refined = |kd: &mut KernelData, k: u32| {
+            let (w, h) = (4 * k, 2 * k);
+            (kd.environment[0].table_width, kd.environment[0].table_height) = (w, h);
+            kd.env_marginal_cdf = (0..=h).map(|i| i as f32 / h as f32).collect();
+            kd.env_conditional_cdf = (0..h).flat_map(|_| (0..=w).map(move |i| i as f32 / w as f32)).collect();
+        };
+        let mut kd = fixture();
+        refined(&mut kd, 2);
+        decode(encode(&kd.view()).as_bytes()).expect("a table of twice the map's size decodes");
+        match refuse(|kd| refined(kd, 3)) {
+            ArenaError::Invalid { section: S::Environment, what, .. } => assert!(what.contains("times 1, 2 or 4")),
+            e => panic!("{e:?}"),
+        }
         assert!(matches!(refuse(|kd| kd.camera[0].width = 0), ArenaError::Invalid { section: S::Camera, .. }));
         assert!(matches!(
             refuse(|kd| kd.camera[0].position[0] = f32::NAN),
