@@ -98,20 +98,26 @@ class Mitsuba:
             d = {
                 "type": "scene",
                 "integrator": {"type": "path", "max_depth": 9},
-                "sensor": {
-                    "type": "perspective",
-                    "fov": c["fov"],
-                    "fov_axis": "y",
-                    "to_world": mi.ScalarTransform4f().look_at(origin=c["look_from"], target=c["look_at"], up=c["up"]),
-                    "film": film,
-                    "sampler": sampler_dict,
-                },
+                "sensor": mitsuba_sensor(mi, c, film, sampler_dict),
                 "sky": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
                 "mesh": {"type": "ply", "filename": self.ply, "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.6}}},
             }
         s = mi.load_dict(d)
         taken = s.sensors()[0].sampler().sample_count()
         return np.array(mi.render(s, spp=taken, seed=0), dtype=np.float64), taken
+
+
+def mitsuba_sensor(mi, camera, film, sampler):
+    """Mitsuba's perspective camera for an exported scene file's `[camera]` table."""
+    c = camera
+    return {
+        "type": "perspective",
+        "fov": c["fov"],
+        "fov_axis": "y",
+        "to_world": mi.ScalarTransform4f().look_at(origin=c["look_from"], target=c["look_at"], up=c["up"]),
+        "film": film,
+        "sampler": sampler,
+    }
 
 
 class Cycles:

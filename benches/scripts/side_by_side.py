@@ -16,7 +16,11 @@ each renderer on --threads threads at the scene's size and sample count, seed = 
   sample count, mean((a - b)^2) / 2 is the variance of one, which is its squared RMSE against the
   converged image for an unbiased renderer. Each renderer's noise is thereby its own, against its
   own converged image; the images' agreement with each other is what `materials_fidelity.py`
-  and `noise.py` measure.
+  and `noise.py` measure. Beside it, the same without the 0.1% of pixels of highest variance:
+  glass makes rare caustic paths (tatra's car) that otherwise decide the whole figure;
+- speed at equal noise: Phitrace's median Msamples/s over its variance per sample (the trimmed
+  noise squared times the sample count), over the same for the peer: how much faster Phitrace
+  reaches the peer's noise.
 
 It prints one Markdown table (docs/benchmarks.md holds the latest). Usage, from the repository
 root, in the environment of `benches/scripts/noise.py` (Mitsuba's LLVM variant needs
@@ -52,7 +56,7 @@ import time
 
 import numpy as np
 
-from noise import CYCLES_SCRIPT, PHITRACE, glb_to_ply, read_exr, read_toml
+from noise import CYCLES_SCRIPT, PHITRACE, glb_to_ply, mitsuba_sensor, read_exr, read_toml
 
 METAL = {"baseColorFactor": [0.95, 0.64, 0.54, 1.0], "metallicFactor": 1.0, "roughnessFactor": 0.3}
 
@@ -189,21 +193,15 @@ class Mitsuba:
         if self.name_ == "sphere":
             sky = {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}}
         else:
-            # Blender's equirectangular frame: u = 0.5 + atan2(z, x) / 2 pi. Mitsuba's envmap looks up
-            # u = 0.5 + atan2(x', -z') / 2 pi at local = to_world^-1 world, so local (x', z') = (z, -x).
-            turn = mi.ScalarTransform4f([[0, 0, -1, 0], [0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 0, 1]])
+            # The map in Blender's equirectangular frame (u = 0.5 + atan2(z, x) / 2 pi), as Phitrace and
+            # Cycles read it: Mitsuba's envmap turned a quarter about y. Checked: at 64x64, 16 spp, the
+            # image means agree within 0.2% and 8x8-pixel block means within 1.3% (noise).
+            turn = mi.ScalarTransform4f([[0, 0, 1, 0], [0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1]])
             sky = {"type": "envmap", "filename": self.spec["environment"]["file"], "to_world": turn}
         return {
             "type": "scene",
             "integrator": integrator,
-            "sensor": {
-                "type": "perspective",
-                "fov": c["fov"],
-                "fov_axis": "y",
-                "to_world": mi.ScalarTransform4f().look_at(origin=c["look_from"], target=c["look_at"], up=c["up"]),
-                "film": film,
-                "sampler": sampler,
-            },
+            "sensor": mitsuba_sensor(mi, c, film, sampler),
             "sky": sky,
             "mesh": {"type": "ply", "filename": self.ply, "bsdf": bsdf},
         }
@@ -246,10 +244,14 @@ class Cycles:
 
 
 def noise(images):
-    """Relative RMSE of one render, from independent renders of the same scene and sample count."""
+    """Relative RMSE of one render, from independent renders of the same scene and sample count;
+    and the same without the 0.1% of pixels whose variance is highest (robust to the rare caustic
+    paths through glass, which otherwise make the whole figure)."""
     pairs = [(a, b) for i, a in enumerate(images) for b in images[i + 1 :]]
     mean = np.mean([img.mean() for img in images])
-    return float(np.sqrt(np.mean([np.mean((a - b) ** 2) / 2 for a, b in pairs])) / mean)
+    variance = np.mean([np.mean((a - b) ** 2, axis=-1) / 2 for a, b in pairs], axis=0).ravel()
+    trimmed = np.sort(variance)[: variance.size - max(1, variance.size // 1000)]
+    return float(np.sqrt(variance.mean()) / mean), float(np.sqrt(trimmed.mean()) / mean)
 
 
 def main():
@@ -267,9 +269,9 @@ def main():
     assert a.rounds >= 2, "the noise estimate needs two renders at least"
     wanted = a.renderers.split(",")
     print(f"{a.rounds} interleaved rounds, {a.threads} threads each; Msamples/s per round; noise: relative RMSE "
-          "of one render; prepare: seconds, median", flush=True)
-    print("| scene | spp | renderer | Msamples/s | Phitrace / it | noise | prepare s |")
-    print("|---|---|---|---|---|---|---|")
+          "of one render (without the noisiest 0.1% of pixels); prepare: seconds, median", flush=True)
+    print("| scene | spp | renderer | Msamples/s | Phitrace / it | noise | Phitrace / it at equal noise | prepare s |")
+    print("|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         work = a.keep or tmp
         os.makedirs(work, exist_ok=True)
@@ -288,13 +290,19 @@ def main():
                 for r in renderers[rnd % len(renderers) :] + renderers[: rnd % len(renderers)]:
                     results[r.name].append(r.render(rnd))
             ours = [rate for rate, _, _ in results["Phitrace"]]
+            # Efficiency: samples per second over the variance of one sample (the trimmed noise
+            # squared times the sample count), so that its ratio is the speed at equal noise.
+            efficiency = {}
             for r in renderers:
                 rates = [rate for rate, _, _ in results[r.name]]
                 ratio = "" if r.name == "Phitrace" else " / ".join(f"{p / q:.2f}" for p, q in zip(ours, rates))
                 prep = float(np.median([p for _, p, _ in results[r.name]]))
-                e = noise([img for _, _, img in results[r.name]])
+                e, trimmed = noise([img for _, _, img in results[r.name]])
+                efficiency[r.name] = float(np.median(rates)) / (trimmed**2 * spp)
+                equal = "" if r.name == "Phitrace" else f"{efficiency['Phitrace'] / efficiency[r.name]:.2f}"
                 rates_text = " / ".join(f"{q:.3f}" for q in rates)
-                print(f"| {name} {w}x{h} | {spp} | {r.name} | {rates_text} | {ratio} | {e:.4f} | {prep:.2f} |", flush=True)
+                print(f"| {name} {w}x{h} | {spp} | {r.name} | {rates_text} | {ratio} | {e:.4f} ({trimmed:.4f}) | "
+                      f"{equal} | {prep:.2f} |", flush=True)
             if not a.keep:
                 shutil.rmtree(os.path.join(work, name), ignore_errors=True)
 

@@ -31,7 +31,7 @@
 //! [`EnvTable::Peak`], the old table, is kept for the paper's sampler,
 //! whose images keep their bits.
 
-use super::KernelData;
+use super::{luminance, KernelData};
 use glam::Vec3;
 use phitrace_shared::kernel::texture::srgb_to_linear;
 use phitrace_shared::layout::texture_format;
@@ -66,11 +66,11 @@ impl EnvTable {
     }
 }
 
-/// Fill `kd`'s importance table for texture `texture`, a `w` x `h` map; the
-/// table has `refinement(w, h)` times the map's size on each axis. Every
+/// Fill `kd`'s importance table for texture `texture`, a `w` x `h` map, and
+/// return its size: `refinement(w, h)` times the map's on each axis. Every
 /// cell's weight is multiplied by sin(theta) at its centre, its row's solid
 /// angle.
-pub fn build_env_table(kd: &mut KernelData, texture: usize, w: usize, h: usize, table: EnvTable) {
+pub fn build_env_table(kd: &mut KernelData, texture: usize, w: usize, h: usize, table: EnvTable) -> (u32, u32) {
     let lum = luminances(kd, texture, w * h);
     let k = table.refinement(w, h);
     let (tw, th) = (k * w, k * h);
@@ -104,6 +104,7 @@ pub fn build_env_table(kd: &mut KernelData, texture: usize, w: usize, h: usize, 
     }
     kd.env_marginal_cdf = build_cdf(&row_weights).0;
     kd.env_conditional_cdf = conditional;
+    (tw as u32, th as u32)
 }
 
 /// The luminance of each of the first `n` texels of `texture`.
@@ -121,10 +122,6 @@ fn luminances(kd: &KernelData, texture: usize, n: usize) -> Vec<f32> {
         }
     };
     (0..n).map(texel).collect()
-}
-
-fn luminance(c: Vec3) -> f32 {
-    super::luminance(c)
 }
 
 /// The largest luminance of texel (x, y)'s 3 x 3 neighbourhood (around in
@@ -171,7 +168,8 @@ fn taps(i: usize, k: usize, n: usize, wrap: bool) -> Taps {
 }
 
 /// Subtract the map's mean (over solid angle) from every cell, floored at
-/// 0; unchanged where nothing is above the mean (a constant map).
+/// 0; unchanged where nothing is clearly above the mean (a constant map,
+/// whose cells rounding would otherwise leave at 0 or a few ulps at random).
 fn compensate(cells: &mut [f32], width: usize, sin_theta: &[f32]) {
     let (mut sum, mut area) = (0.0f64, 0.0f64);
     for (row, &s) in cells.chunks_exact(width).zip(sin_theta) {
@@ -179,7 +177,7 @@ fn compensate(cells: &mut [f32], width: usize, sin_theta: &[f32]) {
         area += width as f64 * s as f64;
     }
     let mean = (sum / area.max(f64::MIN_POSITIVE)) as f32;
-    if cells.iter().any(|&c| c > mean) {
+    if cells.iter().fold(0.0f32, |a, &c| a.max(c)) > 1.001 * mean {
         cells.iter_mut().for_each(|c| *c = (*c - mean).max(0.0));
     }
 }
@@ -225,9 +223,11 @@ mod tests {
     /// is over solid angle (rows weighted by sin theta).
     #[test]
     fn compensation_subtracts_the_mean() {
-        let mut flat = vec![2.0f32; 8];
-        compensate(&mut flat, 4, &[0.5, 1.0]);
-        assert_eq!(flat, vec![2.0; 8]);
+        for value in [2.0f32, 0.1, 0.7] {
+            let mut flat = vec![value; 12];
+            compensate(&mut flat, 4, &[0.3, 1.0, 0.7]);
+            assert_eq!(flat, vec![value; 12]);
+        }
         // Rows of 1 (weight 1) and 4 (weight 0.5): mean (4 + 8) / 6 = 2.
         let mut cells = vec![1.0, 1.0, 1.0, 1.0, 4.0, 4.0, 4.0, 4.0];
         compensate(&mut cells, 4, &[1.0, 0.5]);

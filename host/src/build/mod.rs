@@ -109,7 +109,8 @@ pub enum Sampler {
     SobolOwen,
     /// The paper's: Sobol points shared by every pixel, each pixel's shifted
     /// by a Cranley-Patterson rotation. Its images keep their bits from
-    /// version to version (`tests/golden.rs`).
+    /// version to version (`tests/golden.rs`), so it also keeps the sky's
+    /// importance table of before (`EnvTable::Peak`).
     SobolCp,
 }
 
@@ -665,10 +666,8 @@ fn build_environment(
                 Sampler::SobolCp => EnvTable::Peak,
                 Sampler::SobolOwen => EnvTable::Compensated,
             };
-            let k = table.refinement(t.width as usize, t.height as usize) as u32;
-            env.table_width = k * t.width;
-            env.table_height = k * t.height;
-            build_env_table(kd, texture as usize, t.width as usize, t.height as usize, table);
+            (env.table_width, env.table_height) =
+                build_env_table(kd, texture as usize, t.width as usize, t.height as usize, table);
             power(strength * averages[texture as usize])
         }
     };
