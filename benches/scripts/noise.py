@@ -13,7 +13,8 @@ Usage, from the repository root, in a Python environment with `mitsuba`, `bpy==5
         [--scenes sphere,cornell] [--renderers phitrace,mitsuba,cycles] [--threads 2] [--detail 1]
 
 Scenes: `sphere` (builtin:sphere, a 1M-triangle diffuse sphere of albedo 0.6 under a constant
-white sky: the same mesh for every renderer, through `phitrace export`) and `cornell` (Phitrace's
+white sky: the same mesh for every renderer, through `phitrace export`), `sphere-hdr` (that sphere
+under tatra's 1024 x 512 sky map with its sun) and `cornell` (Phitrace's
 and Cycles' from the same exported glTF; Mitsuba's own `mi.cornell_box()`); any other built-in
 scene (`tatra`: textures and an HDR map) for Phitrace and Cycles (`--renderers phitrace,cycles`). Each renderer renders
 8 bounces (Mitsuba `max_depth` 9), a box filter one pixel wide, seed 0, no adaptive sampling.
@@ -57,12 +58,15 @@ class Phitrace:
 
     def __init__(self, scene, work, a):
         self.scene, self.work, self.a = f"builtin:{scene}", work, a
+        if scene == "sphere-hdr":
+            self.scene = os.path.join(work, "sphere-hdr.toml")
 
     def render(self, sampler, spp):
         out = os.path.join(self.work, f"p-{sampler}-{spp}.exr")
         cmd = [PHITRACE, "render", self.scene, "--res", f"{self.a.res}x{self.a.res}", "--samples", str(spp)]
         cmd += ["--bounces", "8", "--sampler", sampler, "--device", f"cpu:{self.a.threads}", "-q", "-o", out]
-        cmd += ["--detail", str(self.a.detail)]
+        if self.scene.startswith("builtin:"):
+            cmd += ["--detail", str(self.a.detail)]
         subprocess.run(cmd, check=True)
         return read_exr(out), spp
 
@@ -78,11 +82,11 @@ class Mitsuba:
         mi.set_variant("llvm_ad_rgb")
         dr.set_thread_count(a.threads)
         self.mi, self.scene, self.a = mi, scene, a
-        if scene == "sphere":
-            export = read_toml(os.path.join(work, "sphere.toml"))
-            self.ply = os.path.join(work, "sphere.ply")
-            glb_to_ply(os.path.join(work, "sphere.glb"), self.ply)
-            self.camera = export["camera"]
+        if scene in ("sphere", "sphere-hdr"):
+            self.export = read_toml(os.path.join(work, f"{scene}.toml"))
+            self.ply = os.path.join(work, f"{scene}.ply")
+            glb_to_ply(os.path.join(work, f"{scene}.glb"), self.ply)
+            self.camera = self.export["camera"]
 
     def render(self, sampler, spp):
         mi = self.mi
@@ -102,6 +106,10 @@ class Mitsuba:
                 "sky": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
                 "mesh": {"type": "ply", "filename": self.ply, "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.6}}},
             }
+            if self.scene == "sphere-hdr":
+                # The map in Blender's orientation (see side_by_side.py): a quarter turn about y.
+                turn = mi.ScalarTransform4f([[0, 0, 1, 0], [0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1]])
+                d["sky"] = {"type": "envmap", "filename": self.export["environment"]["file"], "to_world": turn}
         s = mi.load_dict(d)
         taken = s.sensors()[0].sampler().sample_count()
         return np.array(mi.render(s, spp=taken, seed=0), dtype=np.float64), taken
@@ -225,6 +233,18 @@ def glb_to_ply(glb, ply):
         f.write(faces.tobytes())
 
 
+def sky_hdr(work):
+    """Point `sphere-hdr.toml` (the exported sphere) at tatra's 1024 x 512 sky map, with its sun."""
+    sky = os.path.join(work, "sky")
+    os.makedirs(sky, exist_ok=True)
+    export = [PHITRACE, "export", "builtin:tatra", "-o", os.path.join(sky, "tatra.glb"), "--detail", "0.5"]
+    subprocess.run(export, check=True, stdout=subprocess.DEVNULL)
+    toml = os.path.join(work, "sphere-hdr.toml")
+    text = open(toml).read().split("[environment]")[0]
+    with open(toml, "w") as f:
+        f.write(text + f'[environment]\nfile = "{os.path.join(sky, "tatra-env.exr")}"\nstrength = 1.0\n')
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="docs/noise")
@@ -240,8 +260,11 @@ def main():
     for scene in a.scenes.split(","):
         with tempfile.TemporaryDirectory() as work:
             glb = os.path.join(work, f"{scene}.glb")
-            export = [PHITRACE, "export", f"builtin:{scene}", "-o", glb, "--detail", str(a.detail)]
+            source = "sphere" if scene == "sphere-hdr" else scene
+            export = [PHITRACE, "export", f"builtin:{source}", "-o", glb, "--detail", str(a.detail)]
             subprocess.run(export, check=True, stdout=subprocess.DEVNULL)
+            if scene == "sphere-hdr":
+                sky_hdr(work)
             for kind in (Phitrace, Mitsuba, Cycles):
                 if kind.name not in a.renderers.split(","):
                     continue
@@ -256,7 +279,13 @@ def main():
                         e = rel_rmse(img, ref)
                         rows.append((scene, r.name, sampler, spp, taken, e))
                         print(f"{scene} {r.name} {sampler} {taken} spp: relative RMSE {e:.5f}", flush=True)
-    with open(os.path.join(a.out, "noise.csv"), "w", newline="") as f:
+    # The rows of scenes not measured now stay.
+    path = os.path.join(a.out, "noise.csv")
+    if os.path.exists(path):
+        with open(path, newline="") as f:
+            kept = [r for r in list(csv.reader(f))[1:] if r[0] not in a.scenes.split(",")]
+        rows = [(r[0], r[1], r[2], int(r[3]), int(r[4]), float(r[5])) for r in kept] + rows
+    with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["scene", "renderer", "sampler", "spp_asked", "spp_taken", "rel_rmse"])
         w.writerows(rows)
