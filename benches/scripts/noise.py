@@ -233,16 +233,24 @@ def glb_to_ply(glb, ply):
         f.write(faces.tobytes())
 
 
+def tatra_sky(work, detail):
+    """Tatra's HDR sky map with its sun, exported once into `work/sky`: 1024 x 512 from detail 0.5,
+    256 x 128 below. Returns the map's path."""
+    sky = os.path.join(work, "sky", "tatra-env.exr")
+    if not os.path.exists(sky):
+        os.makedirs(os.path.dirname(sky), exist_ok=True)
+        export = [PHITRACE, "export", "builtin:tatra", "-o", os.path.join(os.path.dirname(sky), "tatra.glb")]
+        subprocess.run(export + ["--detail", str(detail)], check=True, stdout=subprocess.DEVNULL)
+    return sky
+
+
 def sky_hdr(work):
-    """Point `sphere-hdr.toml` (the exported sphere) at tatra's 1024 x 512 sky map, with its sun."""
-    sky = os.path.join(work, "sky")
-    os.makedirs(sky, exist_ok=True)
-    export = [PHITRACE, "export", "builtin:tatra", "-o", os.path.join(sky, "tatra.glb"), "--detail", "0.5"]
-    subprocess.run(export, check=True, stdout=subprocess.DEVNULL)
+    """Point `sphere-hdr.toml` (the exported sphere) at tatra's 1024 x 512 sky map."""
+    sky = tatra_sky(work, 0.5)
     toml = os.path.join(work, "sphere-hdr.toml")
     text = open(toml).read().split("[environment]")[0]
     with open(toml, "w") as f:
-        f.write(text + f'[environment]\nfile = "{os.path.join(sky, "tatra-env.exr")}"\nstrength = 1.0\n')
+        f.write(text + f'[environment]\nfile = "{sky}"\nstrength = 1.0\n')
 
 
 def main():

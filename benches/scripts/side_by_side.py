@@ -33,7 +33,7 @@ Scenes (Phitrace's own, exported to glTF for the peers; no downloads):
 - `cornell`: builtin:cornell, 256x256, 64 spp (Mitsuba: its own `mi.cornell_box()`);
 - `sphere`: builtin:sphere, the 1,003,520-triangle displaced sphere, diffuse 0.6, constant white
   sky, 512x512, 32 spp;
-- `sphere-hdr`: that sphere under tatra's HDR sky map (the map's orientation is Blender's; Mitsuba's
+- `sphere-hdr`: that sphere under tatra's 256 x 128 HDR sky map (the map's orientation is Blender's; Mitsuba's
   `envmap` is turned to it);
 - `sphere-metal`: that sphere as a rough metal (glTF metallic 1, roughness 0.3, Mitsuba's GGX
   `roughconductor` of alpha 0.09 with the base colour as its reflectance) under the map;
@@ -56,7 +56,7 @@ import time
 
 import numpy as np
 
-from noise import CYCLES_SCRIPT, PHITRACE, glb_to_ply, mitsuba_sensor, read_exr, read_toml
+from noise import CYCLES_SCRIPT, PHITRACE, glb_to_ply, mitsuba_sensor, read_exr, read_toml, tatra_sky
 
 METAL = {"baseColorFactor": [0.95, 0.64, 0.54, 1.0], "metallicFactor": 1.0, "roughnessFactor": 0.3}
 
@@ -119,11 +119,8 @@ def prepare(name, work, a):
     spec = read_toml(glb.replace(".glb", ".toml"))
     if name in ("cornell", "sphere"):
         return f"builtin:{source}", glb, spec
-    # The sphere under tatra's sky map (exported once, small).
-    sky = os.path.join(work, "sky", "tatra-env.exr")
-    if not os.path.exists(sky):
-        os.makedirs(os.path.dirname(sky), exist_ok=True)
-        run([PHITRACE, "export", "builtin:tatra", "-o", os.path.join(os.path.dirname(sky), "tatra.glb"), "--detail", "0.01"])
+    # The sphere under tatra's 256 x 128 sky map, as `cargo bench --bench render` has it.
+    sky = tatra_sky(work, 0.01)
     model = glb
     if name == "sphere-metal":
         model = os.path.join(work, "sphere-metal.glb")

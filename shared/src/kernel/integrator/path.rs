@@ -277,8 +277,9 @@ fn valid_reflection(ng: Vec3A, wo: Vec3A, n: Vec3A) -> Vec3A {
 }
 
 /// The shading normal `ns` (unit, on the front side) bent by the
-/// tangent-space normal map `texture` (`mat`'s, or its coat's) at the hit: glTF's frame of the interpolated
-/// normal, the interpolated tangent made orthogonal to it, and the
+/// tangent-space normal map `texture` (the surface's, or its coat's) at the
+/// hit: glTF's frame of the interpolated normal, the interpolated tangent
+/// made orthogonal to it, and the
 /// bitangent `cross(n, t) * w`; the texel's X and Y scaled by
 /// `scale`. Where the frame or the result degenerates, `ns`.
 #[inline(never)]
