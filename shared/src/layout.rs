@@ -151,7 +151,7 @@ impl KTriangleBlock {
     }
 
     /// Put `t` in `lane`, with its normal.
-    pub(crate) fn set_lane(&mut self, lane: usize, t: &KTriangle) {
+    pub fn set_lane(&mut self, lane: usize, t: &KTriangle) {
         let n = t.normal();
         for (axis, &n) in n.iter().enumerate() {
             self.v0[axis][lane] = t.v0[axis];

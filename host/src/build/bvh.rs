@@ -1,8 +1,8 @@
 //! The BVH of a scene's triangles, with a bound on the work whatever the
 //! input: obvhs' PLOC build (a binary tree by locally-ordered clustering,
-//! collapsed to eight-wide nodes by Ylitie et al.'s cost-optimal
-//! conversion), or, for input that PLOC handles badly, a top-down
-//! median-split build converted the same way.
+//! improved by reinsertion, collapsed to eight-wide nodes by Ylitie et al.'s
+//! cost-optimal conversion in [`super::collapse`]), or, for input that PLOC
+//! handles badly, a top-down median-split build collapsed the same way.
 //!
 //! PLOC merges, in each pass, the pairs of clusters that are each other's
 //! cheapest partner. Where many triangles have the same bounding box
@@ -28,16 +28,18 @@
 //! bound polygons (OBJ: 4096 corners), which is where such clusters come
 //! from. Tested in `tests/import.rs` (degenerate OBJ files build and render).
 
+use super::collapse::{collapse, CollapseError};
 use obvhs::aabb::Aabb;
 use obvhs::bvh2::node::Bvh2Node;
+use obvhs::bvh2::reinsertion::ReinsertionOptimizer;
 use obvhs::bvh2::Bvh2;
-use obvhs::cwbvh::builder::build_cwbvh_from_tris;
-use obvhs::cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh;
 use obvhs::cwbvh::CwBvh;
+use obvhs::ploc::PlocBuilder;
 use obvhs::triangle::Triangle;
 use obvhs::BvhBuildParams;
 use phitrace_shared::arena::MAX_BVH_DEPTH;
-use std::time::Duration;
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, Ordering};
 
 /// Largest overlap (summed triangle box half areas over the scene box's)
 /// given to PLOC.
@@ -77,40 +79,61 @@ pub fn bvh_params(triangles: usize) -> BvhBuildParams {
     }
 }
 
-/// The eight-wide BVH of `tris` and the build that made it.
-pub fn build_bvh(tris: &[Triangle]) -> (CwBvh, BvhBuilder) {
+/// The eight-wide BVH of `tris` and the build that made it, or why there
+/// is none (boxes whose areas overflow single precision).
+pub fn build_bvh(tris: &[Triangle]) -> Result<(CwBvh, BvhBuilder), CollapseError> {
     // 1. Input PLOC would handle badly goes to the median split at once.
     if let Some(reason) = degenerate(tris) {
-        return (median_split(tris), BvhBuilder::MedianSplit { reason });
+        return Ok((median_split(tris)?, BvhBuilder::MedianSplit { reason }));
     }
-    // 2. PLOC, as every ordinary scene has it.
-    let mut core = Duration::ZERO;
-    let cw = build_cwbvh_from_tris(tris, bvh_params(tris.len()), &mut core);
+    // 2. PLOC and reinsertion (obvhs), as every ordinary scene has it.
+    let params = bvh_params(tris.len());
+    let indices = (0..tris.len() as u32).collect();
+    let mut bvh2 = PlocBuilder::with_capacity(tris.len()).build(
+        params.ploc_search_distance,
+        tris,
+        indices,
+        params.sort_precision,
+        params.search_depth_threshold,
+    );
+    ReinsertionOptimizer::default().run(&mut bvh2, params.reinsertion_batch_ratio, None);
+    let cw = collapse(&bvh2)?;
+    drop(bvh2);
     // 3. A tree too deep for the traversal stack is built again.
     let depth = depth(&cw);
     if depth > MAX_BVH_DEPTH {
         let reason = format!("the clustered tree was {depth} levels deep (triangles with coincident or nested boxes)");
-        return (median_split(tris), BvhBuilder::MedianSplit { reason });
+        return Ok((median_split(tris)?, BvhBuilder::MedianSplit { reason }));
     }
-    (cw, BvhBuilder::Ploc)
+    Ok((cw, BvhBuilder::Ploc))
 }
 
-/// Why `tris` should not go to PLOC, if it should not.
+/// Why `tris` should not go to PLOC, if it should not. On every core: the
+/// counts are atomic, and chunks of a fixed size are summed in order, so
+/// the answer does not depend on the threads.
 fn degenerate(tris: &[Triangle]) -> Option<String> {
-    let boxes = tris.iter().map(Triangle::aabb);
-    let (mut scene, mut summed) = (Aabb::empty(), 0.0f64);
     // Counts of triangles per bounding box, by a hash of the box's bits.
     let buckets = (tris.len() / 4).next_power_of_two().clamp(1 << 16, 1 << 24);
-    let mut counts = vec![0u32; buckets];
-    let mut most = 0u32;
-    for b in boxes {
-        scene = scene.union(&b);
-        summed += b.half_area() as f64;
-        let bits = [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z].map(f32::to_bits);
-        let hash = bits.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &v| (h ^ v as u64).wrapping_mul(0x100_0000_01b3));
-        let c = &mut counts[(hash >> 40) as usize & (buckets - 1)];
-        *c += 1;
-        most = most.max(*c);
+    let counts: Vec<AtomicU32> = (0..buckets).map(|_| AtomicU32::new(0)).collect();
+    let chunks: Vec<(Aabb, f64, u32)> = tris
+        .par_chunks(1 << 16)
+        .map(|chunk| {
+            let (mut scene, mut summed, mut most) = (Aabb::empty(), 0.0f64, 0u32);
+            for b in chunk.iter().map(Triangle::aabb) {
+                scene = scene.union(&b);
+                summed += b.half_area() as f64;
+                let bits = [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z].map(f32::to_bits);
+                let hash =
+                    bits.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &v| (h ^ v as u64).wrapping_mul(0x100_0000_01b3));
+                let c = counts[(hash >> 40) as usize & (buckets - 1)].fetch_add(1, Ordering::Relaxed) + 1;
+                most = most.max(c);
+            }
+            (scene, summed, most)
+        })
+        .collect();
+    let (mut scene, mut summed, mut most) = (Aabb::empty(), 0.0f64, 0u32);
+    for (s, sum, m) in chunks {
+        (scene, summed, most) = (scene.union(&s), summed + sum, most.max(m));
     }
     let overlap = summed / (scene.half_area() as f64).max(f64::MIN_POSITIVE);
     if overlap > MAX_OVERLAP {
@@ -139,7 +162,7 @@ fn depth(cw: &CwBvh) -> u32 {
 /// A binary tree by median splits (on the longest axis of the centroids'
 /// bounds; by index order where the centroids coincide), one triangle per
 /// leaf, collapsed to eight-wide nodes like the PLOC tree.
-fn median_split(tris: &[Triangle]) -> CwBvh {
+fn median_split(tris: &[Triangle]) -> Result<CwBvh, CollapseError> {
     let boxes: Vec<Aabb> = tris.iter().map(Triangle::aabb).collect();
     let centres: Vec<[f32; 3]> = boxes.iter().map(|b| b.center().to_array()).collect();
     let mut order: Vec<u32> = (0..tris.len() as u32).collect();
@@ -171,7 +194,7 @@ fn median_split(tris: &[Triangle]) -> CwBvh {
         next += 2;
     }
     let bvh2 = Bvh2 { nodes, primitive_indices: order, children_are_ordered_after_parents: true, ..Default::default() };
-    bvh2_to_cwbvh(&bvh2, 3, true, false)
+    collapse(&bvh2)
 }
 
 #[cfg(test)]
@@ -194,7 +217,7 @@ mod tests {
     #[test]
     fn coincident_and_nested_triangles_get_a_shallow_tree() {
         let same: Vec<Triangle> = (0..20_000).map(|_| tri([0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])).collect();
-        let (cw, builder) = build_bvh(&same);
+        let (cw, builder) = build_bvh(&same).unwrap();
         assert!(matches!(&builder, BvhBuilder::MedianSplit { reason } if reason.contains("overlap")), "{builder:?}");
         check(&cw, same.len());
         // A fan of slivers from one corner of a circle.
@@ -204,7 +227,7 @@ mod tests {
             [a.cos(), a.sin(), 0.0]
         };
         let fan: Vec<Triangle> = (1..n - 1).map(|i| tri(p(0), p(i), p(i + 1))).collect();
-        let (cw, builder) = build_bvh(&fan);
+        let (cw, builder) = build_bvh(&fan).unwrap();
         assert!(matches!(builder, BvhBuilder::MedianSplit { .. }), "{builder:?}");
         check(&cw, fan.len());
     }
@@ -219,12 +242,12 @@ mod tests {
             })
             .collect();
         tris.extend((0..1_500).map(|_| tri([5.0, 5.0, 0.0], [5.9, 5.0, 0.0], [5.0, 5.9, 0.0])));
-        let (cw, builder) = build_bvh(&tris);
+        let (cw, builder) = build_bvh(&tris).unwrap();
         assert!(matches!(&builder, BvhBuilder::MedianSplit { reason } if reason.contains("share")), "{builder:?}");
         check(&cw, tris.len());
         // Without the copies it is an ordinary scene, built by PLOC.
         tris.truncate(10_000);
-        let (cw, builder) = build_bvh(&tris);
+        let (cw, builder) = build_bvh(&tris).unwrap();
         assert_eq!(builder, BvhBuilder::Ploc);
         check(&cw, tris.len());
     }
@@ -238,7 +261,7 @@ mod tests {
             })
             .collect();
         tris.extend((0..300).map(|_| tri([5.0, 5.0, 0.0], [5.9, 5.0, 0.0], [5.0, 5.9, 0.0])));
-        let (cw, builder) = build_bvh(&tris);
+        let (cw, builder) = build_bvh(&tris).unwrap();
         assert!(
             matches!(&builder, BvhBuilder::MedianSplit { reason } if reason.contains("levels deep")),
             "{builder:?}"

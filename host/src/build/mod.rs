@@ -21,6 +21,7 @@ use phitrace_shared::kernel::Isa;
 use phitrace_shared::layout::*;
 use phitrace_shared::sampling::{build_cdf, sin_cos_turns};
 use phitrace_shared::sobol as qmc;
+use rayon::prelude::*;
 use std::collections::HashMap;
 use std::f32::consts::TAU;
 use std::time::Instant;
@@ -28,6 +29,7 @@ use thiserror::Error;
 use traversal::scan_pays;
 
 pub mod bvh;
+mod collapse;
 mod environment;
 mod material;
 pub mod sobol_table;
@@ -221,8 +223,8 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         kd.materials.push(k);
     }
 
-    // Geometry, in scene order.
-    let mut tris: Vec<KTriangle> = Vec::with_capacity(scene.triangle_count());
+    // Geometry, in scene order: the corners (for the BVH, and the kernel's
+    // triangles made from them in BVH order) and the shading data.
     let mut verts: Vec<KTriVerts> = Vec::with_capacity(scene.triangle_count());
     let mut bvh_tris: Vec<Triangle> = Vec::with_capacity(scene.triangle_count());
     // With a normal map anywhere, every vertex has a tangent.
@@ -233,51 +235,55 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         colors: scene.meshes.iter().any(|m| m.colors.is_some()),
     };
     for mesh in &scene.meshes {
-        add_mesh(scene, mesh, extras, &mut kd, &mut tris, &mut verts, &mut bvh_tris)?;
+        add_mesh(scene, mesh, extras, &mut kd, &mut verts, &mut bvh_tris)?;
     }
-    if tris.len() >= u32::MAX as usize {
-        return Err(BuildError::TooManyTriangles(tris.len()));
+    if verts.len() >= u32::MAX as usize {
+        return Err(BuildError::TooManyTriangles(verts.len()));
     }
-    stats.triangles = tris.len();
+    stats.triangles = verts.len();
 
     // The BVH fixes the triangle order: every per-triangle array follows it.
-    let mut ordered = Vec::new();
+    let mut order = Vec::new();
     if !bvh_tris.is_empty() {
         let bvh_start = Instant::now();
-        let (cw, builder) = bvh::build_bvh(&bvh_tris);
+        let (cw, builder) = bvh::build_bvh(&bvh_tris).map_err(|e| BuildError::Bvh(e.to_string()))?;
         stats.bvh_seconds = bvh_start.elapsed().as_secs_f64();
         stats.bvh_builder = builder;
-        if cw.primitive_indices.len() != tris.len() {
+        if cw.primitive_indices.len() != verts.len() {
             return Err(BuildError::Bvh(format!(
                 "{} leaf references for {} triangles",
                 cw.primitive_indices.len(),
-                tris.len()
+                verts.len()
             )));
         }
-        ordered = cw.primitive_indices.iter().map(|&i| tris[i as usize]).collect();
-        kd.tri_verts = cw.primitive_indices.iter().map(|&i| verts[i as usize]).collect();
-        kd.prim_order = cw.primitive_indices;
+        kd.tri_verts = cw.primitive_indices.par_iter().map(|&i| verts[i as usize]).collect();
+        order = cw.primitive_indices;
         kd.bvh_nodes = cw.nodes;
         stats.bvh_nodes = kd.bvh_nodes.len();
     }
-    drop((tris, verts, bvh_tris));
+    drop(verts);
+    let ordered = |i: usize| kernel_triangle(&bvh_tris[order[i] as usize]);
 
     // Lights: emissive triangles and the environment, picked by power.
     let mut weights = Vec::new();
     kd.tri_lights = Vec::new();
-    for i in 0..ordered.len() {
-        let (t, tv) = (&ordered[i], &kd.tri_verts[i]);
+    for i in 0..order.len() {
+        let tv = &kd.tri_verts[i];
         let m = &kd.materials[tv.material as usize];
         let mut e = luminance(Vec3::from_slice(&m.emission[..3]));
-        if m.emission_texture != NONE && e > 0.0 {
+        if e.is_nan() || e <= 0.0 {
+            continue;
+        }
+        if m.emission_texture != NONE {
             e *= emission_over_triangle(&kd, tv, m.emission_texture, texture_average[m.emission_texture as usize]);
         }
+        let t = ordered(i);
         let area = 0.5 * Vec3::from_slice(&t.e1[..3]).cross(Vec3::from_slice(&t.e2[..3])).length();
         let sides = if m.flags & material_flags::EMISSION_TWO_SIDED != 0 { 2.0 } else { 1.0 };
         let power = std::f32::consts::PI * area * e * sides;
         if power > 0.0 && power.is_finite() {
             if kd.tri_lights.is_empty() {
-                kd.tri_lights = vec![NONE; ordered.len()];
+                kd.tri_lights = vec![NONE; order.len()];
             }
             kd.tri_lights[i] = kd.lights.len() as u32;
             kd.lights.push(KLight { kind: light_kind::TRIANGLE, index: i as u32, ..Default::default() });
@@ -285,9 +291,17 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         }
     }
     stats.emissive_triangles = kd.lights.len();
-    let radius = scene_radius(&ordered);
-    kd.triangle_blocks = KTriangleBlock::pack(&ordered);
-    drop(ordered);
+    let radius = scene_radius(bvh_tris.iter().map(kernel_triangle));
+    // Packed on every core: the gather from scene order is a cache miss a
+    // triangle on big scenes.
+    kd.triangle_blocks = vec![KTriangleBlock::default(); order.len().div_ceil(BLOCK_LANES)];
+    kd.triangle_blocks.par_iter_mut().enumerate().for_each(|(b, block)| {
+        for (lane, i) in (b * BLOCK_LANES..order.len()).take(BLOCK_LANES).enumerate() {
+            block.set_lane(lane, &ordered(i));
+        }
+    });
+    kd.prim_order = order;
+    drop(bvh_tris);
     let env_power = build_environment(scene, &mut kd, &mut entries, &texture_average, radius, settings.sampler)?;
     if env_power > 0.0 {
         kd.environment[0].light = kd.lights.len() as u32;
@@ -412,7 +426,6 @@ fn add_mesh(
     mesh: &crate::scene::Mesh,
     extras: VertexExtras,
     kd: &mut KernelData,
-    tris: &mut Vec<KTriangle>,
     verts: &mut Vec<KTriVerts>,
     bvh_tris: &mut Vec<Triangle>,
 ) -> Result<(), BuildError> {
@@ -542,11 +555,6 @@ fn add_mesh(
         } else {
             idx.map(|i| base + i)
         };
-        tris.push(KTriangle {
-            v0: a.extend(0.0).to_array(),
-            e1: e1.extend(0.0).to_array(),
-            e2: e2.extend(0.0).to_array(),
-        });
         verts.push(KTriVerts { v, material: mesh.material });
         bvh_tris.push(Triangle { v0: Vec3A::from(a), v1: Vec3A::from(b), v2: Vec3A::from(c) });
     }
@@ -604,8 +612,15 @@ fn build_textures(scene: &Scene, kd: &mut KernelData) -> Result<Vec<f32>, BuildE
     Ok(averages)
 }
 
+/// The kernel's form of a triangle: a corner and the edges from it to the
+/// other two.
+fn kernel_triangle(t: &Triangle) -> KTriangle {
+    let (a, b, c) = (Vec3::from(t.v0), Vec3::from(t.v1), Vec3::from(t.v2));
+    KTriangle { v0: a.extend(0.0).to_array(), e1: (b - a).extend(0.0).to_array(), e2: (c - a).extend(0.0).to_array() }
+}
+
 /// Radius of a sphere around the geometry, for the environment's power.
-fn scene_radius(tris: &[KTriangle]) -> f32 {
+fn scene_radius(tris: impl Iterator<Item = KTriangle>) -> f32 {
     let mut lo = Vec3::splat(f32::INFINITY);
     let mut hi = Vec3::splat(f32::NEG_INFINITY);
     for t in tris {

@@ -56,8 +56,10 @@ pub struct ArenaBuf {
 struct Block([u8; SECTION_ALIGN]);
 
 impl ArenaBuf {
+    /// A buffer of `len` zero bytes, zeroed by the allocator: fresh pages
+    /// come zeroed, and are first touched by whoever writes them.
     pub fn zeroed(len: usize) -> ArenaBuf {
-        ArenaBuf { blocks: vec![Block([0; SECTION_ALIGN]); len.div_ceil(SECTION_ALIGN)], len }
+        ArenaBuf { blocks: bytemuck::zeroed_vec(len.div_ceil(SECTION_ALIGN)), len }
     }
     /// [`ArenaBuf::zeroed`], or `None` when memory cannot hold `len` bytes now.
     pub fn try_zeroed(len: usize) -> Option<ArenaBuf> {
@@ -124,10 +126,38 @@ pub fn encode(kg: &KernelGlobals<'_>) -> ArenaBuf {
         e[8..12].copy_from_slice(&(info.id.align() as u32).to_le_bytes());
         e[16..24].copy_from_slice(&(info.offset as u64).to_le_bytes());
         e[24..32].copy_from_slice(&(info.count as u64).to_le_bytes());
-        out[info.offset..info.offset + info.len].copy_from_slice(kg.section_bytes(info.id).0);
+        copy_on_every_core(&mut out[info.offset..info.offset + info.len], kg.section_bytes(info.id).0);
     }
     seal(out);
     buf
+}
+
+/// `dst.copy_from_slice(src)`, a large copy shared by the cores: writing
+/// into a fresh arena is mostly the first touch of its pages, which the
+/// system serves on every core at once (a 674 MiB arena: 0.4 s on one of
+/// two cores). This thread copies too, and all of it where no other starts.
+fn copy_on_every_core(dst: &mut [u8], src: &[u8]) {
+    const PIECE: usize = 4 << 20;
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = cores.min(dst.len() / PIECE);
+    if threads <= 1 {
+        dst.copy_from_slice(src);
+        return;
+    }
+    let pieces = std::sync::Mutex::new(dst.chunks_mut(PIECE).zip(src.chunks(PIECE)));
+    let copy = || {
+        while let Some((d, s)) = pieces.lock().ok().and_then(|mut p| p.next()) {
+            d.copy_from_slice(s);
+        }
+    };
+    std::thread::scope(|scope| {
+        for _ in 1..threads {
+            if std::thread::Builder::new().spawn_scoped(scope, copy).is_err() {
+                break;
+            }
+        }
+        copy();
+    });
 }
 
 /// Recompute and store the checksum, after the bytes of a section changed
