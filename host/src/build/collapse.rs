@@ -40,8 +40,11 @@ const PARALLEL_COST_LEVELS: u32 = 8;
 const PARALLEL_NODE_LEVELS: u32 = 2;
 
 /// A decision, one byte: how a subtree given `i + 1` child slots uses them.
-/// Bits 0-2: the slots' index given to the left child, 3-5: to the right
-/// (`NO_SPLIT` where no split applies), 6-7: the kind.
+/// Bits 0-2: the slots given to the left child, less one; 3-5: the same for
+/// the right (`NO_SPLIT` where the subtree is not split); 6-7: the kind.
+/// An internal node given one slot becomes an eight-wide node of its own
+/// (`INTERNAL`, its children sharing eight slots) or a leaf; given more, it
+/// may hand them on to its children (`DISTRIBUTE`).
 type Choice = u8;
 const LEAF: u8 = 0;
 const INTERNAL: u8 = 1;
@@ -90,7 +93,7 @@ pub fn collapse(bvh2: &Bvh2) -> Result<CwBvh, CollapseError> {
     }
     let tree = Collapse { bvh2, choices: (0..bvh2.nodes.len()).map(|_| AtomicU64::new(0)).collect() };
     tree.costs_parallel(0, PARALLEL_COST_LEVELS)?;
-    let part = tree.nodes_parallel(0, PARALLEL_NODE_LEVELS)?;
+    let part = tree.nodes_parallel(0, PARALLEL_NODE_LEVELS);
     Ok(CwBvh {
         nodes: part.nodes,
         primitive_indices: part.primitives,
@@ -344,18 +347,17 @@ impl Collapse<'_> {
 
     /// The subtree of binary node `n` as a part of its own, its top
     /// `levels` eight-wide levels in parallel.
-    fn nodes_parallel(&self, n: usize, levels: u32) -> Result<Part, CollapseError> {
+    fn nodes_parallel(&self, n: usize, levels: u32) -> Part {
         if levels == 0 {
-            return Ok(self.nodes_serial(n));
+            return self.nodes_serial(n);
         }
         let mut part = Part { nodes: vec![CwBvhNode::default()], primitives: Vec::new() };
         let internal = self.fill_node(0, n, &mut part);
-        let parts: Vec<Result<Part, CollapseError>> =
+        let parts: Vec<Part> =
             internal.as_slice().par_iter().map(|&(_, child)| self.nodes_parallel(child, levels - 1)).collect();
         for (&(n8, _), sub) in internal.as_slice().iter().zip(parts) {
             // The sub-part's root goes to its slot in the block; the rest
             // follows what is there, as one thread would have placed it.
-            let sub = sub?;
             let (node_offset, primitive_offset) = (part.nodes.len() as u32 - 1, part.primitives.len() as u32);
             let shift = |mut node: CwBvhNode| {
                 node.child_base_idx += node_offset;
@@ -366,7 +368,7 @@ impl Collapse<'_> {
             part.nodes.extend(sub.nodes[1..].iter().map(|&node| shift(node)));
             part.primitives.extend_from_slice(&sub.primitives);
         }
-        Ok(part)
+        part
     }
 
     /// The subtree of binary node `n` as a part of its own, depth first

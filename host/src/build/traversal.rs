@@ -96,7 +96,7 @@ pub fn scan_pays(nodes: &[CwBvhNode], triangles: usize) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use obvhs::{cwbvh::builder::build_cwbvh_from_tris, triangle::Triangle, BvhBuildParams};
+    use obvhs::triangle::Triangle;
     use phitrace_shared::sampling::XorShift64;
 
     /// A point in [lo, hi)^3.
@@ -109,8 +109,7 @@ mod tests {
     /// triangles far apart is culled well by its tree, so it does not.
     #[test]
     fn scan_pays_only_where_the_tree_culls_nothing() {
-        let build =
-            |tris: &[Triangle]| build_cwbvh_from_tris(tris, BvhBuildParams::medium_build(), &mut Default::default());
+        let build = |tris: &[Triangle]| super::super::bvh::build_bvh(tris).unwrap().0;
         let quad = |a: [f32; 3], b: [f32; 3], c: [f32; 3], d: [f32; 3]| {
             [
                 Triangle { v0: a.into(), v1: b.into(), v2: c.into() },
