@@ -2,6 +2,7 @@
 
 mod common;
 use common::*;
+use phitrace::build::{KernelSettings, Sampler};
 use phitrace::builtin;
 
 /// White furnace: a diffuse sphere of albedo 1 under a uniform sky of
@@ -157,15 +158,36 @@ fn environment_map_lighting_matches_quadrature() {
 /// refraction and reflection lose no energy, so every pixel's expectation is
 /// 1 (up to paths longer than the bounce limit, which 64 bounces make
 /// negligible here).
+///
+/// And almost every sample is 1: inside the glass a path's throughput is
+/// `1 / 1.5^2` (refraction compresses radiance), which Russian roulette
+/// takes out again, so no path is ended there. Only paths that a refraction
+/// at the silhouette sends to the wrong side of a triangle are lost: at
+/// most 1 in 50 pixels is off 1 by more than the film's rounding. The
+/// paper's sampler keeps the roulette of before (throughput alone), which
+/// ends paths inside the glass after the third bounce: there more than
+/// twice as many pixels are off (the renders are deterministic).
 #[test]
 fn glass_furnace_renders_one() {
     let mut scene = builtin::furnace();
     scene.materials[0].kind = phitrace::scene::MaterialKind::Dielectric;
     scene.materials[0].ior = 1.5;
+    let off = |film: &phitrace::render::Film| {
+        let pixels = film.to_rgba();
+        pixels.iter().filter(|p| (p[0] - 1.0).abs() > 1e-3).count() as f64 / pixels.len() as f64
+    };
     let film = render_scene(&scene, &settings(24, 24, 64), &options("cpu:2", 32, 24));
     let (mean, err) = mean_and_error(&film, 0);
-    eprintln!("glass furnace: {mean} +- {err}");
+    let default_off = off(&film);
+    eprintln!("glass furnace: {mean} +- {err}, pixels off {default_off}");
     assert!((mean - 1.0).abs() < 5.0 * err + 2e-3, "mean {mean} +- {err}");
+    assert!(default_off <= 0.02, "{default_off} of the pixels are off 1");
+    let paper = KernelSettings { sampler: Sampler::SobolCp, ..settings(24, 24, 64) };
+    let film = render_scene(&scene, &paper, &options("cpu:2", 32, 24));
+    let (mean, err) = mean_and_error(&film, 0);
+    eprintln!("glass furnace, the paper's sampler: {mean} +- {err}, pixels off {}", off(&film));
+    assert!((mean - 1.0).abs() < 5.0 * err + 2e-3, "mean {mean} +- {err}");
+    assert!(off(&film) > 2.0 * default_off, "{} of the pixels are off 1 under the paper's roulette", off(&film));
 }
 
 /// Every instruction set the kernel is compiled for gives the same bits:

@@ -196,6 +196,17 @@ impl Bsdf {
     pub fn is_delta(&self) -> bool {
         matches!(self, Bsdf::Dielectric { .. })
     }
+
+    /// The IOR a refraction through this surface crosses (of the `z < 0`
+    /// side over the `z > 0` side, clamped as sampling clamps it), for the
+    /// kinds that refract.
+    #[inline]
+    pub fn refraction_eta(&self) -> Option<f32> {
+        match *self {
+            Bsdf::Dielectric { eta, .. } | Bsdf::RoughDielectric { eta, .. } => Some(eta.clamp(1.0 / MAX_ETA, MAX_ETA)),
+            _ => None,
+        }
+    }
 }
 
 /// Cycles' bump correction for a shading normal that a normal map bent

@@ -24,7 +24,7 @@ use crate::kernel::geometry::{hit_geometry, offset_ray_origin, surface_point, ve
 use crate::kernel::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3};
 use crate::kernel::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
 use crate::kernel::texture::{eval_texture, TexCoords};
-use crate::layout::{light_kind, material_flags, material_kind, KMaterial, KernelGlobals, NONE};
+use crate::layout::{light_kind, material_flags, material_kind, sampler_kind, KMaterial, KernelGlobals, NONE};
 use crate::sampling::{exp_neg, is_black, power_heuristic, CdfSampler, Frame};
 use crate::sobol;
 use glam::{Vec2, Vec3, Vec3A};
@@ -322,6 +322,12 @@ pub(super) struct Path {
     pub(super) d: Vec3A,
     radiance: Vec3,
     throughput: Vec3,
+    /// The product of `eta'^2` over the path's refractions: the factor by
+    /// which refraction compressed its radiance (1 outside glass, 2.25
+    /// inside glass of IOR 1.5 entered from air), which Russian roulette
+    /// takes out again, as pbrt-v4 does, so that a path is not ended for
+    /// being inside glass. Such a path is not shaded in the lanes.
+    eta_scale: f32,
     /// Density of the direction that led here, for MIS; delta scattering
     /// (and the camera) gives full weight to what is hit.
     prev_pdf: f32,
@@ -352,6 +358,7 @@ impl Path {
             d,
             radiance: Vec3::ZERO,
             throughput: Vec3::ONE,
+            eta_scale: 1.0,
             prev_pdf: 0.0,
             prev_delta: true,
             bounce: 0,
@@ -625,14 +632,25 @@ impl Path {
             return false;
         }
         self.throughput *= bs.weight;
+        if let Some(eta) = bsdf.refraction_eta().filter(|_| !reflects) {
+            let etap = if wo_local.z > 0.0 { eta } else { 1.0 / eta };
+            self.eta_scale *= etap * etap;
+            // Back outside it is 1, not 1 up to rounding: the lanes'
+            // roulette, without it, then decides the same.
+            if (self.eta_scale - 1.0).abs() < 1e-3 {
+                self.eta_scale = 1.0;
+            }
+        }
         self.prev_pdf = bs.pdf;
         self.prev_delta = bs.delta;
         self.bounce += 1;
         self.passed = 0;
 
         // Possibly end the path with Russian roulette.
+        // (The paper's sampler keeps the roulette of its saved images.)
         if self.bounce > integ.rr_start_bounce {
-            let q = max_component(self.throughput).min(1.0);
+            let eta_scale = if integ.sampler == sampler_kind::SOBOL_CP { 1.0 } else { self.eta_scale };
+            let q = (max_component(self.throughput) * eta_scale).min(1.0);
             if q.is_nan() || q <= 0.0 || u[sobol::TERMINATE as usize] >= q {
                 return false;
             }
@@ -662,7 +680,10 @@ impl Path {
         lane: usize,
     ) -> bool {
         let integ = &kg.integrator[0];
-        if self.bounce >= integ.max_bounces {
+        // Inside glass the roulette weighs the refractions' compression,
+        // which the lanes do not carry: such a path stays here.
+        let inside = self.eta_scale != 1.0 && integ.sampler != sampler_kind::SOBOL_CP;
+        if self.bounce >= integ.max_bounces || inside {
             return false;
         }
         let prim = hit.prim as usize;
