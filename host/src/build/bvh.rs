@@ -87,6 +87,21 @@ pub fn build_bvh(tris: &[Triangle]) -> Result<(CwBvh, BvhBuilder), CollapseError
         return Ok((median_split(tris)?, BvhBuilder::MedianSplit { reason }));
     }
     // 2. PLOC and reinsertion (obvhs), as every ordinary scene has it.
+    let bvh2 = ploc_tree(tris);
+    let cw = collapse(&bvh2)?;
+    drop(bvh2);
+    // 3. A tree too deep for the traversal stack is built again.
+    let depth = depth(&cw);
+    if depth > MAX_BVH_DEPTH {
+        let reason = format!("the clustered tree was {depth} levels deep (triangles with coincident or nested boxes)");
+        return Ok((median_split(tris)?, BvhBuilder::MedianSplit { reason }));
+    }
+    Ok((cw, BvhBuilder::Ploc))
+}
+
+/// The binary tree of `tris` by PLOC, improved by reinsertion, with the
+/// parameters of [`bvh_params`].
+pub(super) fn ploc_tree(tris: &[Triangle]) -> Bvh2 {
     let params = bvh_params(tris.len());
     let indices = (0..tris.len() as u32).collect();
     let mut bvh2 = PlocBuilder::with_capacity(tris.len()).build(
@@ -97,15 +112,7 @@ pub fn build_bvh(tris: &[Triangle]) -> Result<(CwBvh, BvhBuilder), CollapseError
         params.search_depth_threshold,
     );
     ReinsertionOptimizer::default().run(&mut bvh2, params.reinsertion_batch_ratio, None);
-    let cw = collapse(&bvh2)?;
-    drop(bvh2);
-    // 3. A tree too deep for the traversal stack is built again.
-    let depth = depth(&cw);
-    if depth > MAX_BVH_DEPTH {
-        let reason = format!("the clustered tree was {depth} levels deep (triangles with coincident or nested boxes)");
-        return Ok((median_split(tris)?, BvhBuilder::MedianSplit { reason }));
-    }
-    Ok((cw, BvhBuilder::Ploc))
+    bvh2
 }
 
 /// Why `tris` should not go to PLOC, if it should not. On every core: the

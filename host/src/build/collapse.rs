@@ -386,14 +386,12 @@ impl Collapse<'_> {
 
 #[cfg(test)]
 mod tests {
+    use super::super::bvh::ploc_tree;
     use super::*;
     use obvhs::aabb::Aabb;
     use obvhs::bvh2::node::Bvh2Node;
     use obvhs::cwbvh::bvh2_to_cwbvh::bvh2_to_cwbvh;
-    use obvhs::ploc::PlocBuilder;
-    use obvhs::ploc::{PlocSearchDistance, SortPrecision};
     use obvhs::triangle::Triangle;
-    use obvhs::BvhBuildParams;
 
     fn random_triangles(n: usize, seed: u64) -> Vec<Triangle> {
         let mut state = seed;
@@ -410,24 +408,10 @@ mod tests {
             .collect()
     }
 
-    fn bvh2_of(tris: &[Triangle]) -> Bvh2 {
-        let p = BvhBuildParams::medium_build();
-        let indices = (0..tris.len() as u32).collect();
-        let mut bvh2 = PlocBuilder::with_capacity(tris.len()).build(
-            PlocSearchDistance::Medium,
-            tris,
-            indices,
-            SortPrecision::U64,
-            p.search_depth_threshold,
-        );
-        obvhs::bvh2::reinsertion::ReinsertionOptimizer::default().run(&mut bvh2, p.reinsertion_batch_ratio, None);
-        bvh2
-    }
-
     #[test]
     fn the_same_tree_as_obvhs() {
         for (n, seed) in [(1, 1), (2, 2), (3, 3), (9, 4), (100, 5), (5_000, 6), (60_000, 7)] {
-            let bvh2 = bvh2_of(&random_triangles(n, seed));
+            let bvh2 = ploc_tree(&random_triangles(n, seed));
             let ours = collapse(&bvh2).unwrap();
             let theirs = bvh2_to_cwbvh(&bvh2, MAX_LEAF_PRIMITIVES, true, false);
             assert_eq!(ours.nodes.len(), theirs.nodes.len(), "{n} triangles");
@@ -462,7 +446,7 @@ mod tests {
         let ours = collapse(&bvh2).unwrap();
         let theirs = bvh2_to_cwbvh(&bvh2, MAX_LEAF_PRIMITIVES, true, false);
         assert!(ours.nodes == theirs.nodes && ours.primitive_indices == theirs.primitive_indices);
-        // Deeper than obvhs' recursion goes on a test thread's stack.
+        // 300,000 levels: every pass keeps its own stack, not the thread's.
         let n = 300_000;
         let mut seen = collapse(&list_tree(n)).unwrap().primitive_indices;
         seen.sort_unstable();
@@ -471,7 +455,7 @@ mod tests {
 
     #[test]
     fn leaves_of_several_primitives_and_huge_areas_are_refused() {
-        let mut bvh2 = bvh2_of(&random_triangles(10, 9));
+        let mut bvh2 = ploc_tree(&random_triangles(10, 9));
         let leaf = bvh2.nodes.iter().position(|n| n.is_leaf()).unwrap();
         bvh2.nodes[leaf].prim_count = 2;
         assert_eq!(collapse(&bvh2).unwrap_err(), CollapseError::LeafSize(2));
@@ -479,6 +463,6 @@ mod tests {
             .into_iter()
             .map(|t| Triangle { v0: t.v0 * 1e30, v1: t.v1 * 1e30, v2: t.v2 * 1e30 })
             .collect::<Vec<_>>();
-        assert_eq!(collapse(&bvh2_of(&huge)).unwrap_err(), CollapseError::NonFinite);
+        assert_eq!(collapse(&ploc_tree(&huge)).unwrap_err(), CollapseError::NonFinite);
     }
 }

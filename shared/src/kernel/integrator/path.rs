@@ -326,7 +326,8 @@ pub(super) struct Path {
     /// which refraction compressed its radiance (1 outside glass, 2.25
     /// inside glass of IOR 1.5 entered from air), which Russian roulette
     /// takes out again, as pbrt-v4 does, so that a path is not ended for
-    /// being inside glass. Such a path is not shaded in the lanes.
+    /// being inside glass. Such a path is not shaded in the lanes. Always 1
+    /// for the paper's sampler, which keeps the roulette of its saved images.
     eta_scale: f32,
     /// Density of the direction that led here, for MIS; delta scattering
     /// (and the camera) gives full weight to what is hit.
@@ -632,7 +633,8 @@ impl Path {
             return false;
         }
         self.throughput *= bs.weight;
-        if let Some(eta) = bsdf.refraction_eta().filter(|_| !reflects) {
+        let paper = integ.sampler == sampler_kind::SOBOL_CP;
+        if let Some(eta) = bsdf.refraction_eta().filter(|_| !reflects && !paper) {
             let etap = if wo_local.z > 0.0 { eta } else { 1.0 / eta };
             self.eta_scale *= etap * etap;
             // Back outside it is 1, not 1 up to rounding: the lanes'
@@ -647,10 +649,8 @@ impl Path {
         self.passed = 0;
 
         // Possibly end the path with Russian roulette.
-        // (The paper's sampler keeps the roulette of its saved images.)
         if self.bounce > integ.rr_start_bounce {
-            let eta_scale = if integ.sampler == sampler_kind::SOBOL_CP { 1.0 } else { self.eta_scale };
-            let q = (max_component(self.throughput) * eta_scale).min(1.0);
+            let q = (max_component(self.throughput) * self.eta_scale).min(1.0);
             if q.is_nan() || q <= 0.0 || u[sobol::TERMINATE as usize] >= q {
                 return false;
             }
@@ -682,8 +682,7 @@ impl Path {
         let integ = &kg.integrator[0];
         // Inside glass the roulette weighs the refractions' compression,
         // which the lanes do not carry: such a path stays here.
-        let inside = self.eta_scale != 1.0 && integ.sampler != sampler_kind::SOBOL_CP;
-        if self.bounce >= integ.max_bounces || inside {
+        if self.bounce >= integ.max_bounces || self.eta_scale != 1.0 {
             return false;
         }
         let prim = hit.prim as usize;
