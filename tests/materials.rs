@@ -112,6 +112,47 @@ fn a_normal_map_shades_like_the_tilted_surface() {
     assert!((flat - (ALBEDO * IRRADIANCE / std::f32::consts::PI) as f64).abs() < 1e-5, "{flat}");
 }
 
+/// Where the normal map tilts the normals so far from the viewer that the
+/// mirror direction would go below the surface, the glossy lobes' normal
+/// is turned towards the viewer (Cycles' valid specular reflection), but
+/// the diffuse base keeps the map's own: a Lambertian quad and a
+/// principled one without specular layer, their normals tilted 60 degrees
+/// away from the camera, shade by the Lambertian formula for the map's
+/// normal times the bump correction.
+#[test]
+fn the_diffuse_base_keeps_the_normal_maps_normal() {
+    let tilt = 60f32.to_radians();
+    let c = [(tilt.sin() + 1.0) / 2.0, 0.5, (tilt.cos() + 1.0) / 2.0].map(|v| (v * 255.0).round() as u8);
+    let map = texel("tilt", [c[0], c[1], c[2], 255]);
+    let m = decoded(c);
+    let n = (Vec3::X * m.x + Vec3::Z * -m.y + Vec3::Y * m.z).normalize();
+    // The camera looks down from (0, 3, 0.5): the mirror direction about n
+    // lies below the quad.
+    let wo = Vec3::new(0.0, 3.0, 0.5).normalize();
+    assert!((2.0 * n.dot(wo) * n - wo).y < -0.3);
+    let principled = Material { kind: MaterialKind::Principled, specular: 0.0, roughness: 0.5, ..diffuse(Some(0)) };
+    for material in [diffuse(Some(0)), principled] {
+        for light_from in [Vec3::new(0.8, 0.6, 0.0), Vec3::new(0.3, 0.9, 0.3), Vec3::new(-0.2, 0.9, -0.3)] {
+            let light_from = light_from.normalize();
+            let scene = lit_quad(
+                quad(Quat::IDENTITY, Some(Vec4::new(1.0, 0.0, 0.0, 1.0))),
+                material.clone(),
+                vec![map.clone()],
+                -light_from,
+            );
+            let mapped = mean_red(&scene);
+            let g = bump_shadowing(Vec3::Y, n, light_from);
+            let expected = (ALBEDO * IRRADIANCE / std::f32::consts::PI * n.dot(light_from).max(0.0)) as f64 * g;
+            assert!(expected > 0.01, "{expected}");
+            assert!(
+                (mapped - expected).abs() <= 1e-4 * expected,
+                "{:?}, light from {light_from}: {mapped}, formula {expected}",
+                material.kind
+            );
+        }
+    }
+}
+
 /// The clear coat's own normal map bends the coat alone: a coat over a
 /// black base without specular layer, its normal map tilting the coat's
 /// normals by 30 degrees, renders like the quad tilted by 30 degrees with

@@ -24,7 +24,7 @@ mod sheen;
 #[cfg(test)]
 mod tests;
 
-use crate::sampling::sample_cosine_hemisphere;
+use crate::sampling::{sample_cosine_hemisphere, Frame};
 use core::f32::consts::FRAC_1_PI;
 #[cfg(test)]
 pub(crate) use dielectric::rough_dielectric_single;
@@ -32,7 +32,7 @@ use dielectric::{dielectric_sample, rough_dielectric_eval, rough_dielectric_samp
 use ggx::{conductor_eval, conductor_sample};
 pub use ggx::{fresnel_dielectric, ggx_d, smith_g1};
 use glam::{Vec2, Vec3};
-use principled::{principled_eval, principled_params, principled_sample, PrincipledAt};
+use principled::{principled_eval, principled_params, principled_sample, Lit, PrincipledAt};
 
 /// Smallest GGX `alpha` used: smaller values (and NaN) are raised to this,
 /// for numerical stability (the conductor is never a delta lobe).
@@ -217,17 +217,56 @@ impl Bsdf {
 /// surface than the bent normal says is none; a diffuse lobe is shadowed
 /// as by a GGX microsurface as rough as the bend, which keeps the bumps
 /// from lighting up past the terminator.
+///
+/// The frame's normal is the one of the glossy lobes, which Cycles turns
+/// towards the viewer until the mirror direction clears the surface
+/// ("valid specular reflection"); its diffuse lobes keep the normal map's
+/// own normal, `diffuse` here (`z` where the two are one).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Bump {
     pub smooth: Vec3,
+    pub diffuse: Vec3,
 }
 
 impl Bump {
-    /// Whether light from `wi` counts, and the diffuse shadowing there.
+    /// A normal map's correction where the glossy and the diffuse lobes
+    /// share the frame's normal.
+    pub fn new(smooth: Vec3) -> Bump {
+        Bump { smooth, diffuse: Vec3::Z }
+    }
+
+    /// Whether light from `wi` counts for the lobes of the frame's normal,
+    /// and the diffuse shadowing there.
     #[inline]
     pub(super) fn at(&self, wi: Vec3) -> (bool, f32) {
-        let (cos_si, cos_sn) = (self.smooth.dot(wi), self.smooth.z);
-        if cos_si * cos_sn * wi.z < 0.0 {
+        Self::term(self.smooth.dot(wi), self.smooth.z, wi.z)
+    }
+
+    /// The diffuse lobes' cosine to their own normal at `wi` (what their
+    /// density follows; 0 below it), and the shadowing there (0 where no
+    /// light comes).
+    #[inline]
+    pub(super) fn diffuse_at(&self, wi: Vec3) -> (f32, f32) {
+        if self.diffuse == Vec3::Z {
+            if !(wi.z > 0.0) {
+                return (0.0, 0.0);
+            }
+            let (valid, shadowing) = self.at(wi);
+            return (wi.z, if valid { shadowing } else { 0.0 });
+        }
+        let cos = self.diffuse.dot(wi);
+        if !(cos > 0.0) {
+            return (0.0, 0.0);
+        }
+        let (valid, shadowing) = Self::term(self.smooth.dot(wi), self.smooth.dot(self.diffuse), cos);
+        (cos, if valid { shadowing } else { 0.0 })
+    }
+
+    /// Cycles' term from the cosines of the smooth normal to `wi` and to the
+    /// lobe's normal, and of the lobe's normal to `wi`.
+    #[inline]
+    fn term(cos_si: f32, cos_sn: f32, cos_ni: f32) -> (bool, f32) {
+        if cos_si * cos_sn * cos_ni < 0.0 {
             return (false, 0.0);
         }
         let (cos_i, cos_d) = (cos_si.abs(), cos_sn.abs());
@@ -273,7 +312,7 @@ impl BsdfAt {
     pub fn eval(&self, wi: Vec3) -> (Vec3, f32) {
         let Some(bump) = &self.bump else {
             return match &self.principled {
-                Some(p) if wi.z > 0.0 => p.value(self.wo, wi, 1.0),
+                Some(p) if wi.z > 0.0 => p.value(self.wo, wi, Lit::at(wi, None)),
                 _ => self.bsdf.eval(self.wo, wi),
             };
         };
@@ -282,29 +321,39 @@ impl BsdfAt {
 
     #[inline(never)]
     fn eval_bumped(&self, bump: &Bump, wi: Vec3) -> (Vec3, f32) {
-        let (valid, shadowing) = bump.at(wi);
-        let (fcos, pdf) = match (&self.principled, self.bsdf) {
-            (Some(p), _) if wi.z > 0.0 => p.value(self.wo, wi, shadowing),
-            (_, Bsdf::Diffuse { .. }) => {
-                let (f, pdf) = self.bsdf.eval(self.wo, wi);
-                (f * shadowing, pdf)
+        match (&self.principled, self.bsdf) {
+            (Some(p), _) if wi.z > 0.0 || bump.diffuse != Vec3::Z => p.value(self.wo, wi, Lit::at(wi, Some(bump))),
+            (_, Bsdf::Diffuse { albedo }) if self.wo.z > 0.0 => {
+                let (cos, shadowing) = bump.diffuse_at(wi);
+                let pdf = cos * FRAC_1_PI;
+                (albedo * pdf * shadowing, pdf)
             }
-            _ => self.bsdf.eval(self.wo, wi),
-        };
-        (if valid { fcos } else { Vec3::ZERO }, pdf)
+            _ => {
+                let (fcos, pdf) = self.bsdf.eval(self.wo, wi);
+                (if bump.at(wi).0 { fcos } else { Vec3::ZERO }, pdf)
+            }
+        }
     }
 
     /// [`Bsdf::sample`], with the bump correction: the same directions and
-    /// densities, the weights corrected (`None` where no light would come).
+    /// densities (a diffuse lobe's about its own normal), the weights
+    /// corrected (`None` where no light would come).
     #[inline(always)]
     pub fn sample(&self, u: Vec2, u_lobe: f32) -> Option<BsdfSample> {
         if let Some(p) = &self.principled {
             return p.sample(self.wo, u, u_lobe, self.bump.as_ref());
         }
-        let s = self.bsdf.sample(self.wo, u, u_lobe)?;
-        match &self.bump {
-            Some(bump) if !s.delta => self.rebump(bump, s),
-            _ => Some(s),
+        match (&self.bump, self.bsdf) {
+            (Some(bump), Bsdf::Diffuse { .. }) if bump.diffuse != Vec3::Z && self.wo.z > 0.0 => {
+                let wi = Frame::from_normal(bump.diffuse).to_world(sample_cosine_hemisphere(u));
+                let (fcos, pdf) = self.eval_bumped(bump, wi);
+                (pdf > 0.0 && fcos != Vec3::ZERO).then(|| BsdfSample { wi, weight: fcos / pdf, pdf, delta: false })
+            }
+            (Some(bump), _) => match self.bsdf.sample(self.wo, u, u_lobe)? {
+                s if s.delta => Some(s),
+                s => self.rebump(bump, s),
+            },
+            (None, _) => self.bsdf.sample(self.wo, u, u_lobe),
         }
     }
 

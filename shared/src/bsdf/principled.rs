@@ -212,42 +212,79 @@ fn layered_params<const EXTRA: bool>(
     }
 }
 
-impl PrincipledAt {
-    /// `(f cos, pdf)` at `wi` (both above the surface), the diffuse base
-    /// and the sheen scaled by `shadowing` (the bump correction, 1 without
-    /// a normal map; Cycles applies it to its diffuse closures, the sheen
-    /// among them).
+/// What a normal map's bump correction leaves of the principled surface's
+/// lobes at one `wi` (all of them where there is no normal map): whether
+/// the lobes of the frame's normal count (`upper`), the sheen's shadowing,
+/// the diffuse base's cosine to its own normal (0 below it; its density
+/// follows it) and its shadowing (0 where no light comes).
+#[derive(Clone, Copy)]
+pub(super) struct Lit {
+    pub(super) upper: bool,
+    pub(super) shadowing: f32,
+    pub(super) diffuse_cos: f32,
+    pub(super) diffuse: f32,
+}
+
+impl Lit {
+    /// The lobes at `wi` without a normal map (`wi.z > 0`), or with `bump`.
     #[inline]
-    pub(super) fn value(&self, wo: Vec3, wi: Vec3, shadowing: f32) -> (Vec3, f32) {
-        let g = ggx_lobe(self.alpha, wo, wi);
+    pub(super) fn at(wi: Vec3, bump: Option<&Bump>) -> Lit {
+        match bump {
+            None => Lit { upper: true, shadowing: 1.0, diffuse_cos: wi.z, diffuse: 1.0 },
+            Some(b) => {
+                let (valid, shadowing) = b.at(wi);
+                let (diffuse_cos, diffuse) = b.diffuse_at(wi);
+                Lit { upper: valid && wi.z > 0.0, shadowing, diffuse_cos, diffuse }
+            }
+        }
+    }
+}
+
+impl PrincipledAt {
+    /// `(f cos, pdf)` at `wi`, the lobes as `lit` leaves them (Cycles
+    /// applies the bump shadowing to its diffuse closures, the sheen among
+    /// them). The density is the whole mixture's, also where a lobe's
+    /// value is cut.
+    #[inline]
+    pub(super) fn value(&self, wo: Vec3, wi: Vec3, lit: Lit) -> (Vec3, f32) {
         let m = self.metallic;
-        let metal = fresnel_schlick(self.base, g.cos_oh) * self.metal_scale * m;
-        let specular = if self.eta > 1.0 {
-            let rise = if self.f0 < 1.0 {
-                ((fresnel_dielectric(g.cos_oh, self.eta) - self.f0) / (1.0 - self.f0)).clamp(0.0, 1.0)
+        let (glossy, mut pdf) = if wi.z > 0.0 {
+            let g = ggx_lobe(self.alpha, wo, wi);
+            let metal = fresnel_schlick(self.base, g.cos_oh) * self.metal_scale * m;
+            let specular = if self.eta > 1.0 {
+                let rise = if self.f0 < 1.0 {
+                    ((fresnel_dielectric(g.cos_oh, self.eta) - self.f0) / (1.0 - self.f0)).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                (self.f0_tint + (Vec3::ONE - self.f0_tint) * rise) * self.specular_scale * (1.0 - m)
             } else {
-                1.0
+                Vec3::ZERO
             };
-            (self.f0_tint + (Vec3::ONE - self.f0_tint) * rise) * self.specular_scale * (1.0 - m)
+            ((metal + specular) * if lit.upper { g.fcos } else { 0.0 }, self.p_glossy * g.pdf)
         } else {
-            Vec3::ZERO
+            (Vec3::ZERO, 0.0)
         };
-        let diffuse = self.base * ((1.0 - m) * self.through_o * wi.z * FRAC_1_PI * shadowing);
-        let mut fcos = ((metal + specular) * g.fcos + diffuse) * self.below;
+        let diffuse = self.base * ((1.0 - m) * self.through_o * lit.diffuse_cos * FRAC_1_PI * lit.diffuse);
+        let mut fcos = (glossy + diffuse) * self.below;
         let p_diffuse = 1.0 - self.p_glossy - self.p_coat - self.p_sheen;
-        let mut pdf = self.p_glossy * g.pdf + p_diffuse * wi.z * FRAC_1_PI;
+        pdf += p_diffuse * lit.diffuse_cos * FRAC_1_PI;
         if self.coat > 0.0 {
             let (wo_c, wi_c) = self.coat_frame.map_or((wo, wi), |f| (f.to_local(wo), f.to_local(wi)));
             if wi_c.z > 0.0 {
                 let c = ggx_lobe(self.coat_alpha, wo_c, wi_c);
-                let f = fresnel_dielectric(c.cos_oh, COAT_ETA) * self.coat_scale * self.coat;
-                fcos += Vec3::splat(f * c.fcos);
+                if lit.upper {
+                    let f = fresnel_dielectric(c.cos_oh, COAT_ETA) * self.coat_scale * self.coat;
+                    fcos += Vec3::splat(f * c.fcos);
+                }
                 pdf += self.p_coat * c.pdf;
             }
         }
         if let Some(s) = &self.sheen {
             let d = s.density(self.sheen_frame.map_or(wi, |f| f.to_local(wi)));
-            fcos += s.albedo * (d * shadowing);
+            if lit.upper {
+                fcos += s.albedo * (d * lit.shadowing);
+            }
             pdf += self.p_sheen * d;
         }
         (fcos, pdf)
@@ -267,7 +304,7 @@ pub(super) fn principled_eval(
     if !(wo.z > 0.0 && wi.z > 0.0) {
         return (Vec3::ZERO, 0.0);
     }
-    principled_params(base, metallic, alpha, eta, layers, wo).value(wo, wi, 1.0)
+    principled_params(base, metallic, alpha, eta, layers, wo).value(wo, wi, Lit::at(wi, None))
 }
 
 #[inline(never)]
@@ -294,6 +331,8 @@ impl PrincipledAt {
     /// (with the bump correction of `bump`, if any).
     #[inline(never)]
     pub(super) fn sample(&self, wo: Vec3, u: Vec2, u_lobe: f32, bump: Option<&Bump>) -> Option<BsdfSample> {
+        // A diffuse base with a normal of its own reaches below the frame's.
+        let bent = bump.filter(|b| b.diffuse != Vec3::Z);
         // NaN or negative u_lobe picks the GGX lobes (where they have any share).
         let wi = if let (Some(s), true) = (&self.sheen, u_lobe < self.p_sheen) {
             let wi = s.sample(u);
@@ -305,14 +344,17 @@ impl PrincipledAt {
             }
         } else if !(u_lobe >= self.p_sheen + self.p_coat + self.p_glossy) {
             ggx_sample(self.alpha, wo, u)?.0
+        } else if let Some(b) = bent {
+            Frame::from_normal(b.diffuse).to_world(sample_cosine_hemisphere(u))
         } else {
             sample_cosine_hemisphere(u)
         };
-        if !(wi.z > 0.0) {
+        if !(wi.z > 0.0 || bent.is_some()) {
             return None;
         }
-        let (valid, shadowing) = bump.map_or((true, 1.0), |b| b.at(wi));
-        let (fcos, pdf) = self.value(wo, wi, shadowing);
+        let lit = Lit::at(wi, bump);
+        let (fcos, pdf) = self.value(wo, wi, lit);
+        let valid = lit.upper || lit.diffuse > 0.0;
         if !(valid && pdf > 0.0 && pdf.is_finite()) || (bump.is_some() && fcos == Vec3::ZERO) {
             return None;
         }

@@ -10,8 +10,9 @@ use core::f32::consts::PI;
 /// Conductor at alpha 0.05, 0.3 and 0.8, Principled at three (metallic,
 /// alpha) pairs and with a coat and a tinted specular layer, each at
 /// three incident angles; rough glass from outside at three angles and
-/// from inside at two.
-const CHI2_TESTS: f64 = 29.0;
+/// from inside at two; the diffuse lobe and a principled surface with a
+/// diffuse normal of their own at three angles.
+const CHI2_TESTS: f64 = 35.0;
 const SIGNIFICANCE: f64 = 0.01;
 const CHI2_SAMPLES: usize = 1_000_000;
 const COS_BINS: usize = 20;
@@ -66,12 +67,12 @@ fn adapt(f: &impl Fn(f64, f64) -> f64, r: [f64; 4], whole: f64, depth: u32) -> f
     (0..4).map(|k| adapt(f, quads[k], parts[k], depth - 1)).sum()
 }
 
-/// Probability of each (cos θ, φ) bin under `eval(wo, .).1`: ∫ pdf sinθ dθ dφ.
-fn expected_probabilities(bsdf: &Bsdf, wo: Vec3) -> Vec<f64> {
+/// Probability of each (cos θ, φ) bin under the density `density`: ∫ pdf sinθ dθ dφ.
+fn expected_probabilities(density: &impl Fn(Vec3) -> f32) -> Vec<f64> {
     let pdf = |theta: f64, phi: f64| {
         let (st, ct) = theta.sin_cos();
         let w = Vec3::new((st * phi.cos()) as f32, (st * phi.sin()) as f32, ct as f32);
-        bsdf.eval(wo, w).1 as f64 * st
+        density(w) as f64 * st
     };
     let mut p = vec![0.0; COS_BINS * PHI_BINS];
     for c in 0..COS_BINS {
@@ -96,18 +97,28 @@ fn expected_probabilities(bsdf: &Bsdf, wo: Vec3) -> Vec<f64> {
 /// Histogram of sampled directions against integrated pdf; the last cell
 /// holds failed samples (expected: the pdf's mass outside the support).
 fn chi2_bsdf(name: &str, bsdf: Bsdf, wo: Vec3, seed: u64) -> f64 {
+    chi2_sampler(name, |u, ul| bsdf.sample(wo, u, ul).map(|s| s.wi), |w| bsdf.eval(wo, w).1, seed)
+}
+
+/// [`chi2_bsdf`] of a sampler and the density it claims.
+fn chi2_sampler(
+    name: &str,
+    sample: impl Fn(Vec2, f32) -> Option<Vec3>,
+    density: impl Fn(Vec3) -> f32,
+    seed: u64,
+) -> f64 {
     let nb = COS_BINS * PHI_BINS;
     let mut obs = vec![0.0; nb + 1];
     let mut rng = Pcg32::new(seed, 0x5eed);
     for _ in 0..CHI2_SAMPLES {
         let u = rng.next_vec2();
         let ul = rng.next_f32();
-        match bsdf.sample(wo, u, ul) {
-            Some(s) => obs[bin_of(s.wi)] += 1.0,
+        match sample(u, ul) {
+            Some(wi) => obs[bin_of(wi)] += 1.0,
             None => obs[nb] += 1.0,
         }
     }
-    let probs = expected_probabilities(&bsdf, wo);
+    let probs = expected_probabilities(&density);
     let total: f64 = probs.iter().sum();
     assert!(total <= 1.0 + 1e-4, "{name}: pdf integrates to {total}");
     let mut exp: Vec<f64> = probs.iter().map(|p| p * CHI2_SAMPLES as f64).collect();
@@ -126,6 +137,45 @@ fn chi2_bsdf(name: &str, bsdf: Bsdf, wo: Vec3, seed: u64) -> f64 {
         r.dof
     );
     r.p_value
+}
+
+/// A normal map's correction whose diffuse normal is not the frame's: the
+/// frame's normal turned towards the viewer for the glossy lobes, the
+/// map's own normal tilted away.
+fn bent_bump() -> Bump {
+    Bump { smooth: Vec3::new(0.3, 0.1, 0.95).normalize(), diffuse: Vec3::new(0.7, -0.2, 0.6).normalize() }
+}
+
+/// With a diffuse normal of its own, the diffuse lobe and the principled
+/// surface sample the density they evaluate, below the frame's horizon
+/// too; a sample exists exactly where the evaluation is not zero (light
+/// from the wrong side of the smooth surface is none).
+#[test]
+fn chi2_bent_diffuse_normal() {
+    let bump = bent_bump();
+    let bsdfs = [
+        ("diffuse", Bsdf::Diffuse { albedo: Vec3::new(0.8, 0.5, 0.2) }),
+        (
+            "principled",
+            Bsdf::Principled { base: Vec3::new(0.8, 0.5, 0.2), metallic: 0.3, alpha: 0.3, eta: 1.5, layers: LAYERED },
+        ),
+    ];
+    for (k, (name, bsdf)) in bsdfs.into_iter().enumerate() {
+        for (j, (deg, wo)) in test_wos().into_iter().enumerate() {
+            let seen = bsdf.at(wo, Some(bump));
+            let density = |w: Vec3| match seen.eval(w) {
+                (f, pdf) if f != Vec3::ZERO => pdf,
+                _ => 0.0,
+            };
+            let seed = 1200 + 10 * k as u64 + j as u64;
+            chi2_sampler(
+                &format!("{name}, bent diffuse normal, {deg}°"),
+                |u, ul| seen.sample(u, ul).map(|s| s.wi),
+                density,
+                seed,
+            );
+        }
+    }
 }
 
 #[test]
@@ -456,7 +506,7 @@ fn bumped_sampling_matches_bumped_evaluation() {
         for _ in 0..40 {
             let mut smooth = random_upper(&mut rng);
             smooth.z = smooth.z.max(0.3);
-            let bump = Bump { smooth: smooth.normalize() };
+            let bump = Bump::new(smooth.normalize());
             let wo = random_upper(&mut rng);
             for _ in 0..200 {
                 let seen = bsdf.at(wo, Some(bump));
@@ -474,7 +524,38 @@ fn bumped_sampling_matches_bumped_evaluation() {
             }
         }
     }
-    let flat = Bump { smooth: Vec3::Z };
+    // A diffuse normal of its own: the same, and the diffuse lobe is
+    // Lambert's about that normal times the shadowing of its bend.
+    for bsdf in reflective_bsdfs() {
+        for _ in 0..40 {
+            let mut smooth = random_upper(&mut rng);
+            smooth.z = smooth.z.max(0.3);
+            let smooth = smooth.normalize();
+            let diffuse = (smooth + 0.5 * random_upper(&mut rng)).normalize();
+            let bump = Bump { smooth, diffuse };
+            let wo = random_upper(&mut rng);
+            let seen = bsdf.at(wo, Some(bump));
+            for _ in 0..200 {
+                let Some(s) = seen.sample(rng.next_vec2(), rng.next_f32()) else {
+                    continue;
+                };
+                let (f, pdf) = seen.eval(s.wi);
+                assert!(rel_close(s.pdf, pdf, 1e-3) && f.min_element() >= 0.0, "{bsdf:?} {s:?}");
+                for c in 0..3 {
+                    assert!(rel_close(s.weight[c], f[c] / pdf, 1e-3), "{bsdf:?} {wo} {s:?}: {f} / {pdf}");
+                }
+                assert!(smooth.dot(s.wi) >= 0.0, "light from below the smooth surface");
+                if let Bsdf::Diffuse { albedo } = bsdf {
+                    let (cos_si, cos_sn) = (smooth.dot(s.wi), smooth.dot(diffuse));
+                    let a2 = (0.125 * (1.0 / (cos_sn * cos_sn) - 1.0)).clamp(0.0, 1.0);
+                    let g = 1.0 / (1.0 + 0.5 * ((1.0 + a2 * (1.0 / (cos_si * cos_si) - 1.0)).sqrt() - 1.0));
+                    let lambert = albedo * (diffuse.dot(s.wi) / PI * g);
+                    assert!((f - lambert).abs().max_element() <= 1e-5, "{f} against {lambert}");
+                }
+            }
+        }
+    }
+    let flat = Bump::new(Vec3::Z);
     for _ in 0..1000 {
         let (wo, wi) = (random_upper(&mut rng), random_upper(&mut rng));
         let b = Bsdf::Diffuse { albedo: Vec3::ONE };

@@ -549,6 +549,9 @@ impl Path {
             _ => (Bsdf::Diffuse { albedo: color }, false),
         };
         let ng = if glass || sp.front { sp.ng } else { -sp.ng };
+        // A normal map's normal, where the glossy lobes' is turned from it
+        // (Cycles' valid specular reflection), stays the diffuse lobes'.
+        let mut diffuse_normal = None;
         let ns = if mat.normal_texture == NONE {
             if ng.dot(sp.ns) < 0.0 {
                 -sp.ns
@@ -561,7 +564,11 @@ impl Path {
             if glass {
                 mapped
             } else {
-                valid_reflection(ng, wo, mapped)
+                let valid = valid_reflection(ng, wo, mapped);
+                if valid != mapped {
+                    diffuse_normal = Some(mapped);
+                }
+                valid
             }
         };
         // A shading normal bent away from the viewer gives no usable frame.
@@ -572,7 +579,8 @@ impl Path {
         // the smooth normal (the same side as the bent one).
         let bump = (mat.normal_texture != NONE && !glass).then(|| {
             let smooth = if ng.dot(sp.ns) < 0.0 { -sp.ns } else { sp.ns };
-            Bump { smooth: frame.to_local(smooth.into()) }
+            let diffuse = diffuse_normal.map_or(Vec3::Z, |d| frame.to_local(d.into()).normalize());
+            Bump { smooth: frame.to_local(smooth.into()), diffuse }
         });
         // A coat with a normal map of its own: that normal, made valid for
         // reflection as the surface's is, in the surface's frame.
@@ -628,7 +636,9 @@ impl Path {
         // Reflection must leave on the viewer's side of the true surface,
         // transmission on the other: anything else leaks light.
         let leaves_front = wi.dot(ng) > 0.0;
-        let reflects = bs.wi.z * wo_local.z > 0.0;
+        // (Every direction of a surface that is not glass is a reflection,
+        // a diffuse lobe's about its own normal too.)
+        let reflects = !glass || bs.wi.z * wo_local.z > 0.0;
         if leaves_front != (reflects == (wo.dot(ng) > 0.0)) || is_black(bs.weight) {
             return false;
         }
