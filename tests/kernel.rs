@@ -126,6 +126,11 @@ fn environment_map_lighting_matches_quadrature() {
                 let phi = 2.0 * PI * (i as f32 + 0.5) / nu as f32;
                 let d = Vec3A::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
                 let l = phitrace_shared::kernel::light::env_radiance(&kg, d);
+                // What a ray that meets the sky reads at once: the same bits.
+                let pdf = phitrace_shared::kernel::light::env_pdf(&kg, d);
+                let both = phitrace_shared::kernel::light::env_radiance_and_pdf(&kg, d, true);
+                assert!(both.0 == l && both.1.to_bits() == pdf.to_bits(), "{d}: {both:?}, {l} and {pdf}");
+                assert_eq!(phitrace_shared::kernel::light::env_radiance_and_pdf(&kg, d, false), (l, 0.0));
                 let solid_angle = theta.sin() * (PI / nv as f32) * (2.0 * PI / nu as f32);
                 if j < nv / 2 {
                     e += l * theta.cos() * solid_angle;

@@ -17,7 +17,8 @@ white sky: the same mesh for every renderer, through `phitrace export`), `sphere
 under tatra's 1024 x 512 sky map with its sun) and `cornell` (Phitrace's
 and Cycles' from the same exported glTF; Mitsuba's own `mi.cornell_box()`); any other built-in
 scene (`tatra`: textures and an HDR map) for Phitrace and Cycles (`--renderers phitrace,cycles`). Each renderer renders
-8 bounces (Mitsuba `max_depth` 9), a box filter one pixel wide, seed 0, no adaptive sampling.
+8 bounces (Mitsuba `max_depth` 9, Cycles' Max Bounces 7), a box filter one pixel wide, seed 0, no
+adaptive sampling.
 """
 import argparse
 import csv
@@ -156,6 +157,8 @@ class Cycles:
 # pattern, threads, look_from, look_at, sky (r,g,b or file:strength:path), fov, and optionally seed
 # and "timed": render once at 1 sample and then at spp, printing each render call's seconds.
 # Filter Glossy is off (Blender's default 1.0 widens glossy lobes after a diffuse bounce: a bias).
+# Max Bounces 7: Cycles counts the bounces after the first scattering event (its 0 is direct light
+# alone), so its 7 is Phitrace's 8 (and Mitsuba's max_depth 9): the same paths.
 CYCLES_SCRIPT = r"""
 import math, sys, time, bpy
 from mathutils import Vector
@@ -184,7 +187,7 @@ else:
 sc.render.engine = "CYCLES"; c = sc.cycles
 c.device = "CPU"; c.samples = int(spp); c.use_adaptive_sampling = False; c.use_denoising = False
 c.sampling_pattern = pattern; c.seed = seed
-c.max_bounces = c.diffuse_bounces = c.glossy_bounces = c.transmission_bounces = 8
+c.max_bounces = c.diffuse_bounces = c.glossy_bounces = c.transmission_bounces = 7
 c.blur_glossy = 0.0; c.sample_clamp_direct = c.sample_clamp_indirect = 0.0
 c.pixel_filter_type = "BOX"; c.filter_width = 1.0
 w, _, h = res.partition("x")

@@ -93,26 +93,42 @@ fn equirect_uv(d: Vec3A) -> Vec2 {
 /// Radiance arriving from the environment along unit direction `d`.
 #[inline]
 pub fn env_radiance(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3 {
+    env_at(kg, d, false).0
+}
+
+/// The environment along unit direction `d`: its radiance, and (where
+/// `with_pdf`) the solid-angle density with which [`sample_light`] picks
+/// `d` (0 otherwise). The map's coordinates are worked out once for both.
+#[inline]
+fn env_at(kg: &KernelGlobals<'_>, d: Vec3A, with_pdf: bool) -> (Vec3, f32) {
     let env = &kg.environment[0];
     let color = Vec3::from_slice(&env.color[..3]);
+    let pmf = if with_pdf { kg.lights.get(env.light as usize).map_or(0.0, |l| l.pmf) } else { 0.0 };
     if env.texture == NONE {
-        return color;
+        return (color, pmf * uniform_sphere_pdf());
     }
-    let uv = equirect_uv(to_map(kg, d));
-    color * eval_texture(kg, env.texture, &TexCoords::set0(uv)).truncate()
+    let md = to_map(kg, d);
+    let uv = equirect_uv(md);
+    let radiance = color * eval_texture(kg, env.texture, &TexCoords::set0(uv)).truncate();
+    (radiance, if pmf > 0.0 { pmf * env_table_pdf(kg, md, uv) } else { 0.0 })
 }
 
 /// Solid-angle density of sampling the environment towards `d`, excluding
 /// the light selection probability.
 #[inline]
 fn env_direction_pdf(kg: &KernelGlobals<'_>, d: Vec3A) -> f32 {
-    let env = &kg.environment[0];
-    if env.texture == NONE {
+    if kg.environment[0].texture == NONE {
         return uniform_sphere_pdf();
     }
-    let (w, h) = (env.table_width as usize, env.table_height as usize);
     let md = to_map(kg, d);
-    let uv = equirect_uv(md);
+    env_table_pdf(kg, md, equirect_uv(md))
+}
+
+/// [`env_direction_pdf`] of a map direction `md` whose coordinates are `uv`.
+#[inline]
+fn env_table_pdf(kg: &KernelGlobals<'_>, md: Vec3A, uv: Vec2) -> f32 {
+    let env = &kg.environment[0];
+    let (w, h) = (env.table_width as usize, env.table_height as usize);
     let sin_theta = (1.0 - md.y * md.y).max(0.0).sqrt();
     if sin_theta <= 0.0 {
         return 0.0;
@@ -133,6 +149,13 @@ pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A) -> f32 {
         Some(l) => l.pmf * env_direction_pdf(kg, d),
         None => 0.0,
     }
+}
+
+/// [`env_radiance`] and (where `with_pdf`, else 0) [`env_pdf`] of one
+/// direction `d`, the map's coordinates worked out once.
+#[inline]
+pub fn env_radiance_and_pdf(kg: &KernelGlobals<'_>, d: Vec3A, with_pdf: bool) -> (Vec3, f32) {
+    env_at(kg, d, with_pdf)
 }
 
 /// Density with which [`sample_light`] picks the point at distance `dist`
@@ -220,8 +243,9 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
         }
         _ => {
             let env = &kg.environment[0];
-            let (wi, pdf) = if env.texture == NONE {
-                (Vec3A::from(sample_uniform_sphere(u)), uniform_sphere_pdf())
+            let color = Vec3::from_slice(&env.color[..3]);
+            let (wi, pdf, radiance) = if env.texture == NONE {
+                (Vec3A::from(sample_uniform_sphere(u)), uniform_sphere_pdf(), color)
             } else {
                 let (w, h) = (env.table_width as usize, env.table_height as usize);
                 let (row, _, v_in) = sample_cdf(kg.env_marginal_cdf, u.y);
@@ -231,12 +255,17 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
                 let (sin_t, cos_t) = sin_cos_turns(0.5 * tv);
                 let (sin_p, cos_p) = sin_cos_turns(tu - 0.5);
                 let wi = from_map(kg, Vec3A::new(sin_t * cos_p, cos_t, sin_t * sin_p));
-                (wi, env_direction_pdf(kg, wi))
+                // The density and the radiance at `wi` as a ray that meets the
+                // sky there finds them (the same coordinates, to the bit).
+                let md = to_map(kg, wi);
+                let uv = equirect_uv(md);
+                let radiance = color * eval_texture(kg, env.texture, &TexCoords::set0(uv)).truncate();
+                (wi, env_table_pdf(kg, md, uv), radiance)
             };
             if pdf.is_nan() || pdf <= 0.0 {
                 return None;
             }
-            Some(LightSample { wi, dist: f32::INFINITY, radiance: env_radiance(kg, wi), pdf: pmf * pdf, delta: false })
+            Some(LightSample { wi, dist: f32::INFINITY, radiance, pdf: pmf * pdf, delta: false })
         }
     }
 }

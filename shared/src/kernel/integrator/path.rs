@@ -22,7 +22,7 @@ use crate::kernel::camera::camera_ray;
 use crate::kernel::dims::SampleDims;
 use crate::kernel::geometry::{hit_geometry, offset_ray_origin, surface_point, vertex_color, SurfacePoint};
 use crate::kernel::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3};
-use crate::kernel::light::{emission, env_pdf, env_radiance, sample_light, triangle_light_pdf};
+use crate::kernel::light::{emission, env_radiance_and_pdf, sample_light, triangle_light_pdf};
 use crate::kernel::texture::{eval_texture, TexCoords};
 use crate::layout::{light_kind, material_flags, material_kind, sampler_kind, KMaterial, KernelGlobals, NONE};
 use crate::sampling::{exp_neg, is_black, power_heuristic, CdfSampler, Frame};
@@ -494,9 +494,9 @@ impl Path {
         let d = self.d;
         // The environment where nothing is hit.
         let Some(hit) = hit else {
-            let le = env_radiance(kg, d);
+            let (le, pdf) = env_radiance_and_pdf(kg, d, !self.prev_delta);
             if !is_black(le) {
-                let w = if self.prev_delta { 1.0 } else { power_heuristic(1.0, self.prev_pdf, 1.0, env_pdf(kg, d)) };
+                let w = if self.prev_delta { 1.0 } else { power_heuristic(1.0, self.prev_pdf, 1.0, pdf) };
                 self.radiance += self.throughput * le * w;
             }
             return false;
