@@ -14,7 +14,8 @@ Usage, from the repository root, in a Python environment with `mitsuba`, `bpy==5
 
 Scenes: `sphere` (builtin:sphere, a 1M-triangle diffuse sphere of albedo 0.6 under a constant
 white sky: the same mesh for every renderer, through `phitrace export`), `sphere-hdr` (that sphere
-under tatra's 1024 x 512 sky map with its sun) and `cornell` (Phitrace's
+under tatra's 1024 x 512 sky map with its sun), `sphere-metal` (that sphere under the map as a
+rough metal: glTF metallic 1, roughness 0.3; Mitsuba's GGX `roughconductor`) and `cornell` (Phitrace's
 and Cycles' from the same exported glTF; Mitsuba's own `mi.cornell_box()`); any other built-in
 scene (`tatra`: textures and an HDR map) for Phitrace and Cycles (`--renderers phitrace,cycles`). Each renderer renders
 8 bounces (Mitsuba `max_depth` 9, Cycles' Max Bounces 7), a box filter one pixel wide, seed 0, no
@@ -22,7 +23,9 @@ adaptive sampling.
 """
 import argparse
 import csv
+import json
 import os
+import struct
 import subprocess
 import sys
 import tempfile
@@ -59,8 +62,8 @@ class Phitrace:
 
     def __init__(self, scene, work, a):
         self.scene, self.work, self.a = f"builtin:{scene}", work, a
-        if scene == "sphere-hdr":
-            self.scene = os.path.join(work, "sphere-hdr.toml")
+        if scene in MAPPED:
+            self.scene = os.path.join(work, f"{scene}.toml")
 
     def render(self, sampler, spp):
         out = os.path.join(self.work, f"p-{sampler}-{spp}.exr")
@@ -83,7 +86,7 @@ class Mitsuba:
         mi.set_variant("llvm_ad_rgb")
         dr.set_thread_count(a.threads)
         self.mi, self.scene, self.a = mi, scene, a
-        if scene in ("sphere", "sphere-hdr"):
+        if scene in ("sphere",) + MAPPED:
             self.export = read_toml(os.path.join(work, f"{scene}.toml"))
             self.ply = os.path.join(work, f"{scene}.ply")
             glb_to_ply(os.path.join(work, f"{scene}.glb"), self.ply)
@@ -107,7 +110,9 @@ class Mitsuba:
                 "sky": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
                 "mesh": {"type": "ply", "filename": self.ply, "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.6}}},
             }
-            if self.scene == "sphere-hdr":
+            if self.scene == "sphere-metal":
+                d["mesh"]["bsdf"] = mitsuba_metal()
+            if self.scene in MAPPED:
                 # The map in Blender's orientation (see side_by_side.py): a quarter turn about y.
                 turn = mi.ScalarTransform4f([[0, 0, 1, 0], [0, 1, 0, 0], [-1, 0, 0, 0], [0, 0, 0, 1]])
                 d["sky"] = {"type": "envmap", "filename": self.export["environment"]["file"], "to_world": turn}
@@ -206,9 +211,6 @@ print("render seconds", spp, time.perf_counter() - t0)
 
 def glb_to_ply(glb, ply):
     """The first mesh of a binary glTF (positions, normals, u32 indices) as a binary PLY."""
-    import json
-    import struct
-
     b = open(glb, "rb").read()
     n = struct.unpack_from("<I", b, 12)[0]
     doc, binary = json.loads(b[20 : 20 + n]), b[20 + n + 8 :]
@@ -247,10 +249,41 @@ def tatra_sky(work, detail):
     return sky
 
 
-def sky_hdr(work):
-    """Point `sphere-hdr.toml` (the exported sphere) at tatra's 1024 x 512 sky map."""
+# The scenes of the exported sphere under tatra's sky map: diffuse, and as a rough metal.
+MAPPED = ("sphere-hdr", "sphere-metal")
+
+# The metal of `sphere-metal` (glTF), and Mitsuba's GGX conductor of it (alpha = roughness^2).
+METAL = {"baseColorFactor": [0.95, 0.64, 0.54, 1.0], "metallicFactor": 1.0, "roughnessFactor": 0.3}
+
+
+def mitsuba_metal():
+    colour = METAL["baseColorFactor"][:3]
+    return {"type": "roughconductor", "distribution": "ggx", "alpha": METAL["roughnessFactor"] ** 2,
+            "material": "none", "specular_reflectance": {"type": "rgb", "value": colour}}
+
+
+def glb_with_material(src, dst, pbr):
+    """A copy of a binary glTF whose every material has the metallic-roughness factors `pbr`."""
+    b = open(src, "rb").read()
+    n = struct.unpack_from("<I", b, 12)[0]
+    doc, rest = json.loads(b[20 : 20 + n]), b[20 + n :]
+    for m in doc.get("materials", []):
+        m["pbrMetallicRoughness"] = dict(pbr)
+    text = json.dumps(doc).encode()
+    text += b" " * (-len(text) % 4)
+    head = struct.pack("<III", 0x46546C67, 2, 12 + 8 + len(text) + len(rest)) + struct.pack("<II", len(text), 0x4E4F534A)
+    with open(dst, "wb") as f:
+        f.write(head + text + rest)
+
+
+def sky_hdr(work, scene):
+    """Point `scene.toml` (the exported sphere) at tatra's 1024 x 512 sky map; `sphere-metal`'s
+    sphere becomes the metal."""
     sky = tatra_sky(work, 0.5)
-    toml = os.path.join(work, "sphere-hdr.toml")
+    toml = os.path.join(work, f"{scene}.toml")
+    if scene == "sphere-metal":
+        glb = os.path.join(work, f"{scene}.glb")
+        glb_with_material(glb, glb, METAL)
     text = open(toml).read().split("[environment]")[0]
     with open(toml, "w") as f:
         f.write(text + f'[environment]\nfile = "{sky}"\nstrength = 1.0\n')
@@ -271,11 +304,11 @@ def main():
     for scene in a.scenes.split(","):
         with tempfile.TemporaryDirectory() as work:
             glb = os.path.join(work, f"{scene}.glb")
-            source = "sphere" if scene == "sphere-hdr" else scene
+            source = "sphere" if scene in MAPPED else scene
             export = [PHITRACE, "export", f"builtin:{source}", "-o", glb, "--detail", str(a.detail)]
             subprocess.run(export, check=True, stdout=subprocess.DEVNULL)
-            if scene == "sphere-hdr":
-                sky_hdr(work)
+            if scene in MAPPED:
+                sky_hdr(work, scene)
             for kind in (Phitrace, Mitsuba, Cycles):
                 if kind.name not in a.renderers.split(","):
                     continue

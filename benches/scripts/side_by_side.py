@@ -44,11 +44,9 @@ Scenes (Phitrace's own, exported to glTF for the peers; no downloads):
   (Phitrace and Cycles).
 """
 import argparse
-import json
 import os
 import re
 import shutil
-import struct
 import subprocess
 import sys
 import tempfile
@@ -56,9 +54,9 @@ import time
 
 import numpy as np
 
-from noise import CYCLES_SCRIPT, PHITRACE, glb_to_ply, mitsuba_sensor, read_exr, read_toml, tatra_sky
+from noise import (CYCLES_SCRIPT, METAL, PHITRACE, glb_to_ply, glb_with_material, mitsuba_metal, mitsuba_sensor,
+                   read_exr, read_toml, tatra_sky)
 
-METAL = {"baseColorFactor": [0.95, 0.64, 0.54, 1.0], "metallicFactor": 1.0, "roughnessFactor": 0.3}
 
 # name: (source, width, height, spp, peers)
 SCENES = {
@@ -75,20 +73,6 @@ SCENES = {
 
 def run(cmd):
     return subprocess.run(cmd, check=True, capture_output=True, text=True)
-
-
-def glb_with_material(src, dst, pbr):
-    """A copy of a binary glTF whose every material has the metallic-roughness factors `pbr`."""
-    b = open(src, "rb").read()
-    n = struct.unpack_from("<I", b, 12)[0]
-    doc, rest = json.loads(b[20 : 20 + n]), b[20 + n :]
-    for m in doc.get("materials", []):
-        m["pbrMetallicRoughness"] = dict(pbr)
-    text = json.dumps(doc).encode()
-    text += b" " * (-len(text) % 4)
-    head = struct.pack("<III", 0x46546C67, 2, 12 + 8 + len(text) + len(rest)) + struct.pack("<II", len(text), 0x4E4F534A)
-    with open(dst, "wb") as f:
-        f.write(head + text + rest)
 
 
 def prepare(name, work, a):
@@ -184,9 +168,7 @@ class Mitsuba:
         c = self.spec["camera"]
         bsdf = {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.6}}
         if self.name_ == "sphere-metal":
-            colour = METAL["baseColorFactor"][:3]
-            bsdf = {"type": "roughconductor", "distribution": "ggx", "alpha": METAL["roughnessFactor"] ** 2,
-                    "material": "none", "specular_reflectance": {"type": "rgb", "value": colour}}
+            bsdf = mitsuba_metal()
         if self.name_ == "sphere":
             sky = {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}}
         else:
