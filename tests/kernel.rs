@@ -195,6 +195,22 @@ fn glass_furnace_renders_one() {
     assert!(off(&film) > 2.0 * default_off, "{} of the pixels are off 1 under the paper's roulette", off(&film));
 }
 
+/// Glass under a clear coat keeps the energy too: a sphere of clear glass
+/// under a rough white coat (the principled surface, glass all over) in
+/// the white furnace renders 1 within the noise of its picks between the
+/// coat alone and the glass under it.
+#[test]
+fn coated_glass_furnace_renders_one() {
+    let mut scene = builtin::furnace();
+    let m = &mut scene.materials[0];
+    (m.kind, m.ior, m.transmission, m.roughness) = (phitrace::scene::MaterialKind::Principled, 1.5, 1.0, 0.0);
+    (m.base_color, m.coat, m.coat_roughness) = (glam::Vec3::ONE, 1.0, 0.4);
+    let film = render_scene(&scene, &settings(24, 24, 64), &options("cpu:2", 32, 24));
+    let (mean, err) = mean_and_error(&film, 0);
+    eprintln!("coated glass furnace: {mean} +- {err}");
+    assert!((mean - 1.0).abs() < 5.0 * err + 3e-3, "mean {mean} +- {err}");
+}
+
 /// Every instruction set the kernel is compiled for gives the same bits:
 /// the baseline and the x86-64-v3 kernel on a scene with textures, an HDR
 /// environment and glass, and on the Cornell box (area light, MIS), for

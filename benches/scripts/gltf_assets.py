@@ -251,6 +251,23 @@ def frosted(folder):
     return doc.write((0.0, 1.8, 5.0), (0.0, 0.6, 0.0), 35)
 
 
+def varnish(folder):
+    """Two spheres of glass under a clear coat on a ground (KHR_materials_transmission with
+    KHR_materials_clearcoat): clear glass under a rough coat, and tinted rough glass half under a
+    smooth one."""
+    doc = Doc(folder, "varnish")
+    ground(doc)
+    doc.j["extensionsUsed"] += ["KHR_materials_transmission", "KHR_materials_clearcoat"]
+    for k, (color, r, coat, coat_r) in enumerate([((1.0, 1.0, 1.0), 0.0, 1.0, 0.3), ((0.9, 0.6, 0.3), 0.2, 0.5, 0.0)]):
+        m = doc.material({"name": f"varnish{k}", "pbrMetallicRoughness": {
+            "baseColorFactor": [*color, 1], "metallicFactor": 0, "roughnessFactor": r},
+            "extensions": {"KHR_materials_transmission": {"transmissionFactor": 1},
+                           "KHR_materials_clearcoat": {"clearcoatFactor": coat, "clearcoatRoughnessFactor": coat_r}}})
+        p, n, i = sphere(0.8, (2.0 * k - 1.0, 0.8, 0.0))
+        doc.mesh(p, n, i, m)
+    return doc.write((0.0, 1.8, 5.0), (0.0, 0.6, 0.0), 35)
+
+
 def velvet(folder):
     """Three spheres of cloth on a ground (KHR_materials_sheen): a white sheen of roughness 0.3 over
     a dark red base, a tinted rough sheen over a coated blue base (the sheen above the coat), a
@@ -325,7 +342,7 @@ def peel(folder):
 
 
 ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber, "coated": coated, "frosted": frosted,
-          "velvet": velvet, "haze": haze, "peel": peel}
+          "velvet": velvet, "haze": haze, "peel": peel, "varnish": varnish}
 
 
 def write_asset(name, folder):

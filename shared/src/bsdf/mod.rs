@@ -32,6 +32,7 @@ use dielectric::{dielectric_sample, rough_dielectric_eval, rough_dielectric_samp
 use ggx::{conductor_eval, conductor_sample};
 pub use ggx::{fresnel_dielectric, ggx_d, smith_g1};
 use glam::{Vec2, Vec3};
+pub use principled::coat_albedo;
 use principled::{principled_eval, principled_params, principled_sample, Lit, PrincipledAt};
 
 /// Smallest GGX `alpha` used: smaller values (and NaN) are raised to this,

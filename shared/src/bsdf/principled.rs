@@ -92,6 +92,25 @@ pub(super) fn dielectric_layer(
     (scale, albedo)
 }
 
+/// The clear coat (a white GGX dielectric of IOR [`COAT_ETA`] and
+/// `coat_alpha`, already clamped) seen from `mu_o`: its multiple-scattering
+/// scale and its albedo (at most 1).
+#[inline]
+fn coat_layer(mu_o: f32, coat_alpha: f32) -> (f32, f32) {
+    let (f0, rc) = (fresnel_dielectric(1.0, COAT_ETA), coat_alpha.sqrt());
+    let (e_c, e_c_avg) = (ggx_albedo::albedo(mu_o, rc).max(1e-3), ggx_albedo::average(rc));
+    let (scale, albedo) = dielectric_layer(mu_o, rc, e_c, e_c_avg, COAT_ETA, f0, Vec3::splat(f0));
+    (scale.x, albedo.x.min(1.0))
+}
+
+/// What a clear coat of GGX `coat_alpha` reflects towards the viewer at
+/// `mu_o` (`|cos|` to the surface's normal): the share of the light it
+/// takes from the layers below, glass included.
+#[inline(never)]
+pub fn coat_albedo(mu_o: f32, coat_alpha: f32) -> f32 {
+    coat_layer(mu_o.clamp(0.0, 1.0), clamp_alpha(coat_alpha)).1
+}
+
 /// [`PrincipledAt`] of these parameters. Most surfaces have neither a
 /// sheen nor a coat normal of their own; they take a build of the code
 /// without either (the other costs them several percent of their speed).
@@ -155,14 +174,7 @@ fn layered_params<const EXTRA: bool>(
     if !(wo_c.z > 0.0) {
         coat = 0.0;
     }
-    let (coat_scale, coat_albedo) = if coat > 0.0 {
-        let (f0, rc) = (fresnel_dielectric(1.0, COAT_ETA), coat_alpha.sqrt());
-        let (e_c, e_c_avg) = (ggx_albedo::albedo(wo_c.z, rc).max(1e-3), ggx_albedo::average(rc));
-        let (scale, albedo) = dielectric_layer(wo_c.z, rc, e_c, e_c_avg, COAT_ETA, f0, Vec3::splat(f0));
-        (scale.x, albedo.x.min(1.0))
-    } else {
-        (0.0, 0.0)
-    };
+    let (coat_scale, coat_albedo) = if coat > 0.0 { coat_layer(wo_c.z, coat_alpha) } else { (0.0, 0.0) };
     // The sheen over the coat, its normal between the surface's and the coat's.
     let sheen_frame = if bent && layers.sheen.max_element() > 0.0 {
         let n = Vec3::Z.lerp(layers.coat_normal, layers.coat.clamp(0.0, 1.0)).normalize_or_zero();

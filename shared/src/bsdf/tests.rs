@@ -496,6 +496,25 @@ fn sample_matches_eval() {
     }
 }
 
+/// Samples of `bsdf` seen from `wo` with `bump`: each matches the
+/// evaluation at its direction, and none brings light from below the
+/// smooth surface; `check(sample, f cos)` for the rest.
+fn bumped_samples(bsdf: Bsdf, wo: Vec3, bump: Bump, rng: &mut Pcg32, mut check: impl FnMut(&BsdfSample, Vec3)) {
+    let seen = bsdf.at(wo, Some(bump));
+    for _ in 0..200 {
+        let Some(s) = seen.sample(rng.next_vec2(), rng.next_f32()) else {
+            continue;
+        };
+        let (f, pdf) = seen.eval(s.wi);
+        assert!(rel_close(s.pdf, pdf, 1e-3) && f.min_element() >= 0.0, "{bsdf:?} {s:?}");
+        for c in 0..3 {
+            assert!(rel_close(s.weight[c], f[c] / pdf, 1e-3), "{bsdf:?} {wo} {s:?}: {f} / {pdf}");
+        }
+        assert!(bump.smooth.dot(s.wi) >= 0.0, "light from below the smooth surface");
+        check(&s, f);
+    }
+}
+
 /// With the bump correction, sampling still matches evaluation, light
 /// from the other side of the smooth surface is none, and the diffuse
 /// shadowing lies in [0, 1] and is 1 for an unbent normal.
@@ -508,20 +527,10 @@ fn bumped_sampling_matches_bumped_evaluation() {
             smooth.z = smooth.z.max(0.3);
             let bump = Bump::new(smooth.normalize());
             let wo = random_upper(&mut rng);
-            for _ in 0..200 {
-                let seen = bsdf.at(wo, Some(bump));
-                let Some(s) = seen.sample(rng.next_vec2(), rng.next_f32()) else {
-                    continue;
-                };
-                let (f, pdf) = seen.eval(s.wi);
-                assert!(rel_close(s.pdf, pdf, 1e-3) && f.min_element() >= 0.0, "{bsdf:?} {s:?}");
-                for c in 0..3 {
-                    assert!(rel_close(s.weight[c], f[c] / pdf, 1e-3), "{bsdf:?} {wo} {s:?}: {f} / {pdf}");
-                }
-                assert!(bump.smooth.dot(s.wi) >= 0.0, "light from below the smooth surface");
+            bumped_samples(bsdf, wo, bump, &mut rng, |s, f| {
                 let (plain, _) = bsdf.eval(wo, s.wi);
                 assert!((f - plain).max_element() <= 1e-6 * plain.max_element().max(1.0), "{f} above {plain}");
-            }
+            });
         }
     }
     // A diffuse normal of its own: the same, and the diffuse lobe is
@@ -532,19 +541,8 @@ fn bumped_sampling_matches_bumped_evaluation() {
             smooth.z = smooth.z.max(0.3);
             let smooth = smooth.normalize();
             let diffuse = (smooth + 0.5 * random_upper(&mut rng)).normalize();
-            let bump = Bump { smooth, diffuse };
             let wo = random_upper(&mut rng);
-            let seen = bsdf.at(wo, Some(bump));
-            for _ in 0..200 {
-                let Some(s) = seen.sample(rng.next_vec2(), rng.next_f32()) else {
-                    continue;
-                };
-                let (f, pdf) = seen.eval(s.wi);
-                assert!(rel_close(s.pdf, pdf, 1e-3) && f.min_element() >= 0.0, "{bsdf:?} {s:?}");
-                for c in 0..3 {
-                    assert!(rel_close(s.weight[c], f[c] / pdf, 1e-3), "{bsdf:?} {wo} {s:?}: {f} / {pdf}");
-                }
-                assert!(smooth.dot(s.wi) >= 0.0, "light from below the smooth surface");
+            bumped_samples(bsdf, wo, Bump { smooth, diffuse }, &mut rng, |s, f| {
                 if let Bsdf::Diffuse { albedo } = bsdf {
                     let (cos_si, cos_sn) = (smooth.dot(s.wi), smooth.dot(diffuse));
                     let a2 = (0.125 * (1.0 / (cos_sn * cos_sn) - 1.0)).clamp(0.0, 1.0);
@@ -552,7 +550,7 @@ fn bumped_sampling_matches_bumped_evaluation() {
                     let lambert = albedo * (diffuse.dot(s.wi) / PI * g);
                     assert!((f - lambert).abs().max_element() <= 1e-5, "{f} against {lambert}");
                 }
-            }
+            });
         }
     }
     let flat = Bump::new(Vec3::Z);

@@ -166,6 +166,10 @@ impl Ctx<'_> {
             // As Cycles: ambient occlusion is what the path tracer computes.
             self.report.import(format!("{label}: occlusionTexture not used (the renderer traces occlusion)"));
         }
+        if out.kind == MaterialKind::Dielectric && out.coat > 0.0 && exported.as_deref() != Some("dielectric") {
+            // Glass under a clear coat: the principled surface, glass all over.
+            (out.kind, out.transmission) = (MaterialKind::Principled, 1.0);
+        }
         if out.kind == MaterialKind::Dielectric {
             // As Cycles' Principled glass: the roughness roughens the interface.
             out.rough_transmission = out.roughness > 0.0;
@@ -173,8 +177,8 @@ impl Ctx<'_> {
             // root of the base colour, so that a closed object shows it once.
             out.base_color = out.base_color.max(Vec3::ZERO).map(f32::sqrt);
         }
-        if out.transmission > 0.0 && (out.coat > 0.0 || out.sheen_color != Vec3::ZERO) {
-            self.report.ignore(format!("{label}: the clear coat and sheen cover only the part that is not glass"));
+        if out.transmission > 0.0 && out.sheen_color != Vec3::ZERO {
+            self.report.ignore(format!("{label}: the sheen covers only the part that is not glass"));
         }
         if out.kind != MaterialKind::Principled
             && (out.coat > 0.0

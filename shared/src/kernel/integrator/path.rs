@@ -15,7 +15,7 @@
 //! `tests/kernel.rs` checks the values against analytic scenes and the
 //! one-path and lane loops against each other, bit for bit.
 
-use crate::bsdf::{Bsdf, Bump, Layers};
+use crate::bsdf::{coat_albedo, Bsdf, Bump, Layers};
 use crate::kernel::alpha::{self, has_alpha};
 use crate::kernel::bvh::{intersect_closest_with, occluded_with, trace_pair, Hit, RayTests, ShadowQuery};
 use crate::kernel::camera::camera_ray;
@@ -170,27 +170,71 @@ fn shadow_light(test: impl RayTests, kg: &KernelGlobals<'_>, q: &ShadowQuery, li
     light * alpha::shadow_transmission(test, kg, q)
 }
 
+/// The weight a pick of [`principled`] carries into the path.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Pick {
+    /// The part picked, with its probability already out of its weight.
+    Whole,
+    /// The clear coat over glass, alone: its weight over its probability.
+    Coat(f32),
+    /// Glass under a clear coat of weight `coat` and GGX `coat_alpha`: what
+    /// the coat leaves the glass towards the viewer (known once the frame
+    /// is), times `scale`, the coat's share of the pick out again.
+    UnderCoat { coat: f32, coat_alpha: f32, scale: f32 },
+}
+
 /// The principled BSDF of `mat` at texture coordinates `tc`, its metallic
 /// and roughness scaled by the texel of its metallic-roughness texture
-/// (glTF: B metallic, G roughness; alpha is roughness squared), and
-/// whether it is its glass. A transmissive surface is glass with
-/// probability `t = transmission (x the texture's R) x (1 - metallic)`,
-/// Cycles' weight of its Principled glass, picked by `u_lobe` (which is
-/// then stretched back over [0, 1) for the part picked): glass of the
-/// surface's IOR and roughness tinting each passage by the square root of
-/// the base colour, as Cycles'; otherwise the rest of the surface, whose
+/// (glTF: B metallic, G roughness; alpha is roughness squared), whether it
+/// is its glass, and the weight of the pick. A transmissive surface is
+/// glass with probability `t = transmission (x the texture's R) x (1 -
+/// metallic)`, Cycles' weight of its Principled glass, picked by `u_lobe`
+/// (which is then stretched back over [0, 1) for the part picked): glass of
+/// the surface's IOR and roughness tinting each passage by the square root
+/// of the base colour, as Cycles'; otherwise the rest of the surface, whose
 /// metal then has the share `metallic / (1 - t)` (the metal's and the
-/// dielectric's weights over what is not glass). Picking one part per hit,
-/// for the light sample and the next direction alike, renders the mixture
-/// without bias; the coat and the sheen cover only the part that is not glass.
+/// dielectric's weights over what is not glass). A clear coat of weight `c`
+/// covers the glass too, as Cycles': `c` coat + `(1 - c A(mu_o))` glass,
+/// the coat's albedo `A` towards the viewer; the glass part picks the coat
+/// alone with probability `p = c A(mu)` (`mu`: `wo`'s cosine to the smooth
+/// shading normal, at most 0.9; weighted `c / p`) and the glass otherwise
+/// (weighted `(1 - c A(mu_o)) / (1 - p)`, about 1), so that a path goes
+/// through the glass as often as the coat lets it. Picking one part per
+/// hit, for the light sample and the next direction alike, renders the
+/// mixture without bias; the sheen covers only the part that is not glass.
 #[inline(never)]
-fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoords, u_lobe: &mut f32) -> (Bsdf, bool) {
+fn principled(
+    kg: &KernelGlobals<'_>,
+    mat: &KMaterial,
+    base: Vec3,
+    tc: &TexCoords,
+    mu: f32,
+    u_lobe: &mut f32,
+) -> (Bsdf, bool, Pick) {
     let (mut metallic, mut alpha) = (mat.metallic, mat.alpha);
     if mat.metallic_roughness_texture != NONE {
         let t = eval_texture(kg, mat.metallic_roughness_texture, tc);
         metallic *= t.z;
         alpha *= t.y * t.y;
     }
+    // The coat's textures (glTF: R its weight, G its roughness).
+    let (mut coat, mut coat_alpha) = (mat.coat, mat.coat_alpha);
+    if mat.coat_texture != NONE {
+        coat *= eval_texture(kg, mat.coat_texture, tc).x;
+    }
+    if mat.coat_roughness_texture != NONE {
+        let g = eval_texture(kg, mat.coat_roughness_texture, tc).y;
+        coat_alpha *= g * g;
+    }
+    let mut layers = Layers {
+        specular: mat.specular,
+        tint: Vec3::from_array(mat.specular_tint),
+        coat,
+        coat_alpha,
+        sheen: Vec3::from_array(mat.sheen_color),
+        sheen_roughness: mat.sheen_roughness,
+        coat_normal: Vec3::Z,
+    };
     if mat.transmission > 0.0 {
         let mut t = mat.transmission;
         if mat.transmission_texture != NONE {
@@ -199,37 +243,35 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoord
         let t = t.clamp(0.0, 1.0) * (1.0 - metallic.clamp(0.0, 1.0));
         if *u_lobe < t {
             *u_lobe /= t;
+            let coat = coat.clamp(0.0, 1.0);
+            let mut pick = Pick::Whole;
+            if coat > 0.0 {
+                let p = (coat * coat_albedo(mu, coat_alpha)).min(0.9);
+                if *u_lobe < p {
+                    *u_lobe /= p;
+                    // The coat alone: no specular layer, a black base.
+                    let alone = Layers { specular: 0.0, tint: Vec3::ONE, coat: 1.0, sheen: Vec3::ZERO, ..layers };
+                    let bsdf = Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha, eta: 1.0, layers: alone };
+                    return (bsdf, false, Pick::Coat(coat / p));
+                }
+                *u_lobe = (*u_lobe - p) / (1.0 - p);
+                pick = Pick::UnderCoat { coat, coat_alpha, scale: 1.0 / (1.0 - p) };
+            }
             let tint = base.max(Vec3::ZERO).map(f32::sqrt);
             let glass = if alpha > 0.0 {
                 Bsdf::RoughDielectric { eta: mat.ior, tint, alpha }
             } else {
                 Bsdf::Dielectric { eta: mat.ior, tint }
             };
-            return (glass, true);
+            return (glass, true, pick);
         }
         if t > 0.0 {
             *u_lobe = (*u_lobe - t) / (1.0 - t);
             metallic /= 1.0 - t;
         }
     }
-    let mut layers = Layers {
-        specular: mat.specular,
-        tint: Vec3::from_array(mat.specular_tint),
-        coat: mat.coat,
-        coat_alpha: mat.coat_alpha,
-        sheen: Vec3::from_array(mat.sheen_color),
-        sheen_roughness: mat.sheen_roughness,
-        coat_normal: Vec3::Z,
-    };
-    // The layers' textures (glTF: the coat's R and G, the specular's A and
-    // RGB, the sheen's RGB and A).
-    if mat.coat_texture != NONE {
-        layers.coat *= eval_texture(kg, mat.coat_texture, tc).x;
-    }
-    if mat.coat_roughness_texture != NONE {
-        let g = eval_texture(kg, mat.coat_roughness_texture, tc).y;
-        layers.coat_alpha *= g * g;
-    }
+    // The other layers' textures (glTF: the specular's A and RGB, the
+    // sheen's RGB and A).
     if mat.specular_texture != NONE {
         layers.specular *= eval_texture(kg, mat.specular_texture, tc).w;
     }
@@ -242,7 +284,7 @@ fn principled(kg: &KernelGlobals<'_>, mat: &KMaterial, base: Vec3, tc: &TexCoord
     if mat.sheen_roughness_texture != NONE {
         layers.sheen_roughness *= eval_texture(kg, mat.sheen_roughness_texture, tc).w;
     }
-    (Bsdf::Principled { base, metallic, alpha, eta: mat.ior, layers }, false)
+    (Bsdf::Principled { base, metallic, alpha, eta: mat.ior, layers }, false, Pick::Whole)
 }
 
 /// A shading normal `n` for the viewer at `wo` (unit, `ng . wo > 0`) turned
@@ -539,14 +581,14 @@ impl Path {
         }
         let wo = -d;
         let mut u_lobe = u[sobol::BSDF_LOBE as usize];
-        let (bsdf, glass) = match mat.kind {
+        let (bsdf, glass, pick) = match mat.kind {
             material_kind::DIELECTRIC if mat.flags & material_flags::ROUGH != 0 => {
-                (Bsdf::RoughDielectric { eta: mat.ior, tint: color, alpha: mat.alpha }, true)
+                (Bsdf::RoughDielectric { eta: mat.ior, tint: color, alpha: mat.alpha }, true, Pick::Whole)
             }
-            material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, true),
-            material_kind::CONDUCTOR => (Bsdf::Conductor { f0: color, alpha: mat.alpha }, false),
-            material_kind::PRINCIPLED => principled(kg, mat, color, &sp.tc, &mut u_lobe),
-            _ => (Bsdf::Diffuse { albedo: color }, false),
+            material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, true, Pick::Whole),
+            material_kind::CONDUCTOR => (Bsdf::Conductor { f0: color, alpha: mat.alpha }, false, Pick::Whole),
+            material_kind::PRINCIPLED => principled(kg, mat, color, &sp.tc, sp.ns.dot(wo).abs(), &mut u_lobe),
+            _ => (Bsdf::Diffuse { albedo: color }, false, Pick::Whole),
         };
         let ng = if glass || sp.front { sp.ng } else { -sp.ng };
         // A normal map's normal, where the glossy lobes' is turned from it
@@ -575,6 +617,13 @@ impl Path {
         let n = if ns.dot(wo).signum() == ng.dot(wo).signum() { ns } else { ng };
         let frame = Frame::from_normal(n.into());
         let wo_local = frame.to_local(wo.into());
+        match pick {
+            Pick::Whole => {}
+            Pick::Coat(weight) => self.throughput *= weight,
+            Pick::UnderCoat { coat, coat_alpha, scale } => {
+                self.throughput *= (1.0 - coat * coat_albedo(wo_local.z.abs(), coat_alpha)) * scale;
+            }
+        }
         // A normal map's bent normal takes Cycles' bump correction against
         // the smooth normal (the same side as the bent one).
         let bump = (mat.normal_texture != NONE && !glass).then(|| {
