@@ -195,20 +195,24 @@ fn glass_furnace_renders_one() {
     assert!(off(&film) > 2.0 * default_off, "{} of the pixels are off 1 under the paper's roulette", off(&film));
 }
 
-/// Glass under a clear coat keeps the energy too: a sphere of clear glass
-/// under a rough white coat (the principled surface, glass all over) in
-/// the white furnace renders 1 within the noise of its picks between the
-/// coat alone and the glass under it.
+/// Glass under a clear coat or a white sheen keeps the energy too: a
+/// sphere of clear glass under a rough white coat, and one under a white
+/// sheen (the principled surface, glass all over), in the white furnace
+/// render 1 within the noise of their picks between a layer alone and the
+/// glass under it.
 #[test]
-fn coated_glass_furnace_renders_one() {
-    let mut scene = builtin::furnace();
-    let m = &mut scene.materials[0];
-    (m.kind, m.ior, m.transmission, m.roughness) = (phitrace::scene::MaterialKind::Principled, 1.5, 1.0, 0.0);
-    (m.base_color, m.coat, m.coat_roughness) = (glam::Vec3::ONE, 1.0, 0.4);
-    let film = render_scene(&scene, &settings(24, 24, 64), &options("cpu:2", 32, 24));
-    let (mean, err) = mean_and_error(&film, 0);
-    eprintln!("coated glass furnace: {mean} +- {err}");
-    assert!((mean - 1.0).abs() < 5.0 * err + 3e-3, "mean {mean} +- {err}");
+fn layered_glass_furnace_renders_one() {
+    for (coat, sheen) in [(1.0, 0.0), (0.0, 1.0)] {
+        let mut scene = builtin::furnace();
+        let m = &mut scene.materials[0];
+        (m.kind, m.ior, m.transmission, m.roughness) = (phitrace::scene::MaterialKind::Principled, 1.5, 1.0, 0.0);
+        (m.base_color, m.coat, m.coat_roughness) = (glam::Vec3::ONE, coat, 0.4);
+        (m.sheen_color, m.sheen_roughness) = (glam::Vec3::splat(sheen), 0.5);
+        let film = render_scene(&scene, &settings(24, 24, 64), &options("cpu:2", 32, 24));
+        let (mean, err) = mean_and_error(&film, 0);
+        eprintln!("glass furnace, coat {coat}, sheen {sheen}: {mean} +- {err}");
+        assert!((mean - 1.0).abs() < 5.0 * err + 3e-3, "coat {coat}, sheen {sheen}: mean {mean} +- {err}");
+    }
 }
 
 /// Every instruction set the kernel is compiled for gives the same bits:

@@ -499,15 +499,16 @@ fn transmission_is_glass_on_its_share_of_the_surface() {
     }
 }
 
-/// A clear coat covers glass too, as Cycles' Principled BSDF layers it: a
-/// quad of clear glass (IOR 1.5) under a smooth coat, over a black ground
-/// that hides the sky below, seen at 60 degrees, reflects `A + (1 - A) F`
-/// of the sky (the coat's albedo `A` towards the viewer, the glass's
-/// Fresnel `F`), within 5 standard errors of the picks; without the coat
-/// it reflects `F`.
+/// A sheen and a clear coat cover glass too, as Cycles' Principled BSDF
+/// layers them: a quad of clear glass (IOR 1.5) under a smooth coat and a
+/// white sheen, over a black ground that hides the sky below, seen at 60
+/// degrees, reflects `S + (1 - S) (A + (1 - A) F)` of the sky (what the
+/// sheen `S` and the coat `A` take towards the viewer, the glass's Fresnel
+/// `F`; `S` or `A` 0 without that layer), within 5 standard errors of the
+/// picks.
 #[test]
-fn a_clear_coat_covers_glass() {
-    let glass = |coat: f32| Material {
+fn a_sheen_and_a_clear_coat_cover_glass() {
+    let glass = |coat: f32, sheen: f32| Material {
         kind: MaterialKind::Principled,
         base_color: Vec3::ONE,
         roughness: 0.0,
@@ -515,13 +516,21 @@ fn a_clear_coat_covers_glass() {
         transmission: 1.0,
         coat,
         coat_roughness: 0.0,
+        sheen_color: Vec3::splat(sheen),
+        sheen_roughness: 0.5,
         ..Default::default()
     };
     let cos = 60f32.to_radians().cos();
     let f = phitrace_shared::bsdf::fresnel_dielectric(cos, 1.5) as f64;
     let a = phitrace_shared::bsdf::coat_albedo(cos, 0.0) as f64;
-    for (coat, want) in [(0.0, f), (1.0, a + (1.0 - a) * f)] {
-        let mut scene = over_the_sky(glass(coat), vec![]);
+    let s = phitrace_shared::bsdf::sheen_share(Vec3::ONE, 0.5, cos) as f64;
+    assert!(a > 0.8 * f && a < 1.2 * f, "a smooth coat's albedo {a} is not its Fresnel {f}");
+    assert!(s > 0.05 && s < 0.5, "a white sheen's share {s}");
+    let coated = a + (1.0 - a) * f;
+    for (coat, sheen, want) in
+        [(0.0, 0.0, f), (1.0, 0.0, coated), (0.0, 1.0, s + (1.0 - s) * f), (1.0, 1.0, s + (1.0 - s) * coated)]
+    {
+        let mut scene = over_the_sky(glass(coat, sheen), vec![]);
         scene.materials.push(Material { base_color: Vec3::ZERO, ..Default::default() });
         scene.meshes.push(square(-1.0, 1000.0, 1));
         let from = Vec3::new(0.0, cos, 60f32.to_radians().sin());
@@ -529,13 +538,11 @@ fn a_clear_coat_covers_glass() {
         let (size, samples) = (8, 256);
         let sky = red(&scene, size, 2, samples);
         let got = mean(&sky);
-        eprintln!("coat {coat}: {got}, expected {want}");
-        // A sample brings 0, or at most 2 (the coat alone, or the glass's
-        // reflection under the coat, each picked half the time).
+        eprintln!("coat {coat}, sheen {sheen}: {got}, expected {want}");
+        // A sample brings 0, or at most 2 (a part picked with its weight).
         let sigma = 2.0 * (want / 2.0 * (1.0 - want / 2.0) / (size * size * samples) as f64).sqrt();
-        assert!((got - want).abs() <= 5.0 * sigma + 1e-3, "coat {coat}: {got}, expected {want} (F {f}, A {a})");
+        assert!((got - want).abs() <= 5.0 * sigma + 1e-3, "coat {coat}, sheen {sheen}: {got}, expected {want}");
     }
-    assert!(a > 0.8 * f && a < 1.2 * f, "a smooth coat's albedo {a} is not its Fresnel {f}");
 }
 
 /// A 1 x 1 linear texture of value `v` in every channel.

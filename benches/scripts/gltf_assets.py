@@ -252,17 +252,20 @@ def frosted(folder):
 
 
 def varnish(folder):
-    """Two spheres of glass under a clear coat on a ground (KHR_materials_transmission with
-    KHR_materials_clearcoat): clear glass under a rough coat, and tinted rough glass half under a
-    smooth one."""
+    """Two spheres of glass under layers on a ground (KHR_materials_transmission with
+    KHR_materials_clearcoat and KHR_materials_sheen): clear glass under a rough coat, and tinted
+    rough glass half under a smooth coat and under a blue sheen."""
     doc = Doc(folder, "varnish")
     ground(doc)
-    doc.j["extensionsUsed"] += ["KHR_materials_transmission", "KHR_materials_clearcoat"]
-    for k, (color, r, coat, coat_r) in enumerate([((1.0, 1.0, 1.0), 0.0, 1.0, 0.3), ((0.9, 0.6, 0.3), 0.2, 0.5, 0.0)]):
+    doc.j["extensionsUsed"] += ["KHR_materials_transmission", "KHR_materials_clearcoat", "KHR_materials_sheen"]
+    for k, (color, r, coat, coat_r, sheen) in enumerate([((1.0, 1.0, 1.0), 0.0, 1.0, 0.3, None),
+                                                         ((0.9, 0.6, 0.3), 0.2, 0.5, 0.0, [0.3, 0.5, 1.0])]):
+        ext = {"KHR_materials_transmission": {"transmissionFactor": 1},
+               "KHR_materials_clearcoat": {"clearcoatFactor": coat, "clearcoatRoughnessFactor": coat_r}}
+        if sheen:
+            ext["KHR_materials_sheen"] = {"sheenColorFactor": sheen, "sheenRoughnessFactor": 0.5}
         m = doc.material({"name": f"varnish{k}", "pbrMetallicRoughness": {
-            "baseColorFactor": [*color, 1], "metallicFactor": 0, "roughnessFactor": r},
-            "extensions": {"KHR_materials_transmission": {"transmissionFactor": 1},
-                           "KHR_materials_clearcoat": {"clearcoatFactor": coat, "clearcoatRoughnessFactor": coat_r}}})
+            "baseColorFactor": [*color, 1], "metallicFactor": 0, "roughnessFactor": r}, "extensions": ext})
         p, n, i = sphere(0.8, (2.0 * k - 1.0, 0.8, 0.0))
         doc.mesh(p, n, i, m)
     return doc.write((0.0, 1.8, 5.0), (0.0, 0.6, 0.0), 35)

@@ -26,7 +26,7 @@ Assets:
   inside (KHR_materials_volume); spheres with a clear coat and a tinted, weaker specular layer
   (KHR_materials_clearcoat, KHR_materials_specular); spheres of rough glass; spheres of cloth
   (KHR_materials_sheen, one under a clear coat); spheres partly of glass (transmission below 1,
-  or with metal); panels whose clear coat has its own normal map; glass under a clear coat.
+  or with metal); panels whose clear coat has its own normal map; glass under a clear coat and a sheen.
 """
 import argparse
 import os

@@ -34,6 +34,7 @@ pub use ggx::{fresnel_dielectric, ggx_d, smith_g1};
 use glam::{Vec2, Vec3};
 pub use principled::coat_albedo;
 use principled::{principled_eval, principled_params, principled_sample, Lit, PrincipledAt};
+pub use sheen::sheen_share;
 
 /// Smallest GGX `alpha` used: smaller values (and NaN) are raised to this,
 /// for numerical stability (the conductor is never a delta lobe).

@@ -47,6 +47,16 @@ pub(super) fn sheen_at(color: Vec3, roughness: f32, wo: Vec3) -> Option<SheenAt>
     Some(SheenAt { a, b, tx, ty, albedo: color * albedo })
 }
 
+/// What a sheen of colour `color` and roughness `roughness` takes from
+/// the layers below towards a viewer at `mu_o` (`|cos|` to the surface's
+/// normal): `max(colour x albedo)`, in [0, 1], as Cycles layers it.
+#[inline(never)]
+pub fn sheen_share(color: Vec3, roughness: f32, mu_o: f32) -> f32 {
+    let mu = mu_o.clamp(0.0, 1.0);
+    let wo = Vec3::new((1.0 - mu * mu).sqrt(), 0.0, mu);
+    sheen_at(color, roughness, wo).map_or(0.0, |s| s.albedo.max_element().clamp(0.0, 1.0))
+}
+
 impl SheenAt {
     /// The lobe at `wi`, cosine included: its solid-angle density.
     #[inline]

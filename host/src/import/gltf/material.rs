@@ -166,9 +166,15 @@ impl Ctx<'_> {
             // As Cycles: ambient occlusion is what the path tracer computes.
             self.report.import(format!("{label}: occlusionTexture not used (the renderer traces occlusion)"));
         }
-        if out.kind == MaterialKind::Dielectric && out.coat > 0.0 && exported.as_deref() != Some("dielectric") {
-            // Glass under a clear coat: the principled surface, glass all over.
+        let layered = out.coat > 0.0 || out.sheen_color != Vec3::ZERO;
+        if out.kind == MaterialKind::Dielectric && layered && exported.as_deref() != Some("dielectric") {
+            // Glass under a clear coat or a sheen: the principled surface, glass all over.
             (out.kind, out.transmission) = (MaterialKind::Principled, 1.0);
+        }
+        let tinted = out.specular_tint != Vec3::ONE || out.specular_tint_texture.is_some();
+        if out.kind == MaterialKind::Principled && out.transmission > 0.0 && tinted {
+            // Cycles tints its glass's reflection by Specular Tint too.
+            self.report.ignore(format!("{label}: the specular tint does not reach the glass part"));
         }
         if out.kind == MaterialKind::Dielectric {
             // As Cycles' Principled glass: the roughness roughens the interface.
@@ -176,9 +182,6 @@ impl Ctx<'_> {
             // Cycles tints each passage through the surface by the square
             // root of the base colour, so that a closed object shows it once.
             out.base_color = out.base_color.max(Vec3::ZERO).map(f32::sqrt);
-        }
-        if out.transmission > 0.0 && out.sheen_color != Vec3::ZERO {
-            self.report.ignore(format!("{label}: the sheen covers only the part that is not glass"));
         }
         if out.kind != MaterialKind::Principled
             && (out.coat > 0.0

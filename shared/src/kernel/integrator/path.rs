@@ -15,7 +15,7 @@
 //! `tests/kernel.rs` checks the values against analytic scenes and the
 //! one-path and lane loops against each other, bit for bit.
 
-use crate::bsdf::{coat_albedo, Bsdf, Bump, Layers};
+use crate::bsdf::{coat_albedo, sheen_share, Bsdf, Bump, Layers};
 use crate::kernel::alpha::{self, has_alpha};
 use crate::kernel::bvh::{intersect_closest_with, occluded_with, trace_pair, Hit, RayTests, ShadowQuery};
 use crate::kernel::camera::camera_ray;
@@ -175,12 +175,30 @@ fn shadow_light(test: impl RayTests, kg: &KernelGlobals<'_>, q: &ShadowQuery, li
 enum Pick {
     /// The part picked, with its probability already out of its weight.
     Whole,
-    /// The clear coat over glass, alone: its weight over its probability.
-    Coat(f32),
-    /// Glass under a clear coat of weight `coat` and GGX `coat_alpha`: what
-    /// the coat leaves the glass towards the viewer (known once the frame
-    /// is), times `scale`, the coat's share of the pick out again.
-    UnderCoat { coat: f32, coat_alpha: f32, scale: f32 },
+    /// A part of a glass part: what the layers above it leave it towards
+    /// the viewer (known once the frame is): a sheen of colour `sheen` and
+    /// roughness `sheen_roughness` (black: none), a coat of weight `coat`
+    /// and GGX `coat_alpha` (0: none); times `scale`, its share of the pick
+    /// out again.
+    Under { sheen: Vec3, sheen_roughness: f32, coat: f32, coat_alpha: f32, scale: f32 },
+}
+
+impl Pick {
+    /// The weight at `mu_o`, `wo`'s `|cos|` to the shading normal.
+    #[inline(never)]
+    fn weight(&self, mu_o: f32) -> f32 {
+        let Pick::Under { sheen, sheen_roughness, coat, coat_alpha, scale } = *self else {
+            return 1.0;
+        };
+        let mut w = scale;
+        if sheen != Vec3::ZERO {
+            w *= 1.0 - sheen_share(sheen, sheen_roughness, mu_o);
+        }
+        if coat > 0.0 {
+            w *= 1.0 - coat * coat_albedo(mu_o, coat_alpha);
+        }
+        w
+    }
 }
 
 /// The principled BSDF of `mat` at texture coordinates `tc`, its metallic
@@ -193,15 +211,15 @@ enum Pick {
 /// the surface's IOR and roughness tinting each passage by the square root
 /// of the base colour, as Cycles'; otherwise the rest of the surface, whose
 /// metal then has the share `metallic / (1 - t)` (the metal's and the
-/// dielectric's weights over what is not glass). A clear coat of weight `c`
-/// covers the glass too, as Cycles': `c` coat + `(1 - c A(mu_o))` glass,
-/// the coat's albedo `A` towards the viewer; the glass part picks the coat
-/// alone with probability `p = c A(mu)` (`mu`: `wo`'s cosine to the smooth
-/// shading normal, at most 0.9; weighted `c / p`) and the glass otherwise
-/// (weighted `(1 - c A(mu_o)) / (1 - p)`, about 1), so that a path goes
-/// through the glass as often as the coat lets it. Picking one part per
-/// hit, for the light sample and the next direction alike, renders the
-/// mixture without bias; the sheen covers only the part that is not glass.
+/// dielectric's weights over what is not glass). The sheen and the clear
+/// coat cover the glass too, as Cycles': sheen + `(1 - S)` (coat `c` +
+/// `(1 - c A)` glass), `S` and `A` what the sheen and the coat take towards
+/// the viewer; the glass part is the sheen alone with probability `S(mu)`, else
+/// the coat alone with probability `c A(mu)` (`mu`: `wo`'s cosine to the
+/// smooth shading normal; each at most 0.9), else the glass, each weighted
+/// back (about 1), so that a path goes through the glass as often as the
+/// layers let it. Picking one part per hit, for the light sample and the
+/// next direction alike, renders the mixture without bias.
 #[inline(never)]
 fn principled(
     kg: &KernelGlobals<'_>,
@@ -217,7 +235,7 @@ fn principled(
         metallic *= t.z;
         alpha *= t.y * t.y;
     }
-    // The coat's textures (glTF: R its weight, G its roughness).
+    // The layers' textures (glTF: the coat's R and G, the sheen's RGB and A).
     let (mut coat, mut coat_alpha) = (mat.coat, mat.coat_alpha);
     if mat.coat_texture != NONE {
         coat *= eval_texture(kg, mat.coat_texture, tc).x;
@@ -226,13 +244,20 @@ fn principled(
         let g = eval_texture(kg, mat.coat_roughness_texture, tc).y;
         coat_alpha *= g * g;
     }
+    let (mut sheen, mut sheen_roughness) = (Vec3::from_array(mat.sheen_color), mat.sheen_roughness);
+    if mat.sheen_color_texture != NONE {
+        sheen *= eval_texture(kg, mat.sheen_color_texture, tc).truncate();
+    }
+    if mat.sheen_roughness_texture != NONE {
+        sheen_roughness *= eval_texture(kg, mat.sheen_roughness_texture, tc).w;
+    }
     let mut layers = Layers {
         specular: mat.specular,
         tint: Vec3::from_array(mat.specular_tint),
         coat,
         coat_alpha,
-        sheen: Vec3::from_array(mat.sheen_color),
-        sheen_roughness: mat.sheen_roughness,
+        sheen,
+        sheen_roughness,
         coat_normal: Vec3::Z,
     };
     if mat.transmission > 0.0 {
@@ -243,48 +268,78 @@ fn principled(
         let t = t.clamp(0.0, 1.0) * (1.0 - metallic.clamp(0.0, 1.0));
         if *u_lobe < t {
             *u_lobe /= t;
-            let coat = coat.clamp(0.0, 1.0);
-            let mut pick = Pick::Whole;
-            if coat > 0.0 {
-                let p = (coat * coat_albedo(mu, coat_alpha)).min(0.9);
-                if *u_lobe < p {
-                    *u_lobe /= p;
-                    // The coat alone: no specular layer, a black base.
-                    let alone = Layers { specular: 0.0, tint: Vec3::ONE, coat: 1.0, sheen: Vec3::ZERO, ..layers };
-                    let bsdf = Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha, eta: 1.0, layers: alone };
-                    return (bsdf, false, Pick::Coat(coat / p));
-                }
-                *u_lobe = (*u_lobe - p) / (1.0 - p);
-                pick = Pick::UnderCoat { coat, coat_alpha, scale: 1.0 / (1.0 - p) };
-            }
-            let tint = base.max(Vec3::ZERO).map(f32::sqrt);
-            let glass = if alpha > 0.0 {
-                Bsdf::RoughDielectric { eta: mat.ior, tint, alpha }
-            } else {
-                Bsdf::Dielectric { eta: mat.ior, tint }
-            };
-            return (glass, true, pick);
+            return glass_part(mat, base, alpha, &layers, mu, u_lobe);
         }
         if t > 0.0 {
             *u_lobe = (*u_lobe - t) / (1.0 - t);
             metallic /= 1.0 - t;
         }
     }
-    // The other layers' textures (glTF: the specular's A and RGB, the
-    // sheen's RGB and A).
+    // The specular layer's textures (glTF: A and RGB).
     if mat.specular_texture != NONE {
         layers.specular *= eval_texture(kg, mat.specular_texture, tc).w;
     }
     if mat.specular_tint_texture != NONE {
         layers.tint *= eval_texture(kg, mat.specular_tint_texture, tc).truncate();
     }
-    if mat.sheen_color_texture != NONE {
-        layers.sheen *= eval_texture(kg, mat.sheen_color_texture, tc).truncate();
-    }
-    if mat.sheen_roughness_texture != NONE {
-        layers.sheen_roughness *= eval_texture(kg, mat.sheen_roughness_texture, tc).w;
-    }
     (Bsdf::Principled { base, metallic, alpha, eta: mat.ior, layers }, false, Pick::Whole)
+}
+
+/// The glass part of a principled hit (see [`principled`]): the sheen
+/// alone, the coat alone or the glass, picked by `u_lobe` (stretched back
+/// over [0, 1) for the part picked).
+#[inline(never)]
+fn glass_part(
+    mat: &KMaterial,
+    base: Vec3,
+    alpha: f32,
+    layers: &Layers,
+    mu: f32,
+    u_lobe: &mut f32,
+) -> (Bsdf, bool, Pick) {
+    let (sheen, coat) = (layers.sheen.max(Vec3::ZERO), layers.coat.clamp(0.0, 1.0));
+    let mut pick = Pick::Whole;
+    if sheen != Vec3::ZERO || coat > 0.0 {
+        // A layer alone: no specular layer, a black base.
+        let alone = Layers { specular: 0.0, tint: Vec3::ONE, coat: 0.0, sheen: Vec3::ZERO, ..*layers };
+        let surface = |layers| Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha, eta: 1.0, layers };
+        let (p_sheen, p_coat) = (
+            sheen_share(sheen, layers.sheen_roughness, mu).min(0.9),
+            (coat * coat_albedo(mu, layers.coat_alpha)).min(0.9),
+        );
+        let under = |coat: f32, scale: f32| Pick::Under {
+            sheen,
+            sheen_roughness: layers.sheen_roughness,
+            coat,
+            coat_alpha: layers.coat_alpha,
+            scale,
+        };
+        if *u_lobe < p_sheen {
+            *u_lobe /= p_sheen;
+            let nothing_above = Pick::Under {
+                sheen: Vec3::ZERO,
+                sheen_roughness: 0.0,
+                coat: 0.0,
+                coat_alpha: 0.0,
+                scale: 1.0 / p_sheen,
+            };
+            return (surface(Layers { sheen, ..alone }), false, nothing_above);
+        }
+        *u_lobe = (*u_lobe - p_sheen) / (1.0 - p_sheen);
+        if *u_lobe < p_coat {
+            *u_lobe /= p_coat;
+            return (surface(Layers { coat: 1.0, ..alone }), false, under(0.0, coat / (p_coat * (1.0 - p_sheen))));
+        }
+        *u_lobe = (*u_lobe - p_coat) / (1.0 - p_coat);
+        pick = under(coat, 1.0 / ((1.0 - p_sheen) * (1.0 - p_coat)));
+    }
+    let tint = base.max(Vec3::ZERO).map(f32::sqrt);
+    let glass = if alpha > 0.0 {
+        Bsdf::RoughDielectric { eta: mat.ior, tint, alpha }
+    } else {
+        Bsdf::Dielectric { eta: mat.ior, tint }
+    };
+    (glass, true, pick)
 }
 
 /// A shading normal `n` for the viewer at `wo` (unit, `ng . wo > 0`) turned
@@ -617,12 +672,8 @@ impl Path {
         let n = if ns.dot(wo).signum() == ng.dot(wo).signum() { ns } else { ng };
         let frame = Frame::from_normal(n.into());
         let wo_local = frame.to_local(wo.into());
-        match pick {
-            Pick::Whole => {}
-            Pick::Coat(weight) => self.throughput *= weight,
-            Pick::UnderCoat { coat, coat_alpha, scale } => {
-                self.throughput *= (1.0 - coat * coat_albedo(wo_local.z.abs(), coat_alpha)) * scale;
-            }
+        if pick != Pick::Whole {
+            self.throughput *= pick.weight(wo_local.z.abs());
         }
         // A normal map's bent normal takes Cycles' bump correction against
         // the smooth normal (the same side as the bent one).
