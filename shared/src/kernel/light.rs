@@ -93,24 +93,25 @@ fn equirect_uv(d: Vec3A) -> Vec2 {
 /// Radiance arriving from the environment along unit direction `d`.
 #[inline]
 pub fn env_radiance(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3 {
-    env_at(kg, d, false).0
+    env_lookup(kg, d, false).0
 }
 
 /// The environment along unit direction `d`: its radiance, and (where
-/// `with_pdf`) the solid-angle density with which [`sample_light`] picks
-/// `d` (0 otherwise). The map's coordinates are worked out once for both.
+/// `with_pdf`, else 0) the solid-angle density of sampling it towards `d`,
+/// without the light selection probability. The map's coordinates are
+/// worked out once for both, so that a light sample and a ray that meets
+/// the sky find them to the bit alike.
 #[inline]
-fn env_at(kg: &KernelGlobals<'_>, d: Vec3A, with_pdf: bool) -> (Vec3, f32) {
+fn env_lookup(kg: &KernelGlobals<'_>, d: Vec3A, with_pdf: bool) -> (Vec3, f32) {
     let env = &kg.environment[0];
     let color = Vec3::from_slice(&env.color[..3]);
-    let pmf = if with_pdf { kg.lights.get(env.light as usize).map_or(0.0, |l| l.pmf) } else { 0.0 };
     if env.texture == NONE {
-        return (color, pmf * uniform_sphere_pdf());
+        return (color, uniform_sphere_pdf());
     }
     let md = to_map(kg, d);
     let uv = equirect_uv(md);
     let radiance = color * eval_texture(kg, env.texture, &TexCoords::set0(uv)).truncate();
-    (radiance, if pmf > 0.0 { pmf * env_table_pdf(kg, md, uv) } else { 0.0 })
+    (radiance, if with_pdf { env_table_pdf(kg, md, uv) } else { 0.0 })
 }
 
 /// Solid-angle density of sampling the environment towards `d`, excluding
@@ -155,7 +156,9 @@ pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A) -> f32 {
 /// direction `d`, the map's coordinates worked out once.
 #[inline]
 pub fn env_radiance_and_pdf(kg: &KernelGlobals<'_>, d: Vec3A, with_pdf: bool) -> (Vec3, f32) {
-    env_at(kg, d, with_pdf)
+    let pmf = if with_pdf { kg.lights.get(kg.environment[0].light as usize).map_or(0.0, |l| l.pmf) } else { 0.0 };
+    let (radiance, pdf) = env_lookup(kg, d, pmf > 0.0);
+    (radiance, if pmf > 0.0 { pmf * pdf } else { 0.0 })
 }
 
 /// Density with which [`sample_light`] picks the point at distance `dist`
@@ -243,9 +246,8 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
         }
         _ => {
             let env = &kg.environment[0];
-            let color = Vec3::from_slice(&env.color[..3]);
-            let (wi, pdf, radiance) = if env.texture == NONE {
-                (Vec3A::from(sample_uniform_sphere(u)), uniform_sphere_pdf(), color)
+            let wi = if env.texture == NONE {
+                Vec3A::from(sample_uniform_sphere(u))
             } else {
                 let (w, h) = (env.table_width as usize, env.table_height as usize);
                 let (row, _, v_in) = sample_cdf(kg.env_marginal_cdf, u.y);
@@ -254,14 +256,10 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
                 let tv = (row as f32 + v_in) / h as f32;
                 let (sin_t, cos_t) = sin_cos_turns(0.5 * tv);
                 let (sin_p, cos_p) = sin_cos_turns(tu - 0.5);
-                let wi = from_map(kg, Vec3A::new(sin_t * cos_p, cos_t, sin_t * sin_p));
-                // The density and the radiance at `wi` as a ray that meets the
-                // sky there finds them (the same coordinates, to the bit).
-                let md = to_map(kg, wi);
-                let uv = equirect_uv(md);
-                let radiance = color * eval_texture(kg, env.texture, &TexCoords::set0(uv)).truncate();
-                (wi, env_table_pdf(kg, md, uv), radiance)
+                from_map(kg, Vec3A::new(sin_t * cos_p, cos_t, sin_t * sin_p))
             };
+            // The density and the radiance at `wi` as a ray that meets the sky there finds them.
+            let (radiance, pdf) = env_lookup(kg, wi, true);
             if pdf.is_nan() || pdf <= 0.0 {
                 return None;
             }
