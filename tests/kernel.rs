@@ -33,6 +33,71 @@ fn lambertian_plane_matches_analytic_radiance() {
     }
 }
 
+/// A constant sky is sampled from a surface cosine-weighted about its
+/// normal: on the unoccluded Lambertian plane the light sample and the BSDF
+/// sample then have one density, each carries half of `albedo * E / pi`,
+/// and every sample of every pixel is 0.5 up to rounding (one sample a
+/// pixel, with the camera and rays of the plane test). The paper's sampler
+/// samples the whole sphere uniformly: its pixels scatter.
+#[test]
+fn a_constant_sky_is_sampled_with_the_cosine() {
+    use phitrace::build::{KernelSettings, Sampler};
+    let worst = |sampler| {
+        let s = KernelSettings { sampler, ..settings(24, 24, 4) };
+        let film = render_scene(&builtin::plane(), &s, &options("cpu:1", 1, 24));
+        film.to_rgba().iter().map(|p| (p[0] - 0.5).abs()).fold(0.0f32, f32::max)
+    };
+    let (cosine, uniform) = (worst(Sampler::SobolOwen), worst(Sampler::SobolCp));
+    eprintln!("largest pixel error at 1 spp: cosine {cosine}, uniform {uniform}");
+    assert!(cosine < 1e-4, "a pixel of the cosine-sampled plane is {cosine} from 0.5");
+    assert!(uniform > 0.05, "the uniformly sampled plane is exact too ({uniform}): the test sees nothing");
+}
+
+/// The light sample of a constant sky from a surface of axis `n` follows
+/// the cosine about `n` (chi-square over bins of equal cosine-weighted
+/// solid angle), and its density is what a ray that meets the sky from
+/// there is weighed with (`env_pdf` with the same axis), to the bit.
+#[test]
+fn constant_sky_light_samples_follow_the_cosine() {
+    use glam::{Vec2, Vec3A};
+    use phitrace_shared::kernel::light::{env_axis, env_pdf, sample_light};
+    let scene = builtin::plane();
+    let (kd, _) = phitrace::build::build(&scene, &settings(8, 8, 1)).unwrap();
+    let arena = phitrace_shared::encode(&kd.view());
+    let kg = phitrace_shared::decode(arena.as_bytes()).unwrap();
+    let mut rng = 0x2545_f491_4f6c_dd1du64;
+    let mut uniform = || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (rng >> 40) as f32 / (1u64 << 24) as f32
+    };
+    for n in [Vec3A::Z, Vec3A::new(0.6, 0.0, 0.8), Vec3A::new(-0.48, -0.6, -0.64)] {
+        let axis = env_axis(&kg, n, false);
+        assert_eq!(axis, n);
+        assert_eq!(env_axis(&kg, n, true), Vec3A::ZERO, "a surface that transmits samples the sphere");
+        // Bins: 8 of cos^2 (equal cosine-weighted mass) times 8 of azimuth.
+        let (t, b) = (n.any_orthonormal_vector(), n.cross(n.any_orthonormal_vector()));
+        let mut counts = [0u32; 64];
+        let draws = 64_000;
+        for _ in 0..draws {
+            let (u_pick, u) = (uniform(), Vec2::new(uniform(), uniform()));
+            let ls = sample_light(&kg, Vec3A::ZERO, axis, u_pick, u).expect("a sky sample");
+            let cos = ls.wi.dot(n);
+            assert!(cos >= 0.0, "sample {} below the surface", ls.wi);
+            assert_eq!(ls.pdf.to_bits(), env_pdf(&kg, ls.wi, axis).to_bits(), "density of {}", ls.wi);
+            assert!((ls.pdf - cos / std::f32::consts::PI).abs() < 1e-5, "{} against {}", ls.pdf, cos);
+            let phi = ls.wi.dot(b).atan2(ls.wi.dot(t)) / std::f32::consts::TAU + 0.5;
+            let (i, j) = (((cos * cos * 8.0) as usize).min(7), ((phi * 8.0) as usize).min(7));
+            counts[i * 8 + j] += 1;
+        }
+        let expected = draws as f64 / 64.0;
+        let chi2: f64 = counts.iter().map(|&c| (c as f64 - expected).powi(2) / expected).sum();
+        // 63 degrees of freedom: the 0.999 quantile is about 103.4.
+        assert!(chi2 < 103.4, "axis {n}: chi-square {chi2} over 64 bins");
+    }
+}
+
 /// Emission seen directly is exact: with no bounces the Cornell light is
 /// (17, 12, 4) to the last bit where a pixel lies wholly on it, a fraction of
 /// that on its edges, and black elsewhere.
@@ -127,16 +192,16 @@ fn environment_map_lighting_matches_quadrature() {
                 let d = Vec3A::new(theta.sin() * phi.cos(), theta.cos(), theta.sin() * phi.sin());
                 let l = phitrace_shared::kernel::light::env_radiance(&kg, d);
                 // What a ray that meets the sky reads at once: the same bits.
-                let pdf = phitrace_shared::kernel::light::env_pdf(&kg, d);
-                let both = phitrace_shared::kernel::light::env_radiance_and_pdf(&kg, d, true);
+                let pdf = phitrace_shared::kernel::light::env_pdf(&kg, d, Vec3A::ZERO);
+                let both = phitrace_shared::kernel::light::env_radiance_and_pdf(&kg, d, Vec3A::ZERO, true);
                 assert!(both.0 == l && both.1.to_bits() == pdf.to_bits(), "{d}: {both:?}, {l} and {pdf}");
-                assert_eq!(phitrace_shared::kernel::light::env_radiance_and_pdf(&kg, d, false), (l, 0.0));
+                assert_eq!(phitrace_shared::kernel::light::env_radiance_and_pdf(&kg, d, Vec3A::ZERO, false), (l, 0.0));
                 let solid_angle = theta.sin() * (PI / nv as f32) * (2.0 * PI / nu as f32);
                 if j < nv / 2 {
                     e += l * theta.cos() * solid_angle;
                 }
                 if l.x > 10.0 {
-                    sun_share += phitrace_shared::kernel::light::env_pdf(&kg, d) * solid_angle;
+                    sun_share += phitrace_shared::kernel::light::env_pdf(&kg, d, Vec3A::ZERO) * solid_angle;
                 }
             }
         }

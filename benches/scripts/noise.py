@@ -10,16 +10,20 @@ Usage, from the repository root, in a Python environment with `mitsuba`, `bpy==5
 
     cargo build --release
     python benches/scripts/noise.py --out docs/noise [--res 128] [--ref-spp 8192]
-        [--scenes sphere,cornell] [--renderers phitrace,mitsuba,cycles] [--threads 2] [--detail 1]
+        [--scenes sphere,cornell] [--renderers phitrace,mitsuba,cycles] [--seeds 3] [--threads 2]
+        [--detail 1]
 
 Scenes: `sphere` (builtin:sphere, a 1M-triangle diffuse sphere of albedo 0.6 under a constant
 white sky: the same mesh for every renderer, through `phitrace export`), `sphere-hdr` (that sphere
 under tatra's 1024 x 512 sky map with its sun), `sphere-metal` (that sphere under the map as a
-rough metal: glTF metallic 1, roughness 0.3; Mitsuba's GGX `roughconductor`) and `cornell` (Phitrace's
-and Cycles' from the same exported glTF; Mitsuba's own `mi.cornell_box()`); any other built-in
+rough metal: glTF metallic 1, roughness 0.3; Mitsuba's GGX `roughconductor`) and `cornell`
+(builtin:cornell, the same exported glTF for every renderer: Mitsuba's shapes from its meshes); any other built-in
 scene (`tatra`: textures and an HDR map) for Phitrace and Cycles (`--renderers phitrace,cycles`). Each renderer renders
-8 bounces (Mitsuba `max_depth` 9, Cycles' Max Bounces 7), a box filter one pixel wide, seed 0, no
-adaptive sampling.
+8 bounces (Mitsuba `max_depth` 9, Cycles' Max Bounces 7), a box filter one pixel wide, no adaptive
+sampling. The error at a count is the root of the mean squared error of `--seeds` renders (seeds 0,
+1, ...) over the reference's mean; the reference has a seed of its own (`REF_SEED`), so that no
+render shares samples with it. The CSV's rows of the scenes and renderers measured are replaced;
+the others stay.
 """
 import argparse
 import csv
@@ -36,9 +40,18 @@ import numpy as np
 COUNTS = [8, 16, 32, 64, 100, 128, 256, 1024]
 PHITRACE = os.path.join("target", "release", "phitrace")
 
+# The references' seed: a render at seed s < REF_SEED shares no samples with the reference (a
+# low-discrepancy sequence at one seed is a prefix of the same sequence at more samples).
+REF_SEED = 1000
+
 
 def rel_rmse(img, ref):
     return float(np.sqrt(np.mean((img - ref) ** 2)) / np.mean(ref))
+
+
+def rel_rmse_of(imgs, ref):
+    """The root of the mean squared error of several renders, over the reference's mean."""
+    return float(np.sqrt(np.mean([np.mean((img - ref) ** 2) for img in imgs])) / np.mean(ref))
 
 
 def read_exr(path):
@@ -65,10 +78,11 @@ class Phitrace:
         if scene in MAPPED:
             self.scene = os.path.join(work, f"{scene}.toml")
 
-    def render(self, sampler, spp):
+    def render(self, sampler, spp, seed):
         out = os.path.join(self.work, f"p-{sampler}-{spp}.exr")
         cmd = [PHITRACE, "render", self.scene, "--res", f"{self.a.res}x{self.a.res}", "--samples", str(spp)]
-        cmd += ["--bounces", "8", "--sampler", sampler, "--device", f"cpu:{self.a.threads}", "-q", "-o", out]
+        cmd += ["--bounces", "8", "--sampler", sampler, "--seed", str(seed), "--device", f"cpu:{self.a.threads}"]
+        cmd += ["-q", "-o", out]
         if self.scene.startswith("builtin:"):
             cmd += ["--detail", str(self.a.detail)]
         subprocess.run(cmd, check=True)
@@ -86,21 +100,22 @@ class Mitsuba:
         mi.set_variant("llvm_ad_rgb")
         dr.set_thread_count(a.threads)
         self.mi, self.scene, self.a = mi, scene, a
-        if scene in ("sphere",) + MAPPED:
-            self.export = read_toml(os.path.join(work, f"{scene}.toml"))
+        self.export = read_toml(os.path.join(work, f"{scene}.toml"))
+        self.camera = self.export["camera"]
+        if scene == "cornell":
+            self.shapes = mitsuba_shapes(os.path.join(work, f"{scene}.glb"))
+        else:
             self.ply = os.path.join(work, f"{scene}.ply")
             glb_to_ply(os.path.join(work, f"{scene}.glb"), self.ply)
-            self.camera = self.export["camera"]
 
-    def render(self, sampler, spp):
+    def render(self, sampler, spp, seed):
         mi = self.mi
         film = {"type": "hdrfilm", "width": self.a.res, "height": self.a.res, "rfilter": {"type": "box"}}
         sampler_dict = {"type": sampler, "sample_count": spp}
         if self.scene == "cornell":
-            d = mi.cornell_box()
-            d["sensor"]["film"] = film
-            d["sensor"]["sampler"] = sampler_dict
-            d["integrator"] = {"type": "path", "max_depth": 9}
+            d = {"type": "scene", "integrator": {"type": "path", "max_depth": 9}}
+            d["sensor"] = mitsuba_sensor(mi, self.camera, film, sampler_dict)
+            d.update(self.shapes)
         else:
             c = self.camera
             d = {
@@ -118,7 +133,7 @@ class Mitsuba:
                 d["sky"] = {"type": "envmap", "filename": self.export["environment"]["file"], "to_world": turn}
         s = mi.load_dict(d)
         taken = s.sensors()[0].sampler().sample_count()
-        return np.array(mi.render(s, spp=taken, seed=0), dtype=np.float64), taken
+        return np.array(mi.render(s, spp=taken, seed=seed), dtype=np.float64), taken
 
 
 def mitsuba_sensor(mi, camera, film, sampler):
@@ -143,7 +158,7 @@ class Cycles:
         self.export = read_toml(os.path.join(work, f"{scene}.toml"))
         self.work, self.a = work, a
 
-    def render(self, sampler, spp):
+    def render(self, sampler, spp, seed):
         out = os.path.join(self.work, f"c-{sampler}-{spp}.exr")
         c, env = self.export["camera"], self.export["environment"]
         if "file" in env:
@@ -153,7 +168,7 @@ class Cycles:
         else:
             sky = ",".join(map(str, env["color"]))
         args = [self.glb, out, str(self.a.res), str(spp), sampler, str(self.a.threads)]
-        args += [",".join(map(str, v)) for v in (c["look_from"], c["look_at"])] + [sky, str(c["fov"])]
+        args += [",".join(map(str, v)) for v in (c["look_from"], c["look_at"])] + [sky, str(c["fov"]), str(seed)]
         subprocess.run([sys.executable, "-c", CYCLES_SCRIPT, *args], check=True, stdout=subprocess.DEVNULL)
         return read_exr(out), spp
 
@@ -209,11 +224,14 @@ print("render seconds", spp, time.perf_counter() - t0)
 """
 
 
-def glb_to_ply(glb, ply):
-    """The first mesh of a binary glTF (positions, normals, u32 indices) as a binary PLY."""
+def glb_primitives(glb):
+    """Every primitive of a binary glTF whose nodes carry no transforms (as `phitrace export` writes
+    them): (positions, normals, u32 indices, material) each, in the file's order."""
     b = open(glb, "rb").read()
     n = struct.unpack_from("<I", b, 12)[0]
     doc, binary = json.loads(b[20 : 20 + n]), b[20 + n + 8 :]
+    meshes = [node for node in doc["nodes"] if "mesh" in node]
+    assert all(k in ("mesh", "name") for node in meshes for k in node), "node transforms are not read"
 
     def accessor(i, dtype, comps):
         a = doc["accessors"][i]
@@ -221,10 +239,16 @@ def glb_to_ply(glb, ply):
         at = view.get("byteOffset", 0) + a.get("byteOffset", 0)
         return np.frombuffer(binary, dtype=dtype, count=a["count"] * comps, offset=at).reshape(a["count"], comps)
 
-    prim = doc["meshes"][0]["primitives"][0]
-    pos = accessor(prim["attributes"]["POSITION"], np.float32, 3)
-    nrm = accessor(prim["attributes"]["NORMAL"], np.float32, 3)
-    idx = accessor(prim["indices"], np.uint32, 1).reshape(-1, 3)
+    for mesh in doc["meshes"]:
+        for prim in mesh["primitives"]:
+            pos = accessor(prim["attributes"]["POSITION"], np.float32, 3)
+            nrm = accessor(prim["attributes"]["NORMAL"], np.float32, 3)
+            idx = accessor(prim["indices"], np.uint32, 1).reshape(-1, 3)
+            yield pos, nrm, idx, doc["materials"][prim.get("material", 0)]
+
+
+def write_ply(ply, pos, nrm, idx):
+    """A triangle mesh with vertex normals as a binary PLY."""
     header = (
         "ply\nformat binary_little_endian 1.0\n"
         f"element vertex {len(pos)}\n" + "".join(f"property float {c}\n" for c in ("x", "y", "z", "nx", "ny", "nz"))
@@ -236,6 +260,30 @@ def glb_to_ply(glb, ply):
         f.write(header.encode())
         f.write(np.hstack([pos, nrm]).astype("<f4").tobytes())
         f.write(faces.tobytes())
+
+
+def glb_to_ply(glb, ply):
+    """The first mesh of a binary glTF (positions, normals, u32 indices) as a binary PLY."""
+    pos, nrm, idx, _ = next(glb_primitives(glb))
+    write_ply(ply, pos, nrm, idx)
+
+
+def mitsuba_shapes(glb):
+    """The diffuse and emissive surfaces of an exported glTF (Phitrace's Cornell box) as Mitsuba
+    shapes: one PLY per primitive beside the file, a `diffuse` BSDF of its base colour, and an
+    `area` emitter of emissive factor x strength where it emits (one-sided, as in the file)."""
+    shapes = {}
+    for i, (pos, nrm, idx, m) in enumerate(glb_primitives(glb)):
+        ply = glb.replace(".glb", f".{i}.ply")
+        write_ply(ply, pos, nrm, idx)
+        colour = m.get("pbrMetallicRoughness", {}).get("baseColorFactor", [1.0, 1.0, 1.0, 1.0])[:3]
+        shape = {"type": "ply", "filename": ply, "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": colour}}}
+        strength = m.get("extensions", {}).get("KHR_materials_emissive_strength", {}).get("emissiveStrength", 1.0)
+        emission = [c * strength for c in m.get("emissiveFactor", [0.0, 0.0, 0.0])]
+        if max(emission) > 0.0:
+            shape["emitter"] = {"type": "area", "radiance": {"type": "rgb", "value": emission}}
+        shapes[f"shape{i}"] = shape
+    return shapes
 
 
 def tatra_sky(work, detail):
@@ -296,6 +344,7 @@ def main():
     ap.add_argument("--ref-spp", type=int, default=8192)
     ap.add_argument("--scenes", default="sphere,cornell")
     ap.add_argument("--renderers", default="phitrace,mitsuba,cycles")
+    ap.add_argument("--seeds", type=int, default=3, help="renders per sample count, seeds 0, 1, ...")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--detail", type=float, default=1.0, help="scale of the procedural meshes (tatra, bones)")
     a = ap.parse_args()
@@ -315,19 +364,21 @@ def main():
                 r = kind(scene, work, a)
                 t = time.perf_counter()
                 # The converged image: the renderer's first sampler at --ref-spp.
-                ref, _ = r.render(r.samplers[0], a.ref_spp)
+                ref, _ = r.render(r.samplers[0], a.ref_spp, REF_SEED)
                 print(f"{scene} {r.name} reference {a.ref_spp} spp: {time.perf_counter() - t:.0f} s", flush=True)
                 for sampler in r.samplers:
                     for spp in COUNTS:
-                        img, taken = r.render(sampler, spp)
-                        e = rel_rmse(img, ref)
+                        renders = [r.render(sampler, spp, seed) for seed in range(a.seeds)]
+                        taken = renders[0][1]
+                        e = rel_rmse_of([img for img, _ in renders], ref)
                         rows.append((scene, r.name, sampler, spp, taken, e))
                         print(f"{scene} {r.name} {sampler} {taken} spp: relative RMSE {e:.5f}", flush=True)
-    # The rows of scenes not measured now stay.
+    # The rows of the scenes and renderers not measured now stay.
     path = os.path.join(a.out, "noise.csv")
+    measured = {(s, r) for s in a.scenes.split(",") for r in a.renderers.split(",")}
     if os.path.exists(path):
         with open(path, newline="") as f:
-            kept = [r for r in list(csv.reader(f))[1:] if r[0] not in a.scenes.split(",")]
+            kept = [r for r in list(csv.reader(f))[1:] if (r[0], r[1]) not in measured]
         rows = [(r[0], r[1], r[2], int(r[3]), int(r[4]), float(r[5])) for r in kept] + rows
     with open(path, "w", newline="") as f:
         w = csv.writer(f)

@@ -30,7 +30,7 @@ root, in the environment of `benches/scripts/noise.py` (Mitsuba's LLVM variant n
     python benches/scripts/side_by_side.py [--rounds 3] [--threads 2] [--scenes a,b] [--quick]
 
 Scenes (Phitrace's own, exported to glTF for the peers; no downloads):
-- `cornell`: builtin:cornell, 256x256, 64 spp (Mitsuba: its own `mi.cornell_box()`);
+- `cornell`: builtin:cornell, 256x256, 64 spp (Mitsuba: its meshes as PLY shapes);
 - `sphere`: builtin:sphere, the 1,003,520-triangle displaced sphere, diffuse 0.6, constant white
   sky, 512x512, 32 spp;
 - `sphere-hdr`: that sphere under tatra's 256 x 128 HDR sky map (the map's orientation is Blender's; Mitsuba's
@@ -55,7 +55,7 @@ import time
 import numpy as np
 
 from noise import (CYCLES_SCRIPT, METAL, PHITRACE, glb_to_ply, glb_with_material, mitsuba_metal, mitsuba_sensor,
-                   read_exr, read_toml, tatra_sky)
+                   mitsuba_shapes, read_exr, read_toml, tatra_sky)
 
 
 # name: (source, width, height, spp, peers)
@@ -151,7 +151,9 @@ class Mitsuba:
         self.mi, self.name_, self.a = mi, name, a
         _, self.w, self.h, self.spp, _ = SCENES[name]
         self.spec = inputs[2]
-        if name != "cornell":
+        if name == "cornell":
+            self.shapes = mitsuba_shapes(inputs[1])
+        else:
             self.ply = os.path.join(work, "sphere.ply")
             if not os.path.exists(self.ply):
                 glb_to_ply(inputs[1], self.ply)
@@ -161,11 +163,9 @@ class Mitsuba:
         film = {"type": "hdrfilm", "width": self.w, "height": self.h, "rfilter": {"type": "box"}}
         sampler = {"type": "independent", "sample_count": self.spp}
         integrator = {"type": "path", "max_depth": 9}
-        if self.name_ == "cornell":
-            d = mi.cornell_box()
-            d["sensor"]["film"], d["sensor"]["sampler"], d["integrator"] = film, sampler, integrator
-            return d
         c = self.spec["camera"]
+        if self.name_ == "cornell":
+            return {"type": "scene", "integrator": integrator, "sensor": mitsuba_sensor(mi, c, film, sampler), **self.shapes}
         bsdf = {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.6}}
         if self.name_ == "sphere-metal":
             bsdf = mitsuba_metal()

@@ -89,6 +89,9 @@ pub(crate) struct DiffuseBounces {
     pub d: Lanes3,
     pub throughput: Lanes3,
     pub pdf: Lanes,
+    /// The shading frame's normal (on the viewer's side), the axis of the
+    /// bounce for a constant environment's density (`light::env_axis`).
+    pub axis: Lanes3,
     /// The light sample counts: its shadow ray and what it adds if the ray
     /// is not blocked (set whether or not the path goes on).
     pub shadow: Mask,
@@ -478,7 +481,9 @@ pub(crate) fn shade_diffuse(h: &DiffuseHits, out: &mut DiffuseBounces) {
     let (a, b) = (ns.dot(wo), ng.dot(wo));
     let (ab, bb) = (a.bits(), b.bits());
     let same_sign = !a.is_nan() & !b.is_nan() & M(lanes(|i| if (ab[i] ^ bb[i]) >> 31 == 0 { !0 } else { 0 }));
-    let frame = LaneFrame::from_normal(same_sign.select3(ns, ng));
+    let normal = same_sign.select3(ns, ng);
+    normal.store(&mut out.axis);
+    let frame = LaneFrame::from_normal(normal);
     let wo_local = frame.to_local(wo);
     let albedo = V3::load(&h.albedo);
     let dim = |k: u32| F(h.dims[k as usize]);

@@ -3,6 +3,14 @@
 //! piecewise-constant 2D table) and punctual lights (point, spot,
 //! directional; glTF KHR_lights_punctual), picked by a power-proportional CDF.
 //!
+//! A constant environment is sampled from a surface cosine-weighted about
+//! its normal (`env_axis`): on a diffuse surface that is the BSDF's own
+//! density, where a uniform sphere sends half its samples below the
+//! surface. The density then depends on the surface as well as the
+//! direction, so a BSDF ray that meets the sky is weighed with the axis of
+//! the bounce it left. Surfaces that transmit, and the paper's sampler
+//! (whose images keep their bits), sample the whole sphere uniformly.
+//!
 //! Punctual lights are deltas: sampling one gives its only direction with a
 //! discrete probability (the selection pmf), no BSDF-sampled ray can hit one,
 //! so next-event estimation gives them MIS weight 1. Units: one candela is one
@@ -11,13 +19,13 @@
 use super::alpha::{coverage, has_alpha, presence};
 use super::geometry::vertex_color;
 use super::texture::{eval_texture, TexCoords};
-use crate::layout::{light_kind, material_flags, KernelGlobals, NONE};
+use crate::layout::{light_kind, material_flags, sampler_kind, KernelGlobals, NONE};
 use crate::sampling::{
-    acos, atan2, is_black, sample_cdf, sample_uniform_sphere, sample_uniform_triangle, sin_cos_turns,
-    uniform_sphere_pdf,
+    acos, atan2, is_black, sample_cdf, sample_cosine_hemisphere, sample_uniform_sphere, sample_uniform_triangle,
+    sin_cos_turns, uniform_sphere_pdf, Frame,
 };
 use glam::{Vec2, Vec3, Vec3A, Vec4};
-use std::f32::consts::PI;
+use std::f32::consts::{FRAC_1_PI, PI};
 
 /// A sampled direction towards a light.
 #[derive(Clone, Copy, Debug)]
@@ -90,23 +98,48 @@ fn equirect_uv(d: Vec3A) -> Vec2 {
     Vec2::new(0.5 + atan2(d.z, d.x) * (0.5 / PI), acos(d.y) * (1.0 / PI))
 }
 
+/// The axis about which next-event estimation from a surface samples a
+/// constant environment: the surface's normal `n` (unit, on the viewer's
+/// side), or zero (the whole sphere, uniformly) where the surface
+/// `transmits` and for the paper's sampler. See the module's documentation.
+#[inline(always)]
+pub fn env_axis(kg: &KernelGlobals<'_>, n: Vec3A, transmits: bool) -> Vec3A {
+    if transmits || kg.integrator[0].sampler == sampler_kind::SOBOL_CP {
+        Vec3A::ZERO
+    } else {
+        n
+    }
+}
+
+/// Solid-angle density of sampling a constant environment towards unit
+/// direction `d` about `axis` (see [`env_axis`]).
+#[inline(always)]
+fn constant_env_pdf(d: Vec3A, axis: Vec3A) -> f32 {
+    if axis == Vec3A::ZERO {
+        uniform_sphere_pdf()
+    } else {
+        axis.dot(d).max(0.0) * FRAC_1_PI
+    }
+}
+
 /// Radiance arriving from the environment along unit direction `d`.
 #[inline]
 pub fn env_radiance(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3 {
-    env_lookup(kg, d, false).0
+    env_lookup(kg, d, Vec3A::ZERO, false).0
 }
 
 /// The environment along unit direction `d`: its radiance, and (where
-/// `with_pdf`, else 0) the solid-angle density of sampling it towards `d`,
-/// without the light selection probability. The map's coordinates are
-/// worked out once for both, so that a light sample and a ray that meets
-/// the sky find them to the bit alike.
+/// `with_pdf`, else 0) the solid-angle density of sampling it towards `d`
+/// from a surface of axis `axis` ([`env_axis`]; a map's density does not
+/// depend on it), without the light selection probability. The map's
+/// coordinates are worked out once for both, so that a light sample and a
+/// ray that meets the sky find them to the bit alike.
 #[inline]
-fn env_lookup(kg: &KernelGlobals<'_>, d: Vec3A, with_pdf: bool) -> (Vec3, f32) {
+fn env_lookup(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A, with_pdf: bool) -> (Vec3, f32) {
     let env = &kg.environment[0];
     let color = Vec3::from_slice(&env.color[..3]);
     if env.texture == NONE {
-        return (color, uniform_sphere_pdf());
+        return (color, if with_pdf { constant_env_pdf(d, axis) } else { 0.0 });
     }
     let md = to_map(kg, d);
     let uv = equirect_uv(md);
@@ -114,12 +147,12 @@ fn env_lookup(kg: &KernelGlobals<'_>, d: Vec3A, with_pdf: bool) -> (Vec3, f32) {
     (radiance, if with_pdf { env_table_pdf(kg, md, uv) } else { 0.0 })
 }
 
-/// Solid-angle density of sampling the environment towards `d`, excluding
-/// the light selection probability.
+/// Solid-angle density of sampling the environment towards `d` from a
+/// surface of axis `axis`, excluding the light selection probability.
 #[inline]
-fn env_direction_pdf(kg: &KernelGlobals<'_>, d: Vec3A) -> f32 {
+fn env_direction_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A) -> f32 {
     if kg.environment[0].texture == NONE {
-        return uniform_sphere_pdf();
+        return constant_env_pdf(d, axis);
     }
     let md = to_map(kg, d);
     env_table_pdf(kg, md, equirect_uv(md))
@@ -142,12 +175,13 @@ fn env_table_pdf(kg: &KernelGlobals<'_>, md: Vec3A, uv: Vec2) -> f32 {
     marginal * h as f32 * conditional * w as f32 / (2.0 * PI * PI * sin_theta)
 }
 
-/// Density with which [`sample_light`] picks direction `d` on the environment.
+/// Density with which [`sample_light`] picks direction `d` on the
+/// environment from a surface of axis `axis` ([`env_axis`]).
 #[inline]
-pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A) -> f32 {
+pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A) -> f32 {
     let env = &kg.environment[0];
     match kg.lights.get(env.light as usize) {
-        Some(l) => l.pmf * env_direction_pdf(kg, d),
+        Some(l) => l.pmf * env_direction_pdf(kg, d, axis),
         None => 0.0,
     }
 }
@@ -155,9 +189,9 @@ pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A) -> f32 {
 /// [`env_radiance`] and (where `with_pdf`, else 0) [`env_pdf`] of one
 /// direction `d`, the map's coordinates worked out once.
 #[inline]
-pub fn env_radiance_and_pdf(kg: &KernelGlobals<'_>, d: Vec3A, with_pdf: bool) -> (Vec3, f32) {
+pub fn env_radiance_and_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A, with_pdf: bool) -> (Vec3, f32) {
     let pmf = if with_pdf { kg.lights.get(kg.environment[0].light as usize).map_or(0.0, |l| l.pmf) } else { 0.0 };
-    let (radiance, pdf) = env_lookup(kg, d, pmf > 0.0);
+    let (radiance, pdf) = env_lookup(kg, d, axis, pmf > 0.0);
     (radiance, if pmf > 0.0 { pmf * pdf } else { 0.0 })
 }
 
@@ -175,10 +209,10 @@ pub fn triangle_light_pdf(kg: &KernelGlobals<'_>, prim: u32, area: f32, dist: f3
 }
 
 /// Pick a light with `u_pick` and a point or direction on it with `u`, as
-/// seen from `p`. `None` when nothing can be sampled or the sample carries no
+/// seen from `p` on a surface of axis `axis` ([`env_axis`]). `None` when nothing can be sampled or the sample carries no
 /// light (back side of a one-sided emitter, degenerate geometry).
 #[inline(always)]
-pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> Option<LightSample> {
+pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, axis: Vec3A, u_pick: f32, u: Vec2) -> Option<LightSample> {
     if kg.lights.is_empty() {
         return None;
     }
@@ -246,8 +280,10 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
         }
         _ => {
             let env = &kg.environment[0];
-            let wi = if env.texture == NONE {
+            let wi = if env.texture == NONE && axis == Vec3A::ZERO {
                 Vec3A::from(sample_uniform_sphere(u))
+            } else if env.texture == NONE {
+                Vec3A::from(Frame::from_normal(axis.into()).to_world(sample_cosine_hemisphere(u)))
             } else {
                 let (w, h) = (env.table_width as usize, env.table_height as usize);
                 let (row, _, v_in) = sample_cdf(kg.env_marginal_cdf, u.y);
@@ -259,7 +295,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, u_pick: f32, u: Vec2) -> O
                 from_map(kg, Vec3A::new(sin_t * cos_p, cos_t, sin_t * sin_p))
             };
             // The density and the radiance at `wi` as a ray that meets the sky there finds them.
-            let (radiance, pdf) = env_lookup(kg, wi, true);
+            let (radiance, pdf) = env_lookup(kg, wi, axis, true);
             if pdf.is_nan() || pdf <= 0.0 {
                 return None;
             }

@@ -298,7 +298,7 @@ fn path_trace_lanes<F: RowFilm + ?Sized>(
                     continue;
                 }
                 _ => {
-                    slot.path.leave_lanes(&buffers.state, i);
+                    slot.path.leave_lanes(kg, &buffers.state, i);
                     slot.path.advance_hit(kg, &slot.dims, hit)
                 }
             };

@@ -22,7 +22,7 @@ use crate::kernel::camera::camera_ray;
 use crate::kernel::dims::SampleDims;
 use crate::kernel::geometry::{hit_geometry, offset_ray_origin, surface_point, vertex_color, SurfacePoint};
 use crate::kernel::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3};
-use crate::kernel::light::{emission, env_radiance_and_pdf, sample_light, triangle_light_pdf};
+use crate::kernel::light::{emission, env_axis, env_radiance_and_pdf, sample_light, triangle_light_pdf};
 use crate::kernel::texture::{eval_texture, TexCoords};
 use crate::layout::{light_kind, material_flags, material_kind, sampler_kind, KMaterial, KernelGlobals, NONE};
 use crate::sampling::{exp_neg, is_black, power_heuristic, CdfSampler, Frame};
@@ -430,6 +430,9 @@ pub(super) struct Path {
     /// (and the camera) gives full weight to what is hit.
     prev_pdf: f32,
     prev_delta: bool,
+    /// The axis about which the bounce that led here sampled a constant
+    /// environment (`light::env_axis`), for the sky's density in MIS.
+    prev_axis: Vec3A,
     bounce: u32,
     /// Alpha surfaces passed: along the whole path, and since the last bounce.
     transparent: u32,
@@ -459,6 +462,7 @@ impl Path {
             eta_scale: 1.0,
             prev_pdf: 0.0,
             prev_delta: true,
+            prev_axis: Vec3A::ZERO,
             bounce: 0,
             transparent: 0,
             passed: 0,
@@ -534,7 +538,7 @@ impl Path {
     /// throughput and density from lane `lane` of `state` into its fields,
     /// for the one-path code.
     #[inline(always)]
-    pub(super) fn leave_lanes(&mut self, state: &DiffuseBounces, lane: usize) {
+    pub(super) fn leave_lanes(&mut self, kg: &KernelGlobals<'_>, state: &DiffuseBounces, lane: usize) {
         if !self.in_lanes {
             return;
         }
@@ -543,6 +547,7 @@ impl Path {
         self.throughput = lane_vec(&state.throughput, lane).into();
         self.prev_pdf = state.pdf[lane];
         self.prev_delta = false;
+        self.prev_axis = env_axis(kg, lane_vec(&state.axis, lane), false);
         self.in_lanes = false;
     }
 
@@ -591,7 +596,7 @@ impl Path {
         let d = self.d;
         // The environment where nothing is hit.
         let Some(hit) = hit else {
-            let (le, pdf) = env_radiance_and_pdf(kg, d, !self.prev_delta);
+            let (le, pdf) = env_radiance_and_pdf(kg, d, self.prev_axis, !self.prev_delta);
             if !is_black(le) {
                 let w = if self.prev_delta { 1.0 } else { power_heuristic(1.0, self.prev_pdf, 1.0, pdf) };
                 self.radiance += self.throughput * le * w;
@@ -703,9 +708,10 @@ impl Path {
 
         // Sample direct light (next-event estimation), weighted against BSDF
         // sampling; its shadow ray is traced with the next ray.
+        let axis = env_axis(kg, n, glass);
         if !bsdf.is_delta() {
             let u_pick = u[sobol::LIGHT_PICK as usize];
-            if let Some(ls) = sample_light(kg, sp.p, u_pick, pair(sobol::LIGHT_U)) {
+            if let Some(ls) = sample_light(kg, sp.p, axis, u_pick, pair(sobol::LIGHT_U)) {
                 let same_side = ls.wi.dot(ng) > 0.0;
                 let wi_local = frame.to_local(ls.wi.into());
                 let (f, bsdf_pdf) = match &seen {
@@ -755,6 +761,7 @@ impl Path {
         }
         self.prev_pdf = bs.pdf;
         self.prev_delta = bs.delta;
+        self.prev_axis = axis;
         self.bounce += 1;
         self.passed = 0;
 
