@@ -202,15 +202,27 @@ fn path_trace_samples(
     let shifts = PixelShifts::new(kg, x, y);
     let scan = scanned(kg);
     let mut next = start;
-    let mut begin = || {
-        (next < end).then(|| {
-            let dims = SampleDims::new(kg, next, &shifts);
-            next += 1;
-            let path = Path::start(kg, &dims, x, y);
-            (next - 1, dims, path)
-        })
-    };
-    let (mut a, mut b) = (begin(), begin());
+    // A function, not a closure: a closure is compiled for the baseline
+    // set, whichever entry calls it, unless the compiler inlines it (this
+    // one, called three times, it did not); a function that is always
+    // inlined is compiled for the entry.
+    #[inline(always)]
+    fn begin<'a>(
+        kg: &KernelGlobals<'a>,
+        shifts: &'a PixelShifts,
+        next: &mut u32,
+        end: u32,
+        (x, y): (u32, u32),
+    ) -> Option<(u32, SampleDims<'a>, Path)> {
+        if *next >= end {
+            return None;
+        }
+        let dims = SampleDims::new(kg, *next, shifts);
+        *next += 1;
+        let path = Path::start(kg, &dims, x, y);
+        Some((*next - 1, dims, path))
+    }
+    let (mut a, mut b) = (begin(kg, &shifts, &mut next, end, (x, y)), begin(kg, &shifts, &mut next, end, (x, y)));
     while let (Some((_, dims_a, path_a)), Some((_, dims_b, path_b))) = (a.as_mut(), b.as_mut()) {
         let ((hit_a, blocked_a), (hit_b, blocked_b)) = trace_two(
             test,
@@ -226,7 +238,7 @@ fn path_trace_samples(
                 if let Some((sample, _, path)) = slot.take() {
                     add(sample, path.finish(test, kg).to_array());
                 }
-                *slot = begin();
+                *slot = begin(kg, &shifts, &mut next, end, (x, y));
             }
         }
     }
