@@ -470,8 +470,10 @@ fn a_sample_does_not_depend_on_its_partner() {
 /// in lanes), on the Cornell box with a texture on its walls (looked up
 /// when a bounce is gathered), on the Cornell box with a metal and a glass
 /// wall (paths going from the lanes to the one-path code and back, their
-/// rays and throughputs copied each way), and on tatra (the environment:
-/// one path at a time), for pixels one at a time and for rows (whose paths share the
+/// rays and throughputs copied each way), on the Cornell box under a
+/// constant sky (paths that leave a lane bounce through the open front meet
+/// the sky and weigh it with that bounce's normal), and on tatra (the
+/// environment: one path at a time), for pixels one at a time and for rows (whose paths share the
 /// lanes across pixels), and the lane code does run (a row of pixels with
 /// one sample each is the lanes' hardest case: every slot a new pixel).
 #[test]
@@ -504,9 +506,12 @@ fn shading_in_lanes_gives_the_same_bits() {
     mixed.materials[red].alpha = 0.05;
     mixed.materials[green].kind = material_kind::DIELECTRIC;
     mixed.materials[green].ior = 1.5;
+    let mut sky_lit = builtin::cornell();
+    sky_lit.environment = phitrace::scene::Environment::Color(glam::Vec3::splat(0.8));
+    let (sky_lit, _) = phitrace::build::build(&sky_lit, &settings(20, 20, 8)).unwrap();
     let (tatra, _) = phitrace::build::build(&builtin::tatra::tatra(0.003), &settings(20, 20, 8)).unwrap();
     let mut images_of_cornell = Vec::new();
-    for kd in [cornell, textured, mixed, tatra] {
+    for kd in [cornell, textured, mixed, sky_lit, tatra] {
         let arena = encode(&kd.view());
         let kg = decode(arena.as_bytes()).unwrap();
         for &isa in &isas {
@@ -554,6 +559,7 @@ fn shading_in_lanes_gives_the_same_bits() {
     // The texture and the materials are seen: those boxes render differently.
     assert!(images_of_cornell[0] != images_of_cornell[1], "the texture changes nothing");
     assert!(images_of_cornell[0] != images_of_cornell[2], "the metal and the glass change nothing");
+    assert!(images_of_cornell[0] != images_of_cornell[3], "the sky changes nothing");
 }
 
 /// The kernel's instruction sets that this CPU runs, the baseline first.
