@@ -65,13 +65,8 @@ fn constant_sky_light_samples_follow_the_cosine() {
     let (kd, _) = phitrace::build::build(&scene, &settings(8, 8, 1)).unwrap();
     let arena = phitrace_shared::encode(&kd.view());
     let kg = phitrace_shared::decode(arena.as_bytes()).unwrap();
-    let mut rng = 0x2545_f491_4f6c_dd1du64;
-    let mut uniform = || {
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        (rng >> 40) as f32 / (1u64 << 24) as f32
-    };
+    let mut rng = phitrace_shared::sampling::XorShift64(0x2545_f491_4f6c_dd1d);
+    let mut uniform = || rng.next_f32();
     for n in [Vec3A::Z, Vec3A::new(0.6, 0.0, 0.8), Vec3A::new(-0.48, -0.6, -0.64)] {
         let axis = env_axis(&kg, n, false);
         assert_eq!(axis, n);

@@ -307,7 +307,8 @@ fn glass_part(
             sheen_share(sheen, layers.sheen_roughness, mu).min(0.9),
             (coat * coat_albedo(mu, layers.coat_alpha)).min(0.9),
         );
-        let under = |coat: f32, scale: f32| Pick::Under {
+        // The part's weight: what the layers above it leave (none: black, 0), times `scale`.
+        let under = |sheen: Vec3, coat: f32, scale: f32| Pick::Under {
             sheen,
             sheen_roughness: layers.sheen_roughness,
             coat,
@@ -316,22 +317,19 @@ fn glass_part(
         };
         if *u_lobe < p_sheen {
             *u_lobe /= p_sheen;
-            let nothing_above = Pick::Under {
-                sheen: Vec3::ZERO,
-                sheen_roughness: 0.0,
-                coat: 0.0,
-                coat_alpha: 0.0,
-                scale: 1.0 / p_sheen,
-            };
-            return (surface(Layers { sheen, ..alone }), false, nothing_above);
+            return (surface(Layers { sheen, ..alone }), false, under(Vec3::ZERO, 0.0, 1.0 / p_sheen));
         }
         *u_lobe = (*u_lobe - p_sheen) / (1.0 - p_sheen);
         if *u_lobe < p_coat {
             *u_lobe /= p_coat;
-            return (surface(Layers { coat: 1.0, ..alone }), false, under(0.0, coat / (p_coat * (1.0 - p_sheen))));
+            return (
+                surface(Layers { coat: 1.0, ..alone }),
+                false,
+                under(sheen, 0.0, coat / (p_coat * (1.0 - p_sheen))),
+            );
         }
         *u_lobe = (*u_lobe - p_coat) / (1.0 - p_coat);
-        pick = under(coat, 1.0 / ((1.0 - p_sheen) * (1.0 - p_coat)));
+        pick = under(sheen, coat, 1.0 / ((1.0 - p_sheen) * (1.0 - p_coat)));
     }
     let tint = base.max(Vec3::ZERO).map(f32::sqrt);
     let glass = if alpha > 0.0 {
