@@ -24,7 +24,7 @@ import tempfile
 
 import numpy as np
 
-from noise import PHITRACE, read_exr, rel_rmse
+from noise import PHITRACE, REF_SEED, read_exr, rel_rmse
 
 
 def srgb(x):
@@ -60,7 +60,8 @@ def main():
     print("|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as work:
         for scene in a.scenes.split(","):
-            ref, _, _ = render(work, scene, a.res, a.ref_spp, [], a.threads)
+            # A seed of its own: the renders at seed 0 share no samples with it.
+            ref, _, _ = render(work, scene, a.res, a.ref_spp, ["--seed", str(REF_SEED)], a.threads)
             for t in map(float, a.thresholds.split(",")):
                 adaptive, fixed = [], []
                 for _ in range(a.rounds):

@@ -38,7 +38,8 @@ import time
 import numpy as np
 
 COUNTS = [8, 16, 32, 64, 100, 128, 256, 1024]
-PHITRACE = os.path.join("target", "release", "phitrace")
+# The binary measured (`PHITRACE=path` to measure another build).
+PHITRACE = os.environ.get("PHITRACE", os.path.join("target", "release", "phitrace"))
 
 # The references' seed: a render at seed s < REF_SEED shares no samples with the reference (a
 # low-discrepancy sequence at one seed is a prefix of the same sequence at more samples).

@@ -10,13 +10,24 @@
 //!
 //! `sum over r, g, b of the standard error / (0.0001 + sqrt(sum of the mean's r, g, b))`
 //!
-//! below the threshold passes (the form of Cycles' test, whose estimate
-//! comes from two halves). A pixel stops when it passes two tests in a
+//! below the threshold times `sqrt(n / first)` passes, `n` the samples
+//! taken, `first` the first round's. At the first test this is Cycles'
+//! test (whose estimate comes from two halves); the tolerance then grows
+//! with the square root of the samples, so that a pixel's count grows in
+//! proportion to its noise. That is the count that gives the image its
+//! least squared error for the samples spent (for pixels of per-sample
+//! deviation `s_i`, the sum of `s_i^2 / n_i` at a fixed sum of `n_i` is
+//! least at `n_i` proportional to `s_i`). A fixed tolerance stops a pixel
+//! at a count proportional to `s_i^2`, which leaves exactly the squared
+//! error of fixed sampling at the same samples: measured at equal time, it
+//! lost to fixed sampling by up to 1.3x on the sphere and the Cornell box.
+//!
+//! A pixel stops when it passes two tests in a
 //! row: on the Cornell box at 0.02, stopping at the first pass left
 //! relative RMSE 0.043 at 190 samples a pixel (fixed sampling: 0.034),
 //! two passes 0.029 at 224 (fixed: 0.031); and at 0.05 (one pass), two
 //! halves left 0.081 at 52 samples (fixed: 0.086), four groups 0.058 at
-//! 57. Every quantity is the pixel's own
+//! 57 (both with the fixed tolerance). Every quantity is the pixel's own
 //! fixed-point sums, so the decision, and the pixel's value, depend only
 //! on the pixel's samples: the same bits for every device, tile size and
 //! thread count. It applies to calls that take a pixel's samples from 0
@@ -78,7 +89,7 @@ pub(super) fn row(
             // Stop the pixels that are converged.
             if to < end {
                 for s in state.iter_mut().filter(|s| !s.done) {
-                    let passed = converged(&s.groups, integ.adaptive_threshold);
+                    let passed = converged(&s.groups, integ.adaptive_threshold, first);
                     s.done = passed && s.passed;
                     s.passed = passed;
                 }
@@ -132,11 +143,12 @@ struct Pixel {
 }
 
 /// Whether a pixel whose samples are summed in `groups` has its noise below
-/// `threshold`: the standard error of its mean, estimated from the spread
-/// of the groups' means and summed over r, g and b, divided by the square
-/// root of its summed mean (the form of Cycles' test, which takes its
-/// estimate from two halves).
-fn converged(groups: &[PixelAccum; GROUPS], threshold: f32) -> bool {
+/// `threshold` times the square root of its samples over `first`: the
+/// standard error of its mean, estimated from the spread of the groups'
+/// means and summed over r, g and b, divided by the square root of its
+/// summed mean (the form of Cycles' test, which takes its estimate from
+/// two halves). See the module's documentation for the growing tolerance.
+fn converged(groups: &[PixelAccum; GROUPS], threshold: f32, first: u32) -> bool {
     let n: u64 = groups.iter().map(|p| p.samples).sum();
     if groups.iter().any(|p| p.samples == 0) {
         return false;
@@ -155,7 +167,8 @@ fn converged(groups: &[PixelAccum; GROUPS], threshold: f32) -> bool {
         error += (spread / ((GROUPS - 1) as f64 * n as f64)).sqrt();
         intensity += mean;
     }
-    error / (1e-4 + intensity.sqrt()) < threshold as f64
+    let tolerance = threshold as f64 * (n as f64 / first.max(1) as f64).sqrt();
+    error / (1e-4 + intensity.sqrt()) < tolerance
 }
 
 #[cfg(test)]
@@ -174,13 +187,25 @@ mod tests {
     fn the_test_measures_the_spread_of_the_groups() {
         // Groups that agree: converged at any threshold.
         let same = [group(&[0.5, 0.5]), group(&[0.5, 0.5]), group(&[0.5, 0.5]), group(&[0.5, 0.5])];
-        assert!(converged(&same, 1e-6));
+        assert!(converged(&same, 1e-6, 8));
         // Group means 0.4, 0.6, 0.4, 0.6 of 2 samples each: mean 0.5, spread
         // 8 x 0.01, variance of the mean 0.08 / (3 x 8), per channel.
         let apart = [group(&[0.4, 0.4]), group(&[0.6, 0.6]), group(&[0.4, 0.4]), group(&[0.6, 0.6])];
         let error = 3.0 * (0.08f64 / 24.0).sqrt() / (1e-4 + 1.5f64.sqrt());
-        assert!(converged(&apart, (error * 1.01) as f32) && !converged(&apart, (error * 0.99) as f32));
+        assert!(converged(&apart, (error * 1.01) as f32, 8) && !converged(&apart, (error * 0.99) as f32, 8));
         let empty = [group(&[]), group(&[0.5]), group(&[0.5]), group(&[0.5])];
-        assert!(!converged(&empty, 1.0), "a group with no samples, no decision");
+        assert!(!converged(&empty, 1.0, 3), "a group with no samples, no decision");
+    }
+
+    /// The tolerance grows with the square root of the samples taken over
+    /// the first round's: the same spread at four times the first round's
+    /// samples passes at half the threshold.
+    #[test]
+    fn the_tolerance_grows_with_the_samples() {
+        let apart = [group(&[0.4, 0.4]), group(&[0.6, 0.6]), group(&[0.4, 0.4]), group(&[0.6, 0.6])];
+        let error = 3.0 * (0.08f64 / 24.0).sqrt() / (1e-4 + 1.5f64.sqrt());
+        let (pass, fail) = ((error * 0.51) as f32, (error * 0.49) as f32);
+        assert!(converged(&apart, pass, 2) && !converged(&apart, fail, 2), "8 samples, first round 2");
+        assert!(!converged(&apart, pass, 8), "8 samples, first round 8: the plain threshold");
     }
 }

@@ -117,21 +117,33 @@ pub fn path_trace_row_shading(
     accs: &mut [PixelAccum],
 ) {
     let adaptive = adaptive::applies(kg, start, end);
+    // The rounds' closures are inlined, so that they are compiled for the
+    // entry's instruction set: left to the compiler, they were compiled for
+    // the baseline, and adaptive renders took 1.2x the time of fixed ones
+    // on the Cornell box (1.03x inlined).
     match shading {
         Shading::Lanes if lanes_apply(kg) => with_ray_tests!(isa, kg, |test| {
             if adaptive {
-                adaptive::row(kg, end, accs, |off, from, to, round| {
-                    path_trace_lanes(test, kg, x + off, y, from, to, round)
-                })
+                adaptive::row(
+                    kg,
+                    end,
+                    accs,
+                    #[inline(always)]
+                    |off, from, to, round| path_trace_lanes(test, kg, x + off, y, from, to, round),
+                )
             } else {
                 path_trace_lanes(test, kg, x, y, start, end, accs)
             }
         }),
         _ => with_ray_tests!(isa, kg, |test| {
             if adaptive {
-                adaptive::row(kg, end, accs, |off, from, to, round| {
-                    path_trace_pixels(test, kg, x + off, y, from, to, round)
-                })
+                adaptive::row(
+                    kg,
+                    end,
+                    accs,
+                    #[inline(always)]
+                    |off, from, to, round| path_trace_pixels(test, kg, x + off, y, from, to, round),
+                )
             } else {
                 path_trace_pixels(test, kg, x, y, start, end, accs)
             }
