@@ -14,8 +14,9 @@ fn every_spec_and_tile_size_gives_identical_images() {
     assert!(!scene.textures.is_empty());
     assert!(matches!(scene.environment, phitrace::scene::Environment::Map { .. }));
     assert!(scene.materials.iter().any(|m| m.kind == phitrace::scene::MaterialKind::Dielectric));
+    // Four samples: the subpixel positions from the count's pattern (2 x 2).
     let (w, h, spp) = (48, 32, 4);
-    let s = settings(w, h, 5);
+    let s = phitrace::build::KernelSettings { pixel_samples: spp, ..settings(w, h, 5) };
     let reference = render_scene(&scene, &s, &options("cpu:1", spp, 16));
     assert!(reference.pixels.iter().all(|p| p.samples == spp as u64));
     for device in ["omp:2", "cpu:2", "mic", "omp:1+mic", "cpu:1+mic", "omp:1x2+mic:2"] {

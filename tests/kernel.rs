@@ -566,3 +566,56 @@ fn supported_isas() -> Vec<phitrace_shared::kernel::Isa> {
     isas.retain(|isa| isa.supported());
     isas
 }
+
+/// A render of a count with a near-square factorization places its
+/// subpixel positions on the count's multi-jittered pattern, a Latin
+/// hypercube: of `n` samples, the share left of a vertical edge through the
+/// pixel is within `1 / n` of the edge's position. The sequence's points at
+/// such counts (a union of nets of unequal sizes) are farther off.
+#[test]
+fn counts_with_a_pattern_stratify_the_subpixel_position() {
+    use glam::Vec3;
+    use phitrace::scene::{Camera, Environment, Material, Mesh, Scene};
+    // One pixel looking down -z at an emitter of radiance 1 covering x > x0
+    // at z = -1 (the pixel spans about 0.175 there), a black sky, no bounces.
+    let scene = |x0: f32| {
+        let mut scene = builtin::plane();
+        scene.materials = vec![Material { name: "lamp".into(), emission: Vec3::ONE, ..Default::default() }];
+        scene.meshes = vec![Mesh {
+            name: "edge".into(),
+            positions: vec![
+                Vec3::new(x0, -10.0, -1.0),
+                Vec3::new(10.0, -10.0, -1.0),
+                Vec3::new(10.0, 10.0, -1.0),
+                Vec3::new(x0, 10.0, -1.0),
+            ],
+            indices: vec![[0, 1, 2], [0, 2, 3]],
+            material: 0,
+            ..Default::default()
+        }];
+        scene.camera = Camera { up: Vec3::Y, ..Camera::pinhole(Vec3::ZERO, Vec3::new(0.0, 0.0, -1.0), 10.0) };
+        scene.environment = Environment::Color(Vec3::ZERO);
+        scene.lights = vec![];
+        scene
+    };
+    let value = |scene: &Scene, n: u32, pattern: bool| {
+        let s = KernelSettings { pixel_samples: if pattern { n } else { 0 }, ..settings(1, 1, 0) };
+        render_scene(scene, &s, &options("cpu:1", n, 1)).to_rgba()[0][0] as f64
+    };
+    let mut sequence_worst: f64 = 0.0;
+    for x0 in [-0.061, -0.023, 0.004, 0.037, 0.071] {
+        let scene = scene(x0);
+        // The covered share, from a count whose points are a net in x (4,096
+        // strata): within 1 / 4,096.
+        let share = value(&scene, 4096, false);
+        assert!(share > 0.05 && share < 0.95, "edge at {x0}: share {share}");
+        eprintln!("edge at {x0}: share {share:.4}");
+        for n in [36, 100, 200, 500] {
+            let off = (value(&scene, n, true) - share).abs() * n as f64;
+            assert!(off <= 1.0 + n as f64 / 4096.0 + 1e-3, "edge at {x0}, {n} samples: {off} strata off");
+            sequence_worst = sequence_worst.max((value(&scene, n, false) - share).abs() * n as f64);
+        }
+    }
+    eprintln!("the sequence's points: up to {sequence_worst:.2} strata off");
+    assert!(sequence_worst > 1.2, "the sequence's points are off by at most {sequence_worst} strata");
+}

@@ -86,7 +86,12 @@ pub struct KIntegrator {
     /// 1: some material has `ALPHA_MASK` or `ALPHA_BLEND` (shadow rays
     /// that hit something look again for what lets light through); 0: none.
     pub alpha_surfaces: u32,
-    pub _pad: [u32; 3],
+    /// The samples every pixel takes (the render's count; 0: not known).
+    /// The default sampler places the subpixel positions of a count with
+    /// a near-square factorization on a multi-jittered pattern made for
+    /// it (`kernel::dims`, `crate::cmj`); adaptive renders ignore it.
+    pub pixel_samples: u32,
+    pub _pad: [u32; 2],
 }
 
 /// The samplers (`KIntegrator::sampler`).

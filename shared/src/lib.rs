@@ -9,6 +9,7 @@
 
 pub mod arena;
 pub mod bsdf;
+pub mod cmj;
 pub mod layout;
 pub mod owen;
 pub mod sampling;

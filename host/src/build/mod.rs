@@ -83,6 +83,11 @@ pub struct KernelSettings {
     /// Alpha surfaces a path or shadow ray may pass (Cycles' transparent
     /// bounces; Blender's default is 8).
     pub max_transparent_bounces: u32,
+    /// The samples every pixel takes (0: not known): the default sampler
+    /// makes the subpixel positions of some counts for the count
+    /// (`KIntegrator::pixel_samples`). A render of another count is as
+    /// correct, its positions only less even.
+    pub pixel_samples: u32,
 }
 
 impl Default for KernelSettings {
@@ -98,6 +103,7 @@ impl Default for KernelSettings {
             adaptive_threshold: 0.0,
             adaptive_min_samples: 0,
             max_transparent_bounces: 8,
+            pixel_samples: 0,
         }
     }
 }
@@ -350,7 +356,8 @@ pub fn build(scene: &Scene, settings: &KernelSettings) -> Result<(KernelData, Bu
         alpha_surfaces: u32::from(
             kd.materials.iter().any(|m| m.flags & (material_flags::ALPHA_MASK | material_flags::ALPHA_BLEND) != 0),
         ),
-        _pad: [0; 3],
+        pixel_samples: settings.pixel_samples,
+        _pad: [0; 2],
     }];
     kd.sobol_points = qmc::points_table(&directions, points);
     kd.sobol_directions = directions;

@@ -196,6 +196,7 @@ pub fn load(args: &RenderArgs, checked: Checked) -> Result<(Session, RenderOptio
         return Err(format!("--passes {} must be between 1 and the sample count ({})", opts.passes, opts.samples));
     }
     check_memory(&settings, opts.device.coprocessors())?;
+    let settings = KernelSettings { pixel_samples: opts.samples, ..settings };
     let mut session = Session::new(&scene, &settings).map_err(|e| e.to_string())?;
     session.import_seconds = import_seconds;
     Ok((session, opts))

@@ -118,6 +118,9 @@ fn check_integrator(kg: &KernelGlobals<'_>) -> Result<(), ArenaError> {
     if integ.sampler > crate::layout::sampler_kind::SOBOL_OWEN {
         return Err(invalid(S::Integrator, 0, "unknown sampler"));
     }
+    if integ.pixel_samples > crate::cmj::MAX_COUNT {
+        return Err(invalid(S::Integrator, 0, "pixel_samples must be at most 2^20"));
+    }
     if !(integ.adaptive_threshold.is_finite() && integ.adaptive_threshold >= 0.0) {
         return Err(invalid(S::Integrator, 0, "adaptive_threshold must be finite and not negative"));
     }
@@ -633,6 +636,10 @@ mod tests {
         assert!(matches!(
             refuse(|kd| kd.integrator[0].sobol_points = 3),
             ArenaError::Invalid { section: S::Integrator, .. }
+        ));
+        assert!(matches!(
+            refuse(|kd| kd.integrator[0].pixel_samples = (1 << 20) + 1),
+            ArenaError::Invalid { section: S::Integrator, what, .. } if what.contains("pixel_samples")
         ));
         assert!(matches!(
             refuse(|kd| kd.integrator[0].scan_triangles = 2),

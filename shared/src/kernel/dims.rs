@@ -3,7 +3,10 @@
 //!
 //! - Owen-scrambled Sobol (`crate::owen`, the default): the camera's four
 //!   dimensions are one set of four, a bounce's eight two sets, each with
-//!   its own index shuffle and scrambles;
+//!   its own index shuffle and scrambles; in a render that is not adaptive
+//!   and whose count has a near-square factorization, the subpixel
+//!   position comes from that count's multi-jittered pattern instead
+//!   (`crate::cmj`; samples past the count keep the sequence's);
 //! - the paper's Sobol with a Cranley-Patterson rotation per pixel
 //!   (`crate::sobol`): the point read from the arena's points table (or
 //!   computed past it) and shifted.
@@ -18,7 +21,7 @@
 //! `tests/golden.rs` keeps the paper's sampler's images.
 
 use crate::layout::{sampler_kind, KernelGlobals};
-use crate::{owen, sobol};
+use crate::{cmj, owen, sobol};
 use std::cell::Cell;
 
 /// Random numbers of one pixel sample, taken a bounce's dimensions at a time.
@@ -59,6 +62,9 @@ pub(crate) struct PixelShifts {
     pixel_hash: Cell<u32>,
     camera: Cell<[u32; sobol::DIMS_BASE as usize]>,
     camera_seeds: Cell<SetSeeds>,
+    /// The grid of the subpixel positions' pattern (`cmj::grid` of the
+    /// render's count; the Owen sampler, renders that are not adaptive).
+    grid: Cell<Option<(u32, u32)>>,
     /// Bit `b` set when `bounces[b]` holds bounce `b`'s constants.
     filled: Cell<u32>,
     bounces: [Cell<BounceConstants>; CACHED_BOUNCES],
@@ -78,6 +84,7 @@ impl PixelShifts {
             pixel_hash: Cell::new(0),
             camera: Cell::new([0; sobol::DIMS_BASE as usize]),
             camera_seeds: Cell::new([0; 1 + owen::SET_DIMS]),
+            grid: Cell::new(None),
             filled: Cell::new(0),
             bounces: [const { Cell::new([0; 2 + 2 * owen::SET_DIMS]) }; CACHED_BOUNCES],
         };
@@ -95,6 +102,10 @@ impl PixelShifts {
             let seed = owen::pixel_seed(x, y, integ.seed);
             self.pixel_hash.set(seed);
             self.camera_seeds.set(owen::set_seeds(seed, 0));
+            // Adaptive pixels stop early: they keep the sequence, whose
+            // every prefix of 2^k samples is a net.
+            let fixed = integ.adaptive_threshold <= 0.0;
+            self.grid.set(if fixed { cmj::grid(integ.pixel_samples) } else { None });
         } else {
             let hash = sobol::pixel_hash(x, y, integ.seed);
             self.pixel_hash.set(hash);
@@ -169,7 +180,13 @@ impl SampleDims<'_> {
     #[inline(always)]
     pub(super) fn camera(&self) -> [f32; sobol::DIMS_BASE as usize] {
         if self.shifts.sampler.get() == sampler_kind::SOBOL_OWEN {
-            return Self::unit_of(owen::sample_set(self.reversed, &self.shifts.camera_seeds.get()));
+            let seeds = self.shifts.camera_seeds.get();
+            let mut points = owen::sample_set(self.reversed, &seeds);
+            if let Some(grid) = self.shifts.grid.get().filter(|&(c, r)| self.index < c * r) {
+                // The subpixel position from the count's own pattern.
+                [points[0], points[1]] = cmj::point(self.index, grid, seeds[1]);
+            }
+            return Self::unit_of(points);
         }
         Self::unit(self.points(0), self.shifts.camera.get())
     }
