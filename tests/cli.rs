@@ -99,7 +99,14 @@ fn exr_matches_the_library_render_bit_for_bit() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let (_, _, px) = read_exr(&exr).unwrap();
-    let s = phitrace::build::KernelSettings { width: 16, height: 16, max_bounces: 2, ..Default::default() };
+    // The command line gives the arena its sample count (3: a 1 x 3 pattern).
+    let s = phitrace::build::KernelSettings {
+        width: 16,
+        height: 16,
+        max_bounces: 2,
+        pixel_samples: 3,
+        ..Default::default()
+    };
     let session = phitrace::session::Session::new(&phitrace::builtin::furnace(), &s).unwrap();
     let opts = phitrace::render::RenderOptions {
         tile: (5, 5),
@@ -134,7 +141,14 @@ fn arithmetic_option_picks_the_triangle_tests() {
         (phitrace::build::TriangleArithmetic::Separate, &separate),
         (phitrace::build::TriangleArithmetic::Fused, &fused),
     ] {
-        let s = phitrace::build::KernelSettings { width: 24, height: 24, arithmetic, ..Default::default() };
+        // The command line gives the arena its sample count (4: a 2 x 2 pattern).
+        let s = phitrace::build::KernelSettings {
+            width: 24,
+            height: 24,
+            arithmetic,
+            pixel_samples: 4,
+            ..Default::default()
+        };
         let session = phitrace::session::Session::new(&phitrace::builtin::cornell(), &s).unwrap();
         assert_eq!(
             session.view().integrator[0].fused_triangle_test,
