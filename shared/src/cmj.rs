@@ -38,12 +38,11 @@ pub fn grid(n: u32) -> Option<(u32, u32)> {
     (rows <= 4 * columns).then_some((columns, rows))
 }
 
-/// Kensler's permutation of `0..len` (len >= 1) of seed `seed`: the image
+/// Kensler's permutation of `0..len` (len >= 1) of seed `p`: the image
 /// of `i < len`. Cycle-walks a hash of the next power of two's range.
-pub fn permute(mut i: u32, len: u32, seed: u32) -> u32 {
-    let p = seed;
-    let w = u32::MAX >> (len - 1).leading_zeros().min(31);
-    let w = if len == 1 { 0 } else { w };
+pub fn permute(mut i: u32, len: u32, p: u32) -> u32 {
+    // The mask of the next power of two at or above `len`.
+    let w = if len <= 1 { 0 } else { u32::MAX >> (len - 1).leading_zeros() };
     loop {
         i ^= p;
         i = i.wrapping_mul(0xe170_893d);

@@ -183,15 +183,20 @@ mod tests {
         p
     }
 
+    /// Groups whose means are 0.4, 0.6, 0.4, 0.6, of 2 samples each (mean
+    /// 0.5, spread 8 x 0.01, variance of the mean 0.08 / (3 x 8), per
+    /// channel), and the test's error for them.
+    fn apart() -> ([PixelAccum; GROUPS], f64) {
+        let groups = [group(&[0.4, 0.4]), group(&[0.6, 0.6]), group(&[0.4, 0.4]), group(&[0.6, 0.6])];
+        (groups, 3.0 * (0.08f64 / 24.0).sqrt() / (1e-4 + 1.5f64.sqrt()))
+    }
+
     #[test]
     fn the_test_measures_the_spread_of_the_groups() {
         // Groups that agree: converged at any threshold.
         let same = [group(&[0.5, 0.5]), group(&[0.5, 0.5]), group(&[0.5, 0.5]), group(&[0.5, 0.5])];
         assert!(converged(&same, 1e-6, 8));
-        // Group means 0.4, 0.6, 0.4, 0.6 of 2 samples each: mean 0.5, spread
-        // 8 x 0.01, variance of the mean 0.08 / (3 x 8), per channel.
-        let apart = [group(&[0.4, 0.4]), group(&[0.6, 0.6]), group(&[0.4, 0.4]), group(&[0.6, 0.6])];
-        let error = 3.0 * (0.08f64 / 24.0).sqrt() / (1e-4 + 1.5f64.sqrt());
+        let (apart, error) = apart();
         assert!(converged(&apart, (error * 1.01) as f32, 8) && !converged(&apart, (error * 0.99) as f32, 8));
         let empty = [group(&[]), group(&[0.5]), group(&[0.5]), group(&[0.5])];
         assert!(!converged(&empty, 1.0, 3), "a group with no samples, no decision");
@@ -202,8 +207,7 @@ mod tests {
     /// samples passes at half the threshold.
     #[test]
     fn the_tolerance_grows_with_the_samples() {
-        let apart = [group(&[0.4, 0.4]), group(&[0.6, 0.6]), group(&[0.4, 0.4]), group(&[0.6, 0.6])];
-        let error = 3.0 * (0.08f64 / 24.0).sqrt() / (1e-4 + 1.5f64.sqrt());
+        let (apart, error) = apart();
         let (pass, fail) = ((error * 0.51) as f32, (error * 0.49) as f32);
         assert!(converged(&apart, pass, 2) && !converged(&apart, fail, 2), "8 samples, first round 2");
         assert!(!converged(&apart, pass, 8), "8 samples, first round 8: the plain threshold");
