@@ -13,8 +13,9 @@
 //! sample is uniform in the pixel, and every quantity is an integer until
 //! the last step: the same bits on every CPU.
 //!
-//! Kensler's permutation hash and jitter hash are used as published; the
-//! points are formed in 32-bit fixed point from them.
+//! Kensler's permutation hash and jitter hash are used as published (but
+//! for the permutation's offset, see [`Permutation`]); the points are
+//! formed in 32-bit fixed point from them, eight at a time ([`BATCH`]).
 
 /// The largest count whose grid the kernel looks for (the samples a pixel
 /// can accumulate; the arena's validation refuses more).
@@ -38,37 +39,103 @@ pub fn grid(n: u32) -> Option<(u32, u32)> {
     (rows <= 4 * columns).then_some((columns, rows))
 }
 
-/// Kensler's permutation of `0..len` (len >= 1) of seed `p`: the image
-/// of `i < len`. Cycle-walks a hash of the next power of two's range.
-pub fn permute(mut i: u32, len: u32, p: u32) -> u32 {
-    // The mask of the next power of two at or above `len`.
-    let w = if len <= 1 { 0 } else { u32::MAX >> (len - 1).leading_zeros() };
-    loop {
-        i ^= p;
-        i = i.wrapping_mul(0xe170_893d);
-        i ^= p >> 16;
-        i ^= (i & w) >> 4;
-        i ^= p >> 8;
-        i = i.wrapping_mul(0x0929_eb3f);
-        i ^= p >> 23;
-        i ^= (i & w) >> 1;
-        i = i.wrapping_mul(1 | p >> 27);
-        i = i.wrapping_mul(0x6935_fa69);
-        i ^= (i & w) >> 11;
-        i = i.wrapping_mul(0x74dc_b303);
-        i ^= (i & w) >> 2;
-        i = i.wrapping_mul(0x9e50_1cc3);
-        i ^= (i & w) >> 2;
-        i = i.wrapping_mul(0xc860_a3df);
-        i &= w;
-        i ^= i >> 5;
-        if i < len {
-            return (i.wrapping_add(p)) % len;
+/// One step of Kensler's cycle walk: his permutation hash of `i` within
+/// the range of mask `w` (the next power of two's), for seed `p`.
+#[inline(always)]
+fn hash(mut i: u32, w: u32, p: u32) -> u32 {
+    i ^= p;
+    i = i.wrapping_mul(0xe170_893d);
+    i ^= p >> 16;
+    i ^= (i & w) >> 4;
+    i ^= p >> 8;
+    i = i.wrapping_mul(0x0929_eb3f);
+    i ^= p >> 23;
+    i ^= (i & w) >> 1;
+    i = i.wrapping_mul(1 | p >> 27);
+    i = i.wrapping_mul(0x6935_fa69);
+    i ^= (i & w) >> 11;
+    i = i.wrapping_mul(0x74dc_b303);
+    i ^= (i & w) >> 2;
+    i = i.wrapping_mul(0x9e50_1cc3);
+    i ^= (i & w) >> 2;
+    i = i.wrapping_mul(0xc860_a3df);
+    i &= w;
+    i ^ (i >> 5)
+}
+
+/// Kensler's permutation of `0..len` (`len >= 1`) for seed `p`: the image
+/// of `i < len` is `(j + p mod len) mod len`, `j` the first value of the
+/// walk `i, hash(i), hash(hash(i)), ...` after `i` that is below `len`.
+/// (Kensler adds `p` in 32-bit arithmetic before the modulo, which maps two
+/// values to one where the sum wraps, for `p` within `len` of 2^32.)
+/// `p mod len` is worked out once, so that applying it takes no division.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Permutation {
+    len: u32,
+    /// The mask of the next power of two at or above `len`.
+    w: u32,
+    p: u32,
+    p_mod: u32,
+}
+
+impl Permutation {
+    fn new(len: u32, p: u32) -> Permutation {
+        assert!(len >= 1, "a permutation of nothing");
+        let w = if len <= 1 { 0 } else { u32::MAX >> (len - 1).leading_zeros() };
+        Permutation { len, w, p, p_mod: p % len }
+    }
+
+    /// The image of `i < len`.
+    #[inline(always)]
+    #[cfg(test)]
+    fn apply(&self, mut i: u32) -> u32 {
+        loop {
+            i = hash(i, self.w, self.p);
+            if i < self.len {
+                return self.offset(i);
+            }
+        }
+    }
+
+    /// The images of the lanes of `i` that are `active` (each below
+    /// `len`; the others' are 0), walked side by side: every lane takes
+    /// each step, and keeps the first value below `len` it meets, until all
+    /// have one.
+    #[inline(always)]
+    fn apply_lanes(&self, mut i: [u32; BATCH], active: [bool; BATCH]) -> [u32; BATCH] {
+        let mut done = active.map(|a| !a);
+        let mut found = [0; BATCH];
+        loop {
+            for l in 0..BATCH {
+                i[l] = hash(i[l], self.w, self.p);
+                let below = i[l] < self.len;
+                found[l] = if below & !done[l] { i[l] } else { found[l] };
+                done[l] |= below;
+            }
+            if done.iter().all(|&d| d) {
+                break;
+            }
+        }
+        for l in 0..BATCH {
+            found[l] = if active[l] { self.offset(found[l]) } else { 0 };
+        }
+        found
+    }
+
+    /// `(j + p mod len) mod len` for `j < len`: the sum is below `2 len`.
+    #[inline(always)]
+    fn offset(&self, j: u32) -> u32 {
+        let a = j + self.p_mod;
+        if a >= self.len {
+            a - self.len
+        } else {
+            a
         }
     }
 }
 
 /// Kensler's jitter hash: 32 random bits of `i` and `seed`.
+#[inline(always)]
 fn jitter(mut i: u32, seed: u32) -> u32 {
     i ^= seed;
     i ^= i >> 17;
@@ -82,21 +149,79 @@ fn jitter(mut i: u32, seed: u32) -> u32 {
     i.wrapping_mul(1 | seed >> 18)
 }
 
-/// Point `s` (below `columns x rows`) of the pattern of seed `seed`, as
-/// two 32-bit fractions of [0, 1).
-pub fn point(s: u32, (columns, rows): (u32, u32), seed: u32) -> [u32; 2] {
-    let n = columns * rows;
-    let s = permute(s, n, seed.wrapping_mul(0x5163_3e2d));
-    let (col, row) = (s % columns, s / columns);
-    // The columns' and the rows' offsets are one permutation each (the
-    // correlated form): the pattern is a Latin hypercube as well.
-    let sx = permute(col, columns, seed.wrapping_mul(0xa511_e9b3));
-    let sy = permute(row, rows, seed.wrapping_mul(0x63d8_3595));
-    let (jx, jy) = (jitter(s, seed.wrapping_mul(0xa399_d265)), jitter(s, seed.wrapping_mul(0x711a_d6a5)));
-    // x = (col + (sy + jx) / rows) / columns, y = (row + (sx + jy) / columns) / rows,
-    // in 32-bit fixed point: below 2^32, since col rows + sy < n.
-    let fixed = |stratum: u32, j: u32| (((u64::from(stratum) << 32) | u64::from(j)) / u64::from(n)) as u32;
-    [fixed(col * rows + sy, jx), fixed(row * columns + sx, jy)]
+/// Points a [`Pattern`] makes at once: consecutive samples, side by side,
+/// so that the compiler turns each step into one vector instruction
+/// (eight 32-bit lanes of AVX2). One point at a time spent most of its
+/// time waiting on the permutations' chains of multiplications.
+pub const BATCH: usize = 8;
+
+/// The pattern of one pixel: its grid and the permutations and jitter
+/// seeds of its seed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Pattern {
+    columns: u32,
+    rows: u32,
+    /// The order of the samples, and one offset per column and per row.
+    samples: Permutation,
+    column_offsets: Permutation,
+    row_offsets: Permutation,
+    jitter_seeds: [u32; 2],
+}
+
+impl Pattern {
+    /// The pattern of grid `(columns, rows)` ([`grid`]) for seed `seed`.
+    pub fn new((columns, rows): (u32, u32), seed: u32) -> Pattern {
+        Pattern {
+            columns,
+            rows,
+            samples: Permutation::new(columns * rows, seed.wrapping_mul(0x5163_3e2d)),
+            column_offsets: Permutation::new(columns, seed.wrapping_mul(0xa511_e9b3)),
+            row_offsets: Permutation::new(rows, seed.wrapping_mul(0x63d8_3595)),
+            jitter_seeds: [seed.wrapping_mul(0xa399_d265), seed.wrapping_mul(0x711a_d6a5)],
+        }
+    }
+
+    /// The samples the pattern places: `columns x rows`.
+    #[inline(always)]
+    pub fn count(&self) -> u32 {
+        self.columns * self.rows
+    }
+
+    /// Points `first..first + BATCH` as two 32-bit fractions of [0, 1)
+    /// each; those at or past [`Pattern::count`] are zero.
+    ///
+    /// Point `s`: the shuffled sample `t` is in column `t mod columns` and
+    /// row `t / columns` of the grid; its x is `(column + (offset of its
+    /// row + jitter) / rows) / columns`, its y likewise, in 32-bit fixed
+    /// point. The two divisions are done in f64, exactly: `t` is below
+    /// 2^20, and the fixed-point numerator `stratum 2^32 + jitter` below
+    /// 2^52, so both are exact in f64; a correctly rounded quotient of
+    /// integers below 2^32 (`q + r / d`, `r < d <= 2^20`) is within 2^-21
+    /// of it, and `q + 1` is at least 2^-20 away, so the truncation gives
+    /// `q`.
+    #[inline(always)]
+    pub fn points(&self, first: u32) -> [[u32; 2]; BATCH] {
+        let (columns, rows, n) = (self.columns, self.rows, self.count());
+        let index: [u32; BATCH] = core::array::from_fn(|l| first.wrapping_add(l as u32));
+        let active = index.map(|s| s < n && s >= first);
+        let t = self.samples.apply_lanes(index, active);
+        let row = t.map(|t| (f64::from(t) / f64::from(columns)) as u32);
+        let column: [u32; BATCH] = core::array::from_fn(|l| t[l] - row[l] * columns);
+        // The columns' and the rows' offsets are one permutation each (the
+        // correlated form): the pattern is a Latin hypercube as well.
+        let x_offset = self.row_offsets.apply_lanes(row, active);
+        let y_offset = self.column_offsets.apply_lanes(column, active);
+        let fixed = |stratum: u32, j: u32| ((f64::from(stratum) * 4294967296.0 + f64::from(j)) / f64::from(n)) as u32;
+        core::array::from_fn(|l| {
+            let [jx, jy] = self.jitter_seeds.map(|seed| jitter(t[l], seed));
+            let point = [fixed(column[l] * rows + x_offset[l], jx), fixed(row[l] * columns + y_offset[l], jy)];
+            if active[l] {
+                point
+            } else {
+                [0, 0]
+            }
+        })
+    }
 }
 
 #[cfg(test)]
@@ -117,15 +242,76 @@ mod tests {
         }
     }
 
+    /// Point `s` of the pattern, one at a time, with the integer divisions
+    /// of the definition: what the batches must give.
+    fn reference_point(s: u32, (columns, rows): (u32, u32), seed: u32) -> [u32; 2] {
+        let n = columns * rows;
+        let permute = |mut i: u32, len: u32, p: u32| {
+            let w = if len <= 1 { 0 } else { u32::MAX >> (len - 1).leading_zeros() };
+            loop {
+                i = hash(i, w, p);
+                if i < len {
+                    return (i + p % len) % len;
+                }
+            }
+        };
+        let t = permute(s, n, seed.wrapping_mul(0x5163_3e2d));
+        let (col, row) = (t % columns, t / columns);
+        let sx = permute(col, columns, seed.wrapping_mul(0xa511_e9b3));
+        let sy = permute(row, rows, seed.wrapping_mul(0x63d8_3595));
+        let (jx, jy) = (jitter(t, seed.wrapping_mul(0xa399_d265)), jitter(t, seed.wrapping_mul(0x711a_d6a5)));
+        let fixed = |stratum: u32, j: u32| (((u64::from(stratum) << 32) | u64::from(j)) / u64::from(n)) as u32;
+        [fixed(col * rows + sy, jx), fixed(row * columns + sx, jy)]
+    }
+
+    /// Point `s` of the pattern of `grid` and `seed`, from its batch.
+    fn point(s: u32, grid: (u32, u32), seed: u32) -> [u32; 2] {
+        let first = s - s % BATCH as u32;
+        Pattern::new(grid, seed).points(first)[(s - first) as usize]
+    }
+
+    /// The batches give the definition's points, to the bit, for grids
+    /// from 1 x 2 to 1,024 x 1,024 and seeds from 0 to `u32::MAX`; past the
+    /// count they are zero.
     #[test]
-    fn permute_is_a_permutation() {
+    fn batches_are_the_definition() {
+        let grids =
+            [(1, 2), (2, 3), (3, 6), (4, 4), (7, 9), (8, 8), (10, 10), (10, 20), (20, 25), (31, 33), (1024, 1024)];
+        for g in grids {
+            let n = g.0 * g.1;
+            for seed in [0, 1, 77, 0x8000_0001, 0xdead_beef, u32::MAX] {
+                let pattern = Pattern::new(g, seed);
+                // Every point of small patterns; the first and last thousands of large ones.
+                let firsts = (0..n.min(2048)).chain(n.saturating_sub(2048)..n).step_by(BATCH);
+                for first in firsts.map(|s| s - s % BATCH as u32) {
+                    let batch = pattern.points(first);
+                    for (l, got) in batch.iter().enumerate() {
+                        let s = first + l as u32;
+                        let want = if s < n { reference_point(s, g, seed) } else { [0, 0] };
+                        assert_eq!(*got, want, "grid {g:?} seed {seed:#x} sample {s}");
+                    }
+                }
+            }
+        }
+        // A batch that would run past u32::MAX holds nothing.
+        assert_eq!(Pattern::new((2, 2), 5).points(u32::MAX - 3), [[0, 0]; BATCH]);
+    }
+
+    /// The permutation and its lanes are bijections of `0..len` and agree.
+    #[test]
+    fn permutations_are_bijections() {
         for len in [1, 2, 3, 7, 10, 16, 100, 210, 1000] {
-            for seed in [0, 1, 0xdead_beef, 0x1234_5678] {
+            for seed in [0, 1, 0xdead_beef, 0x1234_5678, u32::MAX] {
+                let perm = Permutation::new(len, seed);
                 let mut seen = vec![false; len as usize];
-                for i in 0..len {
-                    let j = permute(i, len, seed);
-                    assert!(j < len && !seen[j as usize], "len {len} seed {seed:#x}: {i} -> {j}");
-                    seen[j as usize] = true;
+                for first in (0..len).step_by(BATCH) {
+                    let index = core::array::from_fn(|l| first + l as u32);
+                    let lanes = perm.apply_lanes(index, index.map(|i| i < len));
+                    for (i, j) in index.into_iter().zip(lanes).filter(|&(i, _)| i < len) {
+                        assert_eq!(j, perm.apply(i), "len {len} seed {seed:#x}: lane of {i}");
+                        assert!(j < len && !seen[j as usize], "len {len} seed {seed:#x}: {i} -> {j}");
+                        seen[j as usize] = true;
+                    }
                 }
             }
         }

@@ -62,9 +62,14 @@ pub(crate) struct PixelShifts {
     pixel_hash: Cell<u32>,
     camera: Cell<[u32; sobol::DIMS_BASE as usize]>,
     camera_seeds: Cell<SetSeeds>,
-    /// The grid of the subpixel positions' pattern (`cmj::grid` of the
-    /// render's count; the Owen sampler, renders that are not adaptive).
-    grid: Cell<Option<(u32, u32)>>,
+    /// The pixel's pattern of subpixel positions (of `cmj::grid` of the
+    /// render's count; the Owen sampler, renders that are not adaptive),
+    /// the samples it places (0 where there is none), and its last batch
+    /// of points with the first sample's index (samples start in order, so
+    /// each batch is made once).
+    pattern: Cell<Option<cmj::Pattern>>,
+    pattern_count: Cell<u32>,
+    batch: Cell<(u32, [[u32; 2]; cmj::BATCH])>,
     /// Bit `b` set when `bounces[b]` holds bounce `b`'s constants.
     filled: Cell<u32>,
     bounces: [Cell<BounceConstants>; CACHED_BOUNCES],
@@ -84,7 +89,9 @@ impl PixelShifts {
             pixel_hash: Cell::new(0),
             camera: Cell::new([0; sobol::DIMS_BASE as usize]),
             camera_seeds: Cell::new([0; 1 + owen::SET_DIMS]),
-            grid: Cell::new(None),
+            pattern: Cell::new(None),
+            pattern_count: Cell::new(0),
+            batch: Cell::new((u32::MAX, [[0; 2]; cmj::BATCH])),
             filled: Cell::new(0),
             bounces: [const { Cell::new([0; 2 + 2 * owen::SET_DIMS]) }; CACHED_BOUNCES],
         };
@@ -98,14 +105,22 @@ impl PixelShifts {
         let integ = &kg.integrator[0];
         self.sampler.set(integ.sampler);
         self.filled.set(0);
+        self.pattern.set(None);
+        self.pattern_count.set(0);
+        self.batch.set((u32::MAX, [[0; 2]; cmj::BATCH]));
         if integ.sampler == sampler_kind::SOBOL_OWEN {
             let seed = owen::pixel_seed(x, y, integ.seed);
+            let seeds = owen::set_seeds(seed, 0);
             self.pixel_hash.set(seed);
-            self.camera_seeds.set(owen::set_seeds(seed, 0));
+            self.camera_seeds.set(seeds);
             // Adaptive pixels stop early: they keep the sequence, whose
             // every prefix of 2^k samples is a net.
             let fixed = integ.adaptive_threshold <= 0.0;
-            self.grid.set(if fixed { cmj::grid(integ.pixel_samples) } else { None });
+            if let Some(grid) = cmj::grid(integ.pixel_samples).filter(|_| fixed) {
+                let pattern = cmj::Pattern::new(grid, seeds[1]);
+                self.pattern_count.set(pattern.count());
+                self.pattern.set(Some(pattern));
+            }
         } else {
             let hash = sobol::pixel_hash(x, y, integ.seed);
             self.pixel_hash.set(hash);
@@ -142,6 +157,22 @@ impl PixelShifts {
             self.filled.set(self.filled.get() | 1 << bounce);
         }
         constants
+    }
+
+    /// Sample `s`'s subpixel position from the pixel's pattern, where it
+    /// has one and places `s`.
+    #[inline(always)]
+    fn pattern_point(&self, s: u32) -> Option<[u32; 2]> {
+        if s >= self.pattern_count.get() {
+            return None;
+        }
+        let first = s - s % cmj::BATCH as u32;
+        let (cached, mut points) = self.batch.get();
+        if cached != first {
+            points = self.pattern.get()?.points(first);
+            self.batch.set((first, points));
+        }
+        Some(points[(s - first) as usize])
     }
 }
 
@@ -182,9 +213,9 @@ impl SampleDims<'_> {
         if self.shifts.sampler.get() == sampler_kind::SOBOL_OWEN {
             let seeds = self.shifts.camera_seeds.get();
             let mut points = owen::sample_set(self.reversed, &seeds);
-            if let Some(grid) = self.shifts.grid.get().filter(|&(c, r)| self.index < c * r) {
+            if let Some(position) = self.shifts.pattern_point(self.index) {
                 // The subpixel position from the count's own pattern.
-                [points[0], points[1]] = cmj::point(self.index, grid, seeds[1]);
+                [points[0], points[1]] = position;
             }
             return Self::unit_of(points);
         }

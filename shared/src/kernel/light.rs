@@ -134,7 +134,7 @@ pub fn env_radiance(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3 {
 /// depend on it), without the light selection probability. The map's
 /// coordinates are worked out once for both, so that a light sample and a
 /// ray that meets the sky find them to the bit alike.
-#[inline]
+#[inline(always)]
 fn env_lookup(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A, with_pdf: bool) -> (Vec3, f32) {
     let env = &kg.environment[0];
     let color = Vec3::from_slice(&env.color[..3]);

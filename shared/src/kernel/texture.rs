@@ -84,8 +84,10 @@ impl TexCoords {
 /// Linear RGBA of texture `tex` at the surface's coordinates `tc`: the
 /// texture's coordinate set, through its transform, wrapped and filtered as
 /// its `sampling` says. `tex` must be a valid index, which the arena
-/// decoder guarantees for every index stored in the arena.
-#[inline]
+/// decoder guarantees for every index stored in the arena. Always inlined,
+/// as is the sky's lookup (`light::env_lookup`), so that it runs in the
+/// kernel's instruction set: out of line it is compiled for the baseline.
+#[inline(always)]
 pub fn eval_texture(kg: &KernelGlobals<'_>, tex: u32, tc: &TexCoords) -> Vec4 {
     let Some(t) = kg.textures.get(tex as usize) else {
         return Vec4::ONE;
@@ -115,19 +117,32 @@ fn texel_coord(c: f32, n: i64, wrap: u32) -> f32 {
 
 /// Texel index `i` of `n` wrapped: around for `REPEAT`, to the edge
 /// otherwise (a mirrored coordinate is in [0, 1], so its neighbours past
-/// the edge are the edge texels mirrored).
+/// the edge are the edge texels mirrored). A repeated coordinate's two
+/// texels are at most one image away (`texel_coord` puts it in [-0.5,
+/// n - 0.5]), so an addition or a subtraction wraps them, not a 64-bit
+/// division per texel; the division stays for any other index.
 #[inline(always)]
 fn texel_index(i: i64, n: i64, wrap: u32) -> i64 {
-    if wrap == texture_sampling::REPEAT {
-        i.rem_euclid(n)
+    if wrap != texture_sampling::REPEAT {
+        return i.clamp(0, n - 1);
+    }
+    let j = if i < 0 {
+        i + n
+    } else if i >= n {
+        i - n
     } else {
-        i.clamp(0, n - 1)
+        i
+    };
+    if (0..n).contains(&j) {
+        j
+    } else {
+        i.rem_euclid(n)
     }
 }
 
 /// Texture `t` at `uv` (u to the right, v down the rows), after any
 /// transform. NaN coordinates map to texel 0 through the casts.
-#[inline]
+#[inline(always)]
 fn lookup(kg: &KernelGlobals<'_>, t: &KTexture, uv: Vec2) -> Vec4 {
     let (w, h) = (t.width as i64, t.height as i64);
     let s = t.sampling;
@@ -248,6 +263,17 @@ mod tests {
         // Repeat wraps across the edge: between the last and the first texel.
         let seam = lookup_with(0, none, at(0.0, 0.25));
         assert!((seam - 0.5 * (texel(3) + texel(0))).abs().max_element() < 1e-6, "{seam}");
+    }
+
+    /// Repeated texel indices wrap as the Euclidean remainder does, near
+    /// the image (one addition) and far from it (the division).
+    #[test]
+    fn repeated_indices_wrap_as_the_remainder() {
+        for n in [1, 2, 3, 7, 256] {
+            for i in (-3 * n - 2..=3 * n + 2).chain([i64::MIN + 1, i64::MAX]) {
+                assert_eq!(texel_index(i, n, texture_sampling::REPEAT), i.rem_euclid(n), "{i} of {n}");
+            }
+        }
     }
 
     /// The transform maps the coordinates before the lookup, and set 1
