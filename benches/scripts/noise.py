@@ -18,12 +18,14 @@ white sky: the same mesh for every renderer, through `phitrace export`), `sphere
 under tatra's 1024 x 512 sky map with its sun), `sphere-metal` (that sphere under the map as a
 rough metal: glTF metallic 1, roughness 0.3; Mitsuba's GGX `roughconductor`) and `cornell`
 (builtin:cornell, the same exported glTF for every renderer: Mitsuba's shapes from its meshes); any other built-in
-scene (`tatra`: textures and an HDR map) for Phitrace and Cycles (`--renderers phitrace,cycles`). Each renderer renders
+scene (`tatra`: textures, glass and an HDR map; `tatra-2.6M`: tatra at twice the detail) for Phitrace
+and Cycles (`--renderers phitrace,cycles`). Each renderer renders
 8 bounces (Mitsuba `max_depth` 9, Cycles' Max Bounces 7), a box filter one pixel wide, no adaptive
 sampling. The error at a count is the root of the mean squared error of `--seeds` renders (seeds 0,
 1, ...) over the reference's mean; the reference has a seed of its own (`REF_SEED`), so that no
-render shares samples with it. The CSV's rows of the scenes and renderers measured are replaced;
-the others stay.
+render shares samples with it; `rel_rmse_trimmed` is the same without each render's 0.1% of
+pixels of the largest error (glass's caustics decide the plain one; plotted apart where a scene has
+it). The CSV's rows of the scenes and renderers measured are replaced; the others stay.
 """
 import argparse
 import csv
@@ -51,8 +53,16 @@ def rel_rmse(img, ref):
 
 
 def rel_rmse_of(imgs, ref):
-    """The root of the mean squared error of several renders, over the reference's mean."""
-    return float(np.sqrt(np.mean([np.mean((img - ref) ** 2) for img in imgs])) / np.mean(ref))
+    """The root of the mean squared error of several renders, over the reference's mean, and the
+    same without each render's 0.1% of pixels of the largest squared error (at least one: the rare
+    bright paths of caustics, which decide a plain RMSE on scenes with glass)."""
+    plain, trimmed = [], []
+    for img in imgs:
+        sq = np.sort(np.mean((img - ref) ** 2, axis=-1).ravel())
+        plain.append(sq.mean())
+        trimmed.append(sq[: sq.size - max(1, sq.size // 1000)].mean())
+    mean = np.mean(ref)
+    return float(np.sqrt(np.mean(plain)) / mean), float(np.sqrt(np.mean(trimmed)) / mean)
 
 
 def read_exr(path):
@@ -75,7 +85,8 @@ class Phitrace:
     samplers = ["sobol-owen", "sobol-cp"]
 
     def __init__(self, scene, work, a):
-        self.scene, self.work, self.a = f"builtin:{scene}", work, a
+        self.scene, self.work, self.a = f"builtin:{source_of(scene)[0]}", work, a
+        self.detail = a.detail * source_of(scene)[1]
         if scene in MAPPED:
             self.scene = os.path.join(work, f"{scene}.toml")
 
@@ -85,7 +96,7 @@ class Phitrace:
         cmd += ["--bounces", "8", "--sampler", sampler, "--seed", str(seed), "--device", f"cpu:{self.a.threads}"]
         cmd += ["-q", "-o", out]
         if self.scene.startswith("builtin:"):
-            cmd += ["--detail", str(self.a.detail)]
+            cmd += ["--detail", str(self.detail)]
         subprocess.run(cmd, check=True)
         return read_exr(out), spp
 
@@ -301,6 +312,16 @@ def tatra_sky(work, detail):
 # The scenes of the exported sphere under tatra's sky map: diffuse, and as a rough metal.
 MAPPED = ("sphere-hdr", "sphere-metal")
 
+
+def source_of(scene):
+    """The built-in scene a scene of this script is made from, and the scale of its detail:
+    `tatra-2.6M` is tatra at twice the detail (2.7M triangles at --detail 1)."""
+    if scene in MAPPED:
+        return "sphere", 1.0
+    if scene == "tatra-2.6M":
+        return "tatra", 2.0
+    return scene, 1.0
+
 # The metal of `sphere-metal` (glTF), and Mitsuba's GGX conductor of it (alpha = roughness^2).
 METAL = {"baseColorFactor": [0.95, 0.64, 0.54, 1.0], "metallicFactor": 1.0, "roughnessFactor": 0.3}
 
@@ -354,8 +375,8 @@ def main():
     for scene in a.scenes.split(","):
         with tempfile.TemporaryDirectory() as work:
             glb = os.path.join(work, f"{scene}.glb")
-            source = "sphere" if scene in MAPPED else scene
-            export = [PHITRACE, "export", f"builtin:{source}", "-o", glb, "--detail", str(a.detail)]
+            source, scale = source_of(scene)
+            export = [PHITRACE, "export", f"builtin:{source}", "-o", glb, "--detail", str(a.detail * scale)]
             subprocess.run(export, check=True, stdout=subprocess.DEVNULL)
             if scene in MAPPED:
                 sky_hdr(work, scene)
@@ -371,19 +392,20 @@ def main():
                     for spp in COUNTS:
                         renders = [r.render(sampler, spp, seed) for seed in range(a.seeds)]
                         taken = renders[0][1]
-                        e = rel_rmse_of([img for img, _ in renders], ref)
-                        rows.append((scene, r.name, sampler, spp, taken, e))
-                        print(f"{scene} {r.name} {sampler} {taken} spp: relative RMSE {e:.5f}", flush=True)
+                        e, trimmed = rel_rmse_of([img for img, _ in renders], ref)
+                        rows.append((scene, r.name, sampler, spp, taken, e, trimmed))
+                        print(f"{scene} {r.name} {sampler} {taken} spp: relative RMSE {e:.5f} ({trimmed:.5f})", flush=True)
     # The rows of the scenes and renderers not measured now stay.
     path = os.path.join(a.out, "noise.csv")
     measured = {(s, r) for s in a.scenes.split(",") for r in a.renderers.split(",")}
     if os.path.exists(path):
         with open(path, newline="") as f:
             kept = [r for r in list(csv.reader(f))[1:] if (r[0], r[1]) not in measured]
-        rows = [(r[0], r[1], r[2], int(r[3]), int(r[4]), float(r[5])) for r in kept] + rows
+        trimmed = lambda r: float(r[6]) if len(r) > 6 and r[6] else ""
+        rows = [(r[0], r[1], r[2], int(r[3]), int(r[4]), float(r[5]), trimmed(r)) for r in kept] + rows
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["scene", "renderer", "sampler", "spp_asked", "spp_taken", "rel_rmse"])
+        w.writerow(["scene", "renderer", "sampler", "spp_asked", "spp_taken", "rel_rmse", "rel_rmse_trimmed"])
         w.writerows(rows)
     plot(rows, a.out)
 
@@ -394,19 +416,23 @@ def plot(rows, out):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    for scene in sorted({r[0] for r in rows}):
+    figures = [(scene, 5, "") for scene in sorted({r[0] for r in rows})]
+    # A scene whose rows all have the trimmed error (glass: its caustics decide the plain one) gets
+    # a second plot of it.
+    figures += [(s, 6, "-trimmed") for s, _, _ in figures if all(r[6] != "" for r in rows if r[0] == s)]
+    for scene, column, suffix in figures:
         fig, ax = plt.subplots(figsize=(6, 4.5))
         for renderer, sampler in sorted({(r[1], r[2]) for r in rows if r[0] == scene}):
-            pts = sorted((r[4], r[5]) for r in rows if r[:3] == (scene, renderer, sampler))
+            pts = sorted((r[4], r[column]) for r in rows if r[:3] == (scene, renderer, sampler))
             style = "-o" if renderer == "phitrace" else "--." if renderer == "mitsuba" else ":s"
             ax.loglog(*zip(*pts), style, label=f"{renderer} {sampler}", markersize=4)
         ax.set_xlabel("samples per pixel")
-        ax.set_ylabel("relative RMSE")
+        ax.set_ylabel("relative RMSE" + (", without the noisiest 0.1% of pixels" if suffix else ""))
         ax.set_title(f"{scene}: error against samples")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(os.path.join(out, f"noise-{scene}.png"), dpi=110)
+        fig.savefig(os.path.join(out, f"noise-{scene}{suffix}.png"), dpi=110)
         plt.close(fig)
 
 
