@@ -169,8 +169,10 @@ pub struct Pattern {
 }
 
 impl Pattern {
-    /// The pattern of grid `(columns, rows)` ([`grid`]) for seed `seed`.
+    /// The pattern of grid `(columns, rows)` ([`grid`]) for seed `seed`;
+    /// at most [`MAX_COUNT`] cells (the points' divisions are exact up to it).
     pub fn new((columns, rows): (u32, u32), seed: u32) -> Pattern {
+        assert!(u64::from(columns) * u64::from(rows) <= u64::from(MAX_COUNT), "a grid of {columns} x {rows}");
         Pattern {
             columns,
             rows,
