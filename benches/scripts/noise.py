@@ -52,15 +52,20 @@ def rel_rmse(img, ref):
     return float(np.sqrt(np.mean((img - ref) ** 2)) / np.mean(ref))
 
 
+def trimmed_mean(values):
+    """The mean of `values` without its largest 0.1% (at least one)."""
+    return float(np.sort(values)[: values.size - max(1, values.size // 1000)].mean())
+
+
 def rel_rmse_of(imgs, ref):
     """The root of the mean squared error of several renders, over the reference's mean, and the
     same without each render's 0.1% of pixels of the largest squared error (at least one: the rare
     bright paths of caustics, which decide a plain RMSE on scenes with glass)."""
     plain, trimmed = [], []
     for img in imgs:
-        sq = np.sort(np.mean((img - ref) ** 2, axis=-1).ravel())
+        sq = np.mean((img - ref) ** 2, axis=-1).ravel()
         plain.append(sq.mean())
-        trimmed.append(sq[: sq.size - max(1, sq.size // 1000)].mean())
+        trimmed.append(trimmed_mean(sq))
     mean = np.mean(ref)
     return float(np.sqrt(np.mean(plain)) / mean), float(np.sqrt(np.mean(trimmed)) / mean)
 

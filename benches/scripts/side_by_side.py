@@ -55,7 +55,7 @@ import time
 import numpy as np
 
 from noise import (CYCLES_SCRIPT, METAL, PHITRACE, glb_to_ply, glb_with_material, mitsuba_metal, mitsuba_sensor,
-                   mitsuba_shapes, read_exr, read_toml, tatra_sky)
+                   mitsuba_shapes, read_exr, read_toml, tatra_sky, trimmed_mean)
 
 
 # name: (source, width, height, spp, peers)
@@ -229,8 +229,7 @@ def noise(images):
     pairs = [(a, b) for i, a in enumerate(images) for b in images[i + 1 :]]
     mean = np.mean([img.mean() for img in images])
     variance = np.mean([np.mean((a - b) ** 2, axis=-1) / 2 for a, b in pairs], axis=0).ravel()
-    trimmed = np.sort(variance)[: variance.size - max(1, variance.size // 1000)]
-    return float(np.sqrt(variance.mean()) / mean), float(np.sqrt(trimmed.mean()) / mean)
+    return float(np.sqrt(variance.mean()) / mean), float(np.sqrt(trimmed_mean(variance)) / mean)
 
 
 def main():
