@@ -64,11 +64,9 @@ pub(crate) struct PixelShifts {
     camera_seeds: Cell<SetSeeds>,
     /// The pixel's pattern of subpixel positions (of `cmj::grid` of the
     /// render's count; the Owen sampler, renders that are not adaptive),
-    /// the samples it places (0 where there is none), and its last batch
-    /// of points with the first sample's index (samples start in order, so
-    /// each batch is made once).
+    /// and its last batch of points with the first sample's index (samples
+    /// start in order, so each batch is made once).
     pattern: Cell<Option<cmj::Pattern>>,
-    pattern_count: Cell<u32>,
     batch: Cell<(u32, [[u32; 2]; cmj::BATCH])>,
     /// Bit `b` set when `bounces[b]` holds bounce `b`'s constants.
     filled: Cell<u32>,
@@ -90,7 +88,6 @@ impl PixelShifts {
             camera: Cell::new([0; sobol::DIMS_BASE as usize]),
             camera_seeds: Cell::new([0; 1 + owen::SET_DIMS]),
             pattern: Cell::new(None),
-            pattern_count: Cell::new(0),
             batch: Cell::new((u32::MAX, [[0; 2]; cmj::BATCH])),
             filled: Cell::new(0),
             bounces: [const { Cell::new([0; 2 + 2 * owen::SET_DIMS]) }; CACHED_BOUNCES],
@@ -106,7 +103,6 @@ impl PixelShifts {
         self.sampler.set(integ.sampler);
         self.filled.set(0);
         self.pattern.set(None);
-        self.pattern_count.set(0);
         self.batch.set((u32::MAX, [[0; 2]; cmj::BATCH]));
         if integ.sampler == sampler_kind::SOBOL_OWEN {
             let seed = owen::pixel_seed(x, y, integ.seed);
@@ -116,11 +112,7 @@ impl PixelShifts {
             // Adaptive pixels stop early: they keep the sequence, whose
             // every prefix of 2^k samples is a net.
             let fixed = integ.adaptive_threshold <= 0.0;
-            if let Some(grid) = cmj::grid(integ.pixel_samples).filter(|_| fixed) {
-                let pattern = cmj::Pattern::new(grid, seeds[1]);
-                self.pattern_count.set(pattern.count());
-                self.pattern.set(Some(pattern));
-            }
+            self.pattern.set(cmj::grid(integ.pixel_samples).filter(|_| fixed).map(|g| cmj::Pattern::new(g, seeds[1])));
         } else {
             let hash = sobol::pixel_hash(x, y, integ.seed);
             self.pixel_hash.set(hash);
@@ -163,13 +155,11 @@ impl PixelShifts {
     /// has one and places `s`.
     #[inline(always)]
     fn pattern_point(&self, s: u32) -> Option<[u32; 2]> {
-        if s >= self.pattern_count.get() {
-            return None;
-        }
+        let pattern = self.pattern.get().filter(|p| s < p.count())?;
         let first = s - s % cmj::BATCH as u32;
         let (cached, mut points) = self.batch.get();
         if cached != first {
-            points = self.pattern.get()?.points(first);
+            points = pattern.points(first);
             self.batch.set((first, points));
         }
         Some(points[(s - first) as usize])
