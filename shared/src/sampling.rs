@@ -121,7 +121,7 @@ fn atan_eighth(z: f32) -> f32 {
 /// [`sin_cos_quarter`]): the ratio of the smaller to the larger magnitude
 /// is in `[0, 1]`, and above `tan(π/8)` is moved below it by
 /// `atan r = π/4 + atan((r - 1) / (r + 1))`. `(0, 0)` gives 0.
-#[inline]
+#[inline(always)]
 pub fn atan2(y: f32, x: f32) -> f32 {
     const TAN_PI_8: f32 = 0.414_213_57;
     let (ax, ay) = (x.abs(), y.abs());
@@ -147,7 +147,7 @@ pub fn atan2(y: f32, x: f32) -> f32 {
 /// `acos x` for `x` in `[-1, 1]` (clamped), as `atan2(sqrt(1 - x^2), x)`
 /// with `1 - x^2` formed as `(1 - x)(1 + x)`, which keeps it accurate near
 /// the poles.
-#[inline]
+#[inline(always)]
 pub fn acos(x: f32) -> f32 {
     let x = x.clamp(-1.0, 1.0);
     atan2(((1.0 - x) * (1.0 + x)).sqrt(), x)

@@ -93,7 +93,7 @@ fn from_map(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3A {
 /// Texture coordinates (u right, t down the rows) of a unit map direction,
 /// Blender's equirectangular convention: u = 0.5 + atan2(z, x) / 2pi,
 /// t = acos(y) / pi (row 0 looks straight up).
-#[inline]
+#[inline(always)]
 fn equirect_uv(d: Vec3A) -> Vec2 {
     Vec2::new(0.5 + atan2(d.z, d.x) * (0.5 / PI), acos(d.y) * (1.0 / PI))
 }
@@ -123,7 +123,7 @@ fn constant_env_pdf(d: Vec3A, axis: Vec3A) -> f32 {
 }
 
 /// Radiance arriving from the environment along unit direction `d`.
-#[inline]
+#[inline(always)]
 pub fn env_radiance(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3 {
     env_lookup(kg, d, Vec3A::ZERO, false).0
 }
@@ -149,7 +149,7 @@ fn env_lookup(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A, with_pdf: bool) -> 
 
 /// Solid-angle density of sampling the environment towards `d` from a
 /// surface of axis `axis`, excluding the light selection probability.
-#[inline]
+#[inline(always)]
 fn env_direction_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A) -> f32 {
     if kg.environment[0].texture == NONE {
         return constant_env_pdf(d, axis);
@@ -159,7 +159,7 @@ fn env_direction_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A) -> f32 {
 }
 
 /// [`env_direction_pdf`] of a map direction `md` whose coordinates are `uv`.
-#[inline]
+#[inline(always)]
 fn env_table_pdf(kg: &KernelGlobals<'_>, md: Vec3A, uv: Vec2) -> f32 {
     let env = &kg.environment[0];
     let (w, h) = (env.table_width as usize, env.table_height as usize);
@@ -177,7 +177,7 @@ fn env_table_pdf(kg: &KernelGlobals<'_>, md: Vec3A, uv: Vec2) -> f32 {
 
 /// Density with which [`sample_light`] picks direction `d` on the
 /// environment from a surface of axis `axis` ([`env_axis`]).
-#[inline]
+#[inline(always)]
 pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A) -> f32 {
     let env = &kg.environment[0];
     match kg.lights.get(env.light as usize) {
@@ -188,7 +188,7 @@ pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A) -> f32 {
 
 /// [`env_radiance`] and (where `with_pdf`, else 0) [`env_pdf`] of one
 /// direction `d`, the map's coordinates worked out once.
-#[inline]
+#[inline(always)]
 pub fn env_radiance_and_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A, with_pdf: bool) -> (Vec3, f32) {
     let pmf = if with_pdf { kg.lights.get(kg.environment[0].light as usize).map_or(0.0, |l| l.pmf) } else { 0.0 };
     let (radiance, pdf) = env_lookup(kg, d, axis, pmf > 0.0);
