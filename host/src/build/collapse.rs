@@ -260,37 +260,38 @@ impl Collapse<'_> {
 
     /// The children in the slots of their octants: slot `s` holds the
     /// child whose centre lies furthest along the diagonal of octant `s`
-    /// (greedy assignment, cheapest first).
+    /// (greedy assignment, cheapest first; among equal costs the first
+    /// child, then the first slot).
     fn order_children(&self, n: usize, children: &[usize]) -> [Option<usize>; 8] {
         let centre = |m: usize| self.bvh2.nodes[m].aabb().center();
         let p = centre(n);
-        let mut cost = [[f32::MAX; 8]; 8];
-        for (costs, &child) in cost.iter_mut().zip(children) {
+        // Pair (child c, slot s) at 8 c + s; f32::MAX where there is no
+        // child, and once the child or the slot is taken: never picked.
+        let mut cost = [f32::MAX; 64];
+        for (costs, &child) in cost.chunks_exact_mut(8).zip(children) {
             let v = centre(child) - p;
             for (s, cost) in costs.iter_mut().enumerate() {
                 let sign = |bit: usize| if s & bit != 0 { -1.0 } else { 1.0 };
                 *cost = vec3a(sign(0b100), sign(0b010), sign(0b001)).dot(v);
             }
         }
-        let mut slot_of = [None; 8];
-        let mut filled = [false; 8];
-        loop {
-            let mut cheapest: Option<(f32, usize, usize)> = None;
-            for c in (0..children.len()).filter(|&c| slot_of[c].is_none()) {
-                for s in (0..8).filter(|&s| !filled[s]) {
-                    if cost[c][s] < cheapest.map_or(f32::MAX, |(m, ..)| m) {
-                        cheapest = Some((cost[c][s], c, s));
-                    }
-                }
-            }
-            let Some((_, c, s)) = cheapest else { break };
-            filled[s] = true;
-            slot_of[c] = Some(s);
-        }
         let mut slots = [None; 8];
-        for (c, &child) in children.iter().enumerate() {
-            slots[slot_of[c].expect("eight slots for at most eight children")] = Some(child);
+        for _ in children {
+            // The cheapest pair, the first of equals: a minimum without
+            // branches (NaN is never below it), then its first position.
+            let cheapest = cost.iter().fold(f32::MAX, |m, &c| if c < m { c } else { m });
+            if cheapest == f32::MAX {
+                break;
+            }
+            let Some(pair) = cost.iter().position(|&c| c == cheapest) else { break };
+            let (c, s) = (pair / 8, pair % 8);
+            slots[s] = Some(children[c]);
+            cost[8 * c..8 * c + 8].fill(f32::MAX);
+            for row in cost.chunks_exact_mut(8) {
+                row[s] = f32::MAX;
+            }
         }
+        assert_eq!(slots.iter().flatten().count(), children.len(), "eight slots for at most eight children");
         slots
     }
 
@@ -419,6 +420,26 @@ mod tests {
             assert_eq!(ours.primitive_indices, theirs.primitive_indices, "{n} triangles");
             assert_eq!(ours.total_aabb, theirs.total_aabb);
         }
+    }
+
+    #[test]
+    fn equal_costs_pick_children_and_slots_as_obvhs_does() {
+        // Small triangles at the corners of nested cubes, each twice: the
+        // children's centres lie symmetrically, so many assignments tie.
+        let mut tris = Vec::new();
+        for scale in [1.0, 2.0, 4.0, 8.0] {
+            for corner in 0..8 {
+                let bit = |b: usize| if corner & b != 0 { scale } else { -scale };
+                let c = vec3a(bit(4), bit(2), bit(1));
+                let t = Triangle { v0: c, v1: c + vec3a(0.01, 0.0, 0.0), v2: c + vec3a(0.0, 0.01, 0.0) };
+                tris.extend([t, t]);
+            }
+        }
+        let bvh2 = ploc_tree(&tris);
+        let ours = collapse(&bvh2).unwrap();
+        let theirs = bvh2_to_cwbvh(&bvh2, MAX_LEAF_PRIMITIVES, true, false);
+        assert!(ours.nodes == theirs.nodes, "nodes differ");
+        assert_eq!(ours.primitive_indices, theirs.primitive_indices);
     }
 
     /// A binary tree `n` levels deep: at each level a leaf and the rest.
