@@ -151,10 +151,8 @@ fn alpha_texture_lookups_and_vertex_colours_round_trip() {
     let back = |scene: &Scene| {
         export(scene, &glb, &ExportOptions::default()).unwrap();
         let (mut back, report) = phitrace::import::load(&glb, &Default::default()).unwrap();
-        // All of it is read back; only Cycles' tint of a glass part's
-        // reflection by the specular tint is not rendered.
-        let partly = ["material 'grey': the specular tint does not reach the glass part"];
-        assert_eq!(report.ignored, partly);
+        // All of it is read back and rendered.
+        assert!(report.ignored.is_empty(), "{:?}", report.ignored);
         back.camera = scene.camera;
         back.environment = scene.environment.clone();
         back

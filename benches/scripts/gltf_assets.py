@@ -312,6 +312,26 @@ def haze(folder):
     return doc.write((0.0, 2.0, 6.5), (0.0, 0.6, 0.0), 35)
 
 
+def lustre(folder):
+    """Three spheres of glass whose reflection the specular colour tints (KHR_materials_transmission,
+    KHR_materials_specular, KHR_materials_ior) on a ground: smooth glass of IOR 2 reflecting red,
+    rough glass of IOR 1.8 reflecting blue, and half rough glass of IOR 1.6 over a pale base
+    reflecting orange."""
+    doc = Doc(folder, "lustre")
+    ground(doc)
+    doc.j["extensionsUsed"] += ["KHR_materials_transmission", "KHR_materials_specular", "KHR_materials_ior"]
+    for k, (color, r, t, ior, tint) in enumerate([((1.0, 1.0, 1.0), 0.0, 1.0, 2.0, [1.0, 0.3, 0.05]),
+                                                  ((0.9, 0.95, 1.0), 0.3, 1.0, 1.8, [0.1, 0.5, 1.0]),
+                                                  ((0.8, 0.8, 0.8), 0.2, 0.5, 1.6, [1.0, 0.6, 0.2])]):
+        ext = {"KHR_materials_transmission": {"transmissionFactor": t}, "KHR_materials_ior": {"ior": ior},
+               "KHR_materials_specular": {"specularColorFactor": tint}}
+        m = doc.material({"name": f"lustre{k}", "pbrMetallicRoughness": {
+            "baseColorFactor": [*color, 1], "metallicFactor": 0, "roughnessFactor": r}, "extensions": ext})
+        p, n, i = sphere(0.8, (2.0 * (k - 1), 0.8, 0.0))
+        doc.mesh(p, n, i, m)
+    return doc.write((0.0, 2.0, 6.5), (0.0, 0.6, 0.0), 35)
+
+
 def peel(folder):
     """Two coated upright panels on a ground, reflecting the horizon (KHR_materials_clearcoat's
     clearcoatNormalTexture): a glossy coat over a rough dark red base, the coat's own normal map an
@@ -345,7 +365,7 @@ def peel(folder):
 
 
 ASSETS = {"leaves": leaves, "veil": veil, "tiles": tiles, "amber": amber, "coated": coated, "frosted": frosted,
-          "velvet": velvet, "haze": haze, "peel": peel, "varnish": varnish}
+          "velvet": velvet, "haze": haze, "peel": peel, "varnish": varnish, "lustre": lustre}
 
 
 def write_asset(name, folder):

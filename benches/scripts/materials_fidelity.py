@@ -19,14 +19,16 @@ Assets:
 - `textured`: a plane whose metallic and roughness come from one texture (Blender's Separate Color
   node, exported as glTF's metallicRoughnessTexture) and whose normals from a normal map
   (exported as normalTexture), under a constant sky.
-- `leaves`, `veil`, `tiles`, `amber`, `coated`, `frosted`, `velvet`, `haze`, `peel`, `varnish`: glTF files written directly, as third-party assets are
+- `leaves`, `veil`, `tiles`, `amber`, `coated`, `frosted`, `velvet`, `haze`, `peel`, `varnish`,
+  `lustre`: glTF files written directly, as third-party assets are
   (`gltf_assets.py`): leaf cards cut out by an alpha mask; a blended veil over a ground coloured
   by its vertex colours; a floor textured through KHR_texture_transform on the second
   coordinate set with a nearest, mirrored and clamped sampler; a glass sphere that absorbs
   inside (KHR_materials_volume); spheres with a clear coat and a tinted, weaker specular layer
   (KHR_materials_clearcoat, KHR_materials_specular); spheres of rough glass; spheres of cloth
   (KHR_materials_sheen, one under a clear coat); spheres partly of glass (transmission below 1,
-  or with metal); panels whose clear coat has its own normal map; glass under a clear coat and a sheen.
+  or with metal); panels whose clear coat has its own normal map; glass under a clear coat and a
+  sheen; glass whose reflection a specular colour tints (KHR_materials_specular).
 """
 import argparse
 import os
@@ -120,7 +122,7 @@ def main():
     ap.add_argument("--res", default="160x96")
     ap.add_argument("--spp", type=int, default=64)
     ap.add_argument("--ref-spp", type=int, default=2048)
-    ap.add_argument("--assets", default="spheres,textured,leaves,veil,tiles,amber,coated,frosted,velvet,haze,peel,varnish")
+    ap.add_argument("--assets", default="spheres,textured,leaves,veil,tiles,amber,coated,frosted,velvet,haze,peel,varnish,lustre")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--keep", help="keep the assets and images in this folder")
     ap.add_argument("--speed", action="store_true",

@@ -10,14 +10,50 @@ use super::{BsdfSample, MAX_ETA};
 use crate::ggx_albedo;
 use glam::{Vec2, Vec3};
 
+/// How the interface splits light at cosine `cos` to its (micro)normal,
+/// `eta` the IOR across it as [`fresnel_dielectric`] takes them:
+/// `(p, reflected, transmitted)`, the probability of reflecting and what
+/// multiplies the white interface's reflection and transmission once they
+/// are valued with `p` as their Fresnel factor. A white `specular` (the
+/// common case): the exact Fresnel `F`, and 1 and 1. Tinted, as Cycles'
+/// Principled glass tints its reflection by Specular Tint: per channel
+/// `F_c = F0 s_c + (1 - F0 s_c) w`, `F0` the reflectance at normal
+/// incidence, `s` the tint and `w = (F - F0) / (1 - F0)` how far the exact
+/// Fresnel has gone from `F0` towards 1 (total internal reflection: 1);
+/// `p` the mean of `F_c`, reflection `F_c / p`, transmission `(1 - F_c) /
+/// (1 - p)`.
+#[inline(always)]
+fn split(cos: f32, eta: f32, specular: Vec3) -> (f32, Vec3, Vec3) {
+    let f = fresnel_dielectric(cos, eta);
+    if specular == Vec3::ONE {
+        return (f, Vec3::ONE, Vec3::ONE);
+    }
+    let f0 = ((eta - 1.0) / (eta + 1.0)).powi(2);
+    let w = if f0 < 1.0 { ((f - f0) / (1.0 - f0)).clamp(0.0, 1.0) } else { 1.0 };
+    let tinted = (f0 * specular.max(Vec3::ZERO)).min(Vec3::ONE);
+    let fc = tinted + (Vec3::ONE - tinted) * w;
+    let p = (fc.x + fc.y + fc.z) / 3.0;
+    let reflected = if p > 0.0 { fc / p } else { Vec3::ZERO };
+    let transmitted = if p < 1.0 { (Vec3::ONE - fc) / (1.0 - p) } else { Vec3::ZERO };
+    (p, reflected, transmitted)
+}
+
 /// The rough dielectric's `(f cos, pdf)` for `wo`, `wi` on either side:
 /// with `eta'` the IOR of `wi`'s side over `wo`'s, reflection `D G2 F /
 /// (4 |wo.z|)`, refraction `|wo.h| |wi.h| D G2 (1 - F) tint / (|wo.z|
 /// (wo.h + eta' wi.h)^2)` (radiance compressed by `1 / eta'^2`); densities
-/// of the visible-normal sampling, times F or 1 - F.
+/// of the visible-normal sampling, times F or 1 - F. F is the exact Fresnel
+/// where `specular` is white, else as [`split`] tints it.
 #[inline(never)]
-pub(super) fn rough_dielectric_eval(eta: f32, tint: Vec3, alpha: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
-    let (fcos, pdf) = rough_dielectric_eval_single(eta, tint, alpha, wo, wi);
+pub(super) fn rough_dielectric_eval(
+    eta: f32,
+    tint: Vec3,
+    specular: Vec3,
+    alpha: f32,
+    wo: Vec3,
+    wi: Vec3,
+) -> (Vec3, f32) {
+    let (fcos, pdf) = rough_dielectric_eval_single(eta, tint, specular, alpha, wo, wi);
     (fcos * glass_energy_scale(eta, alpha, wo), pdf)
 }
 
@@ -34,7 +70,14 @@ pub(super) fn glass_energy_scale(eta: f32, alpha: f32, wo: Vec3) -> f32 {
 
 /// The rough glass lobe without its energy compensation.
 #[inline]
-pub(super) fn rough_dielectric_eval_single(eta: f32, tint: Vec3, alpha: f32, wo: Vec3, wi: Vec3) -> (Vec3, f32) {
+pub(super) fn rough_dielectric_eval_single(
+    eta: f32,
+    tint: Vec3,
+    specular: Vec3,
+    alpha: f32,
+    wo: Vec3,
+    wi: Vec3,
+) -> (Vec3, f32) {
     if wo.z == 0.0 || wi.z == 0.0 || !(eta > 0.0 && eta.is_finite()) {
         return (Vec3::ZERO, 0.0);
     }
@@ -66,11 +109,11 @@ pub(super) fn rough_dielectric_eval_single(eta: f32, tint: Vec3, alpha: f32, wo:
     let (zo, zi) = (wo.z.abs(), wi.z.abs());
     let g2 = 2.0 * zo * zi / (so * zi + si * zo);
     let g1 = 2.0 * zo / (zo + so);
-    let f = fresnel_dielectric(cos_oh, eta);
+    let (f, reflected, transmitted) = split(cos_oh, eta, specular);
     let visible = g1 * d * cos_oh.abs() / zo;
     if reflect {
         let fcos = d * g2 * f / (4.0 * zo);
-        return (Vec3::splat(fcos), visible * f / (4.0 * cos_oh.abs()));
+        return (reflected * fcos, visible * f / (4.0 * cos_oh.abs()));
     }
     let denom = cos_oh + etap * cos_ih;
     let denom2 = denom * denom;
@@ -79,7 +122,7 @@ pub(super) fn rough_dielectric_eval_single(eta: f32, tint: Vec3, alpha: f32, wo:
     }
     let jacobian = etap * etap * cos_ih.abs() / denom2;
     let fcos = cos_oh.abs() * cos_ih.abs() * d * g2 * (1.0 - f) / (zo * denom2);
-    (tint * fcos, visible * (1.0 - f) * jacobian)
+    (tint * transmitted * fcos, visible * (1.0 - f) * jacobian)
 }
 
 /// A direction from the rough dielectric: a visible normal for `wo` (on
@@ -88,12 +131,13 @@ pub(super) fn rough_dielectric_eval_single(eta: f32, tint: Vec3, alpha: f32, wo:
 pub(super) fn rough_dielectric_sample(
     eta: f32,
     tint: Vec3,
+    specular: Vec3,
     alpha: f32,
     wo: Vec3,
     u: Vec2,
     u_lobe: f32,
 ) -> Option<BsdfSample> {
-    let mut s = rough_dielectric_sample_with(eta, tint, alpha, wo, u, u_lobe)?;
+    let mut s = rough_dielectric_sample_with(eta, tint, specular, alpha, wo, u, u_lobe)?;
     s.weight *= glass_energy_scale(eta, alpha, wo);
     Some(s)
 }
@@ -102,13 +146,14 @@ pub(super) fn rough_dielectric_sample(
 /// (for the glass table).
 #[cfg_attr(not(test), allow(dead_code))]
 pub(crate) fn rough_dielectric_single(eta: f32, alpha: f32, wo: Vec3, u: Vec2, u_lobe: f32) -> Option<BsdfSample> {
-    rough_dielectric_sample_with(eta, Vec3::ONE, alpha, wo, u, u_lobe)
+    rough_dielectric_sample_with(eta, Vec3::ONE, Vec3::ONE, alpha, wo, u, u_lobe)
 }
 
 #[inline]
 pub(super) fn rough_dielectric_sample_with(
     eta: f32,
     tint: Vec3,
+    specular: Vec3,
     alpha: f32,
     wo: Vec3,
     u: Vec2,
@@ -127,7 +172,7 @@ pub(super) fn rough_dielectric_sample_with(
     }
     // IOR of the other side over this side's.
     let etap = if wo.z > 0.0 { eta_c } else { 1.0 / eta_c };
-    let f = fresnel_dielectric(cos_om, etap);
+    let f = split(cos_om, etap, specular).0;
     // A reflection must stay on wo's side, a refraction cross to the other
     // (else the evaluation would read it as the other lobe).
     let wi_up = if u_lobe.max(0.0) < f {
@@ -150,7 +195,7 @@ pub(super) fn rough_dielectric_sample_with(
         t
     };
     let wi = wi_up * side;
-    let (fcos, pdf) = rough_dielectric_eval_single(eta, tint, alpha, wo, wi);
+    let (fcos, pdf) = rough_dielectric_eval_single(eta, tint, specular, alpha, wo, wi);
     if !(pdf > 0.0 && pdf.is_finite()) || fcos == Vec3::ZERO {
         return None;
     }
@@ -162,18 +207,20 @@ pub(super) fn rough_dielectric_sample_with(
 /// `1 - F`, weight `tint / η'²`, where `η'` = IOR of `wi`'s side over IOR of
 /// `wo`'s side (`eta` if `wo.z > 0`, `1 / eta` otherwise): radiance is
 /// compressed into the denser medium (radiance transport, `L / η²` is
-/// invariant along a refracted ray).
+/// invariant along a refracted ray). A tinted `specular` splits the light
+/// as [`split`] does: the weights then carry its factors.
 #[inline]
-pub(super) fn dielectric_sample(eta: f32, tint: Vec3, wo: Vec3, u_lobe: f32) -> Option<BsdfSample> {
+pub(super) fn dielectric_sample(eta: f32, tint: Vec3, specular: Vec3, wo: Vec3, u_lobe: f32) -> Option<BsdfSample> {
     if !(wo.z.abs() > 0.0 && eta > 0.0 && eta.is_finite()) {
         return None;
     }
     let eta = eta.clamp(1.0 / MAX_ETA, MAX_ETA);
-    let r = fresnel_dielectric(wo.z, eta).clamp(0.0, 1.0);
+    let (r, reflected, transmitted) = split(wo.z, eta, specular);
+    let r = r.clamp(0.0, 1.0);
     let t = 1.0 - r;
     // NaN or negative u_lobe acts as 0, so reflection is chosen only with r > 0.
     if u_lobe.max(0.0) < r || !(t > 0.0) {
-        return Some(BsdfSample { wi: Vec3::new(-wo.x, -wo.y, wo.z), weight: Vec3::ONE, pdf: r, delta: true });
+        return Some(BsdfSample { wi: Vec3::new(-wo.x, -wo.y, wo.z), weight: reflected, pdf: r, delta: true });
     }
     let (etap, cos_i) = if wo.z > 0.0 { (eta, wo.z) } else { (1.0 / eta, -wo.z) };
     let inv_etap = 1.0 / etap;
@@ -183,5 +230,5 @@ pub(super) fn dielectric_sample(eta: f32, tint: Vec3, wo: Vec3, u_lobe: f32) -> 
     }
     let cos_t = (1.0 - sin2_t).sqrt();
     let wi = Vec3::new(-wo.x * inv_etap, -wo.y * inv_etap, -cos_t.copysign(wo.z));
-    Some(BsdfSample { wi, weight: tint * (inv_etap * inv_etap), pdf: t, delta: true })
+    Some(BsdfSample { wi, weight: tint * transmitted * (inv_etap * inv_etap), pdf: t, delta: true })
 }

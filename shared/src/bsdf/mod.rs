@@ -58,15 +58,18 @@ pub enum Bsdf {
     /// Smooth (delta) dielectric interface: `eta` = IOR of the `z < 0` side
     /// ("inside") over the IOR of the `z > 0` side ("outside"), finite and
     /// `> 0` (else no sample), clamped to `[1 / MAX_ETA, MAX_ETA]`; `tint`
-    /// multiplies transmitted light only.
-    Dielectric { eta: f32, tint: Vec3 },
+    /// multiplies transmitted light only; `specular`, where it is not white,
+    /// tints the reflectance at normal incidence as Cycles' Principled glass
+    /// does with its Specular Tint (the reflectance rising to white at
+    /// grazing angles; transmission takes the rest).
+    Dielectric { eta: f32, tint: Vec3, specular: Vec3 },
     /// Rough dielectric interface (Walter, Marschner, Li and Torrance,
     /// "Microfacet Models for Refraction through Rough Surfaces", 2007):
     /// GGX reflection and refraction with the exact Fresnel of `eta` (as
     /// [`Bsdf::Dielectric`]: inside over outside, `tint` on transmitted
-    /// light, radiance compressed by `1 / eta'^2`), single scattering;
-    /// `alpha` clamped as the conductor's.
-    RoughDielectric { eta: f32, tint: Vec3, alpha: f32 },
+    /// light, `specular` on the reflectance, radiance compressed by `1 /
+    /// eta'^2`), single scattering; `alpha` clamped as the conductor's.
+    RoughDielectric { eta: f32, tint: Vec3, specular: Vec3, alpha: f32 },
     /// glTF's metallic-roughness surface as Cycles' Principled BSDF renders
     /// it (its layers beyond glTF's core model in [`Layers`]), one-sided
     /// like the conductor:
@@ -159,7 +162,9 @@ impl Bsdf {
             }
             Bsdf::Conductor { f0, alpha } => conductor_eval(f0, alpha, wo, wi),
             Bsdf::Dielectric { .. } => (Vec3::ZERO, 0.0),
-            Bsdf::RoughDielectric { eta, tint, alpha } => rough_dielectric_eval(eta, tint, alpha, wo, wi),
+            Bsdf::RoughDielectric { eta, tint, specular, alpha } => {
+                rough_dielectric_eval(eta, tint, specular, alpha, wo, wi)
+            }
             Bsdf::Principled { base, metallic, alpha, eta, layers } => {
                 principled_eval(base, metallic, alpha, eta, &layers, wo, wi)
             }
@@ -184,8 +189,10 @@ impl Bsdf {
                 Some(BsdfSample { wi, weight: albedo, pdf: wi.z * FRAC_1_PI, delta: false })
             }
             Bsdf::Conductor { f0, alpha } => conductor_sample(f0, alpha, wo, u),
-            Bsdf::Dielectric { eta, tint } => dielectric_sample(eta, tint, wo, u_lobe),
-            Bsdf::RoughDielectric { eta, tint, alpha } => rough_dielectric_sample(eta, tint, alpha, wo, u, u_lobe),
+            Bsdf::Dielectric { eta, tint, specular } => dielectric_sample(eta, tint, specular, wo, u_lobe),
+            Bsdf::RoughDielectric { eta, tint, specular, alpha } => {
+                rough_dielectric_sample(eta, tint, specular, alpha, wo, u, u_lobe)
+            }
             Bsdf::Principled { base, metallic, alpha, eta, layers } => {
                 principled_sample(base, metallic, alpha, eta, &layers, wo, u, u_lobe)
             }

@@ -306,7 +306,12 @@ fn chi2_at_test_wos(name: &str, bsdf: Bsdf, seed: u64) {
 }
 
 fn rough_glass(alpha: f32) -> Bsdf {
-    Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::new(1.0, 0.8, 0.6), alpha }
+    Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::new(1.0, 0.8, 0.6), specular: Vec3::ONE, alpha }
+}
+
+/// Rough glass whose reflectance the specular tint colours.
+fn tinted_rough_glass(alpha: f32) -> Bsdf {
+    Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::new(1.0, 0.8, 0.6), specular: Vec3::new(0.2, 1.0, 2.5), alpha }
 }
 
 #[test]
@@ -317,18 +322,22 @@ fn chi2_rough_dielectric() {
         let wo = -dir(deg, 1.1);
         chi2_bsdf(&format!("rough glass alpha 0.2 from inside {deg}°"), rough_glass(0.2), wo, 950 + k as u64);
     }
+    chi2_at_test_wos("tinted rough glass alpha 0.3", tinted_rough_glass(0.3), 960);
+    chi2_bsdf("tinted rough glass alpha 0.2 from inside 20°", tinted_rough_glass(0.2), -dir(20.0, 1.1), 990);
 }
 
 /// Rough glass: sampling matches evaluation on both sides at every
 /// roughness; what it reflects plus what it transmits (radiance scaled
 /// back by eta'^2) is the light that arrives within 3% (the energy
-/// compensation of the glass table), from outside and from inside;
+/// compensation of the glass table; tinted by a specular tint, 5%), from
+/// outside and from inside;
 /// smooth enough, it refracts as Snell says.
 #[test]
 fn rough_dielectric_samples_evaluates_and_keeps_energy() {
     let mut rng = Pcg32::new(41, 3);
-    for alpha in [0.01, 0.1, 0.4, 1.0] {
-        let bsdf = rough_glass(alpha);
+    for (alpha, bsdf) in
+        [0.01, 0.1, 0.4, 1.0].into_iter().flat_map(|a| [(a, rough_glass(a)), (a, tinted_rough_glass(a))])
+    {
         for _ in 0..30 {
             let mut wo = random_upper(&mut rng);
             if rng.next_f32() < 0.5 {
@@ -350,8 +359,13 @@ fn rough_dielectric_samples_evaluates_and_keeps_energy() {
             }
         }
     }
-    for alpha in [0.01f32, 0.2, 0.8] {
-        let bsdf = Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::ONE, alpha };
+    // A specular tint moves light between reflection and transmission,
+    // channel by channel, and nearly keeps the sum.
+    let tinted = |alpha| Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::ONE, specular: Vec3::new(0.0, 0.5, 3.0), alpha };
+    for (alpha, bsdf, channel) in [0.01f32, 0.2, 0.8].into_iter().flat_map(|a| {
+        let white = Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::ONE, specular: Vec3::ONE, alpha: a };
+        [(a, white, 0), (a, tinted(a), 0), (a, tinted(a), 2)]
+    }) {
         for (deg, inside) in [(0.0f32, false), (45.0, false), (75.0, false), (30.0, true)] {
             let wo = if inside { -dir(deg, 0.3) } else { dir(deg, 0.3) };
             let (n, mut sum) = (200_000, 0.0f64);
@@ -365,11 +379,15 @@ fn rough_dielectric_samples_evaluates_and_keeps_energy() {
                     } else {
                         1.0 / 1.5
                     };
-                    sum += s.weight.x as f64 * etap * etap;
+                    sum += s.weight[channel] as f64 * etap * etap;
                 }
             }
             let mean = sum / n as f64;
-            assert!((mean - 1.0).abs() < 0.03, "alpha {alpha} wo {deg}° inside {inside}: {mean}");
+            // The tinted lobe keeps the white one's compensation (as
+            // Cycles' does), which its share of reflection moves off by up
+            // to 4.5% at roughness 0.9.
+            let bound = if let Bsdf::RoughDielectric { specular: Vec3::ONE, .. } = bsdf { 0.03 } else { 0.05 };
+            assert!((mean - 1.0).abs() < bound, "{bsdf:?} wo {deg}° inside {inside} channel {channel}: {mean}");
         }
     }
     // Nearly smooth, light from straight above goes on straight down.
@@ -687,7 +705,8 @@ fn support_and_degenerate_inputs() {
     let mut rng = Pcg32::new(14, 5);
     let mut bsdfs = reflective_bsdfs();
     for eta in [1.5, 1e-30, 0.7, 1e30] {
-        bsdfs.push(Bsdf::Dielectric { eta, tint: Vec3::ONE });
+        bsdfs.push(Bsdf::Dielectric { eta, tint: Vec3::ONE, specular: Vec3::ONE });
+        bsdfs.push(Bsdf::Dielectric { eta, tint: Vec3::ONE, specular: Vec3::new(0.5, 0.0, 4.0) });
     }
     for alpha in [f32::NAN, -1.0, 1e30] {
         bsdfs.push(Bsdf::Conductor { f0: Vec3::splat(0.5), alpha });
@@ -795,7 +814,7 @@ fn dielectric_sampling() {
     const N: usize = 100_000;
     let eta = 1.5;
     let tint = Vec3::new(0.9, 0.7, 0.5);
-    let glass = Bsdf::Dielectric { eta, tint };
+    let glass = Bsdf::Dielectric { eta, tint, specular: Vec3::ONE };
     assert!(glass.is_delta());
     assert!(!reflective_bsdfs().iter().any(|b| b.is_delta()));
     let mut rng = Pcg32::new(16, 7);
@@ -848,12 +867,78 @@ fn dielectric_sampling() {
         }
     }
     // eta = 1 passes straight through.
-    let air = Bsdf::Dielectric { eta: 1.0, tint: Vec3::ONE };
+    let air = Bsdf::Dielectric { eta: 1.0, tint: Vec3::ONE, specular: Vec3::ONE };
     let wo = dir(30.0, 0.5);
     let s = air.sample(wo, Vec2::ZERO, 0.0).unwrap();
     assert!((s.wi + wo).length() < 1e-6 && s.weight == Vec3::ONE && s.pdf == 1.0);
     // Invalid eta gives no sample.
     for eta in [0.0, -1.0, f32::NAN, f32::INFINITY] {
-        assert!(Bsdf::Dielectric { eta, tint: Vec3::ONE }.sample(wo, Vec2::ZERO, 0.5).is_none());
+        assert!(Bsdf::Dielectric { eta, tint: Vec3::ONE, specular: Vec3::ONE }.sample(wo, Vec2::ZERO, 0.5).is_none());
+    }
+}
+
+/// Smooth glass tinted by a specular tint, as Cycles' Principled glass: at
+/// normal incidence it reflects F0 x tint (capped at 1) per channel and
+/// transmits the rest, at grazing angles nearly everything reflects white;
+/// the expected weights (radiance compression undone) are those fractions
+/// within four standard errors, and a white tint keeps the exact Fresnel's
+/// weights to the bit.
+#[test]
+fn tinted_dielectric_reflects_f0_times_the_tint() {
+    const N: usize = 200_000;
+    let (eta, specular) = (1.5f32, Vec3::new(0.0, 0.5, 30.0));
+    let glass = Bsdf::Dielectric { eta, tint: Vec3::ONE, specular };
+    let f0 = 0.04f64;
+    let mut rng = Pcg32::new(17, 9);
+    for (deg, outside) in [(0.0f32, true), (60.0, true), (88.0, true), (20.0, false)] {
+        let wo = if outside { dir(deg, 0.7) } else { -dir(deg, 0.7) };
+        // The tinted reflectance per channel, from the exact Fresnel.
+        let f = fresnel_dielectric(wo.z, eta) as f64;
+        let w = ((f - f0) / (1.0 - f0)).clamp(0.0, 1.0);
+        let want = specular.to_array().map(|s| {
+            let t = (f0 * s as f64).min(1.0);
+            t + (1.0 - t) * w
+        });
+        let (mut reflected, mut transmitted) = ([0.0f64; 3], [0.0f64; 3]);
+        let mut squares = [0.0f64; 3];
+        for _ in 0..N {
+            let s = glass.sample(wo, Vec2::ZERO, rng.next_f32()).expect("glass sample");
+            let etap = if s.wi.z * wo.z > 0.0 {
+                1.0
+            } else if outside {
+                eta as f64
+            } else {
+                1.0 / eta as f64
+            };
+            for c in 0..3 {
+                let x = s.weight[c] as f64 * etap * etap;
+                squares[c] += x * x;
+                if s.wi.z * wo.z > 0.0 {
+                    reflected[c] += x;
+                } else {
+                    transmitted[c] += x;
+                }
+            }
+        }
+        for c in 0..3 {
+            let (r, t) = (reflected[c] / N as f64, transmitted[c] / N as f64);
+            let sigma = (squares[c] / N as f64 / N as f64).sqrt();
+            assert!((r - want[c]).abs() <= 4.0 * sigma + 1e-6, "{deg}° channel {c}: reflected {r}, want {}", want[c]);
+            assert!((r + t - 1.0).abs() <= 4.0 * sigma + 1e-6, "{deg}° channel {c}: {r} + {t}");
+        }
+    }
+    // Straight on: the red channel, tinted black, reflects nothing, the
+    // blue one everything (F0 x 30 is capped at 1).
+    let s = glass.sample(Vec3::Z, Vec2::ZERO, 0.0).unwrap();
+    assert!(s.wi.z > 0.0 && s.weight.x == 0.0 && s.weight.z > 0.0, "{s:?}");
+    let white = Bsdf::Dielectric { eta, tint: Vec3::new(0.9, 0.7, 0.5), specular: Vec3::ONE };
+    for ul in [0.01, 0.5, 0.99] {
+        let s = white.sample(dir(50.0, 0.1), Vec2::ZERO, ul).unwrap();
+        let f = fresnel_dielectric(dir(50.0, 0.1).z, eta);
+        if s.wi.z > 0.0 {
+            assert_eq!((s.weight, s.pdf), (Vec3::ONE, f));
+        } else {
+            assert_eq!((s.weight, s.pdf), (Vec3::new(0.9, 0.7, 0.5) * ((1.0 / eta) * (1.0 / eta)), 1.0 - f));
+        }
     }
 }

@@ -167,14 +167,11 @@ impl Ctx<'_> {
             self.report.import(format!("{label}: occlusionTexture not used (the renderer traces occlusion)"));
         }
         let layered = out.coat > 0.0 || out.sheen_color != Vec3::ZERO;
-        if out.kind == MaterialKind::Dielectric && layered && exported.as_deref() != Some("dielectric") {
-            // Glass under a clear coat or a sheen: the principled surface, glass all over.
-            (out.kind, out.transmission) = (MaterialKind::Principled, 1.0);
-        }
         let tinted = out.specular_tint != Vec3::ONE || out.specular_tint_texture.is_some();
-        if out.kind == MaterialKind::Principled && out.transmission > 0.0 && tinted {
-            // Cycles tints its glass's reflection by Specular Tint too.
-            self.report.ignore(format!("{label}: the specular tint does not reach the glass part"));
+        if out.kind == MaterialKind::Dielectric && (layered || tinted) && exported.as_deref() != Some("dielectric") {
+            // Glass under a clear coat or a sheen, or whose reflection the
+            // specular tint colours: the principled surface, glass all over.
+            (out.kind, out.transmission) = (MaterialKind::Principled, 1.0);
         }
         if out.kind == MaterialKind::Dielectric {
             // As Cycles' Principled glass: the roughness roughens the interface.

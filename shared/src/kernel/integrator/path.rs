@@ -209,7 +209,8 @@ impl Pick {
 /// metallic)`, Cycles' weight of its Principled glass, picked by `u_lobe`
 /// (which is then stretched back over [0, 1) for the part picked): glass of
 /// the surface's IOR and roughness tinting each passage by the square root
-/// of the base colour, as Cycles'; otherwise the rest of the surface, whose
+/// of the base colour and its reflectance by the specular tint, as Cycles';
+/// otherwise the rest of the surface, whose
 /// metal then has the share `metallic / (1 - t)` (the metal's and the
 /// dielectric's weights over what is not glass). The sheen and the clear
 /// coat cover the glass too, as Cycles': sheen + `(1 - S)` (coat `c` +
@@ -260,6 +261,10 @@ fn principled(
         sheen_roughness,
         coat_normal: Vec3::Z,
     };
+    // The specular tint's texture (glTF: RGB), which the glass part takes too.
+    if mat.specular_tint_texture != NONE {
+        layers.tint *= eval_texture(kg, mat.specular_tint_texture, tc).truncate();
+    }
     if mat.transmission > 0.0 {
         let mut t = mat.transmission;
         if mat.transmission_texture != NONE {
@@ -275,12 +280,9 @@ fn principled(
             metallic /= 1.0 - t;
         }
     }
-    // The specular layer's textures (glTF: A and RGB).
+    // The specular layer's strength texture (glTF: A).
     if mat.specular_texture != NONE {
         layers.specular *= eval_texture(kg, mat.specular_texture, tc).w;
-    }
-    if mat.specular_tint_texture != NONE {
-        layers.tint *= eval_texture(kg, mat.specular_tint_texture, tc).truncate();
     }
     (Bsdf::Principled { base, metallic, alpha, eta: mat.ior, layers }, false, Pick::Whole)
 }
@@ -331,11 +333,13 @@ fn glass_part(
         *u_lobe = (*u_lobe - p_coat) / (1.0 - p_coat);
         pick = under(sheen, coat, 1.0 / ((1.0 - p_sheen) * (1.0 - p_coat)));
     }
-    let tint = base.max(Vec3::ZERO).map(f32::sqrt);
+    // Cycles' Principled glass: each passage tinted by the square root of
+    // the base colour, the reflectance by the specular tint.
+    let (tint, specular) = (base.max(Vec3::ZERO).map(f32::sqrt), layers.tint.max(Vec3::ZERO));
     let glass = if alpha > 0.0 {
-        Bsdf::RoughDielectric { eta: mat.ior, tint, alpha }
+        Bsdf::RoughDielectric { eta: mat.ior, tint, specular, alpha }
     } else {
-        Bsdf::Dielectric { eta: mat.ior, tint }
+        Bsdf::Dielectric { eta: mat.ior, tint, specular }
     };
     (glass, true, pick)
 }
@@ -641,9 +645,12 @@ impl Path {
         let mut u_lobe = u[sobol::BSDF_LOBE as usize];
         let (bsdf, glass, pick) = match mat.kind {
             material_kind::DIELECTRIC if mat.flags & material_flags::ROUGH != 0 => {
-                (Bsdf::RoughDielectric { eta: mat.ior, tint: color, alpha: mat.alpha }, true, Pick::Whole)
+                let glass = Bsdf::RoughDielectric { eta: mat.ior, tint: color, specular: Vec3::ONE, alpha: mat.alpha };
+                (glass, true, Pick::Whole)
             }
-            material_kind::DIELECTRIC => (Bsdf::Dielectric { eta: mat.ior, tint: color }, true, Pick::Whole),
+            material_kind::DIELECTRIC => {
+                (Bsdf::Dielectric { eta: mat.ior, tint: color, specular: Vec3::ONE }, true, Pick::Whole)
+            }
             material_kind::CONDUCTOR => (Bsdf::Conductor { f0: color, alpha: mat.alpha }, false, Pick::Whole),
             material_kind::PRINCIPLED => principled(kg, mat, color, &sp.tc, sp.ns.dot(wo).abs(), &mut u_lobe),
             _ => (Bsdf::Diffuse { albedo: color }, false, Pick::Whole),
