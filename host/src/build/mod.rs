@@ -444,7 +444,7 @@ fn add_mesh(
             count: scene.materials.len(),
         });
     }
-    if let Some(v) = mesh.positions.iter().position(|p| !p.is_finite()) {
+    if let Some(v) = mesh.positions.par_iter().position_first(|p| !p.is_finite()) {
         return Err(BuildError::NonFinite { mesh: mesh.name.clone(), vertex: v });
     }
     let attributes = [
@@ -459,10 +459,10 @@ fn add_mesh(
             return Err(BuildError::AttributeCount { mesh: mesh.name.clone(), what, found, vertices: nv });
         }
     }
-    for (t, idx) in mesh.indices.iter().enumerate() {
-        if let Some(&bad) = idx.iter().find(|&&i| i as usize >= nv) {
-            return Err(BuildError::VertexIndex { mesh: mesh.name.clone(), triangle: t, index: bad, vertices: nv });
-        }
+    let out_of_range = |idx: &[u32; 3]| idx.iter().copied().find(|&i| i as usize >= nv);
+    if let Some(t) = mesh.indices.par_iter().position_first(|idx| out_of_range(idx).is_some()) {
+        let index = out_of_range(&mesh.indices[t]).unwrap_or_default();
+        return Err(BuildError::VertexIndex { mesh: mesh.name.clone(), triangle: t, index, vertices: nv });
     }
     // The tangent of each corner: the mesh's, else MikkTSpace's where its
     // material has a normal map, else none (zero; never read).
@@ -497,7 +497,7 @@ fn add_mesh(
     let mut split: HashMap<(u32, [u32; 4]), u32> = HashMap::new();
     if !flat {
         let normals = mesh.normals.as_ref().unwrap();
-        kd.normals.extend(normals.iter().map(|&n| unit_normal(n).to_array()));
+        kd.normals.par_extend(normals.par_iter().map(|&n| unit_normal(n).to_array()));
         match &mesh.uvs {
             Some(uv) => kd.uvs.extend(uv.iter().map(|t| t.to_array())),
             None => kd.uvs.extend(std::iter::repeat_n([0.0; 2], nv)),
@@ -511,6 +511,18 @@ fn add_mesh(
         if extras.colors {
             kd.colors.extend((0..nv as u32).map(color));
         }
+    }
+    let corners = |idx: &[u32; 3]| {
+        let [a, b, c] = idx.map(|i| Vec3A::from(mesh.positions[i as usize]));
+        Triangle { v0: a, v1: b, v2: c }
+    };
+    if !flat && !with_tangents {
+        // Each triangle its own: on every core.
+        verts.par_extend(
+            mesh.indices.par_iter().map(|idx| KTriVerts { v: idx.map(|i| base + i), material: mesh.material }),
+        );
+        bvh_tris.par_extend(mesh.indices.par_iter().map(corners));
+        return Ok(());
     }
     for (t, idx) in mesh.indices.iter().enumerate() {
         let [a, b, c] = idx.map(|i| mesh.positions[i as usize]);
@@ -532,9 +544,9 @@ fn add_mesh(
                 }
             }
             [first, first + 1, first + 2]
-        } else if with_tangents {
-            // A vertex whose corners got different tangents (a seam of the
-            // texture layout) is split: one copy per tangent.
+        } else {
+            // With tangents: a vertex whose corners got different tangents
+            // (a seam of the texture layout) is split, one copy per tangent.
             std::array::from_fn(|k| {
                 let (i, tangent) = (idx[k], corner_tangent(t, k));
                 match vertex_tangent[i as usize] {
@@ -559,11 +571,9 @@ fn add_mesh(
                     }),
                 }
             })
-        } else {
-            idx.map(|i| base + i)
         };
         verts.push(KTriVerts { v, material: mesh.material });
-        bvh_tris.push(Triangle { v0: Vec3A::from(a), v1: Vec3A::from(b), v2: Vec3A::from(c) });
+        bvh_tris.push(corners(idx));
     }
     Ok(())
 }

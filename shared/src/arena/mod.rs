@@ -132,31 +132,36 @@ pub fn encode(kg: &KernelGlobals<'_>) -> ArenaBuf {
     buf
 }
 
+/// Pieces of a large copy or checksum shared by the cores.
+const PIECE: usize = 4 << 20;
+
 /// `dst.copy_from_slice(src)`, a large copy shared by the cores: writing
 /// into a fresh arena is mostly the first touch of its pages, which the
 /// system serves on every core at once (a 674 MiB arena: 0.4 s on one of
-/// two cores). This thread copies too, and all of it where no other starts.
+/// two cores).
 fn copy_on_every_core(dst: &mut [u8], src: &[u8]) {
-    const PIECE: usize = 4 << 20;
+    let pieces = dst.len().div_ceil(PIECE);
+    on_every_core(pieces, dst.chunks_mut(PIECE).zip(src.chunks(PIECE)), |(d, s)| d.copy_from_slice(s));
+}
+
+/// `work` on each of the `count` items, on every core (at most one thread
+/// an item). This thread works too, and does all of it where no other
+/// thread starts.
+fn on_every_core<T: Send>(count: usize, items: impl Iterator<Item = T> + Send, work: impl Fn(T) + Sync) {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let threads = cores.min(dst.len() / PIECE);
-    if threads <= 1 {
-        dst.copy_from_slice(src);
-        return;
-    }
-    let pieces = std::sync::Mutex::new(dst.chunks_mut(PIECE).zip(src.chunks(PIECE)));
-    let copy = || {
-        while let Some((d, s)) = pieces.lock().ok().and_then(|mut p| p.next()) {
-            d.copy_from_slice(s);
+    let items = std::sync::Mutex::new(items);
+    let run = || {
+        while let Some(item) = items.lock().ok().and_then(|mut i| i.next()) {
+            work(item);
         }
     };
     std::thread::scope(|scope| {
-        for _ in 1..threads {
-            if std::thread::Builder::new().spawn_scoped(scope, copy).is_err() {
+        for _ in 1..cores.min(count) {
+            if std::thread::Builder::new().spawn_scoped(scope, run).is_err() {
                 break;
             }
         }
-        copy();
+        run();
     });
 }
 
@@ -167,9 +172,17 @@ pub fn seal(arena: &mut [u8]) {
     arena[24..28].copy_from_slice(&crc.to_le_bytes());
 }
 
-/// The checksum the header of this arena should hold.
+/// The checksum the header of this arena should hold: CRC-32 of the bytes
+/// after the preamble, its pieces hashed on every core and combined.
 pub fn checksum(arena: &[u8]) -> u32 {
-    crc32fast::hash(arena.get(PREAMBLE_LEN..).unwrap_or(&[]))
+    let bytes = arena.get(PREAMBLE_LEN..).unwrap_or(&[]);
+    let mut hashes = vec![crc32fast::Hasher::new(); bytes.len().div_ceil(PIECE)];
+    on_every_core(hashes.len(), bytes.chunks(PIECE).zip(hashes.iter_mut()), |(b, h)| h.update(b));
+    let mut crc = crc32fast::Hasher::new();
+    for h in &hashes {
+        crc.combine(h);
+    }
+    crc.finalize()
 }
 
 /// The checksum stored in an arena's header (no validation).
@@ -300,6 +313,21 @@ mod tests {
         // Encoding is deterministic: the same data gives the same bytes.
         assert_eq!(encode(&kd.view()).as_bytes(), arena.as_bytes());
         assert_eq!(stored_checksum(arena.as_bytes()), Some(checksum(arena.as_bytes())));
+    }
+
+    #[test]
+    fn the_checksum_in_pieces_is_the_crc_of_the_whole() {
+        // Lengths around the pieces' size: none, one piece, a piece and a
+        // bit, several; every byte counts.
+        for len in [PREAMBLE_LEN, PREAMBLE_LEN + 1, PREAMBLE_LEN + PIECE, PREAMBLE_LEN + PIECE + 3, 3 * PIECE + 11] {
+            let mut bytes: Vec<u8> = (0..len).map(|i| (i * 7 + i / 251) as u8).collect();
+            assert_eq!(checksum(&bytes), crc32fast::hash(&bytes[PREAMBLE_LEN..]), "{len} bytes");
+            if len > PREAMBLE_LEN {
+                let before = checksum(&bytes);
+                bytes[len - 1] ^= 1;
+                assert_ne!(checksum(&bytes), before, "{len} bytes");
+            }
+        }
     }
 
     #[test]
