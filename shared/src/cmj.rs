@@ -97,41 +97,53 @@ impl Permutation {
         }
     }
 
-    /// The images of the lanes of `i` that are `active` (each below
-    /// `len`; the others' are 0), walked side by side: every lane takes
-    /// each step, and keeps the first value below `len` it meets, until all
-    /// have one.
+    /// The images of the lanes of `i` that are `active` (all bits set;
+    /// each below `len`; the others' are 0), walked side by side: every
+    /// lane takes each step, and keeps the first value below `len` it
+    /// meets, until all have one. Conditions are masks (all bits or none),
+    /// so that every step is a vector instruction.
     #[inline(always)]
-    fn apply_lanes(&self, mut i: [u32; BATCH], active: [bool; BATCH]) -> [u32; BATCH] {
-        let mut done = active.map(|a| !a);
+    fn apply_lanes(&self, mut i: [u32; BATCH], active: [u32; BATCH]) -> [u32; BATCH] {
+        let mut pending = active;
         let mut found = [0; BATCH];
         loop {
             for l in 0..BATCH {
                 i[l] = hash(i[l], self.w, self.p);
-                let below = i[l] < self.len;
-                found[l] = if below & !done[l] { i[l] } else { found[l] };
-                done[l] |= below;
+                let take = mask(i[l] < self.len) & pending[l];
+                found[l] = (i[l] & take) | (found[l] & !take);
+                pending[l] &= !take;
             }
-            if done.iter().all(|&d| d) {
+            if pending.iter().fold(0, |a, &p| a | p) == 0 {
                 break;
             }
         }
-        for l in 0..BATCH {
-            found[l] = if active[l] { self.offset(found[l]) } else { 0 };
-        }
-        found
+        core::array::from_fn(|l| self.offset(found[l]) & active[l])
     }
 
     /// `(j + p mod len) mod len` for `j < len`: the sum is below `2 len`.
     #[inline(always)]
     fn offset(&self, j: u32) -> u32 {
         let a = j + self.p_mod;
-        if a >= self.len {
-            a - self.len
-        } else {
-            a
-        }
+        a - (self.len & mask(a >= self.len))
     }
+}
+
+/// All bits where `c` holds, none where it does not.
+#[inline(always)]
+fn mask(c: bool) -> u32 {
+    0u32.wrapping_sub(u32::from(c))
+}
+
+/// `floor(q)` for `0 <= q < 2^32`, through a signed 32-bit conversion
+/// (one vector instruction for four lanes with SSE2 or AVX, where an
+/// unsigned one takes scalar code): `q - 2^31` truncated, less one where
+/// truncation rounded a negative value up, and 2^31 added back.
+#[inline(always)]
+fn floor_u32(q: f64) -> u32 {
+    let h = q - 2147483648.0;
+    let k = h as i32;
+    let k = k - i32::from(f64::from(k) > h);
+    (k as u32) ^ 0x8000_0000
 }
 
 /// Kensler's jitter hash: 32 random bits of `i` and `seed`.
@@ -205,23 +217,19 @@ impl Pattern {
     pub fn points(&self, first: u32) -> [[u32; 2]; BATCH] {
         let (columns, rows, n) = (self.columns, self.rows, self.count());
         let index: [u32; BATCH] = core::array::from_fn(|l| first.wrapping_add(l as u32));
-        let active = index.map(|s| s < n && s >= first);
+        let active = index.map(|s| mask(s < n && s >= first));
         let t = self.samples.apply_lanes(index, active);
-        let row = t.map(|t| (f64::from(t) / f64::from(columns)) as u32);
+        let row = t.map(|t| floor_u32(f64::from(t) / f64::from(columns)));
         let column: [u32; BATCH] = core::array::from_fn(|l| t[l] - row[l] * columns);
         // The columns' and the rows' offsets are one permutation each (the
         // correlated form): the pattern is a Latin hypercube as well.
         let x_offset = self.row_offsets.apply_lanes(row, active);
         let y_offset = self.column_offsets.apply_lanes(column, active);
-        let fixed = |stratum: u32, j: u32| ((f64::from(stratum) * 4294967296.0 + f64::from(j)) / f64::from(n)) as u32;
+        let fixed = |stratum: u32, j: u32| floor_u32((f64::from(stratum) * 4294967296.0 + f64::from(j)) / f64::from(n));
         core::array::from_fn(|l| {
             let [jx, jy] = self.jitter_seeds.map(|seed| jitter(t[l], seed));
             let point = [fixed(column[l] * rows + x_offset[l], jx), fixed(row[l] * columns + y_offset[l], jy)];
-            if active[l] {
-                point
-            } else {
-                [0, 0]
-            }
+            point.map(|c| c & active[l])
         })
     }
 }
@@ -299,6 +307,20 @@ mod tests {
         assert_eq!(Pattern::new((2, 2), 5).points(u32::MAX - 3), [[0, 0]; BATCH]);
     }
 
+    /// `floor_u32` is the floor over its whole range: at and around every
+    /// power of two, 2^31 and 2^32 - 1, and fractions between.
+    #[test]
+    fn floor_u32_is_the_floor() {
+        let mut qs = vec![0.0, 0.25, 0.5, 0.999, 1.0, 4294967295.0, 4294967295.5, 4294967295.999];
+        for e in 0..32 {
+            let p = f64::from(1u32 << e);
+            qs.extend([p - 0.5, p - 1e-6, p, p + 1e-6, p + 0.5]);
+        }
+        for q in qs.into_iter().filter(|q| (0.0..4294967296.0).contains(q)) {
+            assert_eq!(floor_u32(q), q.floor() as u32, "{q}");
+        }
+    }
+
     /// The permutation and its lanes are bijections of `0..len` and agree.
     #[test]
     fn permutations_are_bijections() {
@@ -308,7 +330,7 @@ mod tests {
                 let mut seen = vec![false; len as usize];
                 for first in (0..len).step_by(BATCH) {
                     let index = core::array::from_fn(|l| first + l as u32);
-                    let lanes = perm.apply_lanes(index, index.map(|i| i < len));
+                    let lanes = perm.apply_lanes(index, index.map(|i| mask(i < len)));
                     for (i, j) in index.into_iter().zip(lanes).filter(|&(i, _)| i < len) {
                         assert_eq!(j, perm.apply(i), "len {len} seed {seed:#x}: lane of {i}");
                         assert!(j < len && !seen[j as usize], "len {len} seed {seed:#x}: {i} -> {j}");
