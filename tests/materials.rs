@@ -227,8 +227,9 @@ fn the_tangent_sign_and_generated_tangents_orient_the_map() {
 }
 
 /// A PBR scene (per-texel metallic and roughness, a normal map, generated
-/// tangents, a sky for indirect light) keeps its bits on every device and
-/// tile size.
+/// tangents, a wall of rough glass over a dielectric whose reflection the
+/// specular tint colours, a sky for indirect light) keeps its bits on every
+/// device and tile size.
 #[test]
 fn pbr_materials_render_the_same_bits_on_every_device() {
     let mut rough_metal = texel("metallic-roughness", [0, 0, 0, 255]);
@@ -259,14 +260,29 @@ fn pbr_materials_render_the_same_bits_on_every_device() {
     };
     let mut scene =
         lit_quad(quad(Quat::IDENTITY, None), material, vec![rough_metal, bumps], Vec3::new(0.3, -1.0, 0.2).normalize());
-    // A second, tilted quad so that paths bounce between surfaces.
+    // A second, tilted quad so that paths bounce between surfaces: partly
+    // tinted glass.
     let mut wall = quad(Quat::from_rotation_x(1.2), None);
     wall.positions.iter_mut().for_each(|p| *p += Vec3::new(0.0, 0.0, -2.0));
+    wall.material = scene.materials.len() as u32;
+    scene.materials.push(Material {
+        kind: MaterialKind::Principled,
+        base_color: Vec3::new(0.8, 0.9, 1.0),
+        roughness: 0.3,
+        transmission: 0.6,
+        ior: 1.8,
+        specular_tint: Vec3::new(1.0, 0.3, 0.1),
+        ..Default::default()
+    });
     scene.meshes.push(wall);
     scene.environment = Environment::Color(Vec3::new(0.4, 0.5, 0.6));
     let s = settings(32, 24, 4);
     let reference = render_scene(&scene, &s, &options("cpu:1", 8, 16));
     assert!(reference.to_rgba().iter().any(|p| p[0] > 0.0));
+    // The tinted glass is in the image: white, it renders other pixels.
+    let mut white = scene.clone();
+    white.materials[1].specular_tint = Vec3::ONE;
+    assert!(render_scene(&white, &s, &options("cpu:1", 8, 16)).pixels != reference.pixels);
     for device in ["omp:2", "mic", "omp:1+mic"] {
         for tile in [8, 32] {
             let mut opts = options(device, 8, tile);
