@@ -140,15 +140,14 @@ const PIECE: usize = 4 << 20;
 /// system serves on every core at once (a 674 MiB arena: 0.4 s on one of
 /// two cores).
 fn copy_on_every_core(dst: &mut [u8], src: &[u8]) {
-    let pieces = dst.len().div_ceil(PIECE);
-    on_every_core(pieces, dst.chunks_mut(PIECE).zip(src.chunks(PIECE)), |(d, s)| d.copy_from_slice(s));
+    on_every_core(dst.chunks_mut(PIECE).zip(src.chunks(PIECE)), |(d, s)| d.copy_from_slice(s));
 }
 
-/// `work` on each of the `count` items, on every core (at most one thread
-/// an item). This thread works too, and does all of it where no other
-/// thread starts.
-fn on_every_core<T: Send>(count: usize, items: impl Iterator<Item = T> + Send, work: impl Fn(T) + Sync) {
+/// `work` on each of `items`, on every core (at most one thread an item).
+/// This thread works too, and does all of it where no other thread starts.
+fn on_every_core<T: Send>(items: impl ExactSizeIterator<Item = T> + Send, work: impl Fn(T) + Sync) {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let count = items.len();
     let items = std::sync::Mutex::new(items);
     let run = || {
         while let Some(item) = items.lock().ok().and_then(|mut i| i.next()) {
@@ -177,7 +176,7 @@ pub fn seal(arena: &mut [u8]) {
 pub fn checksum(arena: &[u8]) -> u32 {
     let bytes = arena.get(PREAMBLE_LEN..).unwrap_or(&[]);
     let mut hashes = vec![crc32fast::Hasher::new(); bytes.len().div_ceil(PIECE)];
-    on_every_core(hashes.len(), bytes.chunks(PIECE).zip(hashes.iter_mut()), |(b, h)| h.update(b));
+    on_every_core(bytes.chunks(PIECE).zip(hashes.iter_mut()), |(b, h)| h.update(b));
     let mut crc = crc32fast::Hasher::new();
     for h in &hashes {
         crc.combine(h);

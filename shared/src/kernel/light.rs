@@ -123,7 +123,7 @@ fn constant_env_pdf(d: Vec3A, axis: Vec3A) -> f32 {
 }
 
 /// Radiance arriving from the environment along unit direction `d`.
-#[inline(always)]
+#[inline]
 pub fn env_radiance(kg: &KernelGlobals<'_>, d: Vec3A) -> Vec3 {
     env_lookup(kg, d, Vec3A::ZERO, false).0
 }
@@ -149,7 +149,7 @@ fn env_lookup(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A, with_pdf: bool) -> 
 
 /// Solid-angle density of sampling the environment towards `d` from a
 /// surface of axis `axis`, excluding the light selection probability.
-#[inline(always)]
+#[inline]
 fn env_direction_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A) -> f32 {
     if kg.environment[0].texture == NONE {
         return constant_env_pdf(d, axis);
@@ -177,7 +177,7 @@ fn env_table_pdf(kg: &KernelGlobals<'_>, md: Vec3A, uv: Vec2) -> f32 {
 
 /// Density with which [`sample_light`] picks direction `d` on the
 /// environment from a surface of axis `axis` ([`env_axis`]).
-#[inline(always)]
+#[inline]
 pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A) -> f32 {
     let env = &kg.environment[0];
     match kg.lights.get(env.light as usize) {
