@@ -119,17 +119,9 @@ struct V3 {
     z: F,
 }
 
-/// `[f(0), .., f(LANES - 1)]`. A loop, not `std::array::from_fn`, whose
-/// inner function the compiler left out of line for some closures: compiled
-/// for the baseline, called from the kernel's x86-64-v3 loop (2% of the
-/// Cornell box's instructions).
 #[inline(always)]
-fn lanes<T: Copy + Default>(mut f: impl FnMut(usize) -> T) -> [T; LANES] {
-    let mut out = [T::default(); LANES];
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = f(i);
-    }
-    out
+fn lanes<T>(f: impl FnMut(usize) -> T) -> [T; LANES] {
+    std::array::from_fn(f)
 }
 
 impl F {
@@ -560,7 +552,7 @@ mod tests {
 
     /// Lane functions against the scalar ones, bit for bit, on `n` inputs
     /// drawn by `input` (eight at a time, one per lane).
-    fn check<I: Copy + Default + std::fmt::Debug, O: PartialEq + std::fmt::Debug>(
+    fn check<I: Copy + std::fmt::Debug, O: PartialEq + std::fmt::Debug>(
         n: usize,
         mut input: impl FnMut(usize) -> I,
         lane: impl Fn([I; LANES]) -> [O; LANES],
