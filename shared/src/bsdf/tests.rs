@@ -362,9 +362,9 @@ fn rough_dielectric_samples_evaluates_and_keeps_energy() {
     // A specular tint moves light between reflection and transmission,
     // channel by channel, and nearly keeps the sum.
     let tinted = |alpha| Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::ONE, specular: Vec3::new(0.0, 0.5, 3.0), alpha };
-    for (alpha, bsdf, channel) in [0.01f32, 0.2, 0.8].into_iter().flat_map(|a| {
+    for (bsdf, channel) in [0.01f32, 0.2, 0.8].into_iter().flat_map(|a| {
         let white = Bsdf::RoughDielectric { eta: 1.5, tint: Vec3::ONE, specular: Vec3::ONE, alpha: a };
-        [(a, white, 0), (a, tinted(a), 0), (a, tinted(a), 2)]
+        [(white, 0), (tinted(a), 0), (tinted(a), 2)]
     }) {
         for (deg, inside) in [(0.0f32, false), (45.0, false), (75.0, false), (30.0, true)] {
             let wo = if inside { -dir(deg, 0.3) } else { dir(deg, 0.3) };
