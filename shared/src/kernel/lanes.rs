@@ -124,6 +124,19 @@ fn lanes<T>(f: impl FnMut(usize) -> T) -> [T; LANES] {
     std::array::from_fn(f)
 }
 
+/// [`lanes`] by a loop, for the closures that call the scalar sampling
+/// functions: for those `std::array::from_fn`'s inner function is left out
+/// of line, compiled for the baseline and called from the kernel's
+/// x86-64-v3 loop (2% of the Cornell box's instructions).
+#[inline(always)]
+fn lanes_inline<T: Copy + Default>(mut f: impl FnMut(usize) -> T) -> [T; LANES] {
+    let mut out = [T::default(); LANES];
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = f(i);
+    }
+    out
+}
+
 impl F {
     #[inline(always)]
     fn splat(x: f32) -> F {
@@ -390,7 +403,7 @@ impl LaneFrame {
 /// `sampling::sin_cos_quarter` per lane.
 #[inline(always)]
 fn sin_cos_quarter(x: F) -> (F, F) {
-    let sc: [(f32, f32); LANES] = lanes(|i| sampling::sin_cos_quarter(x.0[i]));
+    let sc: [(f32, f32); LANES] = lanes_inline(|i| sampling::sin_cos_quarter(x.0[i]));
     (F(lanes(|i| sc[i].0)), F(lanes(|i| sc[i].1)))
 }
 
@@ -400,9 +413,9 @@ fn sample_cosine_hemisphere(ux: F, uy: F) -> V3 {
     let (one, two) = (F::splat(1.0), F::splat(2.0));
     let (ox, oy) = (two * ux - one, two * uy - one);
     let (ax, ay) = (ox.abs().bits(), oy.abs().bits());
-    let wide: [u32; LANES] = lanes(|i| sampling::mask_if_greater(f32::from_bits(ax[i]), f32::from_bits(ay[i])));
+    let wide: [u32; LANES] = lanes_inline(|i| sampling::mask_if_greater(f32::from_bits(ax[i]), f32::from_bits(ay[i])));
     let order = |x: F, y: F| {
-        let pairs: [(f32, f32); LANES] = lanes(|i| sampling::ordered(wide[i], x.0[i], y.0[i]));
+        let pairs: [(f32, f32); LANES] = lanes_inline(|i| sampling::ordered(wide[i], x.0[i], y.0[i]));
         (F(lanes(|i| pairs[i].0)), F(lanes(|i| pairs[i].1)))
     };
     let (r, across) = order(ox, oy);
