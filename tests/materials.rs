@@ -264,7 +264,8 @@ fn pbr_materials_render_the_same_bits_on_every_device() {
     // tinted glass.
     let mut wall = quad(Quat::from_rotation_x(1.2), None);
     wall.positions.iter_mut().for_each(|p| *p += Vec3::new(0.0, 0.0, -2.0));
-    wall.material = scene.materials.len() as u32;
+    let glass = scene.materials.len();
+    wall.material = glass as u32;
     scene.materials.push(Material {
         kind: MaterialKind::Principled,
         base_color: Vec3::new(0.8, 0.9, 1.0),
@@ -281,7 +282,7 @@ fn pbr_materials_render_the_same_bits_on_every_device() {
     assert!(reference.to_rgba().iter().any(|p| p[0] > 0.0));
     // The tinted glass is in the image: white, it renders other pixels.
     let mut white = scene.clone();
-    white.materials[1].specular_tint = Vec3::ONE;
+    white.materials[glass].specular_tint = Vec3::ONE;
     assert!(render_scene(&white, &s, &options("cpu:1", 8, 16)).pixels != reference.pixels);
     for device in ["omp:2", "mic", "omp:1+mic"] {
         for tile in [8, 32] {
