@@ -2,6 +2,7 @@
 
 mod common;
 use common::*;
+use glam::Vec3;
 use phitrace::build::{KernelSettings, Sampler};
 use phitrace::builtin;
 
@@ -51,6 +52,40 @@ fn a_constant_sky_is_sampled_with_the_cosine() {
     eprintln!("largest pixel error at 1 spp: cosine {cosine}, uniform {uniform}");
     assert!(cosine < 1e-4, "a pixel of the cosine-sampled plane is {cosine} from 0.5");
     assert!(uniform > 0.05, "the uniformly sampled plane is exact too ({uniform}): the test sees nothing");
+}
+
+/// On a surface that is not all but diffuse, a constant sky's light sample
+/// comes from the BSDF, and the sky that a BSDF ray meets is weighed with
+/// the BSDF's density: the principled plane under a constant sky (a rough
+/// metal, a clear-coated red, and a grey dielectric whose glossy share
+/// grows towards the horizon, so that its pixels take both kinds of light
+/// sample) renders the mean of the paper's sampler, which samples the whole
+/// sphere uniformly, within five standard errors. A weight that missed the
+/// BSDF's density (the cosine's instead) would be off by far more.
+#[test]
+fn a_constant_sky_drawn_from_the_bsdf_is_unbiased() {
+    use phitrace::scene::MaterialKind;
+    let surfaces = [
+        ("rough metal", 1.0, 0.3, 0.0, Vec3::new(0.9, 0.6, 0.5)),
+        ("coated", 0.0, 0.6, 1.0, Vec3::new(0.7, 0.1, 0.05)),
+        ("grey dielectric", 0.0, 0.5, 0.0, Vec3::splat(0.5)),
+    ];
+    for (name, metallic, roughness, coat, base_color) in surfaces {
+        let mut scene = builtin::plane();
+        let m = &mut scene.materials[0];
+        (m.kind, m.metallic, m.roughness, m.base_color, m.ior) =
+            (MaterialKind::Principled, metallic, roughness, base_color, 1.5);
+        (m.coat, m.coat_roughness) = (coat, 0.05);
+        let mean = |sampler| {
+            let s = KernelSettings { sampler, ..settings(32, 32, 1) };
+            let film = render_scene(&scene, &s, &options("cpu:2", 64, 32));
+            mean_and_error(&film, 0)
+        };
+        let ((owen, e1), (cp, e2)) = (mean(Sampler::SobolOwen), mean(Sampler::SobolCp));
+        let bound = 5.0 * (e1 * e1 + e2 * e2).sqrt() + 1e-3;
+        eprintln!("{name}: the default {owen} +- {e1}, the paper's sampler {cp} +- {e2}");
+        assert!((owen - cp).abs() < bound, "{name}: {owen} against {cp} (bound {bound})");
+    }
 }
 
 /// The light sample of a constant sky from a surface of axis `n` follows

@@ -129,6 +129,11 @@ impl Layers {
 /// The IOR of the clear coat (Blender's default).
 pub const COAT_ETA: f32 = 1.5;
 
+/// The diffuse base's share of a principled surface's samples above which
+/// a constant sky is sampled cosine-weighted, not from the BSDF (see
+/// [`BsdfAt::sky_from_bsdf`]).
+pub const SKY_COSINE_SHARE: f32 = 0.9;
+
 /// A sampled incident direction.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BsdfSample {
@@ -363,6 +368,29 @@ impl BsdfAt {
                 s => self.rebump(bump, s),
             },
             (None, _) => self.bsdf.sample(self.wo, u, u_lobe),
+        }
+    }
+
+    /// Whether a constant sky's light samples are drawn from this BSDF
+    /// ([`BsdfAt::sample_split`]) rather than cosine-weighted about the
+    /// shading normal: the cosine serves a surface that is all but diffuse
+    /// better (it weighs the diffuse base exactly), the BSDF every other.
+    /// Measured on the principled assets under a constant sky: where over
+    /// [`SKY_COSINE_SHARE`] of the mixture's samples go to the diffuse base,
+    /// the cosine.
+    #[inline(always)]
+    pub fn sky_from_bsdf(&self) -> bool {
+        self.principled.as_ref().is_none_or(|p| p.diffuse_share() <= SKY_COSINE_SHARE)
+    }
+
+    /// [`BsdfAt::sample`] with the principled surface's lobe picked by
+    /// `u.x` itself (`PrincipledAt::sample_split`), for a light sample of a
+    /// constant sky; the other kinds (not glass) as they are.
+    #[inline(always)]
+    pub fn sample_split(&self, u: Vec2) -> Option<BsdfSample> {
+        match &self.principled {
+            Some(p) => p.sample_split(self.wo, u, self.bump.as_ref()),
+            None => self.sample(u, 0.5),
         }
     }
 

@@ -10,7 +10,7 @@ use super::ggx::{clamp_alpha, fresnel_dielectric, fresnel_schlick, ggx_lobe, ggx
 use super::sheen::{sheen_at, SheenAt};
 use super::{BsdfSample, Bump, Layers, COAT_ETA, MAX_ETA};
 use crate::ggx_albedo;
-use crate::sampling::{sample_cosine_hemisphere, Frame};
+use crate::sampling::{sample_cosine_hemisphere, Frame, ONE_MINUS_EPSILON};
 use core::f32::consts::FRAC_1_PI;
 use glam::{Vec2, Vec3};
 
@@ -338,6 +338,25 @@ pub(super) fn principled_sample(
 }
 
 impl PrincipledAt {
+    /// The share of the mixture's samples that go to the diffuse base.
+    #[inline(always)]
+    pub(super) fn diffuse_share(&self) -> f32 {
+        1.0 - self.p_glossy - self.p_coat - self.p_sheen
+    }
+
+    /// [`PrincipledAt::sample`] with the lobe picked by `u.x` itself, which
+    /// is then stretched over the lobe's share, so that each lobe's points
+    /// keep the 2D stratification of `u` (a lobe number of their own picks
+    /// a random subset of them for each lobe). The same density.
+    #[inline]
+    pub(super) fn sample_split(&self, wo: Vec3, u: Vec2, bump: Option<&Bump>) -> Option<BsdfSample> {
+        let edges = [self.p_sheen, self.p_sheen + self.p_coat, self.p_sheen + self.p_coat + self.p_glossy];
+        let lo = edges.iter().copied().filter(|&e| e <= u.x).fold(0.0f32, f32::max);
+        let hi = edges.iter().copied().filter(|&e| e > u.x).fold(1.0f32, f32::min);
+        let x = ((u.x - lo) / (hi - lo)).min(ONE_MINUS_EPSILON);
+        self.sample(wo, Vec2::new(x, u.y), u.x, bump)
+    }
+
     /// A direction from the sheen, the coat's or the base's GGX lobe or the
     /// cosine lobe, picked by `u_lobe`, and its weight under the mixture's density
     /// (with the bump correction of `bump`, if any).

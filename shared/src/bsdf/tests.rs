@@ -11,8 +11,10 @@ use core::f32::consts::PI;
 /// alpha) pairs and with a coat and a tinted specular layer, each at
 /// three incident angles; rough glass from outside at three angles and
 /// from inside at two; the diffuse lobe and a principled surface with a
-/// diffuse normal of their own at three angles.
-const CHI2_TESTS: f64 = 35.0;
+/// diffuse normal of their own at three angles; the split lobe pick of a
+/// sheened, a tilted-coat and a bent-normal principled surface at three
+/// angles.
+const CHI2_TESTS: f64 = 44.0;
 const SIGNIFICANCE: f64 = 0.01;
 const CHI2_SAMPLES: usize = 1_000_000;
 const COS_BINS: usize = 20;
@@ -139,6 +141,17 @@ fn chi2_sampler(
     r.p_value
 }
 
+/// [`chi2_sampler`] of a sampler of `seen` against the density of its
+/// evaluation where the value is not zero (a bent normal leaves some
+/// directions with a density but no light).
+fn chi2_seen(name: &str, seen: &BsdfAt, sample: impl Fn(Vec2, f32) -> Option<Vec3>, seed: u64) -> f64 {
+    let density = |w: Vec3| match seen.eval(w) {
+        (f, pdf) if f != Vec3::ZERO => pdf,
+        _ => 0.0,
+    };
+    chi2_sampler(name, sample, density, seed)
+}
+
 /// A normal map's correction whose diffuse normal is not the frame's: the
 /// frame's normal turned towards the viewer for the glossy lobes, the
 /// map's own normal tilted away.
@@ -163,17 +176,9 @@ fn chi2_bent_diffuse_normal() {
     for (k, (name, bsdf)) in bsdfs.into_iter().enumerate() {
         for (j, (deg, wo)) in test_wos().into_iter().enumerate() {
             let seen = bsdf.at(wo, Some(bump));
-            let density = |w: Vec3| match seen.eval(w) {
-                (f, pdf) if f != Vec3::ZERO => pdf,
-                _ => 0.0,
-            };
             let seed = 1200 + 10 * k as u64 + j as u64;
-            chi2_sampler(
-                &format!("{name}, bent diffuse normal, {deg}°"),
-                |u, ul| seen.sample(u, ul).map(|s| s.wi),
-                density,
-                seed,
-            );
+            let name = format!("{name}, bent diffuse normal, {deg}°");
+            chi2_seen(&name, &seen, |u, ul| seen.sample(u, ul).map(|s| s.wi), seed);
         }
     }
 }
@@ -247,6 +252,38 @@ fn chi2_principled_sheened() {
     let layers = Layers { specular: 0.0, sheen: Vec3::ONE, sheen_roughness: 0.8, ..Layers::NONE };
     let bsdf = Bsdf::Principled { base: Vec3::ZERO, metallic: 0.0, alpha: 0.5, eta: 1.5, layers };
     chi2_at_test_wos("sheen alone", bsdf, 870);
+}
+
+/// The split lobe pick (`BsdfAt::sample_split`: the lobe picked by `u.x`,
+/// which is then stretched over the lobe's share) samples the density the
+/// mixture evaluates, as the pick by a lobe number of its own does, and
+/// its weight and density are the evaluation's at the direction.
+#[test]
+fn chi2_principled_split_pick() {
+    let base = Vec3::new(0.8, 0.5, 0.2);
+    let bent = Bsdf::Principled { base, metallic: 0.3, alpha: 0.3, eta: 1.5, layers: LAYERED };
+    let sheened = Bsdf::Principled { base, metallic: 0.3, alpha: 0.5, eta: 1.5, layers: SHEENED };
+    let cases =
+        [("sheened", sheened, None), ("tilted coat", tilted_coat(), None), ("bent normal", bent, Some(bent_bump()))];
+    for (k, (name, bsdf, bump)) in cases.into_iter().enumerate() {
+        for (j, (deg, wo)) in test_wos().into_iter().enumerate() {
+            let seen = bsdf.at(wo, bump);
+            let seed = 1300 + 10 * k as u64 + j as u64;
+            chi2_seen(&format!("{name}, split pick, {deg}°"), &seen, |u, _| seen.sample_split(u).map(|s| s.wi), seed);
+            let mut rng = Pcg32::new(seed, 0x5971);
+            for _ in 0..1000 {
+                let Some(s) = seen.sample_split(rng.next_vec2()) else { continue };
+                let (f, pdf) = seen.eval(s.wi);
+                assert!((s.pdf - pdf).abs() <= 1e-4 * pdf, "{name} {deg}°: density {} against {pdf}", s.pdf);
+                let expected = f / pdf;
+                assert!(
+                    (s.weight - expected).abs().max_element() <= 1e-4 * expected.max_element().max(1.0),
+                    "{name} {deg}°: weight {} against {expected}",
+                    s.weight
+                );
+            }
+        }
+    }
 }
 
 /// The coat's own normal (tilted from the surface's), with the sheen

@@ -11,6 +11,14 @@
 //! the bounce it left. Surfaces that transmit, and the paper's sampler
 //! (whose images keep their bits), sample the whole sphere uniformly.
 //!
+//! On a surface that is not all but diffuse (a metal, a coat, a glossy
+//! layer seen at a grazing angle, a normal-mapped surface:
+//! `bsdf::BsdfAt::sky_from_bsdf`), the cosine misses the lobes that hold
+//! the light, and the path draws a constant sky's direction from the BSDF
+//! itself instead (`sample_light_with_sky`). The light sample and the BSDF
+//! sample then have one density (times the light pick's), and a BSDF ray
+//! that meets the sky is weighed with it (`Path::prev_sky_bsdf`).
+//!
 //! Punctual lights are deltas: sampling one gives its only direction with a
 //! discrete probability (the selection pmf), no BSDF-sampled ray can hit one,
 //! so next-event estimation gives them MIS weight 1. Units: one candela is one
@@ -40,6 +48,9 @@ pub struct LightSample {
     /// A punctual light: `radiance` is the irradiance it gives at normal
     /// incidence and the sample takes MIS weight 1.
     pub delta: bool,
+    /// A constant sky's direction drawn from the surface's BSDF (see
+    /// [`sample_light`]): the BSDF's `f cos` there and its density.
+    pub bsdf: Option<(Vec3, f32)>,
 }
 
 /// glTF's spot falloff (the KHR_lights_punctual reference implementation):
@@ -175,6 +186,12 @@ fn env_table_pdf(kg: &KernelGlobals<'_>, md: Vec3A, uv: Vec2) -> f32 {
     marginal * h as f32 * conditional * w as f32 / (2.0 * PI * PI * sin_theta)
 }
 
+/// The probability with which [`sample_light`] picks the environment.
+#[inline(always)]
+pub fn env_pmf(kg: &KernelGlobals<'_>) -> f32 {
+    kg.lights.get(kg.environment[0].light as usize).map_or(0.0, |l| l.pmf)
+}
+
 /// Density with which [`sample_light`] picks direction `d` on the
 /// environment from a surface of axis `axis` ([`env_axis`]).
 #[inline]
@@ -213,6 +230,22 @@ pub fn triangle_light_pdf(kg: &KernelGlobals<'_>, prim: u32, area: f32, dist: f3
 /// light (back side of a one-sided emitter, degenerate geometry).
 #[inline(always)]
 pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, axis: Vec3A, u_pick: f32, u: Vec2) -> Option<LightSample> {
+    sample_light_with_sky(kg, p, axis, u_pick, u, None::<fn(Vec2) -> Option<(Vec3A, Vec3, f32)>>)
+}
+
+/// [`sample_light`], where a constant sky's direction comes from the
+/// surface's BSDF if `sky_bsdf` is given: `sky_bsdf(u)` is its sample (the
+/// direction, `f cos` and the density), and the light sample's density the
+/// pick's times the BSDF's (see the module's documentation).
+#[inline(always)]
+pub fn sample_light_with_sky(
+    kg: &KernelGlobals<'_>,
+    p: Vec3A,
+    axis: Vec3A,
+    u_pick: f32,
+    u: Vec2,
+    sky_bsdf: Option<impl FnOnce(Vec2) -> Option<(Vec3A, Vec3, f32)>>,
+) -> Option<LightSample> {
     if kg.lights.is_empty() {
         return None;
     }
@@ -249,7 +282,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, axis: Vec3A, u_pick: f32, 
                 return None;
             }
             let pdf = pmf * dist2 / (area * cos_light.abs());
-            Some(LightSample { wi, dist, radiance, pdf, delta: false })
+            Some(LightSample { wi, dist, radiance, pdf, delta: false, bsdf: None })
         }
         light_kind::POINT | light_kind::SPOT => {
             let to_light = Vec3A::from_array(light.position) - p;
@@ -268,7 +301,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, axis: Vec3A, u_pick: f32, 
             if is_black(radiance) || !radiance.is_finite() {
                 return None;
             }
-            Some(LightSample { wi, dist, radiance, pdf: pmf, delta: true })
+            Some(LightSample { wi, dist, radiance, pdf: pmf, delta: true, bsdf: None })
         }
         light_kind::DIRECTIONAL => {
             let radiance = Vec3::from_array(light.intensity);
@@ -276,10 +309,19 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, axis: Vec3A, u_pick: f32, 
                 return None;
             }
             let wi = -Vec3A::from_array(light.direction);
-            Some(LightSample { wi, dist: f32::INFINITY, radiance, pdf: pmf, delta: true })
+            Some(LightSample { wi, dist: f32::INFINITY, radiance, pdf: pmf, delta: true, bsdf: None })
         }
         _ => {
             let env = &kg.environment[0];
+            if let (true, Some(sample)) = (env.texture == NONE, sky_bsdf) {
+                let (wi, fcos, pdf) = sample(u)?;
+                let radiance = Vec3::from_slice(&env.color[..3]);
+                if pdf.is_nan() || pdf <= 0.0 || pmf <= 0.0 || is_black(radiance) {
+                    return None;
+                }
+                let bsdf = Some((fcos, pdf));
+                return Some(LightSample { wi, dist: f32::INFINITY, radiance, pdf: pmf * pdf, delta: false, bsdf });
+            }
             let wi = if env.texture == NONE && axis == Vec3A::ZERO {
                 Vec3A::from(sample_uniform_sphere(u))
             } else if env.texture == NONE {
@@ -299,7 +341,7 @@ pub fn sample_light(kg: &KernelGlobals<'_>, p: Vec3A, axis: Vec3A, u_pick: f32, 
             if pdf.is_nan() || pdf <= 0.0 {
                 return None;
             }
-            Some(LightSample { wi, dist: f32::INFINITY, radiance, pdf: pmf * pdf, delta: false })
+            Some(LightSample { wi, dist: f32::INFINITY, radiance, pdf: pmf * pdf, delta: false, bsdf: None })
         }
     }
 }

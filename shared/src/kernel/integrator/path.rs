@@ -15,14 +15,16 @@
 //! `tests/kernel.rs` checks the values against analytic scenes and the
 //! one-path and lane loops against each other, bit for bit.
 
-use crate::bsdf::{coat_albedo, sheen_share, Bsdf, Bump, Layers};
+use crate::bsdf::{coat_albedo, sheen_share, Bsdf, BsdfAt, Bump, Layers};
 use crate::kernel::alpha::{self, has_alpha};
 use crate::kernel::bvh::{intersect_closest_with, occluded_with, trace_pair, Hit, RayTests, ShadowQuery};
 use crate::kernel::camera::camera_ray;
 use crate::kernel::dims::SampleDims;
 use crate::kernel::geometry::{hit_geometry, offset_ray_origin, surface_point, vertex_color, SurfacePoint};
 use crate::kernel::lanes::{self, DiffuseBounces, DiffuseHits, Lanes3};
-use crate::kernel::light::{emission, env_axis, env_radiance_and_pdf, sample_light, triangle_light_pdf};
+use crate::kernel::light::{
+    emission, env_axis, env_pmf, env_radiance_and_pdf, sample_light_with_sky, triangle_light_pdf,
+};
 use crate::kernel::texture::{eval_texture, TexCoords};
 use crate::layout::{light_kind, material_flags, material_kind, sampler_kind, KMaterial, KernelGlobals, NONE};
 use crate::sampling::{exp_neg, is_black, power_heuristic, CdfSampler, Frame};
@@ -435,6 +437,9 @@ pub(super) struct Path {
     /// The axis about which the bounce that led here sampled a constant
     /// environment (`light::env_axis`), for the sky's density in MIS.
     prev_axis: Vec3A,
+    /// The bounce that led here drew a constant sky's light sample from its
+    /// BSDF: the sky's density is the light pick's times `prev_pdf`.
+    prev_sky_bsdf: bool,
     bounce: u32,
     /// Alpha surfaces passed: along the whole path, and since the last bounce.
     transparent: u32,
@@ -465,6 +470,7 @@ impl Path {
             prev_pdf: 0.0,
             prev_delta: true,
             prev_axis: Vec3A::ZERO,
+            prev_sky_bsdf: false,
             bounce: 0,
             transparent: 0,
             passed: 0,
@@ -550,6 +556,7 @@ impl Path {
         self.prev_pdf = state.pdf[lane];
         self.prev_delta = false;
         self.prev_axis = env_axis(kg, lane_vec(&state.axis, lane), false);
+        self.prev_sky_bsdf = false;
         self.in_lanes = false;
     }
 
@@ -598,7 +605,11 @@ impl Path {
         let d = self.d;
         // The environment where nothing is hit.
         let Some(hit) = hit else {
-            let (le, pdf) = env_radiance_and_pdf(kg, d, self.prev_axis, !self.prev_delta);
+            let (le, pdf) = if self.prev_sky_bsdf {
+                (env_radiance_and_pdf(kg, d, self.prev_axis, false).0, env_pmf(kg) * self.prev_pdf)
+            } else {
+                env_radiance_and_pdf(kg, d, self.prev_axis, !self.prev_delta)
+            };
             if !is_black(le) {
                 let w = if self.prev_delta { 1.0 } else { power_heuristic(1.0, self.prev_pdf, 1.0, pdf) };
                 self.radiance += self.throughput * le * w;
@@ -714,14 +725,29 @@ impl Path {
         // Sample direct light (next-event estimation), weighted against BSDF
         // sampling; its shadow ray is traced with the next ray.
         let axis = env_axis(kg, n, glass);
+        // A constant sky is drawn from the BSDF itself, where that is not
+        // the cosine about the normal (see `light`).
+        let sky_bsdf = axis != Vec3A::ZERO
+            && kg.environment[0].texture == NONE
+            && (bump.is_some() || !matches!(bsdf, Bsdf::Diffuse { .. }))
+            && seen.as_ref().is_none_or(BsdfAt::sky_from_bsdf);
         if !bsdf.is_delta() {
             let u_pick = u[sobol::LIGHT_PICK as usize];
-            if let Some(ls) = sample_light(kg, sp.p, axis, u_pick, pair(sobol::LIGHT_U)) {
+            let draw = |u: Vec2| {
+                let s = match &seen {
+                    Some(seen) => seen.sample_split(u),
+                    None => bsdf.sample(wo_local, u, 0.5),
+                }?;
+                Some((Vec3A::from(frame.to_world(s.wi)), s.weight * s.pdf, s.pdf))
+            };
+            if let Some(ls) =
+                sample_light_with_sky(kg, sp.p, axis, u_pick, pair(sobol::LIGHT_U), sky_bsdf.then_some(draw))
+            {
                 let same_side = ls.wi.dot(ng) > 0.0;
-                let wi_local = frame.to_local(ls.wi.into());
-                let (f, bsdf_pdf) = match &seen {
-                    Some(seen) => seen.eval(wi_local),
-                    None => bsdf.eval(wo_local, wi_local),
+                let (f, bsdf_pdf) = match (ls.bsdf, &seen) {
+                    (Some(parts), _) => parts,
+                    (None, Some(seen)) => seen.eval(frame.to_local(ls.wi.into())),
+                    (None, None) => bsdf.eval(wo_local, frame.to_local(ls.wi.into())),
                 };
                 if same_side && !is_black(f) {
                     let origin = offset_ray_origin(sp.p, ng);
@@ -767,6 +793,7 @@ impl Path {
         self.prev_pdf = bs.pdf;
         self.prev_delta = bs.delta;
         self.prev_axis = axis;
+        self.prev_sky_bsdf = sky_bsdf;
         self.bounce += 1;
         self.passed = 0;
 
