@@ -324,7 +324,12 @@ fn every_instruction_set_gives_the_same_bits() {
     if isas.len() < 2 {
         eprintln!("this CPU runs only the baseline kernel: nothing to compare");
     }
-    let scenes = [builtin::tatra::tatra(0.003), builtin::cornell()];
+    // A coated half metal under a constant sky draws the sky's light samples from its BSDF.
+    let mut glossy = builtin::plane();
+    let m = &mut glossy.materials[0];
+    (m.kind, m.metallic, m.roughness, m.coat, m.coat_roughness) =
+        (phitrace::scene::MaterialKind::Principled, 0.5, 0.4, 1.0, 0.1);
+    let scenes = [builtin::tatra::tatra(0.003), builtin::cornell(), glossy];
     let builds = scenes.iter().map(|scene| phitrace::build::build(scene, &settings(24, 24, 8)).unwrap().0);
     // Both triangle arithmetics, whichever the host would pick here.
     let arenas = builds.flat_map(|kd| {
@@ -356,8 +361,9 @@ fn every_instruction_set_gives_the_same_bits() {
         images_of_each_arithmetic.push(reference);
     }
     // The arithmetic is a real choice: fused and separate products round
-    // differently, and some pixels show it.
-    for pair in images_of_each_arithmetic.chunks_exact(2) {
+    // differently, and some pixels of tatra and the Cornell box show it (the
+    // plane's two triangles need not).
+    for pair in images_of_each_arithmetic.chunks_exact(2).take(2) {
         assert!(pair[0] != pair[1], "the fused and separate triangle tests render the same bits");
     }
 }
