@@ -12,8 +12,8 @@
 //! (whose images keep their bits), sample the whole sphere uniformly.
 //!
 //! On a surface that is not all but diffuse (a metal, a coat, a glossy
-//! layer seen at a grazing angle, a normal-mapped surface:
-//! `bsdf::BsdfAt::sky_from_bsdf`), the cosine misses the lobes that hold
+//! layer seen at a grazing angle: `bsdf::BsdfAt::sky_from_bsdf`; a
+//! Lambertian surface keeps the cosine), the cosine misses the lobes that hold
 //! the light, and the path draws a constant sky's direction from the BSDF
 //! itself instead (`sample_light_with_sky`). The light sample and the BSDF
 //! sample then have one density (times the light pick's), and a BSDF ray

@@ -725,11 +725,12 @@ impl Path {
         // Sample direct light (next-event estimation), weighted against BSDF
         // sampling; its shadow ray is traced with the next ray.
         let axis = env_axis(kg, n, glass);
-        // A constant sky is drawn from the BSDF itself, where that is not
-        // the cosine about the normal (see `light`).
+        // A constant sky is drawn from the BSDF itself where the cosine
+        // about the normal misses its lobes (see `light`); a Lambertian
+        // surface, normal-mapped or not, keeps the cosine.
         let sky_bsdf = axis != Vec3A::ZERO
             && kg.environment[0].texture == NONE
-            && (bump.is_some() || !matches!(bsdf, Bsdf::Diffuse { .. }))
+            && !matches!(bsdf, Bsdf::Diffuse { .. })
             && seen.as_ref().is_none_or(BsdfAt::sky_from_bsdf);
         if !bsdf.is_delta() {
             let u_pick = u[sobol::LIGHT_PICK as usize];
