@@ -207,7 +207,7 @@ pub fn env_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A) -> f32 {
 /// direction `d`, the map's coordinates worked out once.
 #[inline(always)]
 pub fn env_radiance_and_pdf(kg: &KernelGlobals<'_>, d: Vec3A, axis: Vec3A, with_pdf: bool) -> (Vec3, f32) {
-    let pmf = if with_pdf { kg.lights.get(kg.environment[0].light as usize).map_or(0.0, |l| l.pmf) } else { 0.0 };
+    let pmf = if with_pdf { env_pmf(kg) } else { 0.0 };
     let (radiance, pdf) = env_lookup(kg, d, axis, pmf > 0.0);
     (radiance, if pmf > 0.0 { pmf * pdf } else { 0.0 })
 }
@@ -315,7 +315,8 @@ pub fn sample_light_with_sky(
             let env = &kg.environment[0];
             if let (true, Some(sample)) = (env.texture == NONE, sky_bsdf) {
                 let (wi, fcos, pdf) = sample(u)?;
-                let radiance = Vec3::from_slice(&env.color[..3]);
+                // The radiance as a ray that meets the sky there finds it.
+                let radiance = env_lookup(kg, wi, axis, false).0;
                 if pdf.is_nan() || pdf <= 0.0 || pmf <= 0.0 || is_black(radiance) {
                     return None;
                 }
