@@ -84,6 +84,8 @@ fn suite(quick: bool) -> Vec<(&'static str, Scene)> {
 }
 
 fn main() {
+    // As the program does: the preparation's buffers reuse freed pages.
+    phitrace::heap::reuse_freed_pages();
     let quick = std::env::args().any(|a| a == "--quick");
     let (res, spp, runs) = if quick { (128, 16, 1) } else { (256, 64, 3) };
     let cores = core_affinity::get_core_ids().map_or(0, |c| c.len());
@@ -96,7 +98,8 @@ fn main() {
     for (name, scene) in suite(quick) {
         let settings = KernelSettings { width: res, height: res, max_bounces: 8, ..Default::default() };
         let t0 = Instant::now();
-        let session = Session::new(&scene, &settings).unwrap();
+        let mut session = Session::new(&scene, &settings).unwrap();
+        session.release_build_memory();
         let prepare_s = t0.elapsed().as_secs_f64();
         let opts =
             RenderOptions { tile: (32, 32), subtile: (16, 16), ..RenderOptions::new("cpu:2".parse().unwrap(), spp) };

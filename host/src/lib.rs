@@ -7,6 +7,7 @@ pub mod build;
 pub mod builtin;
 pub mod cluster;
 pub mod export;
+pub mod heap;
 pub mod import;
 pub mod offload;
 pub mod output;

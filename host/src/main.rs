@@ -40,6 +40,7 @@ fn render_command(args: render::RenderArgs) -> Result<(), String> {
 }
 
 fn main() -> ExitCode {
+    phitrace::heap::reuse_freed_pages();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Render(args) => render_command(*args),

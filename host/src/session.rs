@@ -39,6 +39,9 @@ pub struct Session {
     /// Seconds the scene took to read from its file or to generate (0 where
     /// the caller made it and did not say), set by whoever made it.
     pub import_seconds: f64,
+    /// Seconds to hand the preparation's freed memory back to the system
+    /// ([`Session::release_build_memory`]).
+    pub release_seconds: f64,
 }
 
 impl Session {
@@ -58,13 +61,25 @@ impl Session {
             build,
             encode_seconds: started.elapsed().as_secs_f64(),
             import_seconds: 0.0,
+            release_seconds: 0.0,
         })
     }
 
     /// Seconds from the scene file to the arena: import, build (BVH and
-    /// the rest), encoding and validation.
+    /// the rest), encoding and validation, and the release of the memory
+    /// they freed.
     pub fn prepare_seconds(&self) -> f64 {
-        self.import_seconds + self.build.total_seconds + self.encode_seconds
+        self.import_seconds + self.build.total_seconds + self.encode_seconds + self.release_seconds
+    }
+
+    /// Return the memory that preparing the session freed to the system
+    /// ([`crate::heap::release_free_pages`]): for the caller to call once it
+    /// has dropped the scene too, before rendering. The time it takes counts
+    /// in [`Session::prepare_seconds`].
+    pub fn release_build_memory(&mut self) {
+        let started = Instant::now();
+        crate::heap::release_free_pages();
+        self.release_seconds += started.elapsed().as_secs_f64();
     }
 
     /// The arena's bytes, as every device receives them.

@@ -198,6 +198,8 @@ pub fn load(args: &RenderArgs, checked: Checked) -> Result<(Session, RenderOptio
     check_memory(&settings, opts.device.coprocessors())?;
     let settings = KernelSettings { pixel_samples: opts.samples, ..settings };
     let mut session = Session::new(&scene, &settings).map_err(|e| e.to_string())?;
+    drop(scene);
+    session.release_build_memory();
     session.import_seconds = import_seconds;
     Ok((session, opts))
 }

@@ -149,7 +149,11 @@ pub(super) fn session(scene: &str, detail: f32, res: u32, bounces: u32) -> Resul
     // The paper's sampler: the tables measure the paper's kernel.
     let sampler = crate::build::Sampler::SobolCp;
     let settings = KernelSettings { width: res, height: res, max_bounces: bounces, sampler, ..Default::default() };
-    Session::new(&s, &settings).map_err(|source| PaperError::Build { scene: scene.into(), detail, source })
+    let mut session =
+        Session::new(&s, &settings).map_err(|source| PaperError::Build { scene: scene.into(), detail, source })?;
+    drop(s);
+    session.release_build_memory();
+    Ok(session)
 }
 
 fn work(res: u32, spp: u32) -> f64 {
