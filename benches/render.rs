@@ -99,6 +99,7 @@ fn main() {
         let settings = KernelSettings { width: res, height: res, max_bounces: 8, ..Default::default() };
         let t0 = Instant::now();
         let mut session = Session::new(&scene, &settings).unwrap();
+        drop(scene);
         session.release_build_memory();
         let prepare_s = t0.elapsed().as_secs_f64();
         let opts =

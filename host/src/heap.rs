@@ -56,7 +56,8 @@ mod tests {
     #[test]
     fn a_freed_buffer_is_reused_without_page_faults() {
         reuse_freed_pages();
-        // On a thread of its own, which gets an allocator arena of its own.
+        // On a new thread, which glibc gives an allocator arena of its own
+        // while there are fewer than eight per core.
         let refaults = std::thread::spawn(|| {
             const BYTES: usize = 16 << 20;
             let fill = || std::hint::black_box(vec![1u8; BYTES]);
